@@ -1,0 +1,29 @@
+# solostep: `make demo` then `make test` on a fresh clone.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+PIP    := $(PY) -m pip
+STAMP  := $(VENV)/.installed
+
+.PHONY: install demo test bench clean
+
+$(STAMP): pyproject.toml constraints.txt
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) install -q --upgrade "pip>=24"
+	$(PIP) install -q -c constraints.txt torch==2.13.0
+	$(PIP) install -q -c constraints.txt -e ".[test]"
+	touch $(STAMP)
+
+install: $(STAMP)
+
+demo: $(STAMP)
+	MPLBACKEND=Agg $(VENV)/bin/solostep walk --planner heuristic --command 0.3,0,0 --duration 10 --seed 0 --plot demo_walk.png --json demo_walk.json
+
+test: $(STAMP)
+	OMP_NUM_THREADS=1 MPLBACKEND=Agg $(PY) -m pytest -q
+
+bench: $(STAMP)
+	OMP_NUM_THREADS=1 $(PY) -m benchmarks.run_all
+
+clean:
+	rm -rf $(VENV) runs datasets *.png *.json .pytest_cache

@@ -1,0 +1,34 @@
+"""solostep.mpc: gait schedule, references, heuristic footholds, swing trajectories."""
+
+from .gait import (
+    GAIT_NAMES,
+    GaitSchedule,
+    contacts_to_gait,
+    gait_contacts,
+    landing_feet,
+    make_gait,
+    roll_gait,
+    validate_gait,
+)
+from .heuristic import heuristic_footholds
+from .references import SOLO12_HEIGHT, SOLO12_SHOULDERS, arc_displacement, build_reference, rotate_xy, yaw_rotation
+from .swing import SwingTrajectory
+
+__all__ = [
+    "GAIT_NAMES",
+    "GaitSchedule",
+    "SOLO12_HEIGHT",
+    "SOLO12_SHOULDERS",
+    "SwingTrajectory",
+    "arc_displacement",
+    "build_reference",
+    "contacts_to_gait",
+    "gait_contacts",
+    "heuristic_footholds",
+    "landing_feet",
+    "make_gait",
+    "roll_gait",
+    "rotate_xy",
+    "validate_gait",
+    "yaw_rotation",
+]

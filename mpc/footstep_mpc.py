@@ -1,0 +1,616 @@
+"""The footstep-optimising MPC of spec ``footstep-mpc.md`` and the plain force MPC.
+
+One QP builder serves both (spec §7):
+
+* ``optimize_footsteps=True``: the augmented model ``Y = [X; P]`` with a step node
+  (input ``ΔP`` → ``dp``) before every touchdown row of the gait matrix; the bilinear
+  lever arm ``([P_i; z] − p) × f_i`` is linearised at the current iterate (§5) and the
+  problem is solved by SQP (``max_iterations`` QPs; 1 = real-time iteration).
+* ``optimize_footsteps=False``: footholds are inputs, there are no step nodes and the
+  lever arms are taken about ``x_ref`` — the linear force MPC.
+
+The step nodes keep ``X`` unchanged, and ``P`` only changes at step nodes, so the QP keeps
+as decision variables the states ``X_1..X_N`` at the dynamic-node boundaries, the forces
+of the stance feet and the ``dp`` of every step node; foot positions are the affine map
+``P_k = P0 + T_k·dp``. This is the spec's problem with the equalities ``P⁺ = P`` and
+``X⁺ = X`` substituted, so costs and optimum are the same.
+
+The sparsity pattern (``_Pattern``) is built once per gait matrix and cached together with
+its OSQP workspace; each cycle only recomputes value arrays with numpy and scatters them
+into the CSC data through precomputed permutations (``update(Px=, Ax=, q=, l=, u=)``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from .params import MPCParams
+
+OSQP_INF = 1e30
+_SOLVED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """Batched cross-product matrices: ``skew(a) @ b == a × b``; (..., 3) → (..., 3, 3)."""
+    out = np.zeros(v.shape[:-1] + (3, 3))
+    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
+    return out
+
+
+def yaw_matrices(yaw: np.ndarray) -> np.ndarray:
+    """R_z(ψ) for an array of yaws; (...,) → (..., 3, 3)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    out = np.zeros(np.shape(yaw) + (3, 3))
+    out[..., 0, 0], out[..., 0, 1], out[..., 1, 0], out[..., 1, 1] = c, -s, s, c
+    out[..., 2, 2] = 1.0
+    return out
+
+
+def gait_structure(gait: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Contacts per node (N, 4) bool, and for every step node its dynamic-node index (S,)
+    and landing feet (S, 4) bool (spec §1, §3: a step node before each row r > 0 whose
+    landing set is non-empty)."""
+    from .gait import gait_contacts, landing_feet
+
+    contacts = gait_contacts(gait)
+    row_start = np.concatenate([[0], np.cumsum(gait[:, 0])[:-1]])
+    steps = landing_feet(gait)
+    step_nodes = np.array([row_start[r] for r, _ in steps], dtype=int)
+    landing = np.array([mask for _, mask in steps], dtype=bool).reshape(-1, 4)
+    return contacts, step_nodes, landing
+
+
+@dataclass
+class Plan:
+    """Result of :meth:`FootstepMPC.solve` (spec §10)."""
+
+    states: np.ndarray            #: (N+1, 12) X at the dynamic-node boundaries
+    forces: np.ndarray            #: (N, 4, 3) world forces, zero rows for feet in the air
+    footholds: np.ndarray         #: (S, 4, 2) all feet after each step node
+    feet_per_node: np.ndarray     #: (N, 4, 2) foot positions used by each dynamic node
+    step_nodes: np.ndarray        #: (S,) dynamic-node index that follows each step node
+    landing: np.ndarray           #: (S, 4) landing feet of each step node
+    contacts: np.ndarray          #: (N, 4) contact flags per dynamic node
+    cost: float                   #: total cost of spec §4 at the returned solution
+    cost_terms: dict              #: the cost split by term
+    status: str                   #: OSQP status of the last QP, or "fallback: ..." / "cold fallback: ..."
+    iterations: int               #: SQP iterations run
+    converged: bool               #: SQP step below ``sqp_tol`` (always False for a fallback)
+    solve_time: float             #: seconds inside OSQP solves
+    update_time: float            #: seconds inside OSQP updates (incl. re-factorisation)
+    setup_time: float             #: seconds of OSQP setup (first use of a gait pattern)
+    wall_time: float              #: seconds of the whole call
+    osqp_iterations: int = 0      #: ADMM iterations summed over the QPs
+    fallback: bool = False        #: True when the QP failed and the shifted previous plan is returned
+    step_size: float = np.inf     #: max |Δz| of the last SQP iteration
+
+    @property
+    def osqp_time(self) -> float:
+        """OSQP's own time: ``solve_time + update_time``."""
+        return self.solve_time + self.update_time
+
+
+def _csc_from_coo(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]):
+    """CSC structure of a duplicate-free COO pattern, and ``perm`` so that
+    ``csc.data = coo_values[perm]`` (explicit zeros are kept in the pattern)."""
+    perm = np.lexsort((rows, cols))
+    key = rows.astype(np.int64) * shape[1] + cols
+    if np.unique(key).size != key.size:
+        raise RuntimeError("internal error: duplicate entries in the QP pattern")
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=shape[1]))])
+    mat = sp.csc_matrix((np.zeros(rows.size), rows[perm], indptr), shape=shape)
+    return mat, perm
+
+
+class _Pattern:
+    """Index structure, constant values and OSQP workspace of one gait matrix."""
+
+    def __init__(self, params: MPCParams, gait: np.ndarray):
+        self.params = params
+        self.gait = gait.copy()
+        self.bilinear = params.optimize_footsteps
+        self.contacts, self.step_nodes, self.landing = gait_structure(gait)
+        N = self.N = gait[:, 0].sum()
+        S = self.S = self.step_nodes.size
+        dt = params.dt
+
+        # Stance pairs (k, i), node-major.
+        self.pk, self.pi = np.nonzero(self.contacts)
+        K = self.K = self.pk.size
+        # Incidence node ← pair, to sum per-foot terms per node with one matmul.
+        self.node_of_pair = np.zeros((N, K))
+        self.node_of_pair[self.pk, np.arange(K)] = 1.0
+
+        # Step index that sets each foot's position at each node (−1: the input `feet`).
+        last_step = -np.ones((N, 4), dtype=int)
+        for s in range(S):
+            last_step[self.step_nodes[s]:, self.landing[s]] = s
+        self.last_step = last_step
+        # Last step at or before each step s for every foot (for footholds after step s).
+        self.last_step_after = -np.ones((S, 4), dtype=int)
+        for s in range(S):
+            self.last_step_after[s:, self.landing[s]] = s
+
+        # dp variables: one xy pair per landing foot per step (only when optimising).
+        if self.bilinear:
+            self.ds, self.di = np.nonzero(self.landing)
+        else:
+            self.ds = self.di = np.zeros(0, dtype=int)
+        M = self.ds.size
+        nd = self.nd = 2 * M
+        pair_index = -np.ones((max(S, 1), 4), dtype=int)
+        pair_index[self.ds, self.di] = np.arange(M)
+        # T[k, i, a, j]: ∂P_{k,i,a}/∂dp_j (cumulative: P⁺ = P + B₂ΔP at each step node).
+        T = np.zeros((N, 4, 2, nd))
+        Ts = np.zeros((S, 4, 2, nd))
+        for m, (s, i) in enumerate(zip(self.ds, self.di)):
+            T[self.step_nodes[s]:, i, 0, 2 * m] = 1.0
+            T[self.step_nodes[s]:, i, 1, 2 * m + 1] = 1.0
+            Ts[s:, i, 0, 2 * m] = 1.0
+            Ts[s:, i, 1, 2 * m + 1] = 1.0
+        self.T, self.Ts = T, Ts
+        # Previous landing pair of the same foot within the horizon (−1: none), for guesses.
+        self.prev_pair = np.array([pair_index[self.last_step[self.step_nodes[s] - 1, i], i]
+                                   if self.last_step[self.step_nodes[s] - 1, i] >= 0 else -1
+                                   for s, i in zip(self.ds, self.di)], dtype=int)
+
+        # Variable layout z = [X_1..X_N | f pairs | dp].
+        self.nX, self.nF = 12 * N, 3 * K
+        self.f0, self.d0 = self.nX, self.nX + self.nF
+        n = self.n = self.nX + self.nF + nd
+
+        # State-cost multiplicity per boundary state: running (k < N), step nodes, terminal.
+        count = np.ones(N + 1)
+        np.add.at(count, self.step_nodes, 1.0)
+        self.state_count = count
+        w_state = params.w_state_array
+
+        # ---- constraint matrix A (dynamics, then friction rows) -------------------
+        rows, cols, groups = [], [], []
+
+        def add(r, c, group):
+            r, c = np.broadcast_arrays(np.asarray(r), np.asarray(c))
+            rows.append(r.ravel()); cols.append(c.ravel()); groups.append((group, r.size))
+
+        kk = np.arange(N)
+        d12 = np.arange(12)
+        ix = lambda k: 12 * (k - 1)                                   # noqa: E731 column of X_k
+        add(12 * kk[:, None] + d12, ix(kk + 1)[:, None] + d12, "minus_eye")
+        k1 = kk[1:]
+        add(12 * k1[:, None] + d12, ix(k1)[:, None] + d12, "eye")
+        add(12 * k1[:, None] + np.arange(3), ix(k1)[:, None] + 6 + np.arange(3), "p_v")
+        a3, b3 = np.meshgrid(np.arange(3), np.arange(3), indexing="ij")
+        add(12 * k1[:, None, None] + 3 + a3, ix(k1)[:, None, None] + 9 + b3, "theta_omega")
+        if self.bilinear:
+            add(12 * k1[:, None, None] + 9 + a3, ix(k1)[:, None, None] + b3, "omega_p")
+        fcol = self.f0 + 3 * np.arange(K)
+        add(12 * self.pk[:, None] + 6 + np.arange(3), fcol[:, None] + np.arange(3), "v_f")
+        add(12 * self.pk[:, None, None] + 9 + a3, fcol[:, None, None] + b3, "omega_f")
+        if self.bilinear:
+            # For each stance pair and each dp entry that moves that foot at that node.
+            tp, tj = np.nonzero(T[self.pk, self.pi].any(axis=1))      # (pair, j)
+            self.tri_pair, self.tri_j = tp, tj
+            self.tri_axis = tj % 2
+            add(12 * self.pk[tp][:, None] + 9 + np.arange(3), self.d0 + tj[:, None], "omega_dp")
+        self.n_dyn = 12 * N
+        m_rows = self.n_dyn
+        C, b = params.friction_matrix()
+        if params.friction == "constraint":
+            cr, cc = np.nonzero(C)
+            add(m_rows + 6 * np.arange(K)[:, None] + cr, fcol[:, None] + cc, "friction")
+            m_rows += 6 * K
+        self.m = m_rows
+        rows, cols = np.concatenate(rows), np.concatenate(cols)
+        self.A, self.A_perm = _csc_from_coo(rows, cols, (self.m, n))
+        offsets = np.cumsum([0] + [size for _, size in groups])
+        self.A_slices = {g: slice(offsets[j], offsets[j + 1]) for j, (g, _) in enumerate(groups)}
+        self.A_vals = np.zeros(rows.size)
+        self.A_vals[self.A_slices["minus_eye"]] = -1.0
+        self.A_vals[self.A_slices["eye"]] = 1.0
+        self.A_vals[self.A_slices["p_v"]] = dt
+        self.A_vals[self.A_slices["v_f"]] = dt / params.mass
+        if "friction" in self.A_slices:
+            self.A_vals[self.A_slices["friction"]] = np.tile(C[cr, cc], K)
+        self.l = np.zeros(self.m)
+        self.u = np.zeros(self.m)
+        if params.friction == "constraint":
+            self.l[self.n_dyn:] = -OSQP_INF
+            self.u[self.n_dyn:] = np.tile(b, K)
+
+        # ---- Hessian P (upper triangle) ----------------------------------------
+        prow, pcol, pgroups = [], [], []
+
+        def addp(r, c, group):
+            r, c = np.broadcast_arrays(np.asarray(r), np.asarray(c))
+            prow.append(r.ravel()); pcol.append(c.ravel()); pgroups.append((group, r.size))
+
+        addp(np.arange(self.nX), np.arange(self.nX), "state")
+        self.penalty = params.friction == "penalty"
+        if self.penalty:
+            ua, ub = np.triu_indices(3)
+            self.triu3 = (ua, ub)
+            addp(fcol[:, None] + ua, fcol[:, None] + ub, "force")
+        else:
+            addp(fcol[:, None] + np.arange(3), fcol[:, None] + np.arange(3), "force")
+        if nd:
+            ua, ub = np.triu_indices(nd)
+            self.triu_nd = (ua, ub)
+            addp(self.d0 + ua, self.d0 + ub, "dp")
+        prow, pcol = np.concatenate(prow), np.concatenate(pcol)
+        self.P, self.P_perm = _csc_from_coo(prow, pcol, (n, n))
+        poff = np.cumsum([0] + [size for _, size in pgroups])
+        self.P_slices = {g: slice(poff[j], poff[j + 1]) for j, (g, _) in enumerate(pgroups)}
+        self.P_vals = np.zeros(prow.size)
+        self.P_vals[self.P_slices["state"]] = (count[1:, None] * w_state).ravel()
+        if not self.penalty:
+            self.P_vals[self.P_slices["force"]] = params.w_force
+
+        # Constant parts of the dp Hessian: jump, shoulder (dynamic and step nodes), last.
+        w_sh = np.asarray(params.w_shoulder)
+        self.w_sh = w_sh
+        if nd:
+            Tp = T[self.pk, self.pi]                                  # (K, 2, nd)
+            Tl = Ts[self.ds, self.di]                                 # (M, 2, nd) after-jump
+            H = params.w_step * np.eye(nd)
+            H += np.einsum("kaj,a,kal->jl", Tp, w_sh, Tp)
+            H += np.einsum("kaj,a,kal->jl", Tl, w_sh, Tl)
+            self.H_dp = H
+            # Last-position term: first dynamic node after the first step node, feet L_1.
+            if S:
+                k_first = self.step_nodes[0]
+                feet1 = np.flatnonzero(self.landing[0])
+                Tf = T[k_first, feet1]                                # (|L1|, 2, nd)
+                self.T_last, self.last_feet = Tf, feet1
+                self.H_last = np.einsum("kaj,kal->jl", Tf, Tf)
+            else:
+                self.T_last, self.last_feet, self.H_last = np.zeros((0, 2, nd)), np.zeros(0, int), 0.0
+            self.Tp, self.Tl = Tp, Tl
+        self.solver: osqp.OSQP | None = None
+
+    # ------------------------------------------------------------------ helpers
+    def feet_at_nodes(self, feet: np.ndarray, dp: np.ndarray) -> np.ndarray:
+        """(N, 4, 2) foot positions at every dynamic node for a given dp."""
+        if self.nd == 0:
+            return np.broadcast_to(feet, (self.N, 4, 2)).copy()
+        return feet + np.einsum("kiaj,j->kia", self.T, dp)
+
+    def footholds_after_steps(self, feet: np.ndarray, dp: np.ndarray) -> np.ndarray:
+        if self.nd == 0:
+            return np.broadcast_to(feet, (self.S, 4, 2)).copy()
+        return feet + np.einsum("siaj,j->sia", self.Ts, dp)
+
+    def setup(self, q: np.ndarray, l: np.ndarray, u: np.ndarray) -> None:
+        p = self.params
+        self.P.data = self.P_vals[self.P_perm]
+        self.A.data = self.A_vals[self.A_perm]
+        self.solver = osqp.OSQP()
+        self.solver.setup(self.P, q, self.A, l, u, verbose=False,
+                          eps_abs=p.eps_abs, eps_rel=p.eps_rel, polishing=p.polishing,
+                          max_iter=int(p.max_osqp_iter), warm_starting=True)
+
+
+class FootstepMPC:
+    """Footstep-optimising MPC (spec §10), or the plain force MPC with
+    ``params.optimize_footsteps=False``.
+
+    :param params: all weights, limits and solver tolerances (:class:`MPCParams`).
+    """
+
+    def __init__(self, params: MPCParams | None = None):
+        self.params = params if params is not None else MPCParams()
+        self._patterns: dict[bytes, _Pattern] = {}
+        self._prev: Plan | None = None
+        self.stats = {"solves": 0, "failures": 0, "not_converged": 0}
+
+    def reset(self) -> None:
+        """Forget the previous plan (the next call starts cold); keep the workspaces."""
+        self._prev = None
+
+    # ------------------------------------------------------------------ API
+    def solve(self, x0, feet, gait, x_ref, shoulders, feet_last=None, footholds=None,
+              max_iterations: int = 1) -> Plan:
+        """Solve the MPC problem from state ``x0``; see spec §10 for the arguments.
+
+        Never raises for a failed QP: the shifted previous plan is returned with
+        ``fallback=True`` and ``status="fallback: <osqp status>"``.
+        """
+        t_start = time.perf_counter()
+        params = self.params
+        x0, feet, gait, x_ref, shoulders, feet_last, footholds = self._check(
+            x0, feet, gait, x_ref, shoulders, feet_last, footholds, max_iterations)
+        key = gait.tobytes()
+        pat = self._patterns.get(key)
+        if pat is None:
+            pat = self._patterns[key] = _Pattern(params, gait)
+        if not params.optimize_footsteps:
+            if pat.S and footholds is None:
+                raise ValueError(f"footholds is required with optimize_footsteps=False: "
+                                 f"shape ({pat.S}, 4, 2) for this gait")
+        N = pat.N
+        dt = params.dt
+        g_vec = np.array([0.0, 0.0, -params.g])
+        inertia_inv = np.linalg.inv(params.inertia_matrix)
+        R = yaw_matrices(x_ref[:N, 5])                                    # (N, 3, 3)
+        Iw_inv = R @ inertia_inv @ np.swapaxes(R, 1, 2)                   # I_w⁻¹ per node
+        C, b = params.friction_matrix()
+        w_state = params.w_state_array
+
+        # ---- linearisation point / warm start --------------------------------
+        X_bar, f_bar, dp_bar = self._initial_guess(pat, x0, feet, x_ref, shoulders)
+        if params.optimize_footsteps:
+            P_fixed = None
+        else:
+            P_fixed = self._fixed_feet(pat, feet, footholds)
+
+        # Cost-gradient terms that do not depend on the iterate.
+        q = np.zeros(pat.n)
+        q[:pat.nX] = -(pat.state_count[1:, None] * w_state * x_ref[1:]).ravel()
+        freeze = feet_last is not None and pat.S > 0 and pat.nd > 0
+        if pat.nd:
+            res_dyn = feet[pat.pi] - shoulders[pat.pk, pat.pi]            # (K, 2) at dp = 0
+            res_step = feet[pat.di] - shoulders[pat.step_nodes[pat.ds], pat.di]
+            q_dp = np.einsum("kaj,a,ka->j", pat.Tp, pat.w_sh, res_dyn)
+            q_dp += np.einsum("kaj,a,ka->j", pat.Tl, pat.w_sh, res_step)
+            H_dp = pat.H_dp.copy()
+            if freeze:
+                res_last = feet[pat.last_feet] - feet_last[pat.last_feet]
+                q_dp += params.w_last * np.einsum("kaj,ka->j", pat.T_last, res_last)
+                H_dp += params.w_last * pat.H_last
+            q[pat.d0:] = q_dp
+            pat.P_vals[pat.P_slices["dp"]] = H_dp[pat.triu_nd]
+
+        z = np.concatenate([X_bar[1:].ravel(), f_bar[pat.pk, pat.pi].ravel(), dp_bar])
+        solve_time = update_time = setup_time = 0.0
+        status, iterations, osqp_iter = "unsolved", 0, 0
+        converged, ok, step = False, False, np.inf
+        for iterations in range(1, max_iterations + 1):
+            X_lin = np.vstack([x0, z[:pat.nX].reshape(N, 12)])
+            f_lin = z[pat.f0:pat.d0].reshape(pat.K, 3)
+            dp_lin = z[pat.d0:]
+            if params.optimize_footsteps:
+                P_lin = pat.feet_at_nodes(feet, dp_lin)                   # (N, 4, 2)
+                p_lin = X_lin[:N, :3]
+            else:
+                P_lin, p_lin, f_lin = P_fixed, x_ref[:N, :3], np.zeros_like(f_lin)
+            f_iter = z[pat.f0:pat.d0].reshape(pat.K, 3)
+            q_it, l, u = self._update_values(pat, q, x0, feet, P_lin, p_lin, f_lin, f_iter, R,
+                                             Iw_inv, C, b, g_vec, dt)
+            fresh = pat.solver is None
+            if fresh:
+                pat.setup(q_it, l, u)
+            else:
+                pat.solver.update(q=q_it, l=l, u=u, Px=pat.P_vals[pat.P_perm],
+                                  Ax=pat.A_vals[pat.A_perm])
+            if iterations == 1:
+                pat.solver.warm_start(x=z)
+            res = pat.solver.solve()
+            info = res.info
+            solve_time += info.solve_time + info.polish_time
+            if fresh:
+                setup_time += info.setup_time
+            else:
+                update_time += info.update_time
+            osqp_iter += info.iter
+            status = info.status
+            ok = info.status_val in _SOLVED and res.x is not None and np.all(np.isfinite(res.x))
+            if not ok:
+                break
+            step = float(np.max(np.abs(res.x - z)))
+            z = res.x
+            if step <= params.sqp_tol:
+                converged = True
+                break
+        self.stats["solves"] += 1
+        if not ok:
+            self.stats["failures"] += 1
+            plan = self._fallback(pat, x0, feet, x_ref, status)
+        else:
+            plan = self._extract(pat, z, x0, feet, x_ref, shoulders, feet_last if freeze else None,
+                                 P_fixed, footholds, C, b, w_state)
+            plan.status = status
+            if max_iterations > 1 and not converged:
+                self.stats["not_converged"] += 1
+        plan.iterations, plan.converged, plan.step_size = iterations, converged and ok, step
+        plan.solve_time, plan.update_time, plan.setup_time = solve_time, update_time, setup_time
+        plan.osqp_iterations = osqp_iter
+        self._prev = plan
+        plan.wall_time = time.perf_counter() - t_start
+        return plan
+
+    # ------------------------------------------------------------------ internals
+    def _check(self, x0, feet, gait, x_ref, shoulders, feet_last, footholds, max_iterations):
+        gait = np.asarray(gait)
+        if gait.ndim != 2 or gait.shape[1] != 5 or not np.issubdtype(gait.dtype, np.integer):
+            raise ValueError(f"gait must be an int array (R, 5), got shape {gait.shape} dtype {gait.dtype}")
+        if np.any(gait[:, 0] < 1) or np.any((gait[:, 1:] != 0) & (gait[:, 1:] != 1)):
+            raise ValueError("gait rows must be [n >= 1, c_FL, c_FR, c_HL, c_HR] with c in {0, 1}")
+        gait = np.ascontiguousarray(gait, dtype=np.int64)
+        N = int(gait[:, 0].sum())
+
+        def arr(name, value, shape):
+            a = np.asarray(value, dtype=float)
+            if a.shape != shape:
+                raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"{name} must be finite")
+            return a
+
+        x0 = arr("x0", x0, (12,))
+        feet = arr("feet", feet, (4, 2))
+        x_ref = arr("x_ref", x_ref, (N + 1, 12))
+        shoulders = arr("shoulders", shoulders, (N + 1, 4, 2))
+        if feet_last is not None:
+            feet_last = arr("feet_last", feet_last, (4, 2))
+        if footholds is not None:
+            footholds = np.asarray(footholds, dtype=float)
+            if footholds.ndim != 3 or footholds.shape[1:] != (4, 2) or not np.all(np.isfinite(footholds)):
+                raise ValueError(f"footholds must be a finite (S, 4, 2) array, got shape {footholds.shape}")
+        if int(max_iterations) < 1:
+            raise ValueError(f"max_iterations must be >= 1, got {max_iterations}")
+        return x0, feet, gait, x_ref, shoulders, feet_last, footholds
+
+    def _fixed_feet(self, pat: _Pattern, feet, footholds) -> np.ndarray:
+        if pat.S == 0:
+            return np.broadcast_to(feet, (pat.N, 4, 2)).copy()
+        if footholds.shape[0] != pat.S:
+            raise ValueError(f"footholds must have shape ({pat.S}, 4, 2) for this gait, got {footholds.shape}")
+        table = np.concatenate([footholds, feet[None]], axis=0)           # index −1 → feet
+        return table[pat.last_step, np.arange(4)]
+
+    def _initial_guess(self, pat: _Pattern, x0, feet, x_ref, shoulders):
+        """Shifted previous solution where it matches this horizon, else a cold guess."""
+        N, p = pat.N, self.params
+        n_stance = np.maximum(pat.contacts.sum(axis=1, keepdims=True), 1)
+        f_cold = np.zeros((N, 4, 3))
+        f_cold[..., 2] = pat.contacts * (p.mass * p.g / n_stance)
+        X = x_ref.copy()
+        X[0] = x0
+        f = f_cold
+        target = shoulders[pat.step_nodes[pat.ds], pat.di]               # (M, 2) landing guess
+        prev = self._prev
+        shift = None
+        if prev is not None and prev.contacts.shape == pat.contacts.shape and not prev.fallback:
+            if np.array_equal(prev.contacts[1:], pat.contacts[:-1]):
+                shift = 1
+            elif np.array_equal(prev.contacts, pat.contacts):
+                shift = 0
+        if shift is not None:
+            X = np.vstack([prev.states[shift:], np.repeat(prev.states[-1:], shift, axis=0)])
+            X[0] = x0
+            f_prev = np.concatenate([prev.forces[shift:], np.repeat(prev.forces[-1:], shift, axis=0)])
+            keep = pat.contacts & (f_prev[..., 2] > 0)
+            f = np.where(keep[..., None], f_prev, f_cold)
+            # Landing positions of steps that the previous plan already had.
+            for s_prev, k_prev in enumerate(prev.step_nodes):
+                match = np.flatnonzero(pat.step_nodes[pat.ds] == k_prev - shift)
+                sel = match[prev.landing[s_prev, pat.di[match]]]
+                target[sel] = prev.footholds[s_prev, pat.di[sel]]
+        if pat.nd:
+            before = np.where(pat.prev_pair[:, None] >= 0, target[np.maximum(pat.prev_pair, 0)],
+                              feet[pat.di])
+            dp = (target - before).ravel()
+        else:
+            dp = np.zeros(0)
+        return X, f, dp
+
+    def _update_values(self, pat: _Pattern, q, x0, feet, P_lin, p_lin, f_lin, f_iter, R, Iw_inv,
+                       C, b, g_vec, dt):
+        """Write the linearisation at (p_lin, P_lin, f_lin) into A, P, q, l, u (vectorised)."""
+        N, p = pat.N, self.params
+        vals = pat.A_vals
+        Rt = np.swapaxes(R, 1, 2)
+        vals[pat.A_slices["theta_omega"]] = (dt * Rt[1:]).ravel()
+        # Lever arm r̄ = [P̄; z] − p̄ per stance pair; ∂τ/∂f = skew(r̄).
+        r_bar = np.concatenate([P_lin[pat.pk, pat.pi], np.full((pat.K, 1), p.foot_z)], axis=1)
+        r_bar -= p_lin[pat.pk]
+        Iw_pair = Iw_inv[pat.pk]                                           # (K, 3, 3)
+        vals[pat.A_slices["omega_f"]] = (dt * Iw_pair @ skew(r_bar)).ravel()
+        c = np.zeros((N, 12))
+        c[:, 6:9] = dt * g_vec
+        if pat.bilinear:
+            sf = skew(f_lin)                                               # (K, 3, 3)
+            Q = dt * Iw_pair @ sf                                          # dt·I_w⁻¹·skew(f̄)
+            Qp = (pat.node_of_pair @ Q.reshape(pat.K, 9)).reshape(N, 3, 3) # ω ← p per node
+            vals[pat.A_slices["omega_p"]] = Qp[1:].ravel()
+            vals[pat.A_slices["omega_dp"]] = -Q[pat.tri_pair, :, pat.tri_axis].ravel()
+            # Constant of the linearised torque: −skew(f̄)([P0 − P̄; 0] + p̄) (spec §5).
+            P0 = np.concatenate([feet[pat.pi] - P_lin[pat.pk, pat.pi], np.zeros((pat.K, 1))], axis=1)
+            const_pair = -np.einsum("kab,kb->ka", Q, P0) - np.einsum("kab,kb->ka", Q, p_lin[pat.pk])
+            c[:, 9:12] += pat.node_of_pair @ const_pair
+            c[0, 9:12] += Qp[0] @ x0[:3]                                   # p_0 is fixed
+        c[0, :3] += x0[:3] + dt * x0[6:9]
+        c[0, 3:6] += x0[3:6] + dt * Rt[0] @ x0[9:12]
+        c[0, 6:12] += x0[6:12]
+        l = pat.l.copy()
+        u = pat.u.copy()
+        l[:pat.n_dyn] = -c.ravel()
+        u[:pat.n_dyn] = -c.ravel()
+        q_it = q
+        if pat.penalty:
+            q_it = q.copy()
+            active = (f_iter @ C.T - b) > 0                              # Gauss–Newton active set
+            Hf = p.w_force * np.eye(3) + p.w_friction * np.einsum("kr,ra,rb->kab", active, C, C)
+            pat.P_vals[pat.P_slices["force"]] = Hf[:, pat.triu3[0], pat.triu3[1]].ravel()
+            q_it[pat.f0:pat.d0] = (-p.w_friction * (active * b) @ C).ravel()
+        return q_it, l, u
+
+    def _extract(self, pat: _Pattern, z, x0, feet, x_ref, shoulders, feet_last, P_fixed,
+                 footholds, C, b, w_state) -> Plan:
+        N = pat.N
+        X = np.vstack([x0, z[:pat.nX].reshape(N, 12)])
+        forces = np.zeros((N, 4, 3))
+        forces[pat.pk, pat.pi] = z[pat.f0:pat.d0].reshape(pat.K, 3)
+        dp = z[pat.d0:]
+        if self.params.optimize_footsteps:
+            feet_nodes = pat.feet_at_nodes(feet, dp)
+            holds = pat.footholds_after_steps(feet, dp)
+        else:
+            feet_nodes = P_fixed
+            holds = footholds if footholds is not None else np.zeros((0, 4, 2))
+        cost, terms = self.cost(pat, X, forces, feet_nodes, holds, dp, x_ref, shoulders, feet_last,
+                                C, b, w_state)
+        return Plan(states=X, forces=forces, footholds=np.asarray(holds, dtype=float),
+                    feet_per_node=feet_nodes, step_nodes=pat.step_nodes.copy(),
+                    landing=pat.landing.copy(), contacts=pat.contacts.copy(), cost=cost,
+                    cost_terms=terms, status="", iterations=0, converged=False,
+                    solve_time=0.0, update_time=0.0, setup_time=0.0, wall_time=0.0)
+
+    def cost(self, pat: _Pattern, X, forces, feet_nodes, holds, dp, x_ref, shoulders, feet_last,
+             C, b, w_state) -> tuple[float, dict]:
+        """The cost of spec §4 of a trajectory, split by term."""
+        p = self.params
+        err = X - x_ref
+        terms = {"state": 0.5 * float(np.sum(pat.state_count[:, None] * w_state * err ** 2))}
+        f = forces[pat.pk, pat.pi]
+        terms["force"] = 0.5 * p.w_force * float(np.sum(f ** 2))
+        terms["friction"] = 0.0
+        if p.friction == "penalty":
+            terms["friction"] = 0.5 * p.w_friction * float(np.sum(np.maximum(0.0, f @ C.T - b) ** 2))
+        terms["shoulder"] = terms["step"] = terms["last"] = 0.0
+        if p.optimize_footsteps:
+            w_sh = pat.w_sh
+            r_dyn = feet_nodes[pat.pk, pat.pi] - shoulders[pat.pk, pat.pi]
+            sh = float(np.sum(w_sh * r_dyn ** 2))
+            if pat.S:
+                land_s, land_i = np.nonzero(pat.landing)
+                r_step = holds[land_s, land_i] - shoulders[pat.step_nodes[land_s], land_i]
+                sh += float(np.sum(w_sh * r_step ** 2))
+            terms["shoulder"] = 0.5 * sh
+            terms["step"] = 0.5 * p.w_step * float(np.sum(dp ** 2))
+            if feet_last is not None and pat.S:
+                k1 = pat.step_nodes[0]
+                r_last = feet_nodes[k1, pat.last_feet] - feet_last[pat.last_feet]
+                terms["last"] = 0.5 * p.w_last * float(np.sum(r_last ** 2))
+        return sum(terms.values()), terms
+
+    def _fallback(self, pat: _Pattern, x0, feet, x_ref, status: str) -> Plan:
+        """The previous plan shifted by one node (or a standing guess when there is none)."""
+        prev = self._prev
+        N = pat.N
+        p = self.params
+        if prev is not None and prev.states.shape[0] == N + 1:
+            X = np.vstack([prev.states[1:], prev.states[-1:]])
+            forces = np.concatenate([prev.forces[1:], prev.forces[-1:]])
+            forces = forces * pat.contacts[..., None]
+            label = "fallback"
+            feet_nodes = np.concatenate([prev.feet_per_node[1:], prev.feet_per_node[-1:]])
+        else:
+            X = x_ref.copy()
+            forces = np.zeros((N, 4, 3))
+            forces[..., 2] = pat.contacts * (p.mass * p.g / np.maximum(pat.contacts.sum(1, keepdims=True), 1))
+            feet_nodes = np.broadcast_to(feet, (N, 4, 2)).copy()
+            label = "cold fallback"
+        X[0] = x0
+        holds = feet_nodes[np.minimum(pat.step_nodes, N - 1)] if pat.S else np.zeros((0, 4, 2))
+        return Plan(states=X, forces=forces, footholds=holds, feet_per_node=feet_nodes,
+                    step_nodes=pat.step_nodes.copy(), landing=pat.landing.copy(),
+                    contacts=pat.contacts.copy(), cost=float("nan"), cost_terms={},
+                    status=f"{label}: {status}", iterations=0, converged=False, solve_time=0.0,
+                    update_time=0.0, setup_time=0.0, wall_time=0.0, fallback=True)

@@ -1,0 +1,155 @@
+"""Parameters of the footstep-optimising MPC (spec ``footstep-mpc.md`` §8, weight convention of §4)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from typing import Literal
+
+import numpy as np
+
+#: Solo-12 body-frame inertia of the QRW controller (kg·m²).
+SOLO12_INERTIA = (
+    (3.09249e-2, -8.00101e-7, 1.865287e-5),
+    (-8.00101e-7, 5.106100e-2, 1.245813e-4),
+    (1.865287e-5, 1.245813e-4, 6.939757e-2),
+)
+#: State weights of the QRW footstep planner, ½·w·r² convention.
+QRW_W_STATE = (0.09, 0.09, 4.0, 0.81, 1.0, 0.16, 0.675, 1.2, 2.0, 0.00225, 0.0049, 0.001)
+#: State weights of the force MPC that trotted in PyBullet here (``solo12.md``).
+FORCE_MPC_W_STATE = (4.0, 4.0, 400.0, 0.0625, 0.0625, 100.0, 0.04, 0.04, 0.04, 0.0, 0.0, 0.09)
+
+
+def _as_tuple(value, length: int, name: str) -> tuple:
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if arr.size != length:
+        raise ValueError(f"MPCParams.{name} must have {length} entries, got {arr.size}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"MPCParams.{name} must be finite, got {arr.tolist()}")
+    return tuple(float(v) for v in arr)
+
+
+@dataclass(frozen=True)
+class MPCParams:
+    """All parameters of :class:`mpc.FootstepMPC`.
+
+    Defaults are the QRW values of spec §8. Every weight multiplies a squared residual
+    as ``½·w·r²``.
+
+    :param dt: node duration (s), > 0.
+    :param mass: robot mass (kg), > 0.
+    :param inertia: body-frame inertia (3×3, kg·m²), symmetric positive definite.
+    :param mu: friction coefficient of the pyramid, > 0.
+    :param fz_min: minimum normal force of a stance foot (N), >= 0.
+    :param fz_max: maximum normal force of a stance foot (N), > fz_min.
+    :param w_state: 12 state weights for ``[p, θ, v, ω]``, >= 0.
+    :param w_force: weight of ``‖f_i‖²`` per stance foot, >= 0.
+    :param w_friction: weight of the friction-cone penalty (``penalty`` mode), >= 0.
+    :param w_shoulder: (x, y) weights of the foothold-to-shoulder residual, >= 0.
+    :param w_step: weight of ``‖ΔP‖²`` on step nodes, >= 0.
+    :param w_last: weight of the last-position (freeze) term, >= 0.
+    :param t_freeze: freeze the first landing feet when their touchdown is closer (s), >= 0.
+    :param g: gravity magnitude (m/s²), > 0.
+    :param foot_z: constant height of the feet on the ground (m), used in the lever arm.
+    :param friction: ``"penalty"`` (quadratic cost) or ``"constraint"`` (hard pyramid rows).
+    :param optimize_footsteps: ``True``: augmented model with step nodes; ``False``: plain
+        force MPC with the footholds as inputs.
+    :param eps_abs: OSQP absolute tolerance, > 0.
+    :param eps_rel: OSQP relative tolerance, >= 0.
+    :param polishing: OSQP solution polishing.
+    :param max_osqp_iter: OSQP iteration cap per QP.
+    :param sqp_tol: SQP stops when the largest change of the primal iterate is below this.
+    """
+
+    dt: float = 0.02
+    mass: float = 2.50000279
+    inertia: tuple = SOLO12_INERTIA
+    mu: float = 0.7
+    fz_min: float = 0.0
+    fz_max: float = 25.0
+    w_state: tuple = QRW_W_STATE
+    w_force: float = 1e-4
+    w_friction: float = 0.5
+    w_shoulder: tuple = (0.09, 0.16)
+    w_step: float = 0.64
+    w_last: float = 4.0
+    t_freeze: float = 0.06
+    g: float = 9.81
+    foot_z: float = 0.0
+    friction: Literal["penalty", "constraint"] = "penalty"
+    optimize_footsteps: bool = True
+    eps_abs: float = 1e-5
+    eps_rel: float = 1e-5
+    polishing: bool = False
+    max_osqp_iter: int = 4000
+    sqp_tol: float = 1e-6
+
+    def __post_init__(self) -> None:
+        inertia = np.asarray(self.inertia, dtype=float)
+        if inertia.shape != (3, 3) or not np.all(np.isfinite(inertia)):
+            raise ValueError(f"MPCParams.inertia must be a finite 3x3 matrix, got shape {inertia.shape}")
+        if not np.allclose(inertia, inertia.T, atol=1e-9) or np.any(np.linalg.eigvalsh(inertia) <= 0):
+            raise ValueError("MPCParams.inertia must be symmetric positive definite")
+        object.__setattr__(self, "inertia", tuple(map(tuple, inertia.tolist())))
+        object.__setattr__(self, "w_state", _as_tuple(self.w_state, 12, "w_state"))
+        object.__setattr__(self, "w_shoulder", _as_tuple(self.w_shoulder, 2, "w_shoulder"))
+        positive = {"dt": self.dt, "mass": self.mass, "mu": self.mu, "g": self.g, "eps_abs": self.eps_abs}
+        for name, value in positive.items():
+            if not np.isfinite(value) or value <= 0:
+                raise ValueError(f"MPCParams.{name} must be > 0, got {value}")
+        non_negative = {
+            "fz_min": self.fz_min, "w_force": self.w_force, "w_friction": self.w_friction,
+            "w_step": self.w_step, "w_last": self.w_last, "t_freeze": self.t_freeze,
+            "eps_rel": self.eps_rel, "sqp_tol": self.sqp_tol,
+        }
+        for name, value in non_negative.items():
+            if not np.isfinite(value) or value < 0:
+                raise ValueError(f"MPCParams.{name} must be >= 0, got {value}")
+        if not (np.isfinite(self.fz_max) and self.fz_max > self.fz_min):
+            raise ValueError(f"MPCParams.fz_max must be > fz_min ({self.fz_min}), got {self.fz_max}")
+        if min(self.w_state) < 0 or min(self.w_shoulder) < 0:
+            raise ValueError("MPCParams.w_state and w_shoulder must be >= 0")
+        if self.friction not in ("penalty", "constraint"):
+            raise ValueError(f"MPCParams.friction must be 'penalty' or 'constraint', got {self.friction!r}")
+        if int(self.max_osqp_iter) < 1:
+            raise ValueError(f"MPCParams.max_osqp_iter must be >= 1, got {self.max_osqp_iter}")
+
+    # Derived arrays (cheap; computed on demand so the dataclass stays hashable and frozen).
+    @property
+    def inertia_matrix(self) -> np.ndarray:
+        return np.asarray(self.inertia, dtype=float)
+
+    @property
+    def w_state_array(self) -> np.ndarray:
+        return np.asarray(self.w_state, dtype=float)
+
+    def friction_matrix(self) -> tuple[np.ndarray, np.ndarray]:
+        """Pyramid rows ``C f <= b`` of spec §4 (6×3, 6)."""
+        mu = self.mu
+        C = np.array([
+            [1.0, 0.0, -mu],
+            [-1.0, 0.0, -mu],
+            [0.0, 1.0, -mu],
+            [0.0, -1.0, -mu],
+            [0.0, 0.0, -1.0],
+            [0.0, 0.0, 1.0],
+        ])
+        b = np.array([0.0, 0.0, 0.0, 0.0, -self.fz_min, self.fz_max])
+        return C, b
+
+    def replace(self, **changes) -> "MPCParams":
+        known = {f.name for f in fields(self)}
+        unknown = set(changes) - known
+        if unknown:
+            raise ValueError(f"unknown MPCParams field(s): {sorted(unknown)}")
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        values.update(changes)
+        return MPCParams(**values)
+
+    @classmethod
+    def force_mpc(cls, **changes) -> "MPCParams":
+        """The plain force MPC that trotted in PyBullet here (``solo12.md``): hard friction
+        pyramid, footholds as inputs, tiny force weight."""
+        base = dict(w_state=FORCE_MPC_W_STATE, w_force=1e-10, friction="constraint",
+                    optimize_footsteps=False)
+        base.update(changes)
+        return cls(**base)
