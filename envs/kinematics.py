@@ -28,6 +28,8 @@ from envs.robot_model import FOOT_NAMES, LEG_NAMES, STANDING_Q, stock_urdf_path
 
 __all__ = ["Kinematics", "quat_to_matrix"]
 
+_LEGS = np.arange(4)
+
 
 def quat_to_matrix(quat_xyzw: np.ndarray) -> np.ndarray:
     """Rotation matrix of a unit quaternion x, y, z, w (plain numpy, ~2 µs).
@@ -117,24 +119,26 @@ class Kinematics:
         cfg[:3] = base_pos
         cfg[3:7] = base_quat_xyzw
         cfg[7:] = q
-        rot = quat_to_matrix(cfg[3:7])
-        # Free-flyer velocity is in the base frame: v_local = Rᵀ v_world.
-        vel[:3] = rot.T @ base_lin_vel_world
-        vel[3:6] = rot.T @ base_ang_vel_world
-        vel[6:] = dq
-        pin.computeJointJacobians(model, data, cfg)
+        pin.computeJointJacobians(model, data, cfg)  # also places every joint (oMi)
         pin.updateFramePlacements(model, data)
-        jac = self.foot_jacobians
-        pos = self.foot_pos
-        for i, fid in enumerate(self.foot_frame_ids):  # 4 feet, not joints
-            jac[i] = pin.getFrameJacobian(model, data, fid, self._lwa)[:3]
-            pos[i] = data.oMf[fid].translation
+        rot = data.oMi[1].rotation  # base orientation, cheaper than a numpy quat->matrix
+        # Free-flyer velocity is in the base frame: v_local = Rᵀ v_world (= v_worldᵀ R).
+        vel[:3] = base_lin_vel_world @ rot
+        vel[3:6] = base_ang_vel_world @ rot
+        vel[6:] = dq
+        jac_fn, lwa, fids, oMf = pin.getFrameJacobian, self._lwa, self.foot_frame_ids, data.oMf
+        # Four feet (not joints); list + one np.array beats item assignment here.
+        jac = np.array([jac_fn(model, data, fid, lwa) for fid in fids])[:, :3]
+        pos = np.array([oMf[fid].translation for fid in fids])
+        # Columns of leg i's own joints are 6+3i .. 8+3i: the block diagonal of (4,3,4,3).
+        self.leg_jacobians = jac[:, :, 6:].reshape(4, 3, 4, 3)[_LEGS, :, _LEGS, :]
+        self.foot_jacobians = jac
+        self.foot_pos = pos
         self.foot_vel = jac @ vel
-        # Leg i's own joints are velocity columns 6+3i .. 8+3i.
-        self.leg_jacobians = np.stack([jac[i, :, 6 + 3 * i : 9 + 3 * i] for i in range(4)])
-        self.gravity = pin.computeGeneralizedGravity(model, data, cfg)[6:].copy()
-        # computeJointJacobians already placed the joints: skip centerOfMass's own pass.
+        # centerOfMass without its own kinematic pass (reuses the placements above); it
+        # must run before computeGeneralizedGravity, which rewrites the same buffers.
         self.com = pin.centerOfMass(model, data, pin.KinematicLevel.POSITION, False).copy()
+        self.gravity = pin.computeGeneralizedGravity(model, data, cfg)[6:].copy()
         self.rotation = rot
         self.base_pos = cfg[:3].copy()
 

@@ -10,7 +10,8 @@ Lean collision model (sizes measured from the STL bounding boxes at generation t
 * feet: sphere of radius :data:`FOOT_RADIUS` centred at the foot frame (the only shape meant
   to touch the ground);
 * base, shoulders, upper legs: one box each, the axis-aligned bounding box of the mesh in
-  the link frame;
+  the link frame (upper legs stop :data:`KNEE_RADIUS` below the knee axis: the mesh's
+  round knee housing is deeper, and a box's corners that deep would touch first);
 * lower legs: the mesh bounding box cut :data:`LOWER_LEG_CLEARANCE` above the foot centre,
   so that the shank cannot reach the ground before the foot sphere unless the shank is
   nearly horizontal.
@@ -39,6 +40,7 @@ __all__ = [
     "FOOT_LINKS",
     "FOOT_NAMES",
     "FOOT_RADIUS",
+    "KNEE_RADIUS",
     "LEG_NAMES",
     "LOWER_LEG_CLEARANCE",
     "STANDING_BASE_HEIGHT",
@@ -63,6 +65,8 @@ LEG_NAMES: tuple[str, str, str, str] = ("FL", "FR", "HL", "HR")
 FOOT_RADIUS: float = 0.0171
 #: Gap (m) between the foot centre and the bottom of the lean lower-leg box.
 LOWER_LEG_CLEARANCE: float = 0.03
+#: Knee housing reach (m) below the knee axis kept by the lean upper-leg box.
+KNEE_RADIUS: float = 0.0135
 #: SRDF "standing" pose: front legs [0, 0.8, -1.6], hind legs [0, -0.8, 1.6].
 STANDING_Q: np.ndarray = np.array(
     [0.0, 0.8, -1.6, 0.0, 0.8, -1.6, 0.0, -0.8, 1.6, 0.0, -0.8, 1.6], dtype=float
@@ -70,7 +74,7 @@ STANDING_Q: np.ndarray = np.array(
 STANDING_Q.setflags(write=False)  # shared constant: nobody should mutate it in place
 
 # Bump when the generated URDF changes, so stale cached copies are not reused.
-_LEAN_VERSION = "1"
+_LEAN_VERSION = "2"
 _ERD_RELATIVE = Path("cmeel.prefix", "share", "example-robot-data")
 _SOLO_RELATIVE = Path("robots", "solo_description", "robots", "solo12.urdf")
 
@@ -171,6 +175,12 @@ def _build_lean_urdf(stock: str, share: str) -> str:
         for j in robot.iter("joint")
         if j.get("type") == "fixed" and j.get("name", "").endswith("_ANKLE")
     }
+    # Knee (KFE) origin in the upper-leg frame, per leg.
+    knee_xyz = {
+        j.find("parent").get("link"): _vec(j.find("origin").get("xyz"))
+        for j in robot.iter("joint")
+        if j.get("name", "").endswith("_KFE")
+    }
     for mesh in robot.iter("mesh"):
         mesh.set("filename", _resolve_package_uri(mesh.get("filename", ""), share))
     for link in robot.iter("link"):
@@ -192,6 +202,11 @@ def _build_lean_urdf(stock: str, share: str) -> str:
             if name.endswith("_LOWER_LEG") and name in ankle_xyz:
                 # Cut the shank above the foot so that only the foot sphere touches.
                 lo[2] = ankle_xyz[name][2] + LOWER_LEG_CLEARANCE
+            if name.endswith("_UPPER_LEG") and name in knee_xyz:
+                # The mesh's rounded knee housing reaches 2.2 cm below the knee axis; a box
+                # that deep puts sharp corners under the foot when the knee folds, so stop
+                # at the knee radius of the lower-leg box (which covers the joint).
+                lo[2] = max(lo[2], knee_xyz[name][2] - KNEE_RADIUS)
             _set_box(collision, lo, hi)
     ET.indent(tree)
     header = (

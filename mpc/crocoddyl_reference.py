@@ -667,7 +667,11 @@ def solve_reference(params: MPCParams, x0, feet, gait, x_ref, shoulders, feet_la
         pair ``(xs, us)`` in crocoddyl format; default: rollout of vertical forces
         ``m·g/#contacts`` and ``ΔP = shoulders − current``.
     :param max_iter: solver iteration cap.
-    :param th_stop: crocoddyl stopping threshold.
+    :param th_stop: crocoddyl stopping threshold. crocoddyl's ``stop`` is the expected cost
+        decrease of the next Newton step (≈ ½ Σ Quᵀ Quu⁻¹ Qu, absolute), not a gradient
+        norm: 1e-12 leaves max|∂J/∂u| ~ 1e-7; the default 1e-20 gives ~ 1e-11. It is
+        reached in ~10–40 iterations usually (convergence is linear: the Gauss–Newton
+        Hessian misses the bilinear torque's curvature), ≤ ~150 on hard cases.
     :param solver: ``"fddp"`` (SolverFDDP) or ``"ddp"`` (SolverDDP).
     :param grad_tol: ``converged`` requires max |∂J/∂u| (reduced gradient) below this.
     """
@@ -750,7 +754,6 @@ def total_cost(params: MPCParams, x0, feet, gait, x_ref, shoulders, states, forc
         raise ValueError(f"footholds must be ({S}, 4, 2) for this gait")
     footholds = footholds.reshape(S, NFEET, 2)
     P = np.asarray(feet, dtype=float).reshape(8).copy()
-    xs, us = [], []
     datas = problem.runningDatas
     terms = _zero_terms()
     for t, (mdl, info) in enumerate(zip(problem.runningModels, layout)):
@@ -765,8 +768,6 @@ def total_cost(params: MPCParams, x0, feet, gait, x_ref, shoulders, states, forc
         mdl.calc(datas[t], y, u)
         for key, val in datas[t].terms.items():
             terms[key] += val
-        xs.append(y)
-        us.append(u)
     y = np.concatenate([states[N], P])
     problem.terminalModel.calc(problem.terminalData, y)
     for key, val in problem.terminalData.terms.items():

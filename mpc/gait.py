@@ -250,7 +250,7 @@ class GaitSchedule:
         # Nodes (from the start of node k) to the next touchdown / lift-off.
         to_down = _runs_forward(C, True)
         to_up = _runs_forward(C, False)
-        # Nodes since the start of the current swing / stance run (k - start of run + 1 ... ).
+        # Nodes back to the last node (before k) in contact / in the air.
         since_down = _runs_backward(C, True)  # k - (last node j<k in contact)
         since_up = _runs_backward(C, False)
         swing = ~C
@@ -262,8 +262,8 @@ class GaitSchedule:
         self._t_swing_elapsed = elapsed_nodes * dt
         # Duration of the current swing run (swing) or the next one (stance).
         run_len_swing_now = np.where(swing, since_down - 1 + to_down, 0.0)
-        # For a stance foot, next swing run starts at k + to_up; its length is to_down at that
-        # node + ... compute from the node where it starts.
+        # For a stance foot the next swing run starts at node k + to_up; its length is the
+        # number of nodes from that node to its touchdown (to_down there).
         idx = np.arange(N)[:, None]
         feet = np.arange(_N_FEET)[None, :]
         start_next_swing = np.where(np.isfinite(to_up), (idx + np.nan_to_num(to_up, posinf=0)) % N, 0).astype(int)

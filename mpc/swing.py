@@ -14,15 +14,21 @@ import numpy as np
 __all__ = ["SwingTrajectory"]
 
 _N = 4
+#: Quintic with zero final velocity/acceleration: [c3, c4, c5]·τ^(3,4,5) = K @ [Δp, v0·τ, a0·τ²].
+_K_QUINTIC = 0.5 * np.array([[20.0, -12.0, -3.0], [-30.0, 16.0, 3.0], [12.0, -6.0, -1.0]])
+_POW_345 = np.array([3.0, 4.0, 5.0])[None, :, None]
+#: Derivative of the coefficient vector: (D c)_j = (j+1)·c_(j+1).
+_D_POLY = np.diag(np.arange(1.0, 6.0), k=1)
 
 
 def _arr(value, shape: tuple[int, ...], name: str) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
-    try:
-        arr = np.broadcast_to(arr, shape)
-    except ValueError as exc:
-        raise ValueError(f"{name} must have shape {shape} (or broadcast to it), got {arr.shape}") from exc
-    if not np.all(np.isfinite(arr)):
+    if arr.shape != shape:
+        try:
+            arr = np.broadcast_to(arr, shape)
+        except ValueError as exc:
+            raise ValueError(f"{name} must have shape {shape} (or broadcast to it), got {arr.shape}") from exc
+    if not np.isfinite(arr).all():
         raise ValueError(f"{name} must be finite")
     return arr
 
@@ -60,6 +66,7 @@ class SwingTrajectory:
         self.z_ground = np.zeros(_N)
         self.planned = np.zeros(_N, dtype=bool)
         self._powers = np.arange(6, dtype=float)
+        self._update_cache()
 
     def replan(
         self,
@@ -88,7 +95,7 @@ class SwingTrajectory:
         m = np.asarray(mask)
         if m.shape != (_N,):
             raise ValueError(f"mask must have shape (4,), got {m.shape}")
-        m = m.astype(bool)
+        m = m.astype(bool, copy=False)
         te = _arr(t_elapsed, (_N,), "t_elapsed")
         T = _arr(t_total, (_N,), "t_total")
         p0 = _arr(pos0, (_N, 2), "pos0")
@@ -96,9 +103,9 @@ class SwingTrajectory:
         a0 = _arr(acc0, (_N, 2), "acc0")
         pf = _arr(target, (_N, 2), "target")
         zg = _arr(z0, (_N,), "z0")
-        if np.any(te[m] < 0):
+        if (te < 0).any() and (te[m] < 0).any():
             raise ValueError(f"t_elapsed must be >= 0, got {te.tolist()}")
-        if np.any(T[m] <= 0):
+        if (T <= 0).any() and (T[m] <= 0).any():
             raise ValueError(f"t_total must be > 0 for the replanned feet, got {T.tolist()}")
         if foot_radius is not None:
             if not np.isfinite(foot_radius) or foot_radius < 0:
@@ -107,26 +114,35 @@ class SwingTrajectory:
 
         tau = np.maximum(T - te, 0.0)
         short = tau < self.min_remaining
-        ts = np.where(short, 1.0, tau)[:, None]  # safe divisor
-        d = pf - p0
-        c = np.zeros((_N, 6, 2))
+        ts = np.where(short, 1.0, tau)[:, None, None]  # safe divisor
+        # c3..c5 = K @ [d, v0·τ, a0·τ²] / τ^(3,4,5)  (zero final velocity and acceleration)
+        rhs = np.stack((pf - p0, v0 * ts[:, 0], a0 * ts[:, 0] ** 2), axis=1)  # (4, 3, 2)
+        c = np.empty((_N, 6, 2))
         c[:, 0] = p0
         c[:, 1] = v0
         c[:, 2] = 0.5 * a0
-        c[:, 3] = (20.0 * d - 12.0 * v0 * ts - 3.0 * a0 * ts**2) / (2.0 * ts**3)
-        c[:, 4] = (-30.0 * d + 16.0 * v0 * ts + 3.0 * a0 * ts**2) / (2.0 * ts**4)
-        c[:, 5] = (12.0 * d - 6.0 * v0 * ts - a0 * ts**2) / (2.0 * ts**5)
-        snap = np.zeros((_N, 6, 2))
-        snap[:, 0] = pf
-        c = np.where(short[:, None, None], snap, c)
+        c[:, 3:] = np.matmul(_K_QUINTIC, rhs) / ts ** _POW_345
+        c[short] = 0.0
+        c[short, 0] = pf[short]
 
-        self.coeffs = np.where(m[:, None, None], c, self.coeffs)
-        self.t0 = np.where(m, te, self.t0)
-        self.tau = np.where(m, np.where(short, 0.0, tau), self.tau)
-        self.t_total = np.where(m, T, self.t_total)
-        self.target = np.where(m[:, None], pf, self.target)
-        self.z_ground = np.where(m, zg, self.z_ground)
-        self.planned = self.planned | m
+        self.coeffs[m] = c[m]
+        self.t0[m] = te[m]
+        self.tau[m] = np.where(short, 0.0, tau)[m]
+        self.t_total[m] = T[m]
+        self.target[m] = pf[m]
+        self.z_ground[m] = zg[m]
+        self.planned |= m
+        self._update_cache()
+
+    def _update_cache(self) -> None:
+        """Derived arrays used by :meth:`evaluate` (unplanned feet give zeros)."""
+        c = np.where(self.planned[:, None, None], self.coeffs, 0.0)
+        dc = np.matmul(_D_POLY, c)
+        self._stacked = np.concatenate((c, dc, np.matmul(_D_POLY, dc)), axis=2)  # (4, 6, 6): pos | vel | acc
+        ok = self.planned & (self.t_total > 0)
+        self._T_safe = np.where(ok, self.t_total, 1.0)
+        self._kz = np.where(ok, 64.0 * self.apex / self._T_safe**6, 0.0)
+        self._z_offset = np.where(self.planned, self.z_ground + self.foot_radius, 0.0)
 
     def evaluate(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Position, velocity and acceleration of all feet at swing times ``t``.
@@ -137,29 +153,19 @@ class SwingTrajectory:
         :param t: ``(4,)`` time since lift-off of each foot (s) (scalar broadcast).
         :returns: ``pos (4, 3)``, ``vel (4, 3)``, ``acc (4, 3)``.
         """
-        t = np.broadcast_to(np.asarray(t, dtype=float), (_N,))
-        s = np.clip(t - self.t0, 0.0, self.tau)
-        j = self._powers
-        # s^j, j·s^(j-1), j(j-1)·s^(j-2); exponents clipped at 0 (their factors are 0 there).
-        sp = s[:, None] ** j  # (4, 6)
-        sd = j * s[:, None] ** np.maximum(j - 1, 0)
-        sdd = j * (j - 1) * s[:, None] ** np.maximum(j - 2, 0)
-        pos = np.zeros((_N, 3))
-        vel = np.zeros((_N, 3))
-        acc = np.zeros((_N, 3))
-        pos[:, :2] = np.einsum("fj,fjk->fk", sp, self.coeffs)
-        vel[:, :2] = np.einsum("fj,fjk->fk", sd, self.coeffs)
-        acc[:, :2] = np.einsum("fj,fjk->fk", sdd, self.coeffs)
-
-        T = self.t_total
-        ok = T > 0
-        Ts = np.where(ok, T, 1.0)
-        tz = np.clip(t, 0.0, Ts)
-        u = tz * (Ts - tz)  # z = h·u³/(T/2)⁶ = 64·h·u³/T⁶
-        du = Ts - 2.0 * tz
-        k = np.where(ok, 64.0 * self.apex / Ts**6, 0.0)
-        pos[:, 2] = self.z_ground + self.foot_radius + k * u**3
-        vel[:, 2] = k * 3.0 * u**2 * du
-        acc[:, 2] = k * (6.0 * u * du**2 - 6.0 * u**2)
-        keep = self.planned[:, None]
-        return np.where(keep, pos, 0.0), np.where(keep, vel, 0.0), np.where(keep, acc, 0.0)
+        t = np.asarray(t, dtype=float)
+        s = np.minimum(np.maximum(t - self.t0, 0.0), self.tau)
+        # one batched product gives xy position, velocity and acceleration: (4,1,6) @ (4,6,6)
+        xy = np.matmul((s[:, None] ** self._powers)[:, None, :], self._stacked)[:, 0, :]
+        T = self._T_safe
+        tz = np.minimum(np.maximum(t, 0.0), T)
+        u = tz * (T - tz)  # z = h·u³/(T/2)⁶ = k·u³
+        du = T - 2.0 * tz
+        k = self._kz
+        u2 = u * u
+        out = np.empty((3, _N, 3))
+        out[:, :, :2] = xy.reshape(_N, 3, 2).transpose(1, 0, 2)
+        out[0, :, 2] = self._z_offset + k * u2 * u
+        out[1, :, 2] = 3.0 * k * u2 * du
+        out[2, :, 2] = 6.0 * k * u * (du * du - u)
+        return out[0], out[1], out[2]

@@ -1,0 +1,404 @@
+"""The locomotion controller: gait clock, references, footstep planner, force/footstep MPC,
+swing trajectories and the 1 kHz low-level leg control, composed behind one facade.
+
+:class:`LocomotionController` reads a simulator state (:class:`envs.sim.SimState`) and
+returns joint torques; it does its own kinematics (pinocchio), so it could drive another
+simulator. Every ``mpc_dt`` (20 ms) it runs one *MPC cycle*:
+
+1. advance the gait clock by one node and start the swings of the feet that lift off,
+2. build ``x_ref`` and the shoulder tracks from the (ramped) velocity command,
+3. choose footholds: ``planner="heuristic"`` (Raibert + capture point, then the plain force
+   MPC with those footholds fixed) or ``planner="mpc"`` (the footstep-optimising MPC of
+   spec ``footstep-mpc.md``, whose first step node gives the swing targets),
+4. re-fit the swing polynomials of the feet in the air, unless their target is locked
+   (``t_lock`` before touchdown), and keep the MPC's first forces for the stance legs.
+
+Every 1 ms (``step``): stance legs ``τ = −Jᵀf + g(q)``, swing legs a world-frame PD on the
+swing trajectory ``τ = Jᵀ(Kp(p* − p) + Kd(v* − v)) + g(q)``, torques saturated. A fault (a
+non-finite state, a tilt beyond ``fault_tilt`` or joints faster than ``fault_joint_speed``)
+latches a pure damping mode ``τ = −Kd_damp·q̇``, as QRW does.
+
+The task-space PD for swing legs (rather than IK + joint PD) was chosen because it needs no
+IK and its stiffness is the same in every leg configuration; with ``Kp = 300 N/m`` and
+``Kd = 8 N·s/m`` it tracked the swing with a few-millimetre error here (``solo12.md``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from mpc.footstep_mpc import FootstepMPC, Plan
+from mpc.gait import GAIT_NAMES, GaitSchedule, make_gait
+from mpc.heuristic import heuristic_footholds
+from mpc.params import MPCParams
+from mpc.references import arc_displacement, build_reference
+from mpc.swing import SwingTrajectory
+
+from .kinematics import Kinematics
+from .robot_model import FOOT_RADIUS
+from .sim import SimState
+
+PLANNERS = ("heuristic", "mpc")
+
+
+def quat_to_rpy(q: np.ndarray) -> np.ndarray:
+    """Roll, pitch, yaw (ZYX) of a quaternion x, y, z, w."""
+    x, y, z, w = q
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.array([roll, pitch, yaw])
+
+
+def check_command(command) -> np.ndarray:
+    """Validate a velocity command ``(vx, vy, wz)`` (horizontal frame)."""
+    cmd = np.asarray(command, dtype=float).reshape(-1)
+    if cmd.size != 3 or not np.all(np.isfinite(cmd)):
+        raise ValueError(f"command must be three finite numbers (vx, vy, wz), got {command!r}")
+    limits = np.array(COMMAND_LIMITS)
+    if np.any(np.abs(cmd) > limits):
+        raise ValueError(f"command (vx, vy, wz) must lie within ±{tuple(COMMAND_LIMITS)} "
+                         f"(m/s, m/s, rad/s), got {tuple(cmd)}")
+    return cmd
+
+
+#: Largest |vx|, |vy|, |wz| accepted as a command.
+COMMAND_LIMITS = (1.5, 1.0, 2.0)
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Parameters of :class:`LocomotionController` (defaults: the trot of ``solo12.md``).
+
+    :param planner: ``"heuristic"`` (Raibert footholds + force MPC) or ``"mpc"`` (the
+        footstep-optimising MPC chooses the footholds).
+    :param gait: gait name of :func:`mpc.gait.make_gait`.
+    :param n_nodes: MPC horizon and gait period in nodes.
+    :param mpc_dt: node duration and MPC period (s).
+    :param dt: low-level control period (s); ``mpc_dt`` must be a multiple of it.
+    :param height: reference CoM height (m).
+    :param kp_swing: swing-foot world PD stiffness (N/m).
+    :param kd_swing: swing-foot world PD damping (N·s/m).
+    :param apex: swing apex height (m).
+    :param k_heuristic: velocity-feedback gain of the heuristic footholds (s).
+    :param max_offset: clamp of the heuristic deviation from the shoulder (m).
+    :param t_lock: the swing target is locked this long before touchdown (s);
+        ``None``: 0.07 s for the heuristic, ``mpc_params.t_freeze`` for ``"mpc"``.
+    :param command_ramp: time over which a new command is ramped in (s).
+    :param anchor_xy: the reference starts from an odometry anchor that integrates the
+        command, kept within this distance of the measured CoM (m); it removes the slow
+        velocity bias of a reference that restarts from the measured position every cycle.
+        0 restarts from the measured position.
+    :param anchor_yaw: the same bound for the reference yaw (rad).
+    :param torque_limit: per-joint torque saturation (N·m).
+    :param fault_tilt: |roll| or |pitch| beyond this latches damping mode (rad).
+    :param fault_joint_speed: |q̇| beyond this latches damping mode (rad/s).
+    :param kd_damp: joint damping of the safety mode (N·m·s/rad).
+    :param force_params: parameters of the plain force MPC (heuristic planner).
+    :param mpc_params: parameters of the footstep-optimising MPC (``"mpc"`` planner).
+    :param mpc_iterations: SQP iterations per cycle of the footstep MPC (1 = RTI).
+    """
+
+    planner: str = "heuristic"
+    gait: str = "trot"
+    n_nodes: int = 16
+    mpc_dt: float = 0.02
+    dt: float = 0.001
+    height: float = 0.216
+    kp_swing: float = 300.0
+    kd_swing: float = 8.0
+    apex: float = 0.05
+    k_heuristic: float = 0.03
+    max_offset: float = 0.155
+    t_lock: float | None = None
+    command_ramp: float = 1.0
+    anchor_xy: float = 0.05
+    anchor_yaw: float = 0.1
+    torque_limit: float = 2.7
+    fault_tilt: float = 1.0
+    fault_joint_speed: float = 60.0
+    kd_damp: float = 0.1
+    force_params: MPCParams = field(default_factory=MPCParams.force_mpc)
+    mpc_params: MPCParams = field(default_factory=lambda: MPCParams(
+        w_state=(4.0, 4.0, 400.0, 0.0625, 0.0625, 100.0, 0.04, 0.04, 0.04, 0.0, 0.0, 0.09),
+        w_force=1e-6, friction="constraint"))
+    mpc_iterations: int = 1
+
+    def __post_init__(self) -> None:
+        if self.planner not in PLANNERS:
+            raise ValueError(f"planner must be one of {PLANNERS}, got {self.planner!r}")
+        if self.gait not in GAIT_NAMES:
+            raise ValueError(f"gait must be one of {GAIT_NAMES}, got {self.gait!r}")
+        ratio = self.mpc_dt / self.dt
+        if self.dt <= 0 or self.mpc_dt <= 0 or abs(ratio - round(ratio)) > 1e-9:
+            raise ValueError(f"mpc_dt ({self.mpc_dt}) must be a positive multiple of dt ({self.dt})")
+        for name in ("height", "kp_swing", "kd_swing", "torque_limit", "command_ramp"):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value < 0:
+                raise ValueError(f"ControllerConfig.{name} must be finite and >= 0, got {value}")
+        if int(self.mpc_iterations) < 1:
+            raise ValueError(f"mpc_iterations must be >= 1, got {self.mpc_iterations}")
+
+    @property
+    def lock_time(self) -> float:
+        if self.t_lock is not None:
+            return self.t_lock
+        return self.mpc_params.t_freeze if self.planner == "mpc" else 0.07
+
+
+@dataclass
+class ControllerStats:
+    """Counters and timings of a run (reset by :meth:`LocomotionController.reset`)."""
+
+    mpc_solves: int = 0
+    mpc_failures: int = 0
+    sqp_not_converged: int = 0
+    mpc_wall_times: list = field(default_factory=list)
+    mpc_osqp_times: list = field(default_factory=list)
+    faults: int = 0
+
+
+class LocomotionController:
+    """Gait + references + footstep planner + MPC + swing + low-level control.
+
+    :param config: :class:`ControllerConfig`.
+    :param kinematics: a :class:`envs.kinematics.Kinematics` (one is built if ``None``).
+    """
+
+    def __init__(self, config: ControllerConfig | None = None, kinematics: Kinematics | None = None):
+        self.config = config or ControllerConfig()
+        self.kin = kinematics or Kinematics()
+        cfg = self.config
+        self.ticks_per_node = int(round(cfg.mpc_dt / cfg.dt))
+        self.gait_period_matrix = make_gait(cfg.gait, cfg.n_nodes)
+        params = cfg.mpc_params if cfg.planner == "mpc" else cfg.force_params
+        self.mpc = FootstepMPC(replace(params, dt=cfg.mpc_dt, mass=self.kin.total_mass))
+        self.shoulders_base = self.kin.standing_feet_base()[:, :2]
+        self.swing = SwingTrajectory(apex=cfg.apex)
+        self.command = np.zeros(3)
+        self.stats = ControllerStats()
+        self._external_targets: np.ndarray | None = None
+        self._reset_state()
+
+    # ------------------------------------------------------------------ public API
+    def reset(self, state: SimState, command=(0.0, 0.0, 0.0)) -> None:
+        """Start from ``state`` (all feet on the ground) with ``command`` (applied at once)."""
+        self._reset_state()
+        self.command = check_command(command)
+        self._cmd_from = self.command.copy()
+        self._cmd_t0 = -np.inf
+        self._update_kinematics(state)
+        self.feet = self.kin.foot_pos[:, :2].copy()
+        self.targets = self.feet.copy()
+        self.foot_ground_z = self.kin.foot_pos[:, 2].copy()
+        self.anchor_xy = self.kin.com[:2].copy()
+        self.anchor_yaw = float(quat_to_rpy(state.base_quat)[2])
+
+    def set_command(self, command, ramp: bool = True) -> None:
+        """Change the velocity command ``(vx, vy, wz)``; ramped over ``command_ramp`` s."""
+        cmd = check_command(command)
+        self._cmd_from = self.current_command()
+        self._cmd_t0 = self.time if ramp else -np.inf
+        self.command = cmd
+
+    def current_command(self) -> np.ndarray:
+        """The ramped command in effect now."""
+        ramp = self.config.command_ramp
+        if ramp <= 0 or self.time - self._cmd_t0 >= ramp:
+            return self.command.copy()
+        a = (self.time - self._cmd_t0) / ramp
+        return (1 - a) * self._cmd_from + a * self.command
+
+    def set_footholds(self, targets: np.ndarray | None) -> None:
+        """Override the world xy landing targets (4, 2) of the next swing of each foot
+        (used by the Gymnasium env); ``None`` returns the choice to the planner. Locked
+        targets (closer than ``t_lock`` to touchdown) are not changed."""
+        if targets is None:
+            self._external_targets = None
+            return
+        t = np.asarray(targets, dtype=float)
+        if t.shape != (4, 2) or not np.all(np.isfinite(t)):
+            raise ValueError(f"targets must be a finite (4, 2) array, got shape {t.shape}")
+        self._external_targets = t.copy()
+
+    def step(self, state: SimState) -> np.ndarray:
+        """One low-level tick: returns the 12 joint torques for the next ``dt``."""
+        cfg = self.config
+        if self.tick % self.ticks_per_node == 0:
+            self._mpc_cycle(state)
+        else:
+            self._update_kinematics(state)
+        self.tick += 1
+        self.time = self.tick * cfg.dt
+        if self.fault or self._detect_fault(state):
+            return np.clip(-cfg.kd_damp * state.dq, -cfg.torque_limit, cfg.torque_limit)
+        kin = self.kin
+        t_in_node = (self.tick - 1) % self.ticks_per_node * cfg.dt
+        pos, vel, _ = self.swing.evaluate(self.swing_start_elapsed + t_in_node)
+        self.swing_ref = pos
+        force = cfg.kp_swing * (pos - kin.foot_pos) + cfg.kd_swing * (vel - kin.foot_vel)
+        force = np.where(self.stance[:, None], -self.stance_forces, force)
+        tau = np.einsum("iaj,ia->ij", kin.leg_jacobians, force).reshape(12) + kin.gravity
+        return np.clip(tau, -cfg.torque_limit, cfg.torque_limit)
+
+    # ------------------------------------------------------------------ internals
+    def _reset_state(self) -> None:
+        self.tick = 0
+        self.time = 0.0
+        self.fault = False
+        self.schedule = GaitSchedule(self.gait_period_matrix, dt=self.config.mpc_dt)
+        self.mpc.reset()
+        self.stats = ControllerStats()
+        self.stance = np.ones(4, dtype=bool)
+        self.stance_forces = np.zeros((4, 3))
+        self.swing_start_elapsed = np.zeros(4)
+        self.swing_ref = np.zeros((4, 3))
+        self.locked = np.zeros(4, dtype=bool)
+        self.plan: Plan | None = None
+        self.x0 = np.zeros(12)
+        self.x_ref = None
+        self.shoulders = None
+        self.landed = []        # (time, foot, xy) of every touchdown, for plots and metrics
+        self.planned_log = []   # (time, foot, xy) of every cycle's target of a swinging foot
+
+    def _update_kinematics(self, s: SimState) -> None:
+        self.kin.update(s.base_pos, s.base_quat, s.q, s.base_lin_vel, s.base_ang_vel, s.dq)
+
+    def _detect_fault(self, s: SimState) -> bool:
+        cfg = self.config
+        bad = (not np.all(np.isfinite(s.q)) or not np.all(np.isfinite(s.dq))
+               or np.max(np.abs(s.dq)) > cfg.fault_joint_speed
+               or np.max(np.abs(self.x0[3:5])) > cfg.fault_tilt)
+        if bad:
+            self.fault = True
+            self.stats.faults += 1
+        return bad
+
+    def _mpc_cycle(self, state: SimState) -> None:
+        cfg, kin, sched = self.config, self.kin, self.schedule
+        if self.tick > 0:
+            sched.advance()
+        self._update_kinematics(state)
+        rpy = quat_to_rpy(state.base_quat)
+        x0 = np.concatenate([kin.com, rpy, state.base_lin_vel, state.base_ang_vel])
+        self.x0 = x0
+        contacts = sched.contacts_now()
+        lifting = sched.liftoff_now() & ~contacts
+        landing = contacts & ~self.stance
+        # Feet that just landed: their position becomes the measured one.
+        for i in np.flatnonzero(landing):
+            self.landed.append((self.time, int(i), kin.foot_pos[i, :2].copy()))
+        self.feet = np.where(contacts[:, None], kin.foot_pos[:, :2], self.targets)
+        self.foot_ground_z = np.where(landing, kin.foot_pos[:, 2], self.foot_ground_z)
+        self.stance = contacts
+        self.locked &= ~contacts
+        self.locked &= ~lifting
+
+        cmd = self.current_command()
+        self._advance_anchor(x0, cmd)
+        x_ref, shoulders = build_reference(self.anchor_xy, self.anchor_yaw, cmd, n_nodes=cfg.n_nodes, dt=cfg.mpc_dt,
+                                           height=cfg.height, shoulders_base=self.shoulders_base)
+        self.x_ref, self.shoulders = x_ref, shoulders
+        G = sched.matrix
+        ttd = sched.time_to_touchdown()
+        swinging = ~contacts
+        lock_now = swinging & (ttd <= cfg.lock_time + 1e-9)
+
+        if cfg.planner == "heuristic":
+            plan, new_targets = self._heuristic_plan(x0, cmd, G, x_ref, shoulders, ttd)
+        else:
+            freeze = bool(np.any(swinging) and np.min(np.where(swinging, ttd, np.inf)) <= cfg.lock_time + 1e-9)
+            feet_in = np.where(self.locked[:, None], self.targets, self.feet)
+            plan = self.mpc.solve(x0, feet_in, G, x_ref, shoulders,
+                                  feet_last=self.targets if freeze else None,
+                                  max_iterations=cfg.mpc_iterations)
+            new_targets = self.targets.copy()
+            if plan.footholds.shape[0] and not plan.fallback:
+                first = plan.landing[0] & swinging
+                new_targets[first] = plan.footholds[0, first]
+        if self._external_targets is not None:
+            new_targets = np.where(swinging[:, None], self._external_targets, new_targets)
+        self._record_plan(plan)
+        # Targets of feet in the air: keep the locked ones.
+        self.targets = np.where((swinging & ~self.locked)[:, None], new_targets, self.targets)
+        self.locked |= lock_now
+        for i in np.flatnonzero(swinging):
+            self.planned_log.append((self.time, int(i), self.targets[i].copy()))
+        self.stance_forces = plan.forces[0].copy()
+
+        # Swing trajectories: start at lift-off from the measured foot; re-fit the others from
+        # their desired state so the reference stays smooth.
+        elapsed = sched.swing_elapsed()
+        duration = sched.swing_duration()
+        if np.any(lifting):
+            zeros = np.zeros((4, 2))
+            self.swing.replan(elapsed, np.where(lifting, duration, 1.0), kin.foot_pos[:, :2], zeros,
+                              zeros, self.targets, lifting, z0=self.foot_ground_z)
+        refit = swinging & ~lifting & ~self.locked
+        if np.any(refit):
+            pos, vel, acc = self.swing.evaluate(elapsed)
+            self.swing.replan(elapsed, np.where(refit, duration, 1.0), pos[:, :2], vel[:, :2],
+                              acc[:, :2], self.targets, refit, z0=self.foot_ground_z)
+        self.swing_start_elapsed = elapsed
+
+    def _advance_anchor(self, x0: np.ndarray, cmd: np.ndarray) -> None:
+        """Integrate the command into the odometry anchor, then bound its offset."""
+        cfg = self.config
+        if self.tick > 0:
+            self.anchor_xy = self.anchor_xy + arc_displacement(self.anchor_yaw, cmd[:2], cmd[2], cfg.mpc_dt)
+            self.anchor_yaw += cmd[2] * cfg.mpc_dt
+        offset = self.anchor_xy - x0[:2]
+        dist = np.linalg.norm(offset)
+        if dist > cfg.anchor_xy:
+            self.anchor_xy = x0[:2] + offset * (cfg.anchor_xy / dist)
+        yaw_err = np.angle(np.exp(1j * (self.anchor_yaw - x0[5])))
+        self.anchor_yaw = x0[5] + float(np.clip(yaw_err, -cfg.anchor_yaw, cfg.anchor_yaw))
+
+    def _heuristic_plan(self, x0, cmd, G, x_ref, shoulders, ttd):
+        """Heuristic footholds for every step node of the horizon, then the force MPC."""
+        cfg, sched = self.config, self.schedule
+        t_stance = sched.stance_duration()
+        steps = self.mpc_steps(G)
+        footholds = np.zeros((len(steps), 4, 2))
+        current = self.feet.copy()
+        swinging = ~self.stance
+        new_targets = self.targets.copy()
+        for s, (k, mask) in enumerate(steps):
+            # For the feet in the air the first landing is now-targeted; later landings
+            # are predicted at their touchdown time k·dt.
+            t_rem = np.where(swinging & (ttd > 0) & (s == 0), ttd, k * cfg.mpc_dt)
+            holds = heuristic_footholds(x0[:2], x0[5], x0[6:9], x0[11], cmd, self.shoulders_base,
+                                        t_stance, t_rem, height=cfg.height, k=cfg.k_heuristic,
+                                        max_offset=cfg.max_offset, g=self.mpc.params.g)
+            if s == 0:
+                first = mask & swinging
+                new_targets[first] = holds[first]
+                holds = np.where(self.locked[:, None], self.targets, holds)
+            current = np.where(mask[:, None], holds, current)
+            footholds[s] = current
+        feet_in = np.where(self.locked[:, None], self.targets, self.feet)
+        if len(steps):
+            first = steps[0][1] & swinging
+            footholds[:, first] = np.where(self.locked[first][:, None], self.targets[first],
+                                           new_targets[first])
+            feet_in[first] = footholds[0, first]
+        plan = self.mpc.solve(x0, feet_in, G, x_ref, shoulders, footholds=footholds)
+        return plan, new_targets
+
+    @staticmethod
+    def mpc_steps(G) -> list:
+        from mpc.gait import landing_feet
+        row_start = np.concatenate([[0], np.cumsum(G[:, 0])[:-1]])
+        return [(int(row_start[r]), mask) for r, mask in landing_feet(G)]
+
+    def _record_plan(self, plan: Plan) -> None:
+        self.plan = plan
+        st = self.stats
+        st.mpc_solves += 1
+        st.mpc_failures += int(plan.fallback)
+        if self.config.mpc_iterations > 1 and not plan.converged and not plan.fallback:
+            st.sqp_not_converged += 1
+        st.mpc_wall_times.append(plan.wall_time)
+        st.mpc_osqp_times.append(plan.osqp_time)

@@ -1,0 +1,195 @@
+"""Closed-loop walking runs: simulator + controller, pushes, fall detection and metrics.
+
+:func:`run_walk` is what ``solostep walk`` and the acceptance measurements call; the
+Gymnasium env uses :func:`is_fallen` and :func:`period_velocity_rmse` too.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .controller import ControllerConfig, LocomotionController, check_command
+from .kinematics import Kinematics
+from .sim import Solo12Sim
+
+#: Fall criteria of the project (issue "foundation").
+FALL_HEIGHT = 0.12
+FALL_TILT = 0.6
+
+
+def check_push(push) -> tuple[float, float, float]:
+    """Validate a push ``(t, ix, iy)``: time >= 0 s, |impulse| <= 20 N·s."""
+    values = np.asarray(push, dtype=float).reshape(-1)
+    if values.size != 3 or not np.all(np.isfinite(values)):
+        raise ValueError(f"push must be three finite numbers T,IX,IY, got {push!r}")
+    t, ix, iy = values
+    if t < 0:
+        raise ValueError(f"push time must be >= 0 s, got {t}")
+    if math.hypot(ix, iy) > 20.0:
+        raise ValueError(f"push impulse must be at most 20 N·s in magnitude, got {math.hypot(ix, iy):.3g}")
+    return float(t), float(ix), float(iy)
+
+
+def is_fallen(sim: Solo12Sim, base_pos: np.ndarray, base_quat: np.ndarray) -> bool:
+    """Base z < 0.12 m, |roll| or |pitch| > 0.6 rad, or a non-foot link on the ground."""
+    if base_pos[2] < FALL_HEIGHT:
+        return True
+    x, y, z, w = base_quat
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    if abs(roll) > FALL_TILT or abs(pitch) > FALL_TILT:
+        return True
+    return sim.contacts().body_contact
+
+
+def period_velocity_rmse(t, vel_h, wz, command, period, t_from):
+    """RMSE of period-averaged velocities vs the command, from ``t_from`` on.
+
+    :param t: (T,) sample times (s); :param vel_h: (T, 2) base velocity in the yaw frame;
+    :param wz: (T,) yaw rate; :param command: (T, 3) command in effect;
+    :param period: gait period (s) over which velocities are averaged.
+    :returns: ``(vx_rmse, vy_rmse, wz_rmse, mean_velocity[3])``.
+    """
+    sel = t >= t_from
+    if not np.any(sel):
+        return float("nan"), float("nan"), float("nan"), [float("nan")] * 3
+    tt = t[sel] - t_from
+    bins = np.floor(tt / period + 1e-9).astype(int)
+    full = bins < bins.max() if tt[-1] - bins.max() * period < period - 1e-6 else np.ones_like(bins, bool)
+    if not np.any(full):
+        full = np.ones_like(bins, bool)
+    signals = np.column_stack([vel_h[sel], wz[sel], command[sel]])[full]
+    b = bins[full]
+    counts = np.bincount(b)
+    ok = counts > 0
+    means = np.stack([np.bincount(b, weights=signals[:, j])[ok] / counts[ok] for j in range(6)], 1)
+    err = means[:, :3] - means[:, 3:]
+    rmse = np.sqrt(np.mean(err ** 2, axis=0))
+    mean_velocity = means[:, :3].mean(axis=0)
+    return float(rmse[0]), float(rmse[1]), float(rmse[2]), mean_velocity.tolist()
+
+
+@dataclass
+class WalkResult:
+    """Everything a walking run measured (``summary`` is the JSON of ``solostep walk``)."""
+
+    summary: dict
+    t: np.ndarray
+    base_pos: np.ndarray
+    vel_h: np.ndarray
+    wz: np.ndarray
+    command: np.ndarray
+    landed: list = field(default_factory=list)
+    planned: list = field(default_factory=list)
+
+
+def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: float = 10.0,
+             seed: int = 0, friction: float = 0.8, pushes=(), gui: bool = False,
+             collision: str = "lean", gait: str = "trot", config: ControllerConfig | None = None,
+             log_every: int = 1, progress: bool = False) -> WalkResult:
+    """Simulate the controller for ``duration`` s and measure it.
+
+    :param planner: ``"heuristic"`` or ``"mpc"``.
+    :param command: ``(vx, vy, wz)`` in the yaw frame, ramped in over the first second.
+    :param duration: simulated seconds, in (0, 600].
+    :param seed: seeds the initial joint perturbation (±0.01 rad) so runs are reproducible.
+    :param friction: ground friction coefficient, in (0, 5].
+    :param pushes: ``(t, ix, iy)`` impulses (N·s) applied to the base at time t.
+    :param collision: ``"lean"`` (primitive shapes, default) or ``"mesh"`` (stock URDF).
+    :param config: controller configuration (``planner`` and ``gait`` override its fields).
+    """
+    cmd = check_command(command)
+    if not (np.isfinite(duration) and 0 < duration <= 600):
+        raise ValueError(f"duration must be in (0, 600] s, got {duration}")
+    if not (np.isfinite(friction) and 0 < friction <= 5):
+        raise ValueError(f"friction must be in (0, 5], got {friction}")
+    push_list = sorted(check_push(p) for p in pushes)
+    from dataclasses import replace
+    cfg = replace(config or ControllerConfig(), planner=planner, gait=gait)
+    rng = np.random.default_rng(seed)
+    sim = Solo12Sim(gui=gui, collision=collision, friction=friction)
+    try:
+        kin = Kinematics()
+        ctrl = LocomotionController(cfg, kin)
+        q0 = sim.reset().q + rng.uniform(-0.01, 0.01, 12)
+        state = sim.reset(q=q0)
+        ctrl.reset(state)
+        ctrl.set_command(cmd, ramp=True)
+        n_ticks = int(round(duration / cfg.dt))
+        n_log = n_ticks // log_every + 1
+        t_log = np.zeros(n_log)
+        pos_log = np.zeros((n_log, 3))
+        vel_log = np.zeros((n_log, 2))
+        wz_log = np.zeros(n_log)
+        cmd_log = np.zeros((n_log, 3))
+        fell, fall_time = False, None
+        next_push = 0
+        wall0 = time.perf_counter()
+        iterator = range(n_ticks)
+        if progress:
+            from tqdm import tqdm
+            iterator = tqdm(iterator, desc=f"walk {planner}", unit="ms", mininterval=1.0)
+        j = 0
+        for tick in iterator:
+            now = tick * cfg.dt
+            while next_push < len(push_list) and push_list[next_push][0] <= now + 1e-12:
+                _, ix, iy = push_list[next_push]
+                sim.apply_push((ix, iy, 0.0))
+                next_push += 1
+            tau = ctrl.step(state)
+            sim.step(tau)
+            state = sim.state()
+            if tick % log_every == 0:
+                x, y, z, w = state.base_quat
+                yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+                c, s = math.cos(yaw), math.sin(yaw)
+                v = state.base_lin_vel
+                t_log[j] = now + cfg.dt
+                pos_log[j] = state.base_pos
+                vel_log[j] = (c * v[0] + s * v[1], -s * v[0] + c * v[1])
+                wz_log[j] = state.base_ang_vel[2]
+                cmd_log[j] = ctrl.current_command()
+                j += 1
+            if tick % 10 == 9 and is_fallen(sim, state.base_pos, state.base_quat):
+                fell, fall_time = True, (tick + 1) * cfg.dt
+                break
+        wall = time.perf_counter() - wall0
+        sim_time = (tick + 1) * cfg.dt
+    finally:
+        sim.close()
+    t_log, pos_log, vel_log, wz_log, cmd_log = (a[:j] for a in (t_log, pos_log, vel_log, wz_log, cmd_log))
+    period = cfg.n_nodes * cfg.mpc_dt
+    vx_rmse, vy_rmse, wz_rmse, mean_vel = period_velocity_rmse(
+        t_log, vel_log, wz_log, cmd_log, period, t_from=duration / 2)
+    st = ctrl.stats
+    summary = {
+        "planner": planner,
+        "gait": gait,
+        "collision": collision,
+        "command": cmd.tolist(),
+        "duration": duration,
+        "seed": seed,
+        "friction": friction,
+        "pushes": [list(p) for p in push_list],
+        "fell": fell,
+        "fall_time": fall_time,
+        "vx_rmse": vx_rmse if not fell else None,
+        "vy_rmse": vy_rmse if not fell else None,
+        "wz_rmse": wz_rmse if not fell else None,
+        "mean_velocity": mean_vel if not fell else None,
+        "base_drift": float(np.linalg.norm(pos_log[-1, :2] - pos_log[0, :2])) if j else None,
+        "mpc_solve_ms_median": float(np.median(st.mpc_wall_times) * 1e3) if st.mpc_wall_times else None,
+        "mpc_osqp_ms_median": float(np.median(st.mpc_osqp_times) * 1e3) if st.mpc_osqp_times else None,
+        "mpc_solves": st.mpc_solves,
+        "mpc_failures": st.mpc_failures,
+        "sqp_not_converged": st.sqp_not_converged,
+        "faults": st.faults,
+        "realtime_factor": sim_time / wall,
+        "wall_s": wall,
+    }
+    return WalkResult(summary=summary, t=t_log, base_pos=pos_log, vel_h=vel_log, wz=wz_log,
+                      command=cmd_log, landed=list(ctrl.landed), planned=list(ctrl.planned_log))

@@ -1,0 +1,158 @@
+"""Pinocchio kinematics against PyBullet and finite differences."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from envs.kinematics import Kinematics, quat_to_matrix
+from envs.robot_model import (
+    FOOT_RADIUS,
+    STANDING_BASE_HEIGHT,
+    STANDING_Q,
+    TOTAL_MASS,
+    lean_urdf_path,
+)
+from envs.sim import Solo12Sim
+
+
+@pytest.fixture(scope="module")
+def kin() -> Kinematics:
+    return Kinematics()
+
+
+@pytest.fixture(scope="module")
+def sim():
+    with Solo12Sim() as s:
+        yield s
+
+
+def _random_state(rng: np.random.Generator) -> dict:
+    quat = rng.normal(size=4)
+    return dict(
+        base_pos=rng.uniform(-1.0, 1.0, 3) + [0.0, 0.0, 1.0],
+        base_quat=quat / np.linalg.norm(quat),
+        q=rng.uniform(-np.pi, np.pi, 12),
+        dq=rng.normal(scale=3.0, size=12),
+        base_lin_vel=rng.normal(size=3),
+        base_ang_vel=rng.normal(scale=2.0, size=3),
+    )
+
+
+def _update(kin: Kinematics, s) -> None:
+    kin.update(s.base_pos, s.base_quat, s.q, s.base_lin_vel, s.base_ang_vel, s.dq)
+
+
+def test_feet_match_pybullet_at_random_states(kin, sim):
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        st = sim.reset(**_random_state(rng))
+        _update(kin, st)
+        np.testing.assert_allclose(kin.foot_pos, sim.foot_positions(), atol=1e-6)
+        np.testing.assert_allclose(kin.foot_vel, sim.foot_velocities(), atol=1e-6)
+
+
+def test_feet_match_pybullet_after_stepping(kin, sim):
+    """Same check on states PyBullet produced itself (contacts, falling), not teleports."""
+    sim.reset()
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        sim.step(rng.normal(scale=1.0, size=12))
+    st = sim.state()
+    _update(kin, st)
+    np.testing.assert_allclose(kin.foot_pos, sim.foot_positions(), atol=1e-6)
+    np.testing.assert_allclose(kin.foot_vel, sim.foot_velocities(), atol=1e-6)
+
+
+def test_leg_jacobians_match_finite_differences(kin):
+    rng = np.random.default_rng(2)
+    s = _random_state(rng)
+    kin.update(s["base_pos"], s["base_quat"], s["q"], np.zeros(3), np.zeros(3), np.zeros(12))
+    jac = kin.leg_jacobians.copy()
+    assert jac.shape == (4, 3, 3)
+    eps = 1e-6
+    for j in range(12):
+        leg, col = divmod(j, 3)
+        qp, qm = s["q"].copy(), s["q"].copy()
+        qp[j] += eps
+        qm[j] -= eps
+        kin.update(s["base_pos"], s["base_quat"], qp, np.zeros(3), np.zeros(3), np.zeros(12))
+        fp = kin.foot_pos.copy()
+        kin.update(s["base_pos"], s["base_quat"], qm, np.zeros(3), np.zeros(3), np.zeros(12))
+        fd = (fp - kin.foot_pos) / (2 * eps)
+        np.testing.assert_allclose(fd[leg], jac[leg][:, col], atol=1e-7)
+        # A leg's joints move only that leg's foot.
+        others = [i for i in range(4) if i != leg]
+        np.testing.assert_allclose(fd[others], 0.0, atol=1e-7)
+
+
+def test_foot_velocity_is_jacobian_times_joint_rates(kin):
+    rng = np.random.default_rng(3)
+    s = _random_state(rng)
+    kin.update(s["base_pos"], s["base_quat"], s["q"], np.zeros(3), np.zeros(3), s["dq"])
+    expected = np.einsum("lij,lj->li", kin.leg_jacobians, s["dq"].reshape(4, 3))
+    np.testing.assert_allclose(kin.foot_vel, expected, atol=1e-12)
+
+
+def test_gravity_is_gradient_of_potential_energy(kin):
+    """g(q)_j = ∂(m g z_com)/∂q_j: checks sign, magnitude and joint order at once."""
+    rng = np.random.default_rng(4)
+    s = _random_state(rng)
+    zero3, zero12 = np.zeros(3), np.zeros(12)
+    kin.update(s["base_pos"], s["base_quat"], s["q"], zero3, zero3, zero12)
+    grav = kin.gravity.copy()
+    assert grav.shape == (12,)
+    eps = 1e-6
+    for j in range(12):
+        qp, qm = s["q"].copy(), s["q"].copy()
+        qp[j] += eps
+        qm[j] -= eps
+        kin.update(s["base_pos"], s["base_quat"], qp, zero3, zero3, zero12)
+        zp = kin.com[2]
+        kin.update(s["base_pos"], s["base_quat"], qm, zero3, zero3, zero12)
+        dz = (zp - kin.com[2]) / (2 * eps)
+        assert grav[j] == pytest.approx(TOTAL_MASS * 9.81 * dz, abs=1e-6)
+
+
+def test_gravity_standing_upright(kin):
+    kin.update([0, 0, STANDING_BASE_HEIGHT], [0, 0, 0, 1], STANDING_Q, np.zeros(3), np.zeros(3), np.zeros(12))
+    g = kin.gravity.reshape(4, 3)
+    # The legs hang in their sagittal planes, so HAA only carries the small lateral offset
+    # of the leg CoMs (≈ 0.4 kg × 2 cm × g ≈ 0.085 N·m); HFE/KFE mirror front/hind.
+    assert np.all(np.abs(g[:, 0]) < 0.15)
+    # Mirrors up to the URDF's ±1.4e-5 m CoM x offsets of the upper legs.
+    np.testing.assert_allclose(g[0], g[1] * [-1, 1, 1], atol=1e-4)  # left/right mirror
+    np.testing.assert_allclose(g[0, 1:], -g[2, 1:], atol=1e-4)  # front/hind mirror
+    assert np.all(np.abs(g[:, 1:]) > 1e-3)
+
+
+def test_com_base_frame_helpers_and_constants(kin):
+    rng = np.random.default_rng(5)
+    s = _random_state(rng)
+    kin.update(s["base_pos"], s["base_quat"], s["q"], s["base_lin_vel"], s["base_ang_vel"], s["dq"])
+    cfg = np.concatenate([s["base_pos"], s["base_quat"], s["q"]])
+    data = kin.model.createData()
+    np.testing.assert_allclose(kin.com, pin.centerOfMass(kin.model, data, cfg), atol=1e-12)
+    rot = quat_to_matrix(s["base_quat"])
+    np.testing.assert_allclose(kin.rotation, rot, atol=1e-12)
+    np.testing.assert_allclose(kin.foot_pos_base(), (kin.foot_pos - s["base_pos"]) @ rot, atol=1e-12)
+    np.testing.assert_allclose(
+        kin.shoulder_positions_base(),
+        [[0.1946, 0.0875, 0], [0.1946, -0.0875, 0], [-0.1946, 0.0875, 0], [-0.1946, -0.0875, 0]],
+        atol=1e-9,
+    )
+    feet = kin.standing_feet_base()
+    np.testing.assert_allclose(np.abs(feet[:, :2]), [[0.1946, 0.14695]] * 4, atol=1e-6)
+    np.testing.assert_allclose(feet[:, 2], FOOT_RADIUS - STANDING_BASE_HEIGHT, atol=1e-9)
+    assert kin.total_mass == pytest.approx(TOTAL_MASS) == pytest.approx(2.5, abs=1e-3)
+
+
+def test_lean_urdf_has_same_kinematics(kin):
+    lean = Kinematics(lean_urdf_path())
+    rng = np.random.default_rng(6)
+    s = _random_state(rng)
+    for k in (kin, lean):
+        k.update(s["base_pos"], s["base_quat"], s["q"], s["base_lin_vel"], s["base_ang_vel"], s["dq"])
+    np.testing.assert_allclose(lean.foot_pos, kin.foot_pos, atol=1e-12)
+    np.testing.assert_allclose(lean.gravity, kin.gravity, atol=1e-12)
