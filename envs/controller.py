@@ -60,7 +60,7 @@ def check_command(command) -> np.ndarray:
     limits = np.array(COMMAND_LIMITS)
     if np.any(np.abs(cmd) > limits):
         raise ValueError(f"command (vx, vy, wz) must lie within ±{tuple(COMMAND_LIMITS)} "
-                         f"(m/s, m/s, rad/s), got {tuple(cmd)}")
+                         f"(m/s, m/s, rad/s), got {tuple(float(c) for c in cmd)}")
     return cmd
 
 

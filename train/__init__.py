@@ -1,0 +1,1 @@
+"""solostep command-line tools: ``solostep walk`` (and ``python -m train.walk``)."""

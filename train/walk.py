@@ -1,0 +1,83 @@
+"""Simulate the Solo-12 walking controller headless (or in the GUI) and report its metrics.
+
+Example::
+
+    solostep walk --planner mpc --command 0.3,0,0 --duration 20 --plot walk.png --json walk.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from envs.controller import PLANNERS
+
+
+def _triple(text: str) -> tuple[float, float, float]:
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"expected three comma-separated numbers, got {text!r}")
+    try:
+        return tuple(float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers, got {text!r}") from None
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--planner", choices=PLANNERS, default="heuristic",
+                        help="footstep planner: heuristic (Raibert + force MPC) or mpc (footstep-optimising MPC)")
+    parser.add_argument("--command", type=_triple, default=(0.3, 0.0, 0.0), metavar="VX,VY,WZ",
+                        help="velocity command in the yaw frame (m/s, m/s, rad/s); default 0.3,0,0")
+    parser.add_argument("--duration", type=float, default=10.0, metavar="S", help="simulated seconds (default 10)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the initial perturbation (default 0)")
+    parser.add_argument("--friction", type=float, default=0.8, metavar="MU", help="ground friction (default 0.8)")
+    parser.add_argument("--push", type=_triple, action="append", default=[], metavar="T,IX,IY",
+                        help="impulse (N·s) on the base at time T; repeatable")
+    parser.add_argument("--gait", default="trot", help="gait: trot, pace, bound, walk, static (default trot)")
+    parser.add_argument("--collision", choices=("lean", "mesh"), default="lean",
+                        help="collision model: lean primitives (default) or the stock meshes")
+    parser.add_argument("--gui", action="store_true", help="show the PyBullet GUI")
+    parser.add_argument("--plot", metavar="PNG", help="write velocities and a top view of footholds")
+    parser.add_argument("--json", metavar="PATH", help="write the summary as JSON")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    from envs.walking import run_walk
+
+    result = run_walk(planner=args.planner, command=args.command, duration=args.duration,
+                      seed=args.seed, friction=args.friction, pushes=args.push, gui=args.gui,
+                      collision=args.collision, gait=args.gait, progress=not args.quiet)
+    summary = result.summary
+    _print_summary(summary)
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(summary, fh, indent=2)
+    if args.plot:
+        from .plots import plot_walk
+        plot_walk(result, args.plot)
+        print(f"plot written to {args.plot}")
+    return 0
+
+
+def _print_summary(s: dict) -> None:
+    fmt = lambda v: "-" if v is None else (f"{v:.4f}" if isinstance(v, float) else str(v))  # noqa: E731
+    status = f"FELL at {s['fall_time']:.2f} s" if s["fell"] else "no fall"
+    print(f"{s['planner']} planner, command {tuple(s['command'])}, {s['duration']:.1f} s: {status}")
+    print(f"  rmse (period-averaged, last half): vx {fmt(s['vx_rmse'])} m/s, vy {fmt(s['vy_rmse'])} m/s, "
+          f"wz {fmt(s['wz_rmse'])} rad/s")
+    if s["mean_velocity"] is not None:
+        print("  mean velocity: " + ", ".join(f"{v:+.3f}" for v in s["mean_velocity"]))
+    print(f"  MPC: median {fmt(s['mpc_solve_ms_median'])} ms per cycle ({fmt(s['mpc_osqp_ms_median'])} ms in OSQP), "
+          f"{s['mpc_failures']} failures / {s['mpc_solves']} solves")
+    print(f"  real-time factor {s['realtime_factor']:.2f} ({s['wall_s']:.1f} s wall)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .cli import run_module
+    return run_module("train.walk", argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
