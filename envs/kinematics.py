@@ -11,8 +11,10 @@ gravity torques and the CoM with five pinocchio calls:
 4. ``computeGeneralizedGravity``,
 5. ``centerOfMass`` without its own kinematic pass (reuses the placements of step 1).
 
-Measured here (2-core CPU, pin 4.1.0, Python 3.11): ≈ 14 µs per ``update`` (median of
-20 000 calls; ``python -m benchmarks.bench_sim`` prints the current figure).
+Measured here (2-core VM, pin 4.1.0, Python 3.11): ≈ 19 µs per ``update`` (median of
+3 × 20 000 calls; 18–23 µs across runs on this noisy machine). Of that, the pinocchio
+calls are ≈ 7 µs; the rest is Python/numpy glue (4 Jacobian + 4 placement reads ≈ 8 µs).
+``python -m benchmarks.bench_sim`` prints the current figure.
 
 Pinocchio's free-flyer velocity is expressed in the LOCAL base frame, so world base
 velocities are rotated by Rᵀ first; its configuration quaternion is x, y, z, w like
@@ -32,7 +34,7 @@ _LEGS = np.arange(4)
 
 
 def quat_to_matrix(quat_xyzw: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a unit quaternion x, y, z, w (plain numpy, ~2 µs).
+    """Rotation matrix of a quaternion x, y, z, w (plain numpy; not on the hot path).
 
     :param quat_xyzw: (4,) quaternion; normalised here.
     """

@@ -90,7 +90,8 @@ class Solo12Sim:
     """Solo-12 on a flat plane in its own PyBullet client, driven by joint torques.
 
     :param gui: open the PyBullet GUI (only one GUI client per process) instead of DIRECT.
-    :param collision: ``"lean"`` (sphere feet, boxes; ~5× faster) or ``"mesh"`` (stock
+    :param collision: ``"lean"`` (sphere feet, boxes: physics ≈ 2.3× faster than the mesh
+        model under torque control, ≈ 35 vs 80 µs a step here) or ``"mesh"`` (stock
         convex hulls).
     :param dt: physics time step (s), in (0, 0.01].
     :param friction: ground lateral friction, finite in (0, 5]; the feet carry 1.0 and
@@ -261,6 +262,13 @@ class Solo12Sim:
         dqj = np.zeros(12) if dq is None else _vector("dq", dq, 12)
         lin = np.zeros(3) if base_lin_vel is None else _vector("base_lin_vel", base_lin_vel, 3)
         ang = np.zeros(3) if base_ang_vel is None else _vector("base_ang_vel", base_ang_vel, 3)
+        # PyBullet keeps the contact manifolds of the old pose across a teleport: landing
+        # where contacts already were adds new points next to the stale ones (measured: 4,
+        # 8, 12, 16 points after successive resets of the standing robot), which tripled the
+        # lean step cost and perturbs the contact solve. Moving the robot out of contact
+        # range and running collision detection once drops them.
+        p.resetBasePositionAndOrientation(self._robot, (0.0, 0.0, 1e3), (0.0, 0.0, 0.0, 1.0), physicsClientId=cid)
+        p.performCollisionDetection(physicsClientId=cid)
         p.resetBasePositionAndOrientation(self._robot, pos.tolist(), quat.tolist(), physicsClientId=cid)
         p.resetBaseVelocity(self._robot, lin.tolist(), ang.tolist(), physicsClientId=cid)
         p.resetJointStatesMultiDof(

@@ -29,7 +29,9 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from .gait import gait_contacts, landing_feet
 from .params import MPCParams
+from .references import yaw_rotation
 
 OSQP_INF = 1e30
 _SOLVED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
@@ -44,21 +46,10 @@ def skew(v: np.ndarray) -> np.ndarray:
     return out
 
 
-def yaw_matrices(yaw: np.ndarray) -> np.ndarray:
-    """R_z(ψ) for an array of yaws; (...,) → (..., 3, 3)."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    out = np.zeros(np.shape(yaw) + (3, 3))
-    out[..., 0, 0], out[..., 0, 1], out[..., 1, 0], out[..., 1, 1] = c, -s, s, c
-    out[..., 2, 2] = 1.0
-    return out
-
-
 def gait_structure(gait: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Contacts per node (N, 4) bool, and for every step node its dynamic-node index (S,)
     and landing feet (S, 4) bool (spec §1, §3: a step node before each row r > 0 whose
     landing set is non-empty)."""
-    from .gait import gait_contacts, landing_feet
-
     contacts = gait_contacts(gait)
     row_start = np.concatenate([[0], np.cumsum(gait[:, 0])[:-1]])
     steps = landing_feet(gait)
@@ -90,6 +81,7 @@ class Plan:
     osqp_iterations: int = 0      #: ADMM iterations summed over the QPs
     fallback: bool = False        #: True when the QP failed and the shifted previous plan is returned
     step_size: float = np.inf     #: max |Δz| of the last SQP iteration
+    duals: tuple | None = None    #: (dynamics (N, 12), friction (N, 4, 6) or None) multipliers
 
     @property
     def osqp_time(self) -> float:
@@ -305,6 +297,11 @@ class FootstepMPC:
 
     def __init__(self, params: MPCParams | None = None):
         self.params = params if params is not None else MPCParams()
+        p = self.params
+        self._inertia_inv = np.linalg.inv(p.inertia_matrix)
+        self._C, self._b = p.friction_matrix()
+        self._w_state = p.w_state_array
+        self._g_vec = np.array([0.0, 0.0, -p.g])
         self._patterns: dict[bytes, _Pattern] = {}
         self._prev: Plan | None = None
         self.stats = {"solves": 0, "failures": 0, "not_converged": 0}
@@ -335,15 +332,12 @@ class FootstepMPC:
                                  f"shape ({pat.S}, 4, 2) for this gait")
         N = pat.N
         dt = params.dt
-        g_vec = np.array([0.0, 0.0, -params.g])
-        inertia_inv = np.linalg.inv(params.inertia_matrix)
-        R = yaw_matrices(x_ref[:N, 5])                                    # (N, 3, 3)
-        Iw_inv = R @ inertia_inv @ np.swapaxes(R, 1, 2)                   # I_w⁻¹ per node
-        C, b = params.friction_matrix()
-        w_state = params.w_state_array
+        g_vec, C, b, w_state = self._g_vec, self._C, self._b, self._w_state
+        R = yaw_rotation(x_ref[:N, 5])                                    # (N, 3, 3)
+        Iw_inv = R @ self._inertia_inv @ np.swapaxes(R, 1, 2)             # I_w⁻¹ per node
 
         # ---- linearisation point / warm start --------------------------------
-        X_bar, f_bar, dp_bar = self._initial_guess(pat, x0, feet, x_ref, shoulders)
+        X_bar, f_bar, dp_bar, y_guess = self._initial_guess(pat, x0, feet, x_ref, shoulders)
         if params.optimize_footsteps:
             P_fixed = None
         else:
@@ -389,7 +383,7 @@ class FootstepMPC:
                 pat.solver.update(q=q_it, l=l, u=u, Px=pat.P_vals[pat.P_perm],
                                   Ax=pat.A_vals[pat.A_perm])
             if iterations == 1:
-                pat.solver.warm_start(x=z)
+                pat.solver.warm_start(x=z, y=y_guess)
             res = pat.solver.solve()
             info = res.info
             solve_time += info.solve_time + info.polish_time
@@ -403,7 +397,7 @@ class FootstepMPC:
             if not ok:
                 break
             step = float(np.max(np.abs(res.x - z)))
-            z = res.x
+            z, y = res.x, res.y
             if step <= params.sqp_tol:
                 converged = True
                 break
@@ -415,6 +409,11 @@ class FootstepMPC:
             plan = self._extract(pat, z, x0, feet, x_ref, shoulders, feet_last if freeze else None,
                                  P_fixed, footholds, C, b, w_state)
             plan.status = status
+            y_fric = None
+            if pat.m > pat.n_dyn:
+                y_fric = np.zeros((N, 4, 6))
+                y_fric[pat.pk, pat.pi] = y[pat.n_dyn:].reshape(pat.K, 6)
+            plan.duals = (y[:pat.n_dyn].reshape(N, 12), y_fric)
             if max_iterations > 1 and not converged:
                 self.stats["not_converged"] += 1
         plan.iterations, plan.converged, plan.step_size = iterations, converged and ok, step
@@ -438,8 +437,6 @@ class FootstepMPC:
             a = np.asarray(value, dtype=float)
             if a.shape != shape:
                 raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
-            if not np.all(np.isfinite(a)):
-                raise ValueError(f"{name} must be finite")
             return a
 
         x0 = arr("x0", x0, (12,))
@@ -448,6 +445,12 @@ class FootstepMPC:
         shoulders = arr("shoulders", shoulders, (N + 1, 4, 2))
         if feet_last is not None:
             feet_last = arr("feet_last", feet_last, (4, 2))
+        named = {"x0": x0, "feet": feet, "x_ref": x_ref, "shoulders": shoulders, "feet_last": feet_last}
+        total = sum(float(a.sum()) for a in named.values() if a is not None)
+        if not np.isfinite(total):                       # one test on the fast path
+            for name, a in named.items():
+                if a is not None and not np.all(np.isfinite(a)):
+                    raise ValueError(f"{name} must be finite (no NaN or inf)")
         if footholds is not None:
             footholds = np.asarray(footholds, dtype=float)
             if footholds.ndim != 3 or footholds.shape[1:] != (4, 2) or not np.all(np.isfinite(footholds)):
@@ -474,6 +477,7 @@ class FootstepMPC:
         X[0] = x0
         f = f_cold
         target = shoulders[pat.step_nodes[pat.ds], pat.di]               # (M, 2) landing guess
+        y = np.zeros(pat.m)
         prev = self._prev
         shift = None
         if prev is not None and prev.contacts.shape == pat.contacts.shape and not prev.fallback:
@@ -487,6 +491,13 @@ class FootstepMPC:
             f_prev = np.concatenate([prev.forces[shift:], np.repeat(prev.forces[-1:], shift, axis=0)])
             keep = pat.contacts & (f_prev[..., 2] > 0)
             f = np.where(keep[..., None], f_prev, f_cold)
+            if prev.duals is not None:
+                # Shifted multipliers: ADMM needs far fewer iterations than from y = 0.
+                y_dyn, y_fric = prev.duals
+                y[:pat.n_dyn] = np.vstack([y_dyn[shift:], np.repeat(y_dyn[-1:], shift, axis=0)]).ravel()
+                if y_fric is not None and pat.m > pat.n_dyn:
+                    y_f = np.concatenate([y_fric[shift:], np.repeat(y_fric[-1:], shift, axis=0)])
+                    y[pat.n_dyn:] = y_f[pat.pk, pat.pi].ravel()
             # Landing positions of steps that the previous plan already had.
             for s_prev, k_prev in enumerate(prev.step_nodes):
                 match = np.flatnonzero(pat.step_nodes[pat.ds] == k_prev - shift)
@@ -498,7 +509,7 @@ class FootstepMPC:
             dp = (target - before).ravel()
         else:
             dp = np.zeros(0)
-        return X, f, dp
+        return X, f, dp, y
 
     def _update_values(self, pat: _Pattern, q, x0, feet, P_lin, p_lin, f_lin, f_iter, R, Iw_inv,
                        C, b, g_vec, dt):

@@ -268,3 +268,28 @@ def test_only_feet_reach_the_ground_in_walking_postures(sim):
             pts = p.getClosestPoints(sim.robot, sim.plane, 1.0, linkIndexA=link, physicsClientId=cid)
             worst = min(worst, min(pt[8] for pt in pts))
     assert worst > 0.0, worst
+
+
+@pytest.mark.parametrize("collision", ["lean", "mesh"])
+def test_reset_drops_stale_contact_points(collision):
+    """PyBullet keeps old contact manifolds across teleports; reset() must clear them, or
+    every reset of a standing robot adds points (slower, different contact solve)."""
+    with Solo12Sim(collision=collision) as s:
+        counts = []
+        for _ in range(3):
+            s.reset()
+            _run_pd(s, 100)
+            counts.append(len(p.getContactPoints(s.robot, s.plane, physicsClientId=s.client)))
+        assert counts[0] == counts[1] == counts[2], counts
+        if collision == "lean":
+            assert counts[0] == 4  # one point per foot sphere
+
+
+def test_reset_is_deterministic():
+    with Solo12Sim() as s:
+        runs = []
+        for _ in range(2):
+            s.reset()
+            s.apply_push([1.0, 0.5])
+            runs.append(_run_pd(s, 300).base_pos)
+        np.testing.assert_allclose(runs[0], runs[1], atol=1e-12)
