@@ -15,7 +15,8 @@ simulator. Every ``mpc_dt`` (20 ms) it runs one *MPC cycle*:
 
 Every 1 ms (``step``): stance legs ``τ = −Jᵀf + g(q)``, swing legs a world-frame PD on the
 swing trajectory ``τ = Jᵀ(Kp(p* − p) + Kd(v* − v)) + g(q)``, torques saturated. A fault (a
-non-finite state, a tilt beyond ``fault_tilt`` or joints faster than ``fault_joint_speed``)
+non-finite joint state or joints faster than ``fault_joint_speed``, checked every tick,
+or a tilt beyond ``fault_tilt``, checked every MPC cycle)
 latches a pure damping mode ``τ = −Kd_damp·q̇``, as QRW does.
 
 The task-space PD for swing legs (rather than IK + joint PD) was chosen because it needs no
@@ -226,20 +227,23 @@ class LocomotionController:
     def step(self, state: SimState) -> np.ndarray:
         """One low-level tick: returns the 12 joint torques for the next ``dt``."""
         cfg = self.config
-        if self.tick % self.ticks_per_node == 0:
+        j = self.tick % self.ticks_per_node
+        if j == 0:
             self._mpc_cycle(state)
         else:
             self._update_kinematics(state)
         self.tick += 1
         self.time = self.tick * cfg.dt
-        if self.fault or self._detect_fault(state):
-            return np.clip(-cfg.kd_damp * state.dq, -cfg.torque_limit, cfg.torque_limit)
+        # NaN fails every comparison, so one max() catches both a NaN and a runaway joint.
+        if self.fault or not (np.abs(state.dq).max() <= cfg.fault_joint_speed):
+            if not self.fault:
+                self.fault = True
+                self.stats.faults += 1
+            return np.clip(-cfg.kd_damp * np.nan_to_num(state.dq), -cfg.torque_limit, cfg.torque_limit)
         kin = self.kin
-        t_in_node = (self.tick - 1) % self.ticks_per_node * cfg.dt
-        pos, vel, _ = self.swing.evaluate(self.swing_start_elapsed + t_in_node)
-        self.swing_ref = pos
-        force = cfg.kp_swing * (pos - kin.foot_pos) + cfg.kd_swing * (vel - kin.foot_vel)
-        force = np.where(self.stance[:, None], -self.stance_forces, force)
+        force = (cfg.kp_swing * (self._node_swing_pos[j] - kin.foot_pos)
+                 + cfg.kd_swing * (self._node_swing_vel[j] - kin.foot_vel))
+        force[self.stance] = -self.stance_forces[self.stance]
         tau = np.einsum("iaj,ia->ij", kin.leg_jacobians, force).reshape(12) + kin.gravity
         return np.clip(tau, -cfg.torque_limit, cfg.torque_limit)
 
@@ -253,8 +257,8 @@ class LocomotionController:
         self.stats = ControllerStats()
         self.stance = np.ones(4, dtype=bool)
         self.stance_forces = np.zeros((4, 3))
-        self.swing_start_elapsed = np.zeros(4)
-        self.swing_ref = np.zeros((4, 3))
+        self._node_swing_pos = np.zeros((self.ticks_per_node, 4, 3))
+        self._node_swing_vel = np.zeros((self.ticks_per_node, 4, 3))
         self.locked = np.zeros(4, dtype=bool)
         self.plan: Plan | None = None
         self.x0 = np.zeros(12)
@@ -266,16 +270,6 @@ class LocomotionController:
     def _update_kinematics(self, s: SimState) -> None:
         self.kin.update(s.base_pos, s.base_quat, s.q, s.base_lin_vel, s.base_ang_vel, s.dq)
 
-    def _detect_fault(self, s: SimState) -> bool:
-        cfg = self.config
-        bad = (not np.all(np.isfinite(s.q)) or not np.all(np.isfinite(s.dq))
-               or np.max(np.abs(s.dq)) > cfg.fault_joint_speed
-               or np.max(np.abs(self.x0[3:5])) > cfg.fault_tilt)
-        if bad:
-            self.fault = True
-            self.stats.faults += 1
-        return bad
-
     def _mpc_cycle(self, state: SimState) -> None:
         cfg, kin, sched = self.config, self.kin, self.schedule
         if self.tick > 0:
@@ -284,6 +278,9 @@ class LocomotionController:
         rpy = quat_to_rpy(state.base_quat)
         x0 = np.concatenate([kin.com, rpy, state.base_lin_vel, state.base_ang_vel])
         self.x0 = x0
+        if np.max(np.abs(rpy[:2])) > cfg.fault_tilt and not self.fault:
+            self.fault = True
+            self.stats.faults += 1
         contacts = sched.contacts_now()
         lifting = sched.liftoff_now() & ~contacts
         landing = contacts & ~self.stance
@@ -341,7 +338,10 @@ class LocomotionController:
             pos, vel, acc = self.swing.evaluate(elapsed)
             self.swing.replan(elapsed, np.where(refit, duration, 1.0), pos[:, :2], vel[:, :2],
                               acc[:, :2], self.targets, refit, z0=self.foot_ground_z)
-        self.swing_start_elapsed = elapsed
+        # The swing references of the whole node, evaluated once (the 1 kHz path indexes them).
+        ticks = np.arange(self.ticks_per_node)[:, None] * cfg.dt
+        pos, vel, _ = self.swing.evaluate(elapsed + ticks)
+        self._node_swing_pos, self._node_swing_vel = pos, vel
 
     def _advance_anchor(self, x0: np.ndarray, cmd: np.ndarray) -> None:
         """Integrate the command into the odometry anchor, then bound its offset."""

@@ -37,13 +37,13 @@ OSQP_INF = 1e30
 _SOLVED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 
 
+_SKEW_INDEX = np.array([0, 2, 1, 2, 0, 0, 1, 0, 0])
+_SKEW_SIGN = np.array([0.0, -1.0, 1.0, 1.0, 0.0, -1.0, -1.0, 1.0, 0.0])
+
+
 def skew(v: np.ndarray) -> np.ndarray:
     """Batched cross-product matrices: ``skew(a) @ b == a × b``; (..., 3) → (..., 3, 3)."""
-    out = np.zeros(v.shape[:-1] + (3, 3))
-    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
-    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
-    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
-    return out
+    return (v[..., _SKEW_INDEX] * _SKEW_SIGN).reshape(v.shape[:-1] + (3, 3))
 
 
 def gait_structure(gait: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -264,19 +264,34 @@ class _Pattern:
             else:
                 self.T_last, self.last_feet, self.H_last = np.zeros((0, 2, nd)), np.zeros(0, int), 0.0
             self.Tp, self.Tl = Tp, Tl
+            # Flattened, weighted maps: the per-cycle gradient terms become matrix products.
+            self.Tp_w = (Tp * w_sh[None, :, None]).reshape(-1, nd).T       # (nd, 2K)
+            self.Tl_w = (Tl * w_sh[None, :, None]).reshape(-1, nd).T       # (nd, 2M)
+            self.T_last_flat = self.T_last.reshape(-1, nd).T               # (nd, 2|L1|)
+        self.T_flat = T.reshape(N * 8, nd)
+        self.Ts_flat = Ts.reshape(S * 8, nd)
+        # Cached per-pattern arrays of the per-cycle update.
+        n_stance = np.maximum(self.contacts.sum(axis=1), 1)
+        self.f_cold = np.zeros((K, 3))
+        self.f_cold[:, 2] = params.mass * params.g / n_stance[self.pk]
+        self.count_w = count[:, None] * w_state                           # (N+1, 12)
+        fixed = np.where(last_step >= 0, last_step * 4 + np.arange(4), S * 4 + np.arange(4))
+        self.fixed_index = fixed.ravel()                                  # into [footholds; feet]
+        self.P_changes = self.penalty or nd > 0
         self.solver: osqp.OSQP | None = None
+        self.guess_maps: dict = {}
 
     # ------------------------------------------------------------------ helpers
     def feet_at_nodes(self, feet: np.ndarray, dp: np.ndarray) -> np.ndarray:
         """(N, 4, 2) foot positions at every dynamic node for a given dp."""
         if self.nd == 0:
             return np.broadcast_to(feet, (self.N, 4, 2)).copy()
-        return feet + np.einsum("kiaj,j->kia", self.T, dp)
+        return feet + (self.T_flat @ dp).reshape(self.N, 4, 2)
 
     def footholds_after_steps(self, feet: np.ndarray, dp: np.ndarray) -> np.ndarray:
         if self.nd == 0:
             return np.broadcast_to(feet, (self.S, 4, 2)).copy()
-        return feet + np.einsum("siaj,j->sia", self.Ts, dp)
+        return feet + (self.Ts_flat @ dp).reshape(self.S, 4, 2)
 
     def setup(self, q: np.ndarray, l: np.ndarray, u: np.ndarray) -> None:
         p = self.params
@@ -285,7 +300,10 @@ class _Pattern:
         self.solver = osqp.OSQP()
         self.solver.setup(self.P, q, self.A, l, u, verbose=False,
                           eps_abs=p.eps_abs, eps_rel=p.eps_rel, polishing=p.polishing,
-                          max_iter=int(p.max_osqp_iter), warm_starting=True)
+                          max_iter=int(p.max_osqp_iter), warm_starting=True,
+                          # a fixed interval keeps the iterations (and results) deterministic;
+                          # OSQP's default adapts rho on a wall-clock criterion
+                          adaptive_rho_interval=25)
 
 
 class FootstepMPC:
@@ -300,15 +318,16 @@ class FootstepMPC:
         p = self.params
         self._inertia_inv = np.linalg.inv(p.inertia_matrix)
         self._C, self._b = p.friction_matrix()
-        self._w_state = p.w_state_array
         self._g_vec = np.array([0.0, 0.0, -p.g])
         self._patterns: dict[bytes, _Pattern] = {}
         self._prev: Plan | None = None
+        self._prev_pat: _Pattern | None = None
+        self._prev_z: np.ndarray | None = None
         self.stats = {"solves": 0, "failures": 0, "not_converged": 0}
 
     def reset(self) -> None:
         """Forget the previous plan (the next call starts cold); keep the workspaces."""
-        self._prev = None
+        self._prev = self._prev_pat = self._prev_z = None
 
     # ------------------------------------------------------------------ API
     def solve(self, x0, feet, gait, x_ref, shoulders, feet_last=None, footholds=None,
@@ -320,70 +339,59 @@ class FootstepMPC:
         """
         t_start = time.perf_counter()
         params = self.params
-        x0, feet, gait, x_ref, shoulders, feet_last, footholds = self._check(
+        pat, x0, feet, x_ref, shoulders, feet_last, footholds = self._check(
             x0, feet, gait, x_ref, shoulders, feet_last, footholds, max_iterations)
-        key = gait.tobytes()
-        pat = self._patterns.get(key)
-        if pat is None:
-            pat = self._patterns[key] = _Pattern(params, gait)
-        if not params.optimize_footsteps:
-            if pat.S and footholds is None:
-                raise ValueError(f"footholds is required with optimize_footsteps=False: "
-                                 f"shape ({pat.S}, 4, 2) for this gait")
-        N = pat.N
-        dt = params.dt
-        g_vec, C, b, w_state = self._g_vec, self._C, self._b, self._w_state
+        N, dt = pat.N, params.dt
         R = yaw_rotation(x_ref[:N, 5])                                    # (N, 3, 3)
         Iw_inv = R @ self._inertia_inv @ np.swapaxes(R, 1, 2)             # I_w⁻¹ per node
+        P_fixed = None if pat.bilinear else self._fixed_feet(pat, feet, footholds)
 
-        # ---- linearisation point / warm start --------------------------------
-        X_bar, f_bar, dp_bar, y_guess = self._initial_guess(pat, x0, feet, x_ref, shoulders)
-        if params.optimize_footsteps:
-            P_fixed = None
-        else:
-            P_fixed = self._fixed_feet(pat, feet, footholds)
+        # Linearisation point: the time-shifted previous solution (spec §5, RTI). The plain
+        # force MPC in constraint mode is linear, so it needs no guess unless ADMM is
+        # warm-started from it.
+        need_guess = pat.bilinear or pat.penalty or params.osqp_warm_start == "shifted"
+        z = self._initial_guess(pat, x0, feet, x_ref, shoulders) if need_guess else None
 
-        # Cost-gradient terms that do not depend on the iterate.
+        # Cost gradient terms that do not depend on the iterate.
         q = np.zeros(pat.n)
-        q[:pat.nX] = -(pat.state_count[1:, None] * w_state * x_ref[1:]).ravel()
+        q[:pat.nX] = -(pat.count_w[1:] * x_ref[1:]).ravel()
         freeze = feet_last is not None and pat.S > 0 and pat.nd > 0
         if pat.nd:
             res_dyn = feet[pat.pi] - shoulders[pat.pk, pat.pi]            # (K, 2) at dp = 0
             res_step = feet[pat.di] - shoulders[pat.step_nodes[pat.ds], pat.di]
-            q_dp = np.einsum("kaj,a,ka->j", pat.Tp, pat.w_sh, res_dyn)
-            q_dp += np.einsum("kaj,a,ka->j", pat.Tl, pat.w_sh, res_step)
-            H_dp = pat.H_dp.copy()
+            q_dp = pat.Tp_w @ res_dyn.ravel() + pat.Tl_w @ res_step.ravel()
+            H_dp = pat.H_dp
             if freeze:
                 res_last = feet[pat.last_feet] - feet_last[pat.last_feet]
-                q_dp += params.w_last * np.einsum("kaj,ka->j", pat.T_last, res_last)
-                H_dp += params.w_last * pat.H_last
+                q_dp += params.w_last * (pat.T_last_flat @ res_last.ravel())
+                H_dp = H_dp + params.w_last * pat.H_last
             q[pat.d0:] = q_dp
             pat.P_vals[pat.P_slices["dp"]] = H_dp[pat.triu_nd]
 
-        z = np.concatenate([X_bar[1:].ravel(), f_bar[pat.pk, pat.pi].ravel(), dp_bar])
         solve_time = update_time = setup_time = 0.0
         status, iterations, osqp_iter = "unsolved", 0, 0
         converged, ok, step = False, False, np.inf
         for iterations in range(1, max_iterations + 1):
-            X_lin = np.vstack([x0, z[:pat.nX].reshape(N, 12)])
-            f_lin = z[pat.f0:pat.d0].reshape(pat.K, 3)
-            dp_lin = z[pat.d0:]
-            if params.optimize_footsteps:
+            if pat.bilinear:
+                dp_lin = z[pat.d0:]
                 P_lin = pat.feet_at_nodes(feet, dp_lin)                   # (N, 4, 2)
-                p_lin = X_lin[:N, :3]
-            else:
-                P_lin, p_lin, f_lin = P_fixed, x_ref[:N, :3], np.zeros_like(f_lin)
-            f_iter = z[pat.f0:pat.d0].reshape(pat.K, 3)
-            q_it, l, u = self._update_values(pat, q, x0, feet, P_lin, p_lin, f_lin, f_iter, R,
-                                             Iw_inv, C, b, g_vec, dt)
+                p_lin = np.empty((N, 3))
+                p_lin[0] = x0[:3]
+                p_lin[1:] = z[:pat.nX - 12].reshape(N - 1, 12)[:, :3]
+                f_lin = z[pat.f0:pat.d0].reshape(pat.K, 3)
+            else:                                  # lever arms about x_ref, footholds fixed
+                P_lin, p_lin, f_lin = P_fixed, x_ref[:N, :3], None
+            f_iter = z[pat.f0:pat.d0].reshape(pat.K, 3) if pat.penalty else None
+            q_it, l, u = self._update_values(pat, q, x0, feet, P_lin, p_lin, f_lin, f_iter, R, Iw_inv, dt)
             fresh = pat.solver is None
             if fresh:
                 pat.setup(q_it, l, u)
+            elif pat.P_changes:
+                pat.solver.update(q=q_it, l=l, u=u, Px=pat.P_vals[pat.P_perm], Ax=pat.A_vals[pat.A_perm])
             else:
-                pat.solver.update(q=q_it, l=l, u=u, Px=pat.P_vals[pat.P_perm],
-                                  Ax=pat.A_vals[pat.A_perm])
-            if iterations == 1:
-                pat.solver.warm_start(x=z, y=y_guess)
+                pat.solver.update(q=q_it, l=l, u=u, Ax=pat.A_vals[pat.A_perm])
+            if iterations == 1 and params.osqp_warm_start == "shifted":
+                pat.solver.warm_start(x=z, y=self._dual_guess(pat))
             res = pat.solver.solve()
             info = res.info
             solve_time += info.solve_time + info.polish_time
@@ -393,11 +401,12 @@ class FootstepMPC:
                 update_time += info.update_time
             osqp_iter += info.iter
             status = info.status
-            ok = info.status_val in _SOLVED and res.x is not None and np.all(np.isfinite(res.x))
+            x_new = res.x
+            ok = info.status_val in _SOLVED and x_new is not None and np.isfinite(x_new.sum())
             if not ok:
                 break
-            step = float(np.max(np.abs(res.x - z)))
-            z, y = res.x, res.y
+            step = float(np.max(np.abs(x_new - z))) if z is not None else np.inf
+            z, y = x_new, res.y
             if step <= params.sqp_tol:
                 converged = True
                 break
@@ -405,33 +414,36 @@ class FootstepMPC:
         if not ok:
             self.stats["failures"] += 1
             plan = self._fallback(pat, x0, feet, x_ref, status)
+            self._prev_z = None
         else:
             plan = self._extract(pat, z, x0, feet, x_ref, shoulders, feet_last if freeze else None,
-                                 P_fixed, footholds, C, b, w_state)
+                                 P_fixed, footholds)
             plan.status = status
-            y_fric = None
-            if pat.m > pat.n_dyn:
-                y_fric = np.zeros((N, 4, 6))
-                y_fric[pat.pk, pat.pi] = y[pat.n_dyn:].reshape(pat.K, 6)
-            plan.duals = (y[:pat.n_dyn].reshape(N, 12), y_fric)
+            if params.osqp_warm_start == "shifted":
+                plan.duals = y.copy()
             if max_iterations > 1 and not converged:
                 self.stats["not_converged"] += 1
+            self._prev_z = z
         plan.iterations, plan.converged, plan.step_size = iterations, converged and ok, step
         plan.solve_time, plan.update_time, plan.setup_time = solve_time, update_time, setup_time
         plan.osqp_iterations = osqp_iter
-        self._prev = plan
+        self._prev, self._prev_pat = plan, pat
         plan.wall_time = time.perf_counter() - t_start
         return plan
 
     # ------------------------------------------------------------------ internals
     def _check(self, x0, feet, gait, x_ref, shoulders, feet_last, footholds, max_iterations):
+        """Validate the inputs (ValueError naming the argument); returns the pattern too."""
         gait = np.asarray(gait)
-        if gait.ndim != 2 or gait.shape[1] != 5 or not np.issubdtype(gait.dtype, np.integer):
+        if gait.ndim != 2 or gait.shape[1] != 5 or gait.dtype.kind not in "iu":
             raise ValueError(f"gait must be an int array (R, 5), got shape {gait.shape} dtype {gait.dtype}")
-        if np.any(gait[:, 0] < 1) or np.any((gait[:, 1:] != 0) & (gait[:, 1:] != 1)):
-            raise ValueError("gait rows must be [n >= 1, c_FL, c_FR, c_HL, c_HR] with c in {0, 1}")
-        gait = np.ascontiguousarray(gait, dtype=np.int64)
-        N = int(gait[:, 0].sum())
+        gait = gait.astype(np.int64, copy=False)
+        pat = self._patterns.get(gait.tobytes())
+        if pat is None:
+            if np.any(gait[:, 0] < 1) or np.any((gait[:, 1:] != 0) & (gait[:, 1:] != 1)):
+                raise ValueError("gait rows must be [n >= 1, c_FL, c_FR, c_HL, c_HR] with c in {0, 1}")
+            pat = self._patterns[gait.tobytes()] = _Pattern(self.params, np.ascontiguousarray(gait))
+        N = pat.N
 
         def arr(name, value, shape):
             a = np.asarray(value, dtype=float)
@@ -443,158 +455,197 @@ class FootstepMPC:
         feet = arr("feet", feet, (4, 2))
         x_ref = arr("x_ref", x_ref, (N + 1, 12))
         shoulders = arr("shoulders", shoulders, (N + 1, 4, 2))
+        named = [("x0", x0), ("feet", feet), ("x_ref", x_ref), ("shoulders", shoulders)]
         if feet_last is not None:
             feet_last = arr("feet_last", feet_last, (4, 2))
-        named = {"x0": x0, "feet": feet, "x_ref": x_ref, "shoulders": shoulders, "feet_last": feet_last}
-        total = sum(float(a.sum()) for a in named.values() if a is not None)
-        if not np.isfinite(total):                       # one test on the fast path
-            for name, a in named.items():
-                if a is not None and not np.all(np.isfinite(a)):
-                    raise ValueError(f"{name} must be finite (no NaN or inf)")
-        if footholds is not None:
+            named.append(("feet_last", feet_last))
+        if not self.params.optimize_footsteps and pat.S:
+            if footholds is None:
+                raise ValueError(f"footholds is required with optimize_footsteps=False: "
+                                 f"shape ({pat.S}, 4, 2) for this gait")
+            footholds = arr("footholds", footholds, (pat.S, 4, 2))
+            named.append(("footholds", footholds))
+        elif footholds is not None:
             footholds = np.asarray(footholds, dtype=float)
-            if footholds.ndim != 3 or footholds.shape[1:] != (4, 2) or not np.all(np.isfinite(footholds)):
-                raise ValueError(f"footholds must be a finite (S, 4, 2) array, got shape {footholds.shape}")
+        if not np.isfinite(sum(float(a.sum()) for _, a in named)):    # one test on the fast path
+            bad = next(name for name, a in named if not np.all(np.isfinite(a)))
+            raise ValueError(f"{bad} must be finite (no NaN or inf)")
         if int(max_iterations) < 1:
             raise ValueError(f"max_iterations must be >= 1, got {max_iterations}")
-        return x0, feet, gait, x_ref, shoulders, feet_last, footholds
+        return pat, x0, feet, x_ref, shoulders, feet_last, footholds
 
-    def _fixed_feet(self, pat: _Pattern, feet, footholds) -> np.ndarray:
+    @staticmethod
+    def _fixed_feet(pat: _Pattern, feet, footholds) -> np.ndarray:
+        """(N, 4, 2) foot positions per node from the fixed footholds (force MPC)."""
+        table = feet if pat.S == 0 else np.concatenate([footholds.reshape(-1, 2), feet])
         if pat.S == 0:
-            return np.broadcast_to(feet, (pat.N, 4, 2)).copy()
-        if footholds.shape[0] != pat.S:
-            raise ValueError(f"footholds must have shape ({pat.S}, 4, 2) for this gait, got {footholds.shape}")
-        table = np.concatenate([footholds, feet[None]], axis=0)           # index −1 → feet
-        return table[pat.last_step, np.arange(4)]
+            return np.broadcast_to(feet, (pat.N, 4, 2))
+        return table[pat.fixed_index].reshape(pat.N, 4, 2)
 
-    def _initial_guess(self, pat: _Pattern, x0, feet, x_ref, shoulders):
-        """Shifted previous solution where it matches this horizon, else a cold guess."""
-        N, p = pat.N, self.params
-        n_stance = np.maximum(pat.contacts.sum(axis=1, keepdims=True), 1)
-        f_cold = np.zeros((N, 4, 3))
-        f_cold[..., 2] = pat.contacts * (p.mass * p.g / n_stance)
-        X = x_ref.copy()
-        X[0] = x0
-        f = f_cold
-        target = shoulders[pat.step_nodes[pat.ds], pat.di]               # (M, 2) landing guess
-        y = np.zeros(pat.m)
-        prev = self._prev
+    def _guess_map(self, prev: _Pattern, pat: _Pattern):
+        """Index maps from the previous pattern's z to this pattern's (cached per pair).
+
+        ``shift`` is 1 when this horizon is the previous one rolled by a node, 0 when it is
+        the same, ``None`` when they do not match (cold guess)."""
+        key = id(prev)
+        cached = pat.guess_maps.get(key)
+        if cached is not None and cached[0] is prev:
+            return cached[1]
         shift = None
-        if prev is not None and prev.contacts.shape == pat.contacts.shape and not prev.fallback:
+        if prev.N == pat.N:
             if np.array_equal(prev.contacts[1:], pat.contacts[:-1]):
                 shift = 1
             elif np.array_equal(prev.contacts, pat.contacts):
                 shift = 0
+        maps = None
         if shift is not None:
-            X = np.vstack([prev.states[shift:], np.repeat(prev.states[-1:], shift, axis=0)])
-            X[0] = x0
-            f_prev = np.concatenate([prev.forces[shift:], np.repeat(prev.forces[-1:], shift, axis=0)])
-            keep = pat.contacts & (f_prev[..., 2] > 0)
-            f = np.where(keep[..., None], f_prev, f_cold)
-            if prev.duals is not None:
-                # Shifted multipliers: ADMM needs far fewer iterations than from y = 0.
-                y_dyn, y_fric = prev.duals
-                y[:pat.n_dyn] = np.vstack([y_dyn[shift:], np.repeat(y_dyn[-1:], shift, axis=0)]).ravel()
-                if y_fric is not None and pat.m > pat.n_dyn:
-                    y_f = np.concatenate([y_fric[shift:], np.repeat(y_fric[-1:], shift, axis=0)])
-                    y[pat.n_dyn:] = y_f[pat.pk, pat.pi].ravel()
-            # Landing positions of steps that the previous plan already had.
-            for s_prev, k_prev in enumerate(prev.step_nodes):
-                match = np.flatnonzero(pat.step_nodes[pat.ds] == k_prev - shift)
-                sel = match[prev.landing[s_prev, pat.di[match]]]
-                target[sel] = prev.footholds[s_prev, pat.di[sel]]
+            N = pat.N
+            # States X_1..X_N ← X_{1+s}..X_N, X_N repeated.
+            src_k = np.minimum(np.arange(1, N + 1) + shift, N)
+            x_idx = (12 * (src_k - 1))[:, None] + np.arange(12)
+            # Forces of pair (k, i) ← pair (min(k+s, N-1), i) when that foot was in stance there.
+            prev_pair = -np.ones((N, 4), dtype=int)
+            prev_pair[prev.pk, prev.pi] = np.arange(prev.K)
+            f_src = prev_pair[np.minimum(pat.pk + shift, N - 1), pat.pi]
+            # Landing of (step at node k, foot i) ← the previous landing at node k+s of foot i.
+            prev_land = -np.ones((N + 1, 4), dtype=int)
+            prev_land[prev.step_nodes[prev.ds], prev.di] = np.arange(prev.ds.size)
+            land_src = prev_land[np.minimum(pat.step_nodes[pat.ds] + shift, N), pat.di]
+            maps = (x_idx.ravel(), f_src, land_src, shift)
+        pat.guess_maps[key] = (prev, maps)
+        return maps
+
+    def _initial_guess(self, pat: _Pattern, x0, feet, x_ref, shoulders) -> np.ndarray:
+        """z of the shifted previous solution where it matches this horizon, else cold:
+        x_ref states, m·g shared by the stance feet, landings under the shoulders."""
+        z = np.empty(pat.n)
+        target = shoulders[pat.step_nodes[pat.ds], pat.di]                # (M, 2) landings
+        prev, z_prev = self._prev_pat, self._prev_z
+        maps = self._guess_map(prev, pat) if prev is not None and z_prev is not None else None
+        if maps is None:
+            z[:pat.nX] = x_ref[1:].ravel()
+            z[pat.f0:pat.d0] = pat.f_cold.ravel()
+        else:
+            x_idx, f_src, land_src, _ = maps
+            z[:pat.nX] = z_prev[x_idx]
+            f_prev = z_prev[prev.f0:prev.d0].reshape(prev.K, 3)
+            f = np.where((f_src >= 0)[:, None], f_prev[np.maximum(f_src, 0)], pat.f_cold)
+            z[pat.f0:pat.d0] = f.ravel()
+            if pat.nd and prev.nd:
+                landed_prev = self._prev.footholds[prev.ds, prev.di]      # (M', 2)
+                hit = land_src >= 0
+                target[hit] = landed_prev[land_src[hit]]
         if pat.nd:
             before = np.where(pat.prev_pair[:, None] >= 0, target[np.maximum(pat.prev_pair, 0)],
                               feet[pat.di])
-            dp = (target - before).ravel()
-        else:
-            dp = np.zeros(0)
-        return X, f, dp, y
+            z[pat.d0:] = (target - before).ravel()
+        return z
 
-    def _update_values(self, pat: _Pattern, q, x0, feet, P_lin, p_lin, f_lin, f_iter, R, Iw_inv,
-                       C, b, g_vec, dt):
-        """Write the linearisation at (p_lin, P_lin, f_lin) into A, P, q, l, u (vectorised)."""
+    def _dual_guess(self, pat: _Pattern) -> np.ndarray:
+        """Multipliers of the shifted previous plan (``osqp_warm_start="shifted"``)."""
+        y = np.zeros(pat.m)
+        prev = self._prev_pat
+        maps = self._guess_map(prev, pat) if prev is not None and self._prev.duals is not None else None
+        if maps is not None:
+            _, f_src, _, shift = maps
+            y_prev = self._prev.duals
+            N = pat.N
+            rows = (12 * np.minimum(np.arange(N) + shift, N - 1))[:, None] + np.arange(12)
+            y[:pat.n_dyn] = y_prev[rows.ravel()]
+            if pat.m > pat.n_dyn and prev.m > prev.n_dyn:
+                y_f = y_prev[prev.n_dyn:].reshape(prev.K, 6)
+                y[pat.n_dyn:] = np.where((f_src >= 0)[:, None], y_f[np.maximum(f_src, 0)], 0.0).ravel()
+        return y
+
+    def _update_values(self, pat: _Pattern, q, x0, feet, P_lin, p_lin, f_lin, f_iter, R, Iw_inv, dt):
+        """Write the linearisation at (p_lin, P_lin, f_lin) into A, P, q and l = u (vectorised)."""
         N, p = pat.N, self.params
         vals = pat.A_vals
         Rt = np.swapaxes(R, 1, 2)
         vals[pat.A_slices["theta_omega"]] = (dt * Rt[1:]).ravel()
         # Lever arm r̄ = [P̄; z] − p̄ per stance pair; ∂τ/∂f = skew(r̄).
-        r_bar = np.concatenate([P_lin[pat.pk, pat.pi], np.full((pat.K, 1), p.foot_z)], axis=1)
+        r_bar = np.empty((pat.K, 3))
+        r_bar[:, :2] = P_lin[pat.pk, pat.pi]
+        r_bar[:, 2] = p.foot_z
         r_bar -= p_lin[pat.pk]
         Iw_pair = Iw_inv[pat.pk]                                           # (K, 3, 3)
         vals[pat.A_slices["omega_f"]] = (dt * Iw_pair @ skew(r_bar)).ravel()
         c = np.zeros((N, 12))
-        c[:, 6:9] = dt * g_vec
+        c[:, 6:9] = dt * self._g_vec
         if pat.bilinear:
-            sf = skew(f_lin)                                               # (K, 3, 3)
-            Q = dt * Iw_pair @ sf                                          # dt·I_w⁻¹·skew(f̄)
+            Q = dt * Iw_pair @ skew(f_lin)                                 # dt·I_w⁻¹·skew(f̄)
             Qp = (pat.node_of_pair @ Q.reshape(pat.K, 9)).reshape(N, 3, 3) # ω ← p per node
             vals[pat.A_slices["omega_p"]] = Qp[1:].ravel()
             vals[pat.A_slices["omega_dp"]] = -Q[pat.tri_pair, :, pat.tri_axis].ravel()
             # Constant of the linearised torque: −skew(f̄)([P0 − P̄; 0] + p̄) (spec §5).
-            P0 = np.concatenate([feet[pat.pi] - P_lin[pat.pk, pat.pi], np.zeros((pat.K, 1))], axis=1)
-            const_pair = -np.einsum("kab,kb->ka", Q, P0) - np.einsum("kab,kb->ka", Q, p_lin[pat.pk])
-            c[:, 9:12] += pat.node_of_pair @ const_pair
+            P0 = np.zeros((pat.K, 3))
+            P0[:, :2] = feet[pat.pi] - P_lin[pat.pk, pat.pi]
+            P0 += p_lin[pat.pk]
+            c[:, 9:12] -= pat.node_of_pair @ (Q @ P0[:, :, None])[:, :, 0]
             c[0, 9:12] += Qp[0] @ x0[:3]                                   # p_0 is fixed
         c[0, :3] += x0[:3] + dt * x0[6:9]
         c[0, 3:6] += x0[3:6] + dt * Rt[0] @ x0[9:12]
         c[0, 6:12] += x0[6:12]
         l = pat.l.copy()
-        u = pat.u.copy()
         l[:pat.n_dyn] = -c.ravel()
-        u[:pat.n_dyn] = -c.ravel()
+        u = l                                      # dynamics rows are equalities
+        if pat.m > pat.n_dyn:                      # friction rows: l = −inf, u = b
+            u = pat.u.copy()
+            u[:pat.n_dyn] = l[:pat.n_dyn]
         q_it = q
         if pat.penalty:
+            C, b = self._C, self._b
             q_it = q.copy()
-            active = (f_iter @ C.T - b) > 0                              # Gauss–Newton active set
+            active = (f_iter @ C.T - b) > 0                               # Gauss–Newton active set
             Hf = p.w_force * np.eye(3) + p.w_friction * np.einsum("kr,ra,rb->kab", active, C, C)
             pat.P_vals[pat.P_slices["force"]] = Hf[:, pat.triu3[0], pat.triu3[1]].ravel()
             q_it[pat.f0:pat.d0] = (-p.w_friction * (active * b) @ C).ravel()
         return q_it, l, u
 
     def _extract(self, pat: _Pattern, z, x0, feet, x_ref, shoulders, feet_last, P_fixed,
-                 footholds, C, b, w_state) -> Plan:
+                 footholds) -> Plan:
         N = pat.N
-        X = np.vstack([x0, z[:pat.nX].reshape(N, 12)])
+        X = np.empty((N + 1, 12))
+        X[0] = x0
+        X[1:] = z[:pat.nX].reshape(N, 12)
         forces = np.zeros((N, 4, 3))
         forces[pat.pk, pat.pi] = z[pat.f0:pat.d0].reshape(pat.K, 3)
         dp = z[pat.d0:]
-        if self.params.optimize_footsteps:
+        if pat.bilinear:
             feet_nodes = pat.feet_at_nodes(feet, dp)
             holds = pat.footholds_after_steps(feet, dp)
         else:
             feet_nodes = P_fixed
             holds = footholds if footholds is not None else np.zeros((0, 4, 2))
-        cost, terms = self.cost(pat, X, forces, feet_nodes, holds, dp, x_ref, shoulders, feet_last,
-                                C, b, w_state)
-        return Plan(states=X, forces=forces, footholds=np.asarray(holds, dtype=float),
-                    feet_per_node=feet_nodes, step_nodes=pat.step_nodes.copy(),
-                    landing=pat.landing.copy(), contacts=pat.contacts.copy(), cost=cost,
-                    cost_terms=terms, status="", iterations=0, converged=False,
+        cost, terms = self.cost(pat, X, forces, feet_nodes, holds, dp, x_ref, shoulders, feet_last)
+        return Plan(states=X, forces=forces, footholds=holds, feet_per_node=feet_nodes,
+                    step_nodes=pat.step_nodes, landing=pat.landing, contacts=pat.contacts,
+                    cost=cost, cost_terms=terms, status="", iterations=0, converged=False,
                     solve_time=0.0, update_time=0.0, setup_time=0.0, wall_time=0.0)
 
-    def cost(self, pat: _Pattern, X, forces, feet_nodes, holds, dp, x_ref, shoulders, feet_last,
-             C, b, w_state) -> tuple[float, dict]:
-        """The cost of spec §4 of a trajectory, split by term."""
+    def cost(self, pat: _Pattern, X, forces, feet_nodes, holds, dp, x_ref, shoulders,
+             feet_last) -> tuple[float, dict]:
+        """The cost of spec §4 of a trajectory, split by term (node 0's constant terms
+        included, so the total compares with an independent solver's)."""
         p = self.params
         err = X - x_ref
-        terms = {"state": 0.5 * float(np.sum(pat.state_count[:, None] * w_state * err ** 2))}
+        terms = {"state": 0.5 * float(np.vdot(pat.count_w, err * err))}
         f = forces[pat.pk, pat.pi]
-        terms["force"] = 0.5 * p.w_force * float(np.sum(f ** 2))
+        terms["force"] = 0.5 * p.w_force * float(np.vdot(f, f))
         terms["friction"] = 0.0
-        if p.friction == "penalty":
-            terms["friction"] = 0.5 * p.w_friction * float(np.sum(np.maximum(0.0, f @ C.T - b) ** 2))
+        if pat.penalty:
+            viol = np.maximum(0.0, f @ self._C.T - self._b)
+            terms["friction"] = 0.5 * p.w_friction * float(np.vdot(viol, viol))
         terms["shoulder"] = terms["step"] = terms["last"] = 0.0
-        if p.optimize_footsteps:
+        if pat.bilinear:
             w_sh = pat.w_sh
             r_dyn = feet_nodes[pat.pk, pat.pi] - shoulders[pat.pk, pat.pi]
-            sh = float(np.sum(w_sh * r_dyn ** 2))
+            sh = float(np.vdot(r_dyn * r_dyn, np.broadcast_to(w_sh, r_dyn.shape)))
             if pat.S:
-                land_s, land_i = np.nonzero(pat.landing)
-                r_step = holds[land_s, land_i] - shoulders[pat.step_nodes[land_s], land_i]
-                sh += float(np.sum(w_sh * r_step ** 2))
+                r_step = holds[pat.ds, pat.di] - shoulders[pat.step_nodes[pat.ds], pat.di]
+                sh += float(np.vdot(r_step * r_step, np.broadcast_to(w_sh, r_step.shape)))
             terms["shoulder"] = 0.5 * sh
-            terms["step"] = 0.5 * p.w_step * float(np.sum(dp ** 2))
+            terms["step"] = 0.5 * p.w_step * float(np.vdot(dp, dp))
             if feet_last is not None and pat.S:
                 k1 = pat.step_nodes[0]
                 r_last = feet_nodes[k1, pat.last_feet] - feet_last[pat.last_feet]
@@ -615,13 +666,13 @@ class FootstepMPC:
         else:
             X = x_ref.copy()
             forces = np.zeros((N, 4, 3))
-            forces[..., 2] = pat.contacts * (p.mass * p.g / np.maximum(pat.contacts.sum(1, keepdims=True), 1))
+            forces[pat.pk, pat.pi] = pat.f_cold
             feet_nodes = np.broadcast_to(feet, (N, 4, 2)).copy()
             label = "cold fallback"
         X[0] = x0
         holds = feet_nodes[np.minimum(pat.step_nodes, N - 1)] if pat.S else np.zeros((0, 4, 2))
         return Plan(states=X, forces=forces, footholds=holds, feet_per_node=feet_nodes,
-                    step_nodes=pat.step_nodes.copy(), landing=pat.landing.copy(),
-                    contacts=pat.contacts.copy(), cost=float("nan"), cost_terms={},
-                    status=f"{label}: {status}", iterations=0, converged=False, solve_time=0.0,
-                    update_time=0.0, setup_time=0.0, wall_time=0.0, fallback=True)
+                    step_nodes=pat.step_nodes, landing=pat.landing, contacts=pat.contacts,
+                    cost=float("nan"), cost_terms={}, status=f"{label}: {status}", iterations=0,
+                    converged=False, solve_time=0.0, update_time=0.0, setup_time=0.0,
+                    wall_time=0.0, fallback=True)

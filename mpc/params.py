@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from typing import Literal
 
 import numpy as np
@@ -58,6 +58,12 @@ class MPCParams:
     :param polishing: OSQP solution polishing.
     :param max_osqp_iter: OSQP iteration cap per QP.
     :param sqp_tol: SQP stops when the largest change of the primal iterate is below this.
+    :param osqp_warm_start: where ADMM starts: ``"workspace"`` (OSQP's own last iterate of
+        this gait pattern's workspace, one gait period ago in a periodic gait; zero on first
+        use: median 25 ADMM iterations in steady trotting here) or ``"shifted"`` (the
+        time-shifted previous plan, primal and dual: median 150, because the force QP is
+        ill-conditioned and a shift does not carry its flat directions over). The SQP
+        linearisation point is the shifted previous plan in both cases.
     """
 
     dt: float = 0.02
@@ -82,6 +88,7 @@ class MPCParams:
     polishing: bool = False
     max_osqp_iter: int = 4000
     sqp_tol: float = 1e-6
+    osqp_warm_start: Literal["workspace", "shifted"] = "workspace"
 
     def __post_init__(self) -> None:
         inertia = np.asarray(self.inertia, dtype=float)
@@ -110,6 +117,8 @@ class MPCParams:
             raise ValueError("MPCParams.w_state and w_shoulder must be >= 0")
         if self.friction not in ("penalty", "constraint"):
             raise ValueError(f"MPCParams.friction must be 'penalty' or 'constraint', got {self.friction!r}")
+        if self.osqp_warm_start not in ("workspace", "shifted"):
+            raise ValueError(f"MPCParams.osqp_warm_start must be 'workspace' or 'shifted', got {self.osqp_warm_start!r}")
         if int(self.max_osqp_iter) < 1:
             raise ValueError(f"MPCParams.max_osqp_iter must be >= 1, got {self.max_osqp_iter}")
 

@@ -150,22 +150,23 @@ class SwingTrajectory:
         ``t`` is clipped to ``[t0, t0 + τ]`` for xy (the foot holds the target after the
         end) and to ``[0, T]`` for z. Feet never replanned return zeros.
 
-        :param t: ``(4,)`` time since lift-off of each foot (s) (scalar broadcast).
-        :returns: ``pos (4, 3)``, ``vel (4, 3)``, ``acc (4, 3)``.
+        :param t: ``(4,)`` time since lift-off of each foot (s) (scalar broadcast), or
+            ``(M, 4)`` for M instants at once (the controller evaluates a whole MPC node).
+        :returns: ``pos``, ``vel``, ``acc``, each ``(4, 3)`` (or ``(M, 4, 3)``).
         """
         t = np.asarray(t, dtype=float)
         s = np.minimum(np.maximum(t - self.t0, 0.0), self.tau)
-        # one batched product gives xy position, velocity and acceleration: (4,1,6) @ (4,6,6)
-        xy = np.matmul((s[:, None] ** self._powers)[:, None, :], self._stacked)[:, 0, :]
+        # one batched product gives xy position, velocity and acceleration
+        xy = np.einsum("...fj,fjk->...fk", s[..., None] ** self._powers, self._stacked)
         T = self._T_safe
         tz = np.minimum(np.maximum(t, 0.0), T)
         u = tz * (T - tz)  # z = h·u³/(T/2)⁶ = k·u³
         du = T - 2.0 * tz
         k = self._kz
         u2 = u * u
-        out = np.empty((3, _N, 3))
-        out[:, :, :2] = xy.reshape(_N, 3, 2).transpose(1, 0, 2)
-        out[0, :, 2] = self._z_offset + k * u2 * u
-        out[1, :, 2] = 3.0 * k * u2 * du
-        out[2, :, 2] = 6.0 * k * u * (du * du - u)
+        out = np.empty((3,) + xy.shape[:-1] + (3,))
+        out[..., :2] = np.moveaxis(xy.reshape(xy.shape[:-1] + (3, 2)), -2, 0)
+        out[0, ..., 2] = self._z_offset + k * u2 * u
+        out[1, ..., 2] = 3.0 * k * u2 * du
+        out[2, ..., 2] = 6.0 * k * u * (du * du - u)
         return out[0], out[1], out[2]

@@ -1,0 +1,53 @@
+"""Record the MPC problems of a closed-loop walk, and replay them through a fresh planner.
+
+Replaying makes MPC timings comparable across changes: the same sequence of problems,
+the same warm starts, no simulator in the loop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from envs.controller import ControllerConfig, LocomotionController
+from envs.walking import run_walk
+from mpc.footstep_mpc import FootstepMPC
+
+
+def record_problems(planner: str = "heuristic", command=(0.3, 0.0, 0.0), duration: float = 3.0) -> tuple:
+    """Run a walk and return ``(params, [solve kwargs, ...])`` of every MPC call."""
+    calls = []
+    original = FootstepMPC.solve
+
+    def recording(self, x0, feet, gait, x_ref, shoulders, feet_last=None, footholds=None, max_iterations=1):
+        calls.append(dict(x0=np.array(x0), feet=np.array(feet), gait=np.array(gait), x_ref=np.array(x_ref),
+                          shoulders=np.array(shoulders),
+                          feet_last=None if feet_last is None else np.array(feet_last),
+                          footholds=None if footholds is None else np.array(footholds),
+                          max_iterations=max_iterations))
+        recording.params = self.params
+        return original(self, x0, feet, gait, x_ref, shoulders, feet_last, footholds, max_iterations)
+
+    FootstepMPC.solve = recording
+    try:
+        run_walk(planner=planner, command=command, duration=duration)
+    finally:
+        FootstepMPC.solve = original
+    return recording.params, calls
+
+
+def replay(params, calls, skip: int = 32, **param_changes) -> dict:
+    """Solve the recorded problems in order; medians over the calls after ``skip``."""
+    mpc = FootstepMPC(replace(params, **param_changes) if param_changes else params)
+    wall, osqp_t, iters = [], [], []
+    for j, kwargs in enumerate(calls):
+        plan = mpc.solve(**kwargs)
+        if j >= skip:
+            wall.append(plan.wall_time)
+            osqp_t.append(plan.osqp_time)
+            iters.append(plan.osqp_iterations)
+    wall, osqp_t = np.array(wall), np.array(osqp_t)
+    return {"wall_ms": float(np.median(wall) * 1e3), "osqp_ms": float(np.median(osqp_t) * 1e3),
+            "ratio": float(np.median(wall / osqp_t)), "osqp_iterations": float(np.median(iters)),
+            "failures": mpc.stats["failures"], "n": len(wall)}

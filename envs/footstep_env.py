@@ -1,0 +1,908 @@
+"""Gymnasium environment ``Solo12Footstep-v0``: a policy chooses the footholds of Solo-12,
+the foundation controller (force MPC + swing + 1 kHz leg control) walks on them.
+
+See :class:`Solo12FootstepEnv` for the full description (spaces, rewards, episode end,
+arguments). ``import envs`` registers the id; ``gym.make("Solo12Footstep-v0")``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+
+import gymnasium as gym
+import numpy as np
+import pybullet as p
+from gymnasium import spaces
+
+from mpc.gait import gait_contacts, make_gait
+from mpc.references import arc_displacement, rotate_xy
+
+from . import DEFAULT_EPISODE_SECONDS
+from .controller import COMMAND_LIMITS, ControllerConfig, LocomotionController, check_command
+from .kinematics import Kinematics
+from .robot_model import STANDING_Q
+from .sim import MAX_PUSH_IMPULSE, Solo12Sim
+from .walking import is_fallen
+
+__all__ = ["DECISIONS", "DEFAULT_REWARD_WEIGHTS", "OBS_LAYOUT", "Solo12FootstepEnv"]
+
+#: Accepted values of ``decision``.
+DECISIONS = ("step", "cycle")
+
+#: Default weights of the reward terms (``reward = Σ weight · raw term``).
+DEFAULT_REWARD_WEIGHTS = {
+    "lin_vel": 1.0,
+    "yaw_rate": 0.5,
+    "alive": 0.2,
+    "orientation": -2.0,
+    "height": -20.0,
+    "foot_slip": -0.2,
+    "energy": -0.02,
+    "action_rate": -0.01,
+}
+
+#: ``name -> slice`` of the observation vector (see the class docstring table).
+OBS_LAYOUT = {
+    "base_height": slice(0, 1),
+    "gravity": slice(1, 4),
+    "lin_vel": slice(4, 7),
+    "ang_vel": slice(7, 10),
+    "command": slice(10, 13),
+    "q": slice(13, 25),
+    "dq": slice(25, 37),
+    "feet": slice(37, 49),
+    "contacts": slice(49, 53),
+    "phase": slice(53, 55),
+    "next_liftoff": slice(55, 59),
+    "prev_action": slice(59, 67),
+}
+_OBS_SIZE = 67
+
+#: Fall checks every this many 1 kHz ticks (10 ms).
+_FALL_CHECK_TICKS = 10
+#: Camera of ``render()`` (``Solo12Sim.render`` arguments), following the base.
+_CAMERA = {"width": 320, "height": 240, "distance": 1.0, "yaw": 45.0, "pitch": -25.0, "fov": 60.0}
+#: Marker colours per foot FL, FR, HL, HR (RGB).
+_FOOT_COLOURS = np.array([[230, 30, 30], [30, 200, 30], [30, 90, 240], [240, 200, 20]], dtype=np.uint8)
+
+
+# ------------------------------------------------------------------------- validation
+def _scalar(name: str, value, lo: float, hi: float, lo_open: bool = False) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a finite number, got {value!r}") from None
+    bad_lo = v <= lo if lo_open else v < lo
+    if not math.isfinite(v) or bad_lo or v > hi:
+        interval = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
+        raise ValueError(f"{name} must be finite in {interval}, got {value!r}")
+    return v
+
+
+def _range(name: str, value, lo: float, hi: float, lo_open: bool = False) -> tuple[float, float]:
+    """Validate a ``(min, max)`` pair with ``lo <= min <= max <= hi``."""
+    try:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a (min, max) pair of numbers, got {value!r}") from None
+    if arr.size != 2:
+        raise ValueError(f"{name} must be a (min, max) pair, got {value!r}")
+    a = _scalar(f"{name}[0] (min)", arr[0], lo, hi, lo_open)
+    b = _scalar(f"{name}[1] (max)", arr[1], lo, hi, lo_open)
+    if a > b:
+        raise ValueError(f"{name}: min {a:g} > max {b:g}")
+    return a, b
+
+
+def _rpy(quat) -> tuple[float, float, float]:
+    x, y, z, w = quat
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+class Solo12FootstepEnv(gym.Env):
+    r"""
+    ## Description
+    Footstep placement for the Solo-12 quadruped (2.5 kg, 12 torque-controlled joints) in
+    PyBullet. The policy does not command joints: it chooses **where the feet land**. Between
+    two decisions the foundation controller walks on these footholds: a trot (period 0.32 s,
+    16 nodes of 20 ms) driven by a force MPC run every 20 ms (``planner="heuristic"`` of
+    :class:`envs.controller.LocomotionController`; the policy's footholds replace the
+    heuristic ones through ``controller.set_footholds``), 5th-order swing trajectories and
+    the 1 kHz stance/swing leg control. The robot must track a random velocity command
+    ``(vx, vy, wz)`` (horizontal frame) without falling, under optional pushes, friction and
+    added-mass randomisation.
+
+    Two decision modes (``decision``):
+
+    | decision | one env step is | period (trot) | action entries that apply |
+    |----------|-----------------|---------------|---------------------------|
+    | ``"step"`` (default) | one footstep: from a lift-off of the gait to the next | 0.16 s (160 ticks) | feet lifting off at the start of the step (``info["liftoff"]``) |
+    | ``"cycle"`` | one MPC cycle | 0.02 s (20 ticks) | feet in the air during the cycle whose target is not locked yet, lifting feet included (``info["settable"]``); a target locks ``t_lock`` (0.07 s) before touchdown |
+
+    Entries of the other feet are **ignored** (and not counted as clipped).
+
+    ## Action Space
+    The action space is a `Box(-1, 1, (8,), float32)`: the xy foothold of each foot in the
+    yaw-aligned base frame (the horizontal frame at the decision: origin at the base, rotated
+    by the base yaw only), relative to the *nominal foothold*, scaled by ``action_scale``
+    (default 0.1 m, so the reachable square is ±0.1 m around the nominal):
+
+    ``world_target_i = nominal_i + R_z(yaw) · action_scale · (a[2i], a[2i+1])``
+
+    The nominal foothold of foot ``i`` is the ground projection of its shoulder (the standing
+    foot position in the base frame, ≈ (±0.1946, ±0.147) m) at the foot's next touchdown,
+    predicted from the measured base position and yaw by integrating the command in effect
+    (the ramped command ``controller.current_command()``) over the time to touchdown, plus
+    ``t_stance/2 · v_cmd``; ``info["nominal_footholds"]`` and :meth:`nominal_footholds` give
+    it in world xy. A zero action therefore steps on the command-driven Raibert point,
+    without velocity feedback.
+
+    | Num | Action | Min | Max | Unit |
+    |-----|--------|-----|-----|------|
+    | 0 | FL foothold x offset (forward) | -1 | 1 | ``action_scale`` m |
+    | 1 | FL foothold y offset (left) | -1 | 1 | ``action_scale`` m |
+    | 2 | FR foothold x offset | -1 | 1 | ``action_scale`` m |
+    | 3 | FR foothold y offset | -1 | 1 | ``action_scale`` m |
+    | 4 | HL foothold x offset | -1 | 1 | ``action_scale`` m |
+    | 5 | HL foothold y offset | -1 | 1 | ``action_scale`` m |
+    | 6 | HR foothold x offset | -1 | 1 | ``action_scale`` m |
+    | 7 | HR foothold y offset | -1 | 1 | ``action_scale`` m |
+
+    Values outside ``[-1, 1]`` are clipped and counted in ``info["action_clipped"]``; a NaN or
+    infinite entry, or a shape other than ``(8,)``, raises ``ValueError`` (naming
+    ``action``). Helpers (valid until the next ``step``/``reset``):
+    :meth:`footholds_to_action` (world ``(4, 2)`` → action ``(8,)``, not clipped),
+    :meth:`action_to_footholds` (action → world ``(4, 2)``, clipped) and
+    :meth:`nominal_footholds`.
+
+    ## Observation Space
+    The observation space is a `Box(low, high, (67,), float32)` (``low``/``high`` are ±1 or
+    0/1 where the entry is bounded, ±inf elsewhere); :data:`OBS_LAYOUT` maps names to slices.
+    Feet are ordered FL, FR, HL, HR; joints HAA, HFE, KFE per leg.
+
+    | Num | Observation | Min | Max | Frame | Unit |
+    |-----|-------------|-----|-----|-------|------|
+    | 0 | base height (z of ``base_link``) | -Inf | Inf | world | m |
+    | 1–3 | gravity direction (unit vector) | -1 | 1 | base | – |
+    | 4–6 | base linear velocity | -Inf | Inf | base | m/s |
+    | 7–9 | base angular velocity | -Inf | Inf | base | rad/s |
+    | 10–12 | command ``(vx, vy, wz)`` (target, not ramped) | -Inf | Inf | horizontal | m/s, rad/s |
+    | 13–24 | joint positions | -Inf | Inf | – | rad |
+    | 25–36 | joint velocities | -Inf | Inf | – | rad/s |
+    | 37–48 | foot positions relative to the base (x, y, z per foot) | -Inf | Inf | base | m |
+    | 49–52 | foot contact flags (normal force > 0 in the last physics step; 0 right after reset) | 0 | 1 | – | – |
+    | 53–54 | gait phase ``(sin, cos)(2π·node/N)`` of the next MPC cycle | -1 | 1 | – | – |
+    | 55–58 | feet of the next lift-off event (at the next MPC cycle or later) | 0 | 1 | – | – |
+    | 59–66 | previous action (clipped; zeros after reset) | -1 | 1 | – | – |
+
+    ## Rewards
+    ``reward = Σ_k weight_k · term_k``; the weighted terms are in ``info["reward_terms"]``
+    (they sum to the reward), the raw terms in ``info["reward_raw"]``. "Average" means the
+    mean over the 1 kHz ticks of the decision (the state read before each tick); ``v`` is
+    the base velocity in the horizontal frame, ``cmd`` the command in effect (ramped).
+
+    | Term (key) | Raw value | Default weight |
+    |------------|-----------|----------------|
+    | linear-velocity tracking (``lin_vel``) | average of ``exp(−‖v_xy − cmd_xy‖² / σ_lin)`` | 1.0 |
+    | yaw-rate tracking (``yaw_rate``) | average of ``exp(−(ω_z − cmd_wz)² / σ_yaw)`` | 0.5 |
+    | alive bonus (``alive``) | 1 per decision, 0 on the decision that falls | 0.2 |
+    | orientation (``orientation``) | average of ``roll² + pitch²`` (rad²) | −2.0 |
+    | height (``height``) | average of ``(z_CoM − ControllerConfig.height)²`` (m², reference 0.216 m) | −20.0 |
+    | foot slip (``foot_slip``) | average of ``Σ`` horizontal speed of the feet in scheduled stance (m/s) | −0.2 |
+    | energy (``energy``) | ``Σ_ticks Σ_joints |τ·q̇|·dt`` over the decision (J, a sum) | −0.02 |
+    | action rate (``action_rate``) | ``‖a − a_prev‖²`` of the clipped 8-vectors (a_prev = 0 after reset) | −0.01 |
+
+    ``σ_lin, σ_yaw = tracking_sigma`` (default ``(0.05, 0.1)``). Per-decision averages make a
+    ``"cycle"`` episode collect about 8× the alive and tracking reward of a ``"step"``
+    episode of the same length (8× more decisions); the energy term is a sum, so it does not.
+
+    ## Starting State
+    The robot stands at rest in the SRDF standing pose with uniform joint noise
+    ``U(−init_noise, init_noise)`` (rad), the base at the height where the feet touch the
+    ground, at the world origin, yaw 0. The gait starts at node 0 (FR and HL lift off at the
+    first MPC cycle); the command is ramped in from zero over ``ControllerConfig.command_ramp``
+    (1 s). Randomised per episode, all from ``reset(seed=...)`` (each from its own
+    sub-stream, so changing one range does not change the others' draws):
+
+    - command ``U(command_range)`` per axis; at every whole second ``1, 2, … <
+      episode_seconds`` it is re-drawn with probability ``command_change_prob`` (and ramped in);
+    - ground friction ``U(friction_range)`` (``Solo12Sim.set_friction``);
+    - added base mass ``U(added_mass_range)`` kg (the simulator is rebuilt when it changes;
+      the controller is *not* told: its MPC keeps the nominal mass);
+    - pushes: the first after ``U(push_interval_range)`` s, then one every
+      ``U(push_interval_range)`` s; horizontal impulse of magnitude ``U(push_impulse_range)``
+      N·s in a uniformly random direction, applied to the base over one 1 ms tick (times on
+      the 1 ms grid). No pushes when ``push_impulse_range == (0, 0)``.
+
+    ``info["scenario"]`` records it all (initial command, command changes ``(t, vx, vy,
+    wz)``, friction, added mass, pushes ``(t, ix, iy)``, joint noise), a function of the seed
+    only: it does not depend on the actions or on ``decision``, so evaluations can show that
+    policies met identical scenarios. ``reset(options={"command": (vx, vy, wz)})`` overrides
+    the initial command (the other draws are unchanged).
+
+    ## Episode End
+    ### Termination
+    The robot falls (:func:`envs.walking.is_fallen`, checked every 10 ms of simulation): base
+    below 0.12 m, ``|roll|`` or ``|pitch|`` above 0.6 rad, or a non-foot link touching the
+    ground. The step stops at the fall.
+
+    ### Truncation
+    At ``episode_seconds`` (default 10 s): the registered ``max_episode_steps`` is 62
+    (10 s / 0.16 s, ``decision="step"``). The env also truncates by itself the step after
+    which the next decision would end beyond ``episode_seconds``, so with ``decision="cycle"``
+    or another ``episode_seconds`` use ``gym.make(..., max_episode_steps=-1)`` (no
+    ``TimeLimit``; the env's own truncation applies) or the matching count
+    (:attr:`max_decisions`, e.g. 500 for ``"cycle"``): the registered limit of 62 would cut
+    those episodes short.
+
+    ## Arguments
+    | Parameter | Type | Default | Description |
+    |-----------|------|---------|-------------|
+    | ``decision`` | str | ``"step"`` | ``"step"`` (one step per footstep) or ``"cycle"`` (one step per 20 ms MPC cycle) |
+    | ``collision`` | str | ``"lean"`` | collision model of :class:`envs.sim.Solo12Sim`: ``"lean"`` (primitives) or ``"mesh"`` (stock URDF) |
+    | ``episode_seconds`` | float | ``10.0`` | simulated episode length (s), in (0, 600] |
+    | ``action_scale`` | float | ``0.1`` | metres per action unit, in (0, 0.5] |
+    | ``command_range`` | 3 × (min, max) | ``((-0.3, 0.6), (-0.3, 0.3), (-0.6, 0.6))`` | ranges of vx (m/s), vy (m/s), wz (rad/s); within ±(1.5, 1.0, 2.0) |
+    | ``command_change_prob`` | float | ``0.0`` | probability, at each whole second, that the command is re-drawn; in [0, 1] |
+    | ``push_impulse_range`` | (min, max) | ``(0.0, 0.0)`` | horizontal push magnitude (N·s), in [0, 20] |
+    | ``push_interval_range`` | (min, max) | ``(1.0, 3.0)`` | time before the first push and between pushes (s), in (0, 600] |
+    | ``friction_range`` | (min, max) | ``(0.8, 0.8)`` | ground friction coefficient, in (0, 5] |
+    | ``added_mass_range`` | (min, max) | ``(0.0, 0.0)`` | mass added at the base origin (kg), in [0, 5] |
+    | ``init_noise`` | float | ``0.01`` | half-width of the uniform initial joint-angle noise (rad), in [0, 0.5] |
+    | ``reward_weights`` | dict or None | ``None`` | overrides of :data:`DEFAULT_REWARD_WEIGHTS` (keys as in the reward table) |
+    | ``tracking_sigma`` | (float, float) | ``(0.05, 0.1)`` | ``σ_lin`` ((m/s)²), ``σ_yaw`` ((rad/s)²) of the tracking terms, > 0 |
+    | ``render_mode`` | str or None | ``None`` | ``"rgb_array"`` (320×240 headless camera following the robot, footholds drawn) or ``"human"`` (PyBullet GUI) |
+    | ``controller_config`` | ControllerConfig or None | ``None`` | controller parameters (default :class:`envs.controller.ControllerConfig`); ``planner`` must be ``"heuristic"`` and the gait must lift feet off |
+
+    Invalid values raise ``ValueError`` naming the argument (``min > max`` included).
+
+    ## Reading the full state (planner-based / expert policies)
+    These are stable for policies that need more than the observation:
+
+    - ``env.unwrapped.controller``: the :class:`~envs.controller.LocomotionController` of the
+      episode (``schedule`` (a :class:`mpc.gait.GaitSchedule`), ``x_ref``, ``shoulders``,
+      ``plan``, ``targets``, ``stance``, ``stats``, ``current_command()``, ``config``). It is
+      **rebuilt at every reset** (fresh solver state makes episodes reproducible): fetch it
+      again after ``reset``.
+    - ``env.unwrapped.sim``: the :class:`~envs.sim.Solo12Sim` (``state()``, ``contacts()``,
+      ``foot_positions()``, ...); rebuilt on reset when the added mass changes.
+    - ``info`` of ``reset`` and ``step`` describes the **next** decision (the one the next
+      action controls): ``"liftoff"`` (4,) bool, feet lifting off at its start;
+      ``"settable"`` (4,) bool, feet whose action entries it applies; ``"command"`` (3,) target
+      command; ``"command_in_effect"`` (3,) ramped command; ``"nominal_footholds"`` (4, 2)
+      world xy; ``"targets"`` (4, 2) world xy landing targets the controller holds now;
+      ``"time_to_touchdown"`` (4,) s from the start of the next decision to each foot's next
+      touchdown; ``"stance_duration"`` (4,) s of the stance after it; ``"base_yaw"``;
+      ``"t"`` simulated time; ``"scenario"``. ``step`` adds ``"reward_terms"``,
+      ``"reward_raw"``, ``"action_clipped"``, ``"pushes_applied"`` (``(t, ix, iy)`` applied
+      during the step), ``"fallen"``, ``"decision_ticks"``.
+
+    A planner policy computes world footholds and converts them::
+
+        env = gym.make("Solo12Footstep-v0")
+        obs, info = env.reset(seed=0)
+        u = env.unwrapped
+        world = my_planner(u.controller, u.sim.state(), info)   # (4, 2) world xy
+        obs, r, term, trunc, info = env.step(u.footholds_to_action(world))
+
+    ## Version History
+    * v0: initial version.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+
+    def __init__(
+        self,
+        decision: str = "step",
+        collision: str = "lean",
+        episode_seconds: float = DEFAULT_EPISODE_SECONDS,
+        action_scale: float = 0.1,
+        command_range=((-0.3, 0.6), (-0.3, 0.3), (-0.6, 0.6)),
+        command_change_prob: float = 0.0,
+        push_impulse_range=(0.0, 0.0),
+        push_interval_range=(1.0, 3.0),
+        friction_range=(0.8, 0.8),
+        added_mass_range=(0.0, 0.0),
+        init_noise: float = 0.01,
+        reward_weights: dict | None = None,
+        tracking_sigma=(0.05, 0.1),
+        render_mode: str | None = None,
+        controller_config: ControllerConfig | None = None,
+    ) -> None:
+        self._sim: Solo12Sim | None = None  # first, so close() works if validation fails
+        # ---------------------------------------------------------------- validation
+        if decision not in DECISIONS:
+            raise ValueError(f"decision must be one of {DECISIONS}, got {decision!r}")
+        if collision not in ("lean", "mesh"):
+            raise ValueError(f"collision must be one of ('lean', 'mesh'), got {collision!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
+                             f"got {render_mode!r}")
+        if controller_config is None:
+            controller_config = ControllerConfig()
+        if not isinstance(controller_config, ControllerConfig):
+            raise ValueError(f"controller_config must be a ControllerConfig or None, "
+                             f"got {type(controller_config).__name__}")
+        if controller_config.planner != "heuristic":
+            raise ValueError(f"controller_config.planner must be 'heuristic' (the env chooses the "
+                             f"footholds), got {controller_config.planner!r}")
+        self.decision = decision
+        self.collision = collision
+        self.episode_seconds = _scalar("episode_seconds", episode_seconds, 0.0, 600.0, lo_open=True)
+        self.action_scale = _scalar("action_scale", action_scale, 0.0, 0.5, lo_open=True)
+        try:
+            cr = np.asarray(command_range, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"command_range must be 3 (min, max) pairs, got {command_range!r}") from None
+        if cr.shape != (3, 2):
+            raise ValueError(f"command_range must be 3 (min, max) pairs (vx, vy, wz), got shape {cr.shape}")
+        self.command_range = tuple(
+            _range(f"command_range[{i}] ({axis})", cr[i], -lim, lim)
+            for i, (axis, lim) in enumerate(zip(("vx", "vy", "wz"), COMMAND_LIMITS))
+        )
+        self.command_change_prob = _scalar("command_change_prob", command_change_prob, 0.0, 1.0)
+        self.push_impulse_range = _range("push_impulse_range", push_impulse_range, 0.0, MAX_PUSH_IMPULSE)
+        self.push_interval_range = _range("push_interval_range", push_interval_range, 0.0, 600.0,
+                                          lo_open=True)
+        self.friction_range = _range("friction_range", friction_range, 0.0, 5.0, lo_open=True)
+        self.added_mass_range = _range("added_mass_range", added_mass_range, 0.0, 5.0)
+        self.init_noise = _scalar("init_noise", init_noise, 0.0, 0.5)
+        weights = dict(DEFAULT_REWARD_WEIGHTS)
+        if reward_weights is not None:
+            if not isinstance(reward_weights, dict):
+                raise ValueError(f"reward_weights must be a dict or None, got {type(reward_weights).__name__}")
+            unknown = set(reward_weights) - set(weights)
+            if unknown:
+                raise ValueError(f"reward_weights has unknown keys {sorted(unknown)}; "
+                                 f"known: {sorted(weights)}")
+            for key, value in reward_weights.items():
+                weights[key] = _scalar(f"reward_weights[{key!r}]", value, -1e6, 1e6)
+        self.reward_weights = weights
+        try:
+            ts = np.asarray(tracking_sigma, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise ValueError(f"tracking_sigma must be two numbers, got {tracking_sigma!r}") from None
+        if ts.size != 2:
+            raise ValueError(f"tracking_sigma must be two numbers (lin, yaw), got {tracking_sigma!r}")
+        self.tracking_sigma = (_scalar("tracking_sigma[0]", ts[0], 0.0, 1e3, lo_open=True),
+                               _scalar("tracking_sigma[1]", ts[1], 0.0, 1e3, lo_open=True))
+        self.render_mode = render_mode
+
+        # ---------------------------------------------------------------- gait tables
+        cfg = controller_config
+        self.controller_config = cfg
+        self._dt = cfg.dt
+        self._tpn = int(round(cfg.mpc_dt / cfg.dt))
+        C = gait_contacts(make_gait(cfg.gait, cfg.n_nodes))
+        self._build_gait_tables(C, cfg.mpc_dt)
+        if not self._liftoff_any.any():
+            raise ValueError(f"controller_config.gait {cfg.gait!r} never lifts a foot off: "
+                             f"there are no footsteps to choose")
+        if decision == "step":
+            gaps = self._next_liftoff_gap[self._liftoff_any]
+            self._nominal_decision_ticks = int(gaps.min()) * self._tpn
+        else:
+            self._nominal_decision_ticks = self._tpn
+        decision_dt = self._nominal_decision_ticks * self._dt
+        self.metadata = {**type(self).metadata, "render_fps": 1.0 / decision_dt}
+
+        # ---------------------------------------------------------------- spaces
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(8,), dtype=np.float32)
+        low = np.full(_OBS_SIZE, -np.inf, dtype=np.float32)
+        high = np.full(_OBS_SIZE, np.inf, dtype=np.float32)
+        for name, (lo, hi) in (("gravity", (-1, 1)), ("contacts", (0, 1)), ("phase", (-1, 1)),
+                               ("next_liftoff", (0, 1)), ("prev_action", (-1, 1))):
+            low[OBS_LAYOUT[name]], high[OBS_LAYOUT[name]] = lo, hi
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+
+        # ---------------------------------------------------------------- runtime state
+        self._kin_ctrl = Kinematics()   # shared by the per-episode controllers
+        self._kin_obs = Kinematics()    # observation / nominal footholds
+        self._ctrl: LocomotionController | None = None
+        self._sim_added_mass: float | None = None
+        self._snapshot = -1
+        self._ready = False
+        self._last_human_render = None
+
+    # ======================================================================= properties
+    @property
+    def controller(self) -> LocomotionController | None:
+        """The episode's :class:`~envs.controller.LocomotionController` (rebuilt at reset)."""
+        return self._ctrl
+
+    @property
+    def sim(self) -> Solo12Sim | None:
+        """The :class:`~envs.sim.Solo12Sim` (rebuilt at reset when the added mass changes)."""
+        return self._sim
+
+    @property
+    def max_decisions(self) -> int:
+        """Decisions in an episode of ``episode_seconds`` (the ``max_episode_steps`` to pass
+        to ``gym.make`` for this configuration), for gaits with evenly spaced lift-offs."""
+        return int(math.floor(self.episode_seconds / (self._nominal_decision_ticks * self._dt) + 1e-9))
+
+    # ======================================================================= gait tables
+    def _build_gait_tables(self, C: np.ndarray, node_dt: float) -> None:
+        """Per upcoming node ``k``: lift-off masks, next lift-off event, and per foot the
+        nodes to its next touchdown and the length of the stance after it."""
+        N = C.shape[0]
+        self._C = C
+        self._N = N
+        self._node_dt = node_dt
+        liftoff = C[np.arange(N) - 1] & ~C
+        self._liftoff = liftoff
+        self._liftoff_any = liftoff.any(axis=1)
+        td = np.full((N, 4), np.inf)
+        stance = np.zeros((N, 4))
+        next_event = np.zeros((N, 4), dtype=bool)
+        gap = np.zeros(N, dtype=int)
+        for k in range(N):
+            for m in range(1, N + 1):
+                land = ~C[(k + m - 1) % N] & C[(k + m) % N]
+                new = land & ~np.isfinite(td[k])
+                td[k, new] = m
+            for i in range(4):
+                if np.isfinite(td[k, i]):
+                    j = int(td[k, i])
+                    run = 0
+                    while run < N and C[(k + j + run) % N, i]:
+                        run += 1
+                    stance[k, i] = run
+                else:
+                    stance[k, i] = N if C[:, i].all() else 0
+            for d in range(N):
+                if self._liftoff_any[(k + d) % N]:
+                    next_event[k] = liftoff[(k + d) % N]
+                    break
+            for d in range(1, N + 1):
+                if self._liftoff_any[(k + d) % N]:
+                    gap[k] = d
+                    break
+        self._td_nodes = td
+        self._stance_nodes = stance
+        self._next_event = next_event
+        self._next_liftoff_gap = gap
+
+    def _upcoming_node(self) -> int:
+        """Gait node of the next MPC cycle (the controller advances before each but the first)."""
+        ctrl = self._ctrl
+        node = ctrl.schedule.node
+        return node if ctrl.tick == 0 else (node + 1) % self._N
+
+    # ======================================================================= reset
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        command_override = None
+        if options:
+            unknown = set(options) - {"command"}
+            if unknown:
+                raise ValueError(f"options has unknown keys {sorted(unknown)}; known: ['command']")
+            if options.get("command") is not None:
+                command_override = check_command(options["command"])
+        scen = self._sample_scenario(command_override)
+        self._scenario = scen
+        self._build_or_restore_sim(scen["added_mass"])
+        sim = self._sim
+        sim.set_friction(scen["friction"])
+        state = sim.reset(q=np.asarray(STANDING_Q) + np.asarray(scen["joint_noise"]))
+        # A fresh controller per episode: the OSQP workspaces keep their adapted step size
+        # (rho) across solves, so reusing them would make episodes depend on history.
+        self._ctrl = LocomotionController(self.controller_config, self._kin_ctrl)
+        self._ctrl.reset(state)
+        self._command = np.array(scen["command"], dtype=float)
+        self._ctrl.set_command(self._command, ramp=True)
+        self._state = state
+        self._tick = 0
+        self._push_idx = 0
+        self._change_idx = 0
+        self._chosen = self._ctrl.targets.copy()
+        self._prev_action = np.zeros(8, dtype=np.float32)
+        self._clipped_total = 0
+        self._ready = True
+        self._fallen = False
+        self._prepare_decision()
+        if self.decision == "step":
+            # Gaits without a lift-off at node 0: walk (unrecorded) to the first lift-off.
+            while not self._liftoff[self._k0].any():
+                self._run_ticks(self._tpn)
+                self._prepare_decision()
+        if self.render_mode == "human":
+            self._render_human()
+        return self._observation(), self._decision_info()
+
+    def _sample_scenario(self, command_override) -> dict:
+        base = int(self.np_random.integers(0, 2**62))
+        streams = [np.random.default_rng([base, k]) for k in range(6)]
+        lo = np.array([r[0] for r in self.command_range])
+        hi = np.array([r[1] for r in self.command_range])
+        command = streams[0].uniform(lo, hi)
+        if command_override is not None:
+            command = command_override
+        friction = float(streams[1].uniform(*self.friction_range))
+        added_mass = float(streams[2].uniform(*self.added_mass_range))
+        noise = streams[3].uniform(-self.init_noise, self.init_noise, 12)
+        dt, T = self._dt, self.episode_seconds
+        pushes = []
+        if self.push_impulse_range[1] > 0.0:
+            rng, t = streams[4], 0.0
+            while True:
+                t += float(rng.uniform(*self.push_interval_range))
+                tick = int(round(t / dt))
+                if tick * dt >= T - 1e-12:
+                    break
+                mag = float(rng.uniform(*self.push_impulse_range))
+                ang = float(rng.uniform(0.0, 2.0 * math.pi))
+                pushes.append((tick * dt, mag * math.cos(ang), mag * math.sin(ang)))
+        changes = []
+        if self.command_change_prob > 0.0:
+            rng = streams[5]
+            second = 1
+            while second < T - 1e-12:
+                if rng.random() < self.command_change_prob:
+                    c = rng.uniform(lo, hi)
+                    changes.append((float(second), float(c[0]), float(c[1]), float(c[2])))
+                second += 1
+        return {
+            "command": tuple(float(v) for v in command),
+            "command_changes": tuple(changes),
+            "friction": friction,
+            "added_mass": added_mass,
+            "pushes": tuple(pushes),
+            "joint_noise": tuple(float(v) for v in noise),
+        }
+
+    def _build_or_restore_sim(self, added_mass: float) -> None:
+        if self._sim is not None and self._sim_added_mass == added_mass:
+            # Back to the saved just-built world: no contact caches or solver warm starts
+            # from the previous episode, so a reset is as reproducible as a fresh env.
+            p.restoreState(self._snapshot, physicsClientId=self._sim.client)
+            return
+        if self._sim is not None:
+            self._sim.close()  # the added mass is fixed at construction: rebuild
+            self._sim = None
+        cfg = self.controller_config
+        self._sim = Solo12Sim(gui=self.render_mode == "human", collision=self.collision, dt=cfg.dt,
+                              torque_limit=cfg.torque_limit, added_mass=added_mass)
+        self._sim_added_mass = added_mass
+        self._snapshot = p.saveState(physicsClientId=self._sim.client)
+        self._last_human_render = None
+
+    # ======================================================================= step
+    def step(self, action):
+        if not self._ready:
+            raise RuntimeError("call reset() before step()")
+        a, n_clipped = self._check_action(action)
+        world = self._action_world(a)
+        settable = self._settable
+        self._chosen[settable] = world[settable]
+        self._ctrl.set_footholds(self._chosen)
+        n_clipped = int(np.count_nonzero(n_clipped.reshape(4, 2)[settable]))
+        self._clipped_total += n_clipped
+
+        n_ticks = self._next_ticks
+        rec = self._run_ticks(n_ticks)
+        fallen = rec["fallen"]
+        raw = self._reward_raw(rec, a, fallen)
+        terms = {k: self.reward_weights[k] * v for k, v in raw.items()}
+        reward = float(sum(terms.values()))
+
+        self._prev_action = a.astype(np.float32)
+        self._fallen = fallen
+        self._prepare_decision()
+        truncated = (not fallen) and (self._tick + self._next_ticks) * self._dt > self.episode_seconds + 1e-9
+        obs = self._observation()
+        info = self._decision_info()
+        info.update(
+            reward_terms=terms,
+            reward_raw=raw,
+            action_clipped=n_clipped,
+            action_clipped_total=self._clipped_total,
+            pushes_applied=rec["pushes"],
+            fallen=fallen,
+            decision_ticks=rec["ticks"],
+        )
+        if self.render_mode == "human":
+            self._render_human()
+        return obs, reward, bool(fallen), bool(truncated), info
+
+    def _check_action(self, action) -> tuple[np.ndarray, np.ndarray]:
+        """Validated, clipped float64 action and the mask of clipped entries."""
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"action must be 8 finite numbers, got {action!r}") from None
+        if a.shape != (8,):
+            raise ValueError(f"action must have shape (8,), got shape {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite (no NaN or inf), got {a.tolist()}")
+        clipped = np.clip(a, -1.0, 1.0)
+        return clipped, clipped != a
+
+    def _action_world(self, a: np.ndarray) -> np.ndarray:
+        return self._nominal + rotate_xy(self._yaw, self.action_scale * a.reshape(4, 2))
+
+    def _run_ticks(self, n_ticks: int) -> dict:
+        """Run the controller and the physics for ``n_ticks`` 1 kHz ticks (stops at a fall)."""
+        sim, ctrl = self._sim, self._ctrl
+        dt = self._dt
+        pushes, changes = self._scenario["pushes"], self._scenario["command_changes"]
+        quat = np.empty((n_ticks, 4))
+        lin = np.empty((n_ticks, 3))
+        wz = np.empty(n_ticks)
+        com_z = np.empty(n_ticks)
+        foot_v = np.empty((n_ticks, 4, 2))
+        stance = np.empty((n_ticks, 4), dtype=bool)
+        power = np.empty(n_ticks)
+        cmd = np.empty((n_ticks, 3))
+        applied = []
+        state = self._state
+        fallen = False
+        n = 0
+        for n in range(1, n_ticks + 1):
+            tick = self._tick
+            while self._push_idx < len(pushes) and int(round(pushes[self._push_idx][0] / dt)) <= tick:
+                t_push, ix, iy = pushes[self._push_idx]
+                sim.apply_push((ix, iy, 0.0))
+                applied.append((t_push, ix, iy))
+                self._push_idx += 1
+            while self._change_idx < len(changes) and int(round(changes[self._change_idx][0] / dt)) <= tick:
+                self._command = np.array(changes[self._change_idx][1:], dtype=float)
+                ctrl.set_command(self._command, ramp=True)
+                self._change_idx += 1
+            tau = ctrl.step(state)
+            j = n - 1
+            kin = ctrl.kin
+            quat[j] = state.base_quat
+            lin[j] = state.base_lin_vel
+            wz[j] = state.base_ang_vel[2]
+            com_z[j] = kin.com[2]
+            foot_v[j] = kin.foot_vel[:, :2]
+            stance[j] = ctrl.stance
+            power[j] = np.abs(tau * state.dq).sum()
+            cmd[j] = ctrl.current_command()
+            sim.step(tau)
+            self._tick = tick + 1
+            state = sim.state()
+            if self._tick % _FALL_CHECK_TICKS == 0 and is_fallen(sim, state.base_pos, state.base_quat):
+                fallen = True
+                break
+        self._state = state
+        sl = slice(0, n)
+        return {"quat": quat[sl], "lin": lin[sl], "wz": wz[sl], "com_z": com_z[sl],
+                "foot_v": foot_v[sl], "stance": stance[sl], "power": power[sl], "cmd": cmd[sl],
+                "pushes": tuple(applied), "fallen": fallen, "ticks": n}
+
+    def _reward_raw(self, rec: dict, a: np.ndarray, fallen: bool) -> dict:
+        x, y, z, w = rec["quat"].T
+        yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+        pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+        c, s = np.cos(yaw), np.sin(yaw)
+        v = rec["lin"]
+        vx = c * v[:, 0] + s * v[:, 1]
+        vy = -s * v[:, 0] + c * v[:, 1]
+        cmd = rec["cmd"]
+        sig_lin, sig_yaw = self.tracking_sigma
+        lin_err = (vx - cmd[:, 0]) ** 2 + (vy - cmd[:, 1]) ** 2
+        yaw_err = (rec["wz"] - cmd[:, 2]) ** 2
+        speed = np.sqrt((rec["foot_v"] ** 2).sum(axis=2))
+        slip = (speed * rec["stance"]).sum(axis=1)
+        height_ref = self.controller_config.height
+        return {
+            "lin_vel": float(np.mean(np.exp(-lin_err / sig_lin))),
+            "yaw_rate": float(np.mean(np.exp(-yaw_err / sig_yaw))),
+            "alive": 0.0 if fallen else 1.0,
+            "orientation": float(np.mean(roll ** 2 + pitch ** 2)),
+            "height": float(np.mean((rec["com_z"] - height_ref) ** 2)),
+            "foot_slip": float(np.mean(slip)),
+            "energy": float(np.sum(rec["power"]) * self._dt),
+            "action_rate": float(np.sum((a - self._prev_action.astype(np.float64)) ** 2)),
+        }
+
+    # ======================================================================= decisions
+    def _prepare_decision(self) -> None:
+        """Everything about the next decision: its node, masks, nominal footholds, length."""
+        ctrl = self._ctrl
+        k0 = self._upcoming_node()
+        self._k0 = k0
+        swinging = ~self._C[k0]
+        lifting = self._liftoff[k0]
+        if self.decision == "step":
+            self._settable = lifting.copy()
+            self._next_ticks = int(self._next_liftoff_gap[k0]) * self._tpn
+        else:
+            # Feet in the air at the next cycle whose target is not locked; lift-off clears
+            # the lock of a foot (it starts a new swing).
+            self._settable = swinging & ~(ctrl.locked & ~lifting)
+            self._next_ticks = self._tpn
+        state = self._state
+        self._kin_obs.update(state.base_pos, state.base_quat, state.q, state.base_lin_vel,
+                             state.base_ang_vel, state.dq)
+        self._yaw = _rpy(state.base_quat)[2]
+        td = self._td_nodes[k0]
+        t_td = np.where(np.isfinite(td), td, 0.0) * self._node_dt
+        t_stance = self._stance_nodes[k0] * self._node_dt
+        self._t_td, self._t_stance = t_td, t_stance
+        self._nominal = self._nominal_at(state.base_pos[:2], self._yaw, ctrl.current_command(), t_td, t_stance)
+
+    def _nominal_at(self, base_xy, yaw, cmd, t_td, t_stance) -> np.ndarray:
+        """Shoulder projections at touchdown under the constant command, + t_stance/2·v_cmd."""
+        v = np.asarray(cmd[:2], dtype=float)
+        wz = float(cmd[2])
+        base_td = base_xy + arc_displacement(yaw, v, wz, t_td)          # (4, 2)
+        local = self._ctrl.shoulders_base + 0.5 * t_stance[:, None] * v  # (4, 2)
+        return base_td + rotate_xy(yaw + wz * t_td, local)
+
+    # ======================================================================= helpers (API)
+    def nominal_footholds(self) -> np.ndarray:
+        """(4, 2) world xy nominal footholds of the next decision (action zero), FL FR HL HR.
+
+        For each foot: the ground projection of its shoulder at its next touchdown, predicted
+        from the measured base pose under the command in effect, plus ``t_stance/2·v_cmd``.
+        """
+        self._require_reset()
+        return self._nominal.copy()
+
+    def action_to_footholds(self, action) -> np.ndarray:
+        """World xy footholds ``(4, 2)`` an action selects at the next decision.
+
+        :param action: ``(8,)`` action; clipped to ``[-1, 1]`` as :meth:`step` does; NaN, inf
+            or another shape raise ``ValueError``.
+        :returns: ``nominal + R_z(yaw)·action_scale·action`` per foot (all four feet, also
+            those whose entries the next step ignores).
+        """
+        self._require_reset()
+        a, _ = self._check_action(action)
+        return self._action_world(a)
+
+    def footholds_to_action(self, world_xy) -> np.ndarray:
+        """Action ``(8,)`` float32 that places the feet at world xy ``(4, 2)`` at the next
+        decision (inverse of :meth:`action_to_footholds`; not clipped, so targets farther
+        than ``action_scale`` from the nominal give entries outside ``[-1, 1]``).
+
+        :param world_xy: ``(4, 2)`` world xy, FL FR HL HR (finite).
+        """
+        self._require_reset()
+        w = np.asarray(world_xy, dtype=float)
+        if w.shape != (4, 2) or not np.all(np.isfinite(w)):
+            raise ValueError(f"world_xy must be a finite (4, 2) array, got shape {w.shape}")
+        local = rotate_xy(-self._yaw, w - self._nominal) / self.action_scale
+        return local.reshape(8).astype(np.float32)
+
+    def _require_reset(self) -> None:
+        if not self._ready:
+            raise RuntimeError("call reset() first")
+
+    # ======================================================================= observation
+    def _observation(self) -> np.ndarray:
+        state, kin = self._state, self._kin_obs  # kin was updated on state by _prepare_decision
+        R = kin.rotation
+        obs = np.empty(_OBS_SIZE, dtype=np.float32)
+        obs[0] = state.base_pos[2]
+        obs[1:4] = np.clip(-R[2, :], -1.0, 1.0)          # Rᵀ·(0, 0, −1)
+        obs[4:7] = state.base_lin_vel @ R
+        obs[7:10] = state.base_ang_vel @ R
+        obs[10:13] = self._command
+        obs[13:25] = state.q
+        obs[25:37] = state.dq
+        obs[37:49] = kin.foot_pos_base().reshape(12)
+        obs[49:53] = self._sim.contacts().foot_contact
+        phase = 2.0 * math.pi * self._k0 / self._N
+        obs[53] = math.sin(phase)
+        obs[54] = math.cos(phase)
+        obs[55:59] = self._next_event[self._k0]
+        obs[59:67] = self._prev_action
+        return obs
+
+    def _decision_info(self) -> dict:
+        ctrl = self._ctrl
+        return {
+            "t": self._tick * self._dt,
+            "command": self._command.copy(),
+            "command_in_effect": ctrl.current_command(),
+            "liftoff": self._liftoff[self._k0].copy(),
+            "settable": self._settable.copy(),
+            "nominal_footholds": self._nominal.copy(),
+            "targets": np.array(ctrl.targets, dtype=float),
+            "time_to_touchdown": self._t_td.copy(),
+            "stance_duration": self._t_stance.copy(),
+            "base_yaw": float(self._yaw),
+            "scenario": self._scenario,
+        }
+
+    # ======================================================================= rendering
+    def render(self):
+        """``"rgb_array"``: (240, 320, 3) uint8 image from a camera following the base, with
+        the controller's landing targets (filled squares) and the next decision's nominal
+        footholds (outlined squares) drawn over it, colours FL red, FR green, HL blue,
+        HR yellow (markers are not occluded). ``"human"``: updates the GUI camera and
+        markers; returns ``None``. ``None`` mode: returns ``None``."""
+        if self.render_mode == "rgb_array":
+            self._require_reset()
+            return self._render_rgb()
+        if self.render_mode == "human":
+            self._require_reset()
+            self._render_human()
+        return None
+
+    def _camera_matrices(self, target):
+        cam = _CAMERA
+        view = p.computeViewMatrixFromYawPitchRoll(
+            cameraTargetPosition=list(map(float, target)), distance=cam["distance"], yaw=cam["yaw"],
+            pitch=cam["pitch"], roll=0.0, upAxisIndex=2)
+        proj = p.computeProjectionMatrixFOV(fov=cam["fov"], aspect=cam["width"] / cam["height"],
+                                            nearVal=0.01, farVal=20.0)
+        # PyBullet returns column-major 4×4 matrices.
+        return np.array(view).reshape(4, 4).T, np.array(proj).reshape(4, 4).T
+
+    def _render_rgb(self) -> np.ndarray:
+        cam = _CAMERA
+        target = self._state.base_pos
+        img = self._sim.render(width=cam["width"], height=cam["height"], target=target,
+                               distance=cam["distance"], yaw=cam["yaw"], pitch=cam["pitch"],
+                               fov=cam["fov"])
+        V, P = self._camera_matrices(target)
+        W, H = cam["width"], cam["height"]
+
+        def project(xy):
+            pts = np.column_stack([xy, np.zeros(len(xy)), np.ones(len(xy))])
+            clip = pts @ (P @ V).T
+            ok = clip[:, 3] > 1e-6
+            ndc = clip[:, :3] / np.where(ok, clip[:, 3], 1.0)[:, None]
+            u = ((ndc[:, 0] + 1.0) * 0.5 * W).round().astype(int)
+            v = ((1.0 - ndc[:, 1]) * 0.5 * H).round().astype(int)
+            return u, v, ok
+
+        for xy, filled in ((np.asarray(self._ctrl.targets), True), (self._nominal, False)):
+            u, v, ok = project(xy)
+            for i in range(4):
+                if not ok[i]:
+                    continue
+                r = 3
+                u0, u1 = max(u[i] - r, 0), min(u[i] + r + 1, W)
+                v0, v1 = max(v[i] - r, 0), min(v[i] + r + 1, H)
+                if u0 >= u1 or v0 >= v1:
+                    continue
+                if filled:
+                    img[v0:v1, u0:u1] = _FOOT_COLOURS[i]
+                else:
+                    img[v0:v1, u0] = img[v0:v1, u1 - 1] = _FOOT_COLOURS[i]
+                    img[v0, u0:u1] = img[v1 - 1, u0:u1] = _FOOT_COLOURS[i]
+        return img
+
+    def _render_human(self) -> None:
+        sim = self._sim
+        cid = sim.client
+        cam = _CAMERA
+        try:
+            p.resetDebugVisualizerCamera(cam["distance"], cam["yaw"], cam["pitch"],
+                                         list(map(float, self._state.base_pos)), physicsClientId=cid)
+            pts = [[float(x), float(y), 0.002] for x, y in np.asarray(self._ctrl.targets)]
+            pts += [[float(x), float(y), 0.002] for x, y in self._nominal]
+            colours = (np.vstack([_FOOT_COLOURS, _FOOT_COLOURS // 2]) / 255.0).tolist()
+            kwargs = {"pointSize": 8, "physicsClientId": cid}
+            if self._last_human_render is not None:
+                kwargs["replaceItemUniqueId"] = self._last_human_render
+            self._last_human_render = p.addUserDebugPoints(pts, colours, **kwargs)
+        except Exception:  # GUI closed by the user, or an old PyBullet: rendering is optional
+            pass
+        # Run no faster than real time, so the GUI shows the motion as it is simulated.
+        now = time.perf_counter()
+        if getattr(self, "_human_wall0", None) is None or self._tick == 0:
+            self._human_wall0 = now - self._tick * self._dt
+        lag = self._tick * self._dt - (now - self._human_wall0)
+        if lag > 0:
+            time.sleep(min(lag, 1.0))
+
+    # ======================================================================= lifetime
+    def close(self) -> None:
+        """Disconnect the physics client (idempotent)."""
+        sim, self._sim = getattr(self, "_sim", None), None
+        if sim is not None:
+            sim.close()
+        self._ready = False
