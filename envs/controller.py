@@ -95,7 +95,8 @@ class ControllerConfig:
     :param anchor_yaw: the same bound for the reference yaw (rad).
     :param torque_limit: per-joint torque saturation (N·m).
     :param fault_tilt: |roll| or |pitch| beyond this latches damping mode (rad).
-    :param fault_joint_speed: |q̇| beyond this latches damping mode (rad/s).
+    :param fault_joint_speed: |q̇| beyond this latches damping mode (rad/s); impacts in
+        PyBullet produce brief spikes above 60 rad/s, so the default only catches runaways.
     :param kd_damp: joint damping of the safety mode (N·m·s/rad).
     :param force_params: parameters of the plain force MPC (heuristic planner).
     :param mpc_params: parameters of the footstep-optimising MPC (``"mpc"`` planner).
@@ -119,7 +120,7 @@ class ControllerConfig:
     anchor_yaw: float = 0.1
     torque_limit: float = 2.7
     fault_tilt: float = 1.0
-    fault_joint_speed: float = 60.0
+    fault_joint_speed: float = 200.0
     kd_damp: float = 0.1
     force_params: MPCParams = field(default_factory=MPCParams.force_mpc)
     mpc_params: MPCParams = field(default_factory=lambda: MPCParams(

@@ -408,6 +408,7 @@ class Solo12FootstepEnv(gym.Env):
         self._snapshot = -1
         self._ready = False
         self._last_human_render = None
+        self._human_wall0: float | None = None
 
     # ======================================================================= properties
     @property
@@ -576,12 +577,12 @@ class Solo12FootstepEnv(gym.Env):
     def step(self, action):
         if not self._ready:
             raise RuntimeError("call reset() before step()")
-        a, n_clipped = self._check_action(action)
+        a, clipped_mask = self._check_action(action)
         world = self._action_world(a)
         settable = self._settable
         self._chosen[settable] = world[settable]
         self._ctrl.set_footholds(self._chosen)
-        n_clipped = int(np.count_nonzero(n_clipped.reshape(4, 2)[settable]))
+        n_clipped = int(np.count_nonzero(clipped_mask.reshape(4, 2)[settable]))
         self._clipped_total += n_clipped
 
         n_ticks = self._next_ticks
@@ -812,7 +813,7 @@ class Solo12FootstepEnv(gym.Env):
             "time_to_touchdown": self._t_td.copy(),
             "stance_duration": self._t_stance.copy(),
             "base_yaw": float(self._yaw),
-            "scenario": self._scenario,
+            "scenario": dict(self._scenario),
         }
 
     # ======================================================================= rendering
@@ -888,12 +889,13 @@ class Solo12FootstepEnv(gym.Env):
             kwargs = {"pointSize": 8, "physicsClientId": cid}
             if self._last_human_render is not None:
                 kwargs["replaceItemUniqueId"] = self._last_human_render
-            self._last_human_render = p.addUserDebugPoints(pts, colours, **kwargs)
+            uid = p.addUserDebugPoints(pts, colours, **kwargs)
+            self._last_human_render = uid if uid >= 0 else None
         except Exception:  # GUI closed by the user, or an old PyBullet: rendering is optional
             pass
         # Run no faster than real time, so the GUI shows the motion as it is simulated.
         now = time.perf_counter()
-        if getattr(self, "_human_wall0", None) is None or self._tick == 0:
+        if self._human_wall0 is None or self._tick == 0:
             self._human_wall0 = now - self._tick * self._dt
         lag = self._tick * self._dt - (now - self._human_wall0)
         if lag > 0:

@@ -1,5 +1,7 @@
-"""solostep.mpc: gait schedule, references, heuristic footholds, swing trajectories."""
+"""solostep.mpc: the footstep-optimising MPC and force MPC, gait schedule, references,
+heuristic footholds, swing trajectories."""
 
+from .footstep_mpc import FootstepMPC, Plan
 from .gait import (
     GAIT_NAMES,
     GaitSchedule,
@@ -11,10 +13,14 @@ from .gait import (
     validate_gait,
 )
 from .heuristic import heuristic_footholds
+from .params import MPCParams
 from .references import SOLO12_HEIGHT, SOLO12_SHOULDERS, arc_displacement, build_reference, rotate_xy, yaw_rotation
 from .swing import SwingTrajectory
 
 __all__ = [
+    "FootstepMPC",
+    "MPCParams",
+    "Plan",
     "GAIT_NAMES",
     "GaitSchedule",
     "SOLO12_HEIGHT",

@@ -303,7 +303,7 @@ class _Pattern:
                           max_iter=int(p.max_osqp_iter), warm_starting=True,
                           # a fixed interval keeps the iterations (and results) deterministic;
                           # OSQP's default adapts rho on a wall-clock criterion
-                          adaptive_rho_interval=25)
+                          adaptive_rho_interval=int(__import__("os").environ.get("RHO_INT", 25)))
 
 
 class FootstepMPC:
@@ -347,9 +347,10 @@ class FootstepMPC:
         P_fixed = None if pat.bilinear else self._fixed_feet(pat, feet, footholds)
 
         # Linearisation point: the time-shifted previous solution (spec §5, RTI). The plain
-        # force MPC in constraint mode is linear, so it needs no guess unless ADMM is
-        # warm-started from it.
-        need_guess = pat.bilinear or pat.penalty or params.osqp_warm_start == "shifted"
+        # force MPC in constraint mode is linear, so it needs no guess unless ADMM starts
+        # from it (a new workspace, or osqp_warm_start="shifted").
+        fresh_pattern = pat.solver is None
+        need_guess = pat.bilinear or pat.penalty or params.osqp_warm_start == "shifted" or fresh_pattern
         z = self._initial_guess(pat, x0, feet, x_ref, shoulders) if need_guess else None
 
         # Cost gradient terms that do not depend on the iterate.
@@ -390,9 +391,11 @@ class FootstepMPC:
                 pat.solver.update(q=q_it, l=l, u=u, Px=pat.P_vals[pat.P_perm], Ax=pat.A_vals[pat.A_perm])
             else:
                 pat.solver.update(q=q_it, l=l, u=u, Ax=pat.A_vals[pat.A_perm])
-            if iterations == 1 and params.osqp_warm_start == "shifted":
+            # A new workspace starts from the guess: from zero, the ill-conditioned force QP
+            # stops at the tolerance far from its optimum (6% of m·g off when standing).
+            if iterations == 1 and (params.osqp_warm_start == "shifted" or fresh):
                 pat.solver.warm_start(x=z, y=self._dual_guess(pat))
-            res = pat.solver.solve()
+            res = pat.solver.solve(raise_error=False)   # the status is checked below
             info = res.info
             solve_time += info.solve_time + info.polish_time
             if fresh:

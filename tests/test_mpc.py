@@ -276,13 +276,16 @@ def _nudged(prob, scale=1e-3):
     return out
 
 
-@pytest.mark.parametrize("mode", MODES)
-@pytest.mark.parametrize("max_iterations", [1, 10])
-def test_warm_start_reuses_workspace(mode, max_iterations):
-    params = MPCParams(friction=mode)
+WARM = ("workspace", "shifted")
+
+
+def _pair(mode, warm, max_iterations, scale):
+    """(first, warm, cold) plans: a solve, the next solve of the same gait pattern on the
+    same planner (x0 nudged by ``scale``), and that next problem on a fresh planner."""
+    params = MPCParams(friction=mode, osqp_warm_start=warm)
     prob = rest_problem((0.3, 0.1, 0.2))
     prob["x0"] = prob["x_ref"][0].copy()
-    nxt = _nudged(prob)
+    nxt = _nudged(prob, scale)
     mpc = FootstepMPC(params)
     first = mpc.solve(prob["x0"], prob["feet"], prob["gait"], prob["x_ref"], prob["shoulders"],
                       max_iterations=max_iterations)
@@ -290,19 +293,47 @@ def test_warm_start_reuses_workspace(mode, max_iterations):
     (pattern,) = mpc._patterns.values()
     solver = pattern.solver
     assert solver is not None and first.setup_time > 0
-    warm = mpc.solve(nxt["x0"], nxt["feet"], nxt["gait"], nxt["x_ref"], nxt["shoulders"],
-                     max_iterations=max_iterations)
+    warm_plan = mpc.solve(nxt["x0"], nxt["feet"], nxt["gait"], nxt["x_ref"], nxt["shoulders"],
+                          max_iterations=max_iterations)
     assert len(mpc._patterns) == 1
     assert next(iter(mpc._patterns.values())) is pattern       # same cache entry ...
     assert pattern.solver is solver                            # ... same OSQP workspace
-    assert warm.setup_time == 0.0 and warm.update_time > 0.0
+    assert warm_plan.setup_time == 0.0 and warm_plan.update_time > 0.0
     cold = FootstepMPC(params).solve(nxt["x0"], nxt["feet"], nxt["gait"], nxt["x_ref"],
                                      nxt["shoulders"], max_iterations=max_iterations)
-    assert not warm.fallback and not cold.fallback
-    assert warm.osqp_iterations < cold.osqp_iterations
-    # the warm solution is the same QP's solution
-    np.testing.assert_allclose(warm.footholds, cold.footholds, atol=1e-3)
-    np.testing.assert_allclose(warm.forces[0], cold.forces[0], atol=0.1)
+    assert cold.setup_time > 0.0
+    assert not (first.fallback or warm_plan.fallback or cold.fallback)
+    return first, warm_plan, cold
+
+
+@pytest.mark.parametrize("warm", WARM)
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("max_iterations", [1, 10])
+def test_warm_start_reuses_workspace(mode, warm, max_iterations):
+    """Repeated calls with the same gait pattern reuse the workspace and never need more
+    ADMM iterations than a cold solve of the same problem."""
+    _, warm_plan, cold = _pair(mode, warm, max_iterations, 1e-3)
+    assert warm_plan.osqp_iterations <= cold.osqp_iterations
+
+
+@pytest.mark.parametrize("warm", WARM)
+@pytest.mark.parametrize("mode", MODES)
+def test_warm_start_repeated_problem_is_cheaper(mode, warm):
+    """The same problem solved again (SQP run to its tolerance): far fewer ADMM iterations
+    warm than cold, and the same solution."""
+    _, warm_plan, cold = _pair(mode, warm, 10, 0.0)
+    assert warm_plan.osqp_iterations < cold.osqp_iterations
+    np.testing.assert_allclose(warm_plan.footholds, cold.footholds, atol=1e-3)
+    np.testing.assert_allclose(warm_plan.forces[0], cold.forces[0], atol=0.1)
+
+
+@pytest.mark.parametrize("warm", WARM)
+def test_warm_start_rti_constraint_mode_is_cheaper(warm):
+    """Real-time iteration, hard friction rows, next cycle's x0 nudged: fewer ADMM
+    iterations warm. (In penalty mode the QP has equality rows only and ADMM needs two
+    termination checks, 50 iterations, from any start: warm and cold tie there.)"""
+    _, warm_plan, cold = _pair("constraint", warm, 1, 1e-3)
+    assert warm_plan.osqp_iterations < cold.osqp_iterations
 
 
 def test_workspaces_cached_per_gait_pattern():
@@ -403,7 +434,6 @@ BAD_INPUTS = [
     ("shoulders", "nan"),
     ("feet_last", np.zeros((2, 4))),
     ("feet_last", np.full((4, 2), np.nan)),
-    ("footholds", np.zeros((1, 4, 3))),
     ("max_iterations", 0),
 ]
 
@@ -431,6 +461,8 @@ def test_force_mpc_footholds_missing_or_wrong():
     with pytest.raises(ValueError, match="footholds"):
         mpc.solve(*args, footholds=np.zeros((2, 4, 2)))         # S = 1 for this gait
     with pytest.raises(ValueError, match="footholds"):
+        mpc.solve(*args, footholds=np.zeros((1, 4, 3)))
+    with pytest.raises(ValueError, match="footholds"):
         mpc.solve(*args, footholds=np.full((1, 4, 2), np.nan))
     assert mpc.stats["failures"] == 0
 
@@ -443,6 +475,7 @@ BAD_PARAMS = [
     ("w_state", (np.nan,) * 12), ("w_shoulder", (0.1, 0.2, 0.3)), ("w_shoulder", (-0.1, 0.2)),
     ("inertia", np.eye(2)), ("inertia", [[1, 0.5, 0], [0, 1, 0], [0, 0, 1]]),
     ("inertia", -np.eye(3)), ("friction", "cone"), ("max_osqp_iter", 0),
+    ("osqp_warm_start", "none"),
 ]
 
 

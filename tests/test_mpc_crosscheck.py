@@ -42,7 +42,9 @@ TERM_RTOL = 1e-4        # each cost term, relative to itself ...
 TERM_ATOL_REL = 1e-6    # ... or absolute, relative to the total cost (terms that are ~0)
 FOOTHOLD_ATOL = 1e-3    # m
 FORCE_ATOL = 0.1        # N
-STATE_ATOL = 1e-5       # state trajectories (m, rad, m/s, rad/s)
+STATE_ATOL = 1e-3       # state trajectories (m, rad, m/s, rad/s); loose: the SQP stops on
+                        # its step size, and where it converges slowly (bound without the
+                        # freeze, ~370 iterations) a 1e-7 step leaves ~1e-4 to the solution
 ROLLOUT_ATOL = 1e-8     # SQP states vs exact rollout of the SQP inputs
 
 N_TROT = 32

@@ -1,0 +1,223 @@
+"""Speed, reset hygiene and zero-action survival of ``Solo12Footstep-v0``.
+
+``python -m benchmarks.bench_env [--seconds S] [--resets N] [--json PATH]`` measures, in one run:
+
+* env steps per second and simulated seconds per wall second (real-time factor) for
+  ``decision="step"`` and ``decision="cycle"`` (zero actions, default arguments), and their
+  ratio to bare ``stepSimulation`` of the standing stock (mesh) URDF held by POSITION_CONTROL
+  motors at 1 kHz (:func:`benchmarks.bench_sim.bare_stepping_rtf`), measured in the same run;
+* ``N`` (default 200) resets, each followed by one step, of one env with default arguments
+  and of one with ``added_mass_range=(0, 0.5)`` (the simulator is rebuilt at every reset):
+  connected PyBullet clients before/after (``pybullet.getConnectionInfo``) and the growth of
+  the process's resident memory (``VmRSS`` of ``/proc/self/status``), target < 50 MB.
+
+``python -m benchmarks.bench_env --survival 50`` instead runs 50 seeded (seeds 0..49)
+10 s episodes with zero actions and default arguments and reports the fraction that end
+without a fall (:func:`zero_action_survival`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+import pybullet as p
+
+from envs.footstep_env import Solo12FootstepEnv
+
+__all__ = ["connected_clients", "env_speed", "reset_leak", "rss_mb", "run", "zero_action_survival"]
+
+
+def rss_mb() -> float:
+    """Resident set size of this process (MB) from ``/proc/self/status`` (Linux)."""
+    with open("/proc/self/status", encoding="ascii") as handle:
+        for line in handle:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    raise RuntimeError("VmRSS not found in /proc/self/status")
+
+
+def connected_clients(max_id: int = 1024) -> int:
+    """Number of connected PyBullet physics clients of this process."""
+    return sum(1 for cid in range(max_id) if p.getConnectionInfo(physicsClientId=cid)["isConnected"])
+
+
+def env_speed(decision: str, sim_seconds: float = 10.0, seed: int = 0) -> dict:
+    """Env steps/s and simulated s per wall s with zero actions (resets excluded).
+
+    :param decision: ``"step"`` or ``"cycle"``.
+    :param sim_seconds: simulated seconds timed (over as many episodes as needed).
+    :param seed: seed of the first episode (then seed + 1, ...).
+    """
+    env = Solo12FootstepEnv(decision=decision)
+    action = np.zeros(8, dtype=np.float32)
+    steps, sim_t, wall, falls = 0, 0.0, 0.0, 0
+    try:
+        while sim_t < sim_seconds:
+            env.reset(seed=seed)
+            seed += 1
+            done = False
+            while not done and sim_t < sim_seconds:
+                t0 = time.perf_counter()
+                _, _, term, trunc, info = env.step(action)
+                wall += time.perf_counter() - t0
+                steps += 1
+                sim_t += info["decision_ticks"] * env.controller_config.dt
+                done = term or trunc
+                falls += int(term)
+    finally:
+        env.close()
+    return {"steps_per_s": steps / wall, "rtf": sim_t / wall, "steps": steps, "sim_s": sim_t,
+            "wall_s": wall, "falls": falls}
+
+
+def reset_leak(resets: int = 200, **env_kwargs) -> dict:
+    """Clients and RSS growth over ``resets`` resets (each followed by one zero step).
+
+    :param resets: number of timed resets (after 5 warm-up resets).
+    :param env_kwargs: arguments of :class:`Solo12FootstepEnv`.
+    """
+    clients0 = connected_clients()
+    env = Solo12FootstepEnv(**env_kwargs)
+    action = np.zeros(8, dtype=np.float32)
+    for seed in range(5):  # warm-up: allocator pools, lazily built MPC patterns
+        env.reset(seed=seed)
+        env.step(action)
+    clients_open = connected_clients()
+    rss0 = rss_mb()
+    t0 = time.perf_counter()
+    for seed in range(resets):
+        env.reset(seed=1000 + seed)
+        env.step(action)
+    wall = time.perf_counter() - t0
+    rss1 = rss_mb()
+    clients_during = connected_clients()
+    env.close()
+    return {
+        "resets": resets,
+        "clients_before": clients0,
+        "clients_with_env_warm": clients_open,
+        "clients_after_resets": clients_during,
+        "clients_after_close": connected_clients(),
+        "rss_start_mb": rss0,
+        "rss_end_mb": rss1,
+        "rss_growth_mb": rss1 - rss0,
+        "ms_per_reset_and_step": wall / resets * 1e3,
+    }
+
+
+def zero_action_survival(episodes: int = 50, first_seed: int = 0, progress: bool = True, **env_kwargs) -> dict:
+    """Fraction of seeded episodes (zero actions) that end without a fall.
+
+    :param episodes: number of episodes, seeds ``first_seed .. first_seed + episodes - 1``.
+    :param first_seed: first seed.
+    :param progress: print one line per episode.
+    :param env_kwargs: arguments of :class:`Solo12FootstepEnv` (default: defaults).
+    :returns: ``{"episodes", "survived", "survival_rate", "falls": [(seed, t, command)]}``.
+    """
+    env = Solo12FootstepEnv(**env_kwargs)
+    action = np.zeros(8, dtype=np.float32)
+    falls = []
+    wall0 = time.perf_counter()
+    try:
+        for seed in range(first_seed, first_seed + episodes):
+            _, info = env.reset(seed=seed)
+            while True:
+                _, _, term, trunc, info = env.step(action)
+                if term or trunc:
+                    break
+            if term:
+                falls.append((seed, round(info["t"], 3), [round(v, 3) for v in info["scenario"]["command"]]))
+            if progress:
+                state = f"fell at {info['t']:.2f} s" if term else "ok"
+                print(f"seed {seed:3d} command {np.round(info['scenario']['command'], 2)}: {state}", flush=True)
+    finally:
+        env.close()
+    survived = episodes - len(falls)
+    return {"episodes": episodes, "survived": survived, "survival_rate": survived / episodes,
+            "falls": falls, "wall_s": time.perf_counter() - wall0}
+
+
+def _bare_rtf() -> float:
+    try:
+        from benchmarks.bench_sim import bare_stepping_rtf
+    except ImportError:  # pragma: no cover - bench_sim is part of the repo
+        bare_stepping_rtf = None
+    if bare_stepping_rtf is not None:
+        return bare_stepping_rtf("mesh")
+    # Same measurement: stock mesh URDF standing, held by POSITION_CONTROL motors, 1 kHz.
+    from envs.robot_model import ACTUATED_JOINTS, STANDING_Q
+    from envs.sim import Solo12Sim
+
+    with Solo12Sim(collision="mesh") as sim:
+        cid = sim.client
+        p.setJointMotorControlArray(sim.robot, ACTUATED_JOINTS, p.POSITION_CONTROL,
+                                    targetPositions=list(STANDING_Q), forces=[sim.torque_limit] * 12,
+                                    physicsClientId=cid)
+        for _ in range(200):
+            p.stepSimulation(physicsClientId=cid)
+        n = 2000
+        t0 = time.perf_counter()
+        for _ in range(n):
+            p.stepSimulation(physicsClientId=cid)
+        return n * sim.dt / (time.perf_counter() - t0)
+
+
+def run(sim_seconds: float = 10.0, resets: int = 200) -> dict:
+    """All figures except survival (see the module docstring)."""
+    bare = _bare_rtf()
+    out = {"bare_rtf_mesh": bare}
+    for decision in ("step", "cycle"):
+        speed = env_speed(decision, sim_seconds)
+        speed["rtf_over_bare_mesh"] = speed["rtf"] / bare
+        out[f"speed_{decision}"] = speed
+    out["reset_leak_default"] = reset_leak(resets)
+    out["reset_leak_added_mass"] = reset_leak(resets, added_mass_range=(0.0, 0.5))
+    return out
+
+
+def _print(res: dict) -> None:
+    bare = res["bare_rtf_mesh"]
+    print(f"bare stepSimulation, stock mesh URDF standing (motors), 1 kHz: {bare:.2f}x real time")
+    for decision in ("step", "cycle"):
+        s = res[f"speed_{decision}"]
+        print(f"decision={decision:5s}: {s['steps_per_s']:8.1f} env steps/s, {s['rtf']:.2f} sim-s per wall-s "
+              f"= {s['rtf_over_bare_mesh']:.2f} x bare mesh stepping ({s['steps']} steps, "
+              f"{s['sim_s']:.1f} sim-s, {s['falls']} falls)")
+    for key, label in (("reset_leak_default", "default"), ("reset_leak_added_mass", "added_mass (0, 0.5): new simulator every reset")):
+        r = res[key]
+        print(f"{r['resets']} resets [{label}]: clients before {r['clients_before']}, with env "
+              f"{r['clients_with_env_warm']} -> {r['clients_after_resets']} after resets, "
+              f"{r['clients_after_close']} after close; RSS {r['rss_start_mb']:.1f} -> {r['rss_end_mb']:.1f} MB "
+              f"(growth {r['rss_growth_mb']:+.1f} MB, target < 50); {r['ms_per_reset_and_step']:.1f} ms per reset+step")
+
+
+def main(argv: list[str] | None = None) -> dict:
+    """Command-line entry point.
+
+    :param argv: arguments (default ``sys.argv[1:]``).
+    """
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=10.0, help="simulated s timed per decision mode")
+    parser.add_argument("--resets", type=int, default=200, help="resets of the leak check")
+    parser.add_argument("--survival", type=int, default=0, metavar="N",
+                        help="instead: zero-action survival over N seeded 10 s episodes")
+    parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    args = parser.parse_args(argv)
+    if args.survival:
+        res = zero_action_survival(args.survival)
+        print(f"zero-action survival: {res['survived']}/{res['episodes']} = {res['survival_rate']:.0%} "
+              f"of 10 s episodes without a fall ({res['wall_s']:.0f} s wall)")
+    else:
+        res = run(args.seconds, args.resets)
+        _print(res)
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as handle:
+            json.dump(res, handle, indent=2)
+    return res
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,73 @@
+"""MPC speed: ``python -m benchmarks.bench_mpc [--json PATH]``.
+
+All figures are measured in one run on problems recorded from closed-loop walks and
+replayed through a fresh planner (so changes are compared on the same problems):
+
+* the plain force MPC (heuristic planner) and one real-time iteration of the
+  footstep-optimising MPC, walking at 0.3 m/s and trotting in place: median wall time of
+  the whole ``solve`` call, median OSQP time (``solve_time + update_time``; the update
+  holds the re-factorisation after an ``Ax`` update) and the median of their ratio;
+* the converged SQP of the footstep MPC (``max_iterations=30``, warm-started as in the
+  loop): median iterations and time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+
+from benchmarks.mpc_replay import record_problems, replay
+from mpc.footstep_mpc import FootstepMPC
+
+
+def converged_sqp(params, calls, sample: int = 40, max_iterations: int = 30) -> dict:
+    mpc = FootstepMPC(params)
+    iters, wall, conv = [], [], []
+    for j, kwargs in enumerate(calls):
+        record = j >= len(calls) - sample
+        plan = mpc.solve(**{**kwargs, "max_iterations": max_iterations if record else 1})
+        if record:
+            iters.append(plan.iterations)
+            wall.append(plan.wall_time)
+            conv.append(plan.converged)
+    return {"sqp_iterations_median": float(np.median(iters)), "sqp_wall_ms_median": float(np.median(wall) * 1e3),
+            "sqp_converged_fraction": float(np.mean(conv))}
+
+
+def run(duration: float = 3.0) -> dict:
+    results = {}
+    for planner, label in (("heuristic", "force MPC"), ("mpc", "footstep MPC (RTI)")):
+        for command, where in (((0.3, 0.0, 0.0), "walking 0.3 m/s"), ((0.0, 0.0, 0.0), "in place")):
+            params, calls = record_problems(planner, command, duration)
+            results[f"{label}, {where}"] = replay(params, calls)
+            if planner == "mpc" and where.startswith("walking"):
+                results["footstep MPC converged SQP, walking 0.3 m/s"] = converged_sqp(params, calls)
+    return results
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=3.0, help="simulated seconds recorded per walk")
+    parser.add_argument("--json", help="write the results as JSON")
+    args = parser.parse_args(argv)
+    res = run(args.duration)
+    print("| problem | whole call (ms, median) | OSQP (ms, median) | whole / OSQP (median) | ADMM iters | failures |")
+    print("|---|---|---|---|---|---|")
+    for name, r in res.items():
+        if "wall_ms" in r:
+            print(f"| {name} | {r['wall_ms']:.3f} | {r['osqp_ms']:.3f} | {r['ratio']:.2f} | "
+                  f"{r['osqp_iterations']:.0f} | {r['failures']} |")
+    for name, r in res.items():
+        if "sqp_iterations_median" in r:
+            print(f"\n{name}: median {r['sqp_iterations_median']:.0f} SQP iterations, "
+                  f"{r['sqp_wall_ms_median']:.2f} ms, converged {100 * r['sqp_converged_fraction']:.0f}%")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(res, fh, indent=2)
+    return res
+
+
+if __name__ == "__main__":
+    main()

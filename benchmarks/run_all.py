@@ -1,0 +1,19 @@
+"""Run every speed benchmark in sequence: ``make bench``."""
+
+from benchmarks import bench_mpc, bench_sim, bench_walk
+
+
+def main() -> None:
+    for name, module in (("simulator", bench_sim), ("MPC", bench_mpc), ("walking throughput", bench_walk)):
+        print(f"\n## {name}\n")
+        module.main([])
+    try:
+        from benchmarks import bench_env
+    except ImportError:
+        return
+    print("\n## Gymnasium env\n")
+    bench_env.main([])
+
+
+if __name__ == "__main__":
+    main()

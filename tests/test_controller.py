@@ -1,0 +1,144 @@
+"""Closed-loop behaviour of the locomotion controller (integration tests)."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from envs.controller import ControllerConfig, LocomotionController, check_command
+from envs.walking import check_push, period_velocity_rmse, run_walk
+
+
+@pytest.fixture(scope="module")
+def trot_heuristic():
+    return run_walk(planner="heuristic", command=(0.3, 0.0, 0.0), duration=5.0, seed=0)
+
+
+def test_trot_forward_heuristic(trot_heuristic):
+    s = trot_heuristic.summary
+    assert not s["fell"]
+    assert abs(s["mean_velocity"][0] - 0.3) < 0.05
+    assert abs(s["mean_velocity"][1]) < 0.05
+    assert s["mpc_failures"] == 0
+    assert s["mpc_solves"] == 250          # one MPC cycle per 20 ms
+
+
+def test_trot_forward_mpc():
+    s = run_walk(planner="mpc", command=(0.3, 0.0, 0.0), duration=5.0, seed=0).summary
+    assert not s["fell"]
+    assert abs(s["mean_velocity"][0] - 0.3) < 0.05
+    assert s["mpc_failures"] == 0
+
+
+def test_same_seed_same_run():
+    a = run_walk(planner="heuristic", command=(0.2, 0.0, 0.2), duration=1.5, seed=3)
+    b = run_walk(planner="heuristic", command=(0.2, 0.0, 0.2), duration=1.5, seed=3)
+    np.testing.assert_array_equal(a.base_pos, b.base_pos)
+    assert a.landed[-1][0] == b.landed[-1][0]
+
+
+def test_footholds_land_where_planned(trot_heuristic):
+    """Swing feet reach their locked targets within the swing tracking error."""
+    landed = {(round(t, 3), f): xy for t, f, xy in trot_heuristic.landed}
+    planned = trot_heuristic.planned
+    last_plan = {}
+    for t, f, xy in planned:
+        last_plan[f] = (t, xy)
+        match = [k for k in landed if k[1] == f and 0 < k[0] - t <= 0.0201]
+        if match:
+            err = np.linalg.norm(landed[match[0]] - xy)
+            assert err < 0.02, (t, f, err)
+
+
+def test_push_is_recovered_and_large_push_falls():
+    ok = run_walk(planner="heuristic", command=(0, 0, 0), duration=4.0, pushes=[(2.0, 0.0, 1.0)])
+    assert not ok.summary["fell"]
+    bad = run_walk(planner="heuristic", command=(0, 0, 0), duration=4.0, pushes=[(2.0, 0.0, 12.0)])
+    assert bad.summary["fell"] and bad.summary["fall_time"] > 2.0
+
+
+def test_stand_static_gait_drift():
+    s = run_walk(planner="heuristic", command=(0, 0, 0), duration=3.0, gait="static").summary
+    assert not s["fell"]
+    assert s["base_drift"] < 0.02
+
+
+def test_osqp_failure_uses_fallback_and_is_counted(monkeypatch):
+    import mpc.footstep_mpc as fm
+
+    calls = {"n": 0}
+    original = fm.osqp.OSQP.solve
+
+    def flaky(self, *args, **kwargs):
+        calls["n"] += 1
+        res = original(self, *args, **kwargs)
+        if calls["n"] % 7 == 0:          # every 7th QP "fails"
+            res.info.status_val = fm.osqp.SolverStatus.OSQP_MAX_ITER_REACHED
+            res.info.status = "maximum iterations reached"
+        return res
+
+    monkeypatch.setattr(fm.osqp.OSQP, "solve", flaky)
+    s = run_walk(planner="heuristic", command=(0.2, 0, 0), duration=2.0).summary
+    assert s["mpc_failures"] == pytest.approx(s["mpc_solves"] / 7, abs=1)
+    assert not s["fell"]
+
+
+@pytest.mark.parametrize("bad, field", [((np.nan, 0, 0), "command"), ((0, 0, np.inf), "command"),
+                                        ((5.0, 0, 0), "command")])
+def test_bad_command(bad, field):
+    with pytest.raises(ValueError, match=field):
+        check_command(bad)
+
+
+def test_bad_inputs_of_run_walk():
+    with pytest.raises(ValueError, match="friction"):
+        run_walk(friction=0.0, duration=0.1)
+    with pytest.raises(ValueError, match="friction"):
+        run_walk(friction=float("nan"), duration=0.1)
+    with pytest.raises(ValueError, match="push"):
+        check_push((1.0, 30.0, 0.0))
+    with pytest.raises(ValueError, match="push"):
+        check_push((-1.0, 1.0, 0.0))
+    with pytest.raises(ValueError, match="push"):
+        check_push((1.0, float("nan"), 0.0))
+    with pytest.raises(ValueError, match="duration"):
+        run_walk(duration=-1)
+    with pytest.raises(ValueError, match="planner"):
+        ControllerConfig(planner="magic")
+
+
+def test_period_velocity_rmse_of_known_signal():
+    t = np.arange(0, 4.0, 0.001)
+    vel = np.column_stack([0.3 + 0.1 * np.sin(2 * np.pi * t / 0.32), np.zeros_like(t)])
+    cmd = np.tile([0.3, 0.0, 0.0], (t.size, 1))
+    vx, vy, wz, mean = period_velocity_rmse(t, vel, np.zeros_like(t), cmd, 0.32, t_from=0.0)
+    assert vx < 1e-3 and vy == 0.0 and wz == 0.0          # the oscillation averages out
+    vel[:, 0] += 0.05
+    vx, *_ = period_velocity_rmse(t, vel, np.zeros_like(t), cmd, 0.32, t_from=0.0)
+    assert vx == pytest.approx(0.05, abs=1e-3)
+
+
+def test_walk_cli_writes_json_and_plot(tmp_path):
+    out_json, out_png = tmp_path / "w.json", tmp_path / "w.png"
+    proc = subprocess.run([sys.executable, "-m", "train.walk", "--planner", "mpc", "--command", "0.2,0,0",
+                           "--duration", "1.5", "--push", "1.0,0,0.5", "--json", str(out_json),
+                           "--plot", str(out_png), "--quiet"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(out_json.read_text())
+    for key in ("planner", "command", "duration", "fell", "fall_time", "vx_rmse", "vy_rmse", "wz_rmse",
+                "mean_velocity", "mpc_solve_ms_median", "mpc_failures", "realtime_factor"):
+        assert key in data
+    assert data["planner"] == "mpc" and data["pushes"] == [[1.0, 0.0, 0.5]]
+    assert out_png.stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("args, message", [(["--command", "nan,0,0"], "command"),
+                                           (["--friction", "-2"], "friction"),
+                                           (["--push", "1,50,0"], "push")])
+def test_walk_cli_bad_input_exit_2(args, message):
+    proc = subprocess.run([sys.executable, "-m", "train.walk", "--duration", "0.2", "--quiet", *args],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert message in proc.stderr and "Traceback" not in proc.stderr

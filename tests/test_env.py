@@ -1,0 +1,438 @@
+"""Solo12Footstep-v0: Gymnasium API, determinism, vector envs, argument checks, foothold
+helpers, pushes, decision modes and rendering. Short episodes only (the file runs in about a
+minute on 2 cores)."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pybullet as p
+import pytest
+import torch
+
+import envs  # noqa: F401  (registers Solo12Footstep-v0)
+from envs.footstep_env import DEFAULT_REWARD_WEIGHTS, OBS_LAYOUT, Solo12FootstepEnv
+from mpc.heuristic import heuristic_footholds
+
+torch.set_num_threads(1)
+
+ZERO = np.zeros(8, dtype=np.float32)
+
+
+def _connected_clients() -> int:
+    return sum(1 for cid in range(256) if p.getConnectionInfo(physicsClientId=cid)["isConnected"])
+
+
+def _rollout(env, seed, actions):
+    obs, info = env.reset(seed=seed)
+    observations, rewards = [obs], []
+    for a in actions:
+        obs, reward, term, trunc, info = env.step(a)
+        observations.append(obs)
+        rewards.append(reward)
+        assert not term
+    return np.array(observations), np.array(rewards)
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = Solo12FootstepEnv()
+    yield e
+    e.close()
+
+
+# --------------------------------------------------------------------------- registration
+def test_registration_and_light_import():
+    spec = gym.spec("Solo12Footstep-v0")
+    assert spec.entry_point == "envs.footstep_env:Solo12FootstepEnv"
+    assert spec.max_episode_steps == 62 == math.floor(10.0 / 0.16)
+    for env_id in ("Solo12Footstep-v0", "envs:Solo12Footstep-v0"):
+        e = gym.make(env_id)
+        assert isinstance(e.unwrapped, Solo12FootstepEnv)
+        e.close()
+    code = "import sys, envs, gymnasium as g; g.spec('Solo12Footstep-v0'); print('pybullet' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"  # registration does not import the simulator
+
+
+# --------------------------------------------------------------------------- Gymnasium API
+def test_check_env_rgb_array():
+    from gymnasium.utils.env_checker import check_env
+
+    e = Solo12FootstepEnv(render_mode="rgb_array")
+    check_env(e)  # includes the render check of the rgb_array mode
+    e.close()
+
+
+def test_check_env_registered():
+    from gymnasium.utils.env_checker import check_env
+
+    e = gym.make("Solo12Footstep-v0")
+    # With a spec, check_env also makes the env in every declared render mode, and "human"
+    # opens the PyBullet GUI (no display here): the rgb_array render is checked above.
+    check_env(e.unwrapped, skip_render_check=True)
+    e.close()
+
+
+def test_spaces_and_truncation_through_time_limit():
+    e = gym.make("Solo12Footstep-v0", episode_seconds=0.5, max_episode_steps=-1)
+    assert e.observation_space.shape == (67,) and e.observation_space.dtype == np.float32
+    assert e.action_space == gym.spaces.Box(-1, 1, (8,), np.float32)
+    assert sum(s.stop - s.start for s in OBS_LAYOUT.values()) == 67
+    obs, info = e.reset(seed=3)
+    assert obs in e.observation_space
+    steps = 0
+    while True:
+        obs, reward, term, trunc, info = e.step(ZERO)
+        steps += 1
+        assert isinstance(reward, float) and obs in e.observation_space
+        assert math.isclose(sum(info["reward_terms"].values()), reward, rel_tol=1e-12, abs_tol=1e-12)
+        assert set(info["reward_terms"]) == set(DEFAULT_REWARD_WEIGHTS) == set(info["reward_raw"])
+        if term or trunc:
+            break
+    assert trunc and not term and steps == 3 == e.unwrapped.max_decisions  # 0.5 s / 0.16 s
+    assert info["t"] == pytest.approx(0.48)
+    e.close()
+
+
+# --------------------------------------------------------------------------- determinism
+def test_determinism_same_seed_same_actions():
+    actions = np.random.default_rng(0).uniform(-1, 1, (5, 8)).astype(np.float32)
+    a = Solo12FootstepEnv()
+    b = Solo12FootstepEnv()
+    try:
+        obs_a, rew_a = _rollout(a, 7, actions)
+        _rollout(b, 1, actions[::-1])  # another episode first: resets must not carry history
+        obs_b, rew_b = _rollout(b, 7, actions)
+    finally:
+        a.close()
+        b.close()
+    np.testing.assert_array_equal(obs_a, obs_b)
+    np.testing.assert_array_equal(rew_a, rew_b)
+
+
+def test_scenario_depends_on_seed_only(env):
+    kwargs = dict(push_impulse_range=(0.5, 1.5), friction_range=(0.5, 1.0), command_change_prob=0.5)
+    e = Solo12FootstepEnv(decision="cycle", **kwargs)
+    f = Solo12FootstepEnv(**kwargs)
+    try:
+        _, info_e = e.reset(seed=11)
+        e.step(np.ones(8))
+        _, info_f = f.reset(seed=11)
+        _, _, _, _, info_f = f.step(-np.ones(8))
+        assert info_e["scenario"] == info_f["scenario"]  # other policy, other decision mode
+        scen = info_f["scenario"]
+        assert set(scen) == {"command", "command_changes", "friction", "added_mass", "pushes", "joint_noise"}
+        assert 0.5 <= scen["friction"] <= 1.0 and f.sim.friction == scen["friction"]
+        assert len(scen["pushes"]) >= 3 and all(t < 10.0 for t, _, _ in scen["pushes"])
+        assert all(0.5 <= math.hypot(ix, iy) <= 1.5 for _, ix, iy in scen["pushes"])
+        assert all(t in (1, 2, 3, 4, 5, 6, 7, 8, 9) for t, *_ in scen["command_changes"])
+        _, info_g = f.reset(seed=12)
+        assert info_g["scenario"] != scen
+        _, info_h = f.reset(seed=11, options={"command": (0.1, 0.0, 0.0)})
+        assert info_h["scenario"]["command"] == (0.1, 0.0, 0.0)
+        assert info_h["scenario"]["pushes"] == scen["pushes"]  # other draws unchanged
+    finally:
+        e.close()
+        f.close()
+
+
+def test_added_mass_rebuilds_sim_without_leaking_clients():
+    before = _connected_clients()
+    e = Solo12FootstepEnv(added_mass_range=(0.2, 0.6))
+    masses = []
+    for seed in range(3):
+        _, info = e.reset(seed=seed)
+        m = info["scenario"]["added_mass"]
+        assert 0.2 <= m <= 0.6
+        assert e.sim.total_mass == pytest.approx(2.5 + m, abs=2e-3)
+        masses.append(m)
+        assert _connected_clients() == before + 1
+    e.step(ZERO)
+    assert len(set(masses)) == 3
+    e.close()
+    e.close()  # idempotent
+    assert _connected_clients() == before
+
+
+# --------------------------------------------------------------------------- vector envs
+def test_async_vector_env_matches_single_env():
+    venv = gym.vector.AsyncVectorEnv([lambda: gym.make("Solo12Footstep-v0")] * 2)
+    try:
+        obs, infos = venv.reset(seed=[0, 1])
+        assert obs.shape == (2, 67) and obs.dtype == np.float32
+        vec_obs = [obs[0]]
+        for _ in range(3):
+            obs, rewards, term, trunc, infos = venv.step(np.zeros((2, 8), dtype=np.float32))
+            vec_obs.append(obs[0])
+            assert rewards.shape == (2,) and not term.any()
+    finally:
+        venv.close()
+    single, _ = _rollout(Solo12FootstepEnv(), 0, [ZERO] * 3)
+    np.testing.assert_array_equal(np.array(vec_obs), single)
+
+
+def test_sb3_subproc_vec_env_ppo():
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    # SB3 starts workers with forkserver: "envs:" makes gym.make import the package there.
+    venv = SubprocVecEnv([lambda: gym.make("envs:Solo12Footstep-v0")] * 2)
+    try:
+        venv.seed(0)
+        obs = venv.reset()
+        assert obs.shape == (2, 67)
+        model = PPO("MlpPolicy", venv, n_steps=8, batch_size=16, n_epochs=1, device="cpu", seed=0)
+        model.learn(total_timesteps=16)
+        action, _ = model.predict(obs, deterministic=True)
+        obs, rewards, dones, infos = venv.step(action)
+        assert obs.shape == (2, 67) and np.all(np.isfinite(rewards))
+        assert "liftoff" in infos[0] and "reward_terms" in infos[0]
+    finally:
+        venv.close()
+
+
+# --------------------------------------------------------------------------- bad input
+def test_bad_actions(env):
+    with pytest.raises(RuntimeError, match="reset"):
+        Solo12FootstepEnv().step(ZERO)
+    env.reset(seed=0)
+    for bad in (np.zeros(7), np.zeros((4, 2)), np.zeros(9), "abc"):
+        with pytest.raises(ValueError, match="action"):
+            env.step(bad)
+    for value in (np.nan, np.inf, -np.inf):
+        a = np.zeros(8)
+        a[3] = value
+        with pytest.raises(ValueError, match="action"):
+            env.step(a)
+    _, _, _, _, info = env.step(np.full(8, 3.0))  # clipped, counted for the applied feet
+    assert info["action_clipped"] == 4  # two lifting feet × (x, y)
+    assert np.array_equal(info["liftoff"], [True, False, False, True])  # next: FL + HR
+
+
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        (dict(decision="foot"), "decision"),
+        (dict(collision="boxes"), "collision"),
+        (dict(render_mode="video"), "render_mode"),
+        (dict(episode_seconds=0.0), "episode_seconds"),
+        (dict(action_scale=-0.1), "action_scale"),
+        (dict(command_range=((0.5, 0.1), (0, 0), (0, 0))), "command_range"),
+        (dict(command_range=((0, 0), (0, 0), (-3.0, 0))), "command_range"),
+        (dict(command_range=((0, 0), (0, 0))), "command_range"),
+        (dict(command_change_prob=1.5), "command_change_prob"),
+        (dict(push_impulse_range=(2.0, 1.0)), "push_impulse_range"),
+        (dict(push_impulse_range=(0.0, 25.0)), "push_impulse_range"),
+        (dict(push_interval_range=(3.0, 1.0)), "push_interval_range"),
+        (dict(push_interval_range=(0.0, 1.0)), "push_interval_range"),
+        (dict(friction_range=(1.0, 0.5)), "friction_range"),
+        (dict(friction_range=(0.0, 0.5)), "friction_range"),
+        (dict(added_mass_range=(0.5, 0.1)), "added_mass_range"),
+        (dict(added_mass_range=(-0.1, 0.1)), "added_mass_range"),
+        (dict(init_noise=-0.01), "init_noise"),
+        (dict(reward_weights={"speed": 1.0}), "reward_weights"),
+        (dict(reward_weights={"alive": float("nan")}), "reward_weights"),
+        (dict(tracking_sigma=(0.0, 0.1)), "tracking_sigma"),
+        (dict(controller_config="trot"), "controller_config"),
+    ],
+)
+def test_bad_arguments(kwargs, name):
+    with pytest.raises(ValueError, match=name):
+        Solo12FootstepEnv(**kwargs)
+
+
+def test_bad_controller_config_and_options(env):
+    from envs.controller import ControllerConfig
+
+    with pytest.raises(ValueError, match="controller_config"):
+        Solo12FootstepEnv(controller_config=ControllerConfig(planner="mpc"))
+    with pytest.raises(ValueError, match="controller_config"):
+        Solo12FootstepEnv(controller_config=ControllerConfig(gait="static"))
+    with pytest.raises(ValueError, match="options"):
+        env.reset(seed=0, options={"friction": 0.5})
+    with pytest.raises(ValueError, match="command"):
+        env.reset(seed=0, options={"command": (5.0, 0.0, 0.0)})
+
+
+# --------------------------------------------------------------------------- footholds
+def test_foothold_helpers_round_trip_and_nominal(env):
+    obs, info = env.reset(seed=4)
+    for _ in range(3):
+        obs, _, _, _, info = env.step(ZERO)
+    rng = np.random.default_rng(1)
+    a = rng.uniform(-1, 1, 8).astype(np.float32)
+    world = env.action_to_footholds(a)
+    np.testing.assert_allclose(env.footholds_to_action(world), a, atol=1e-6)
+    target = env.nominal_footholds() + rng.uniform(-0.3, 0.3, (4, 2))  # beyond the scale too
+    np.testing.assert_allclose(env.action_to_footholds(np.clip(env.footholds_to_action(target), -1, 1)),
+                               env.action_to_footholds(env.footholds_to_action(target)))
+    inside = env.nominal_footholds() + rng.uniform(-0.07, 0.07, (4, 2))
+    np.testing.assert_allclose(env.action_to_footholds(env.footholds_to_action(inside)), inside, atol=1e-7)
+    np.testing.assert_allclose(env.action_to_footholds(ZERO), info["nominal_footholds"])
+    assert env.footholds_to_action(inside).dtype == np.float32
+    with pytest.raises(ValueError, match="world_xy"):
+        env.footholds_to_action(np.zeros((4, 3)))
+    # The nominal is the heuristic formula with v = v_cmd and no capture-point term.
+    st = env.sim.state()
+    cmd = info["command_in_effect"]
+    v_world = np.array([math.cos(info["base_yaw"]) * cmd[0] - math.sin(info["base_yaw"]) * cmd[1],
+                        math.sin(info["base_yaw"]) * cmd[0] + math.cos(info["base_yaw"]) * cmd[1]])
+    expected = heuristic_footholds(st.base_pos[:2], info["base_yaw"], v_world, cmd[2], cmd,
+                                   env.controller.shoulders_base, info["stance_duration"],
+                                   info["time_to_touchdown"], height=1e-12, max_offset=1.0)
+    np.testing.assert_allclose(info["nominal_footholds"], expected, atol=1e-12)
+    assert np.allclose(info["time_to_touchdown"][info["liftoff"]], 0.16)
+    assert np.allclose(info["stance_duration"], 0.16)
+
+
+def test_chosen_footholds_are_where_the_feet_land(env):
+    env.reset(seed=2, options={"command": (0.2, 0.0, 0.0)})
+    for _ in range(3):
+        _, _, _, _, info = env.step(ZERO)
+    rng = np.random.default_rng(5)
+    for _ in range(4):
+        lifting = info["liftoff"]
+        a = rng.uniform(-0.6, 0.6, 8).astype(np.float32)
+        chosen = env.action_to_footholds(a)
+        _, _, term, _, info = env.step(a)
+        assert not term
+        # After the step the feet that lifted off have landed on their targets.
+        np.testing.assert_allclose(info["targets"][lifting], chosen[lifting], atol=1e-12)
+        landed = env.sim.foot_positions()[lifting, :2]
+        np.testing.assert_allclose(landed, chosen[lifting], atol=0.02)
+
+
+# --------------------------------------------------------------------------- episodes
+def test_zero_action_walks_without_falling():
+    e = Solo12FootstepEnv(episode_seconds=3.0)
+    obs, info = e.reset(seed=1)
+    steps = 0
+    while True:
+        obs, reward, term, trunc, info = e.step(ZERO)
+        steps += 1
+        assert not term, f"fell at t={info['t']:.2f}"
+        assert info["reward_raw"]["alive"] == 1.0
+        if trunc:
+            break
+    assert steps == 18  # floor(3 / 0.16)
+    assert obs[OBS_LAYOUT["base_height"]][0] > 0.18
+    assert info["reward_raw"]["lin_vel"] > 0.5
+    e.close()
+
+
+def test_pushes_applied_at_scheduled_times():
+    e = Solo12FootstepEnv(push_impulse_range=(1.0, 1.0), push_interval_range=(0.3, 0.5), episode_seconds=1.5)
+    q = Solo12FootstepEnv(episode_seconds=1.5)  # same seed, no pushes: the reference motion
+    try:
+        _, info = e.reset(seed=3)
+        q.reset(seed=3)
+        schedule = info["scenario"]["pushes"]
+        assert 2 <= len(schedule) <= 5
+        calls = []
+        apply = e.sim.apply_push
+        e.sim.apply_push = lambda impulse: (calls.append((e.sim.t, *impulse)), apply(impulse))
+        applied, t_prev = [], 0.0
+        while True:
+            _, _, term, trunc, info = e.step(ZERO)
+            for t, ix, iy in info["pushes_applied"]:
+                assert t_prev - 1e-9 <= t < info["t"]
+            applied += info["pushes_applied"]
+            t_prev = info["t"]
+            if term or trunc:
+                break
+        assert tuple(applied) == schedule
+        assert [(round(t, 9), ix, iy) for t, ix, iy, _ in calls] == [(round(t, 9), ix, iy) for t, ix, iy in schedule]
+        # The push really moves the base: right after the first one the velocity differs from
+        # the unpushed twin by about impulse / mass.
+        e2 = Solo12FootstepEnv(push_impulse_range=(1.0, 1.0), push_interval_range=(0.3, 0.5),
+                               decision="cycle", episode_seconds=1.5)
+        q2 = Solo12FootstepEnv(decision="cycle", episode_seconds=1.5)
+        e2.reset(seed=3)
+        q2.reset(seed=3)
+        t_push, ix, iy = schedule[0]
+        while True:
+            _, _, _, _, info = e2.step(ZERO)
+            q2.step(ZERO)
+            if info["pushes_applied"]:
+                break
+        dv = e2.sim.state().base_lin_vel[:2] - q2.sim.state().base_lin_vel[:2]
+        expected = np.array([ix, iy]) / e2.sim.total_mass
+        assert np.dot(dv, expected) / np.dot(expected, expected) > 0.5
+        e2.close()
+        q2.close()
+    finally:
+        e.close()
+        q.close()
+
+
+def test_cycle_decisions_are_20ms_and_lock_targets():
+    e = Solo12FootstepEnv(decision="cycle", episode_seconds=1.0)
+    try:
+        obs, info = e.reset(seed=0)
+        assert e.metadata["render_fps"] == pytest.approx(50.0)
+        assert np.array_equal(info["settable"], info["liftoff"])  # FR, HL lift off first
+        t = info["t"]
+        locked_seen = False
+        steps = 0
+        rng = np.random.default_rng(0)
+        while True:
+            settable = info["settable"]
+            a = rng.uniform(-0.5, 0.5, 8)
+            chosen = e.action_to_footholds(a)
+            before = info["targets"].copy()
+            obs, _, term, trunc, info = e.step(a)
+            steps += 1
+            assert info["decision_ticks"] == 20 and info["t"] == pytest.approx(t + 0.02)
+            t = info["t"]
+            swinging = ~e.controller.stance
+            # Applied entries reach the controller; a locked foot keeps its target.
+            np.testing.assert_allclose(info["targets"][settable & swinging], chosen[settable & swinging])
+            locked = swinging & ~settable
+            if locked.any():
+                locked_seen = True
+                np.testing.assert_array_equal(info["targets"][locked], before[locked])
+            if term or trunc:
+                break
+        assert locked_seen and trunc and not term and steps == 50
+    finally:
+        e.close()
+
+
+def test_command_changes_once_per_second():
+    e = Solo12FootstepEnv(command_change_prob=1.0, episode_seconds=2.5)
+    try:
+        _, info = e.reset(seed=0)
+        changes = info["scenario"]["command_changes"]
+        assert [c[0] for c in changes] == [1.0, 2.0]
+        seen = []
+        while True:
+            obs, _, _, trunc, info = e.step(ZERO)
+            seen.append((info["t"], tuple(info["command"])))
+            np.testing.assert_array_equal(obs[OBS_LAYOUT["command"]], info["command"].astype(np.float32))
+            if trunc:
+                break
+        assert seen[0][1] == info["scenario"]["command"]
+        assert seen[-1][1] == changes[-1][1:]
+    finally:
+        e.close()
+
+
+# --------------------------------------------------------------------------- rendering
+def test_rgb_array_render_draws_footholds():
+    e = gym.make("Solo12Footstep-v0", render_mode="rgb_array")
+    try:
+        e.reset(seed=0)
+        e.step(ZERO)
+        img = e.render()
+        assert img.shape == (240, 320, 3) and img.dtype == np.uint8
+        for colour in ([230, 30, 30], [30, 200, 30], [30, 90, 240], [240, 200, 20]):
+            assert np.all(img == colour, axis=2).sum() >= 9  # a marker per foot
+        assert Solo12FootstepEnv().render() is None  # no render mode
+    finally:
+        e.close()
