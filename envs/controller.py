@@ -65,6 +65,13 @@ def check_command(command) -> np.ndarray:
     return cmd
 
 
+#: State weights of the footstep MPC in the loop: the QRW weights of spec §8 with the xy
+#: position weight raised from 0.09 to 20, the yaw weight from 0.16 to 4 and the yaw-rate
+#: weight from 0.001 to 0.1 (velocity lag and turning drift otherwise exceed 0.02 m/s). The
+#: force MPC's stiffer attitude weights (z 400, yaw 100) made the footstep MPC trade
+#: footholds for attitude and fall into a step-to-step pitch oscillation at 0.6 m/s.
+MPC_PLANNER_W_STATE = (20.0, 20.0, 4.0, 0.81, 1.0, 4.0, 0.675, 1.2, 2.0, 0.00225, 0.0049, 0.1)
+
 #: Largest |vx|, |vy|, |wz| accepted as a command.
 COMMAND_LIMITS = (1.5, 1.0, 2.0)
 
@@ -99,7 +106,8 @@ class ControllerConfig:
         PyBullet produce brief spikes above 60 rad/s, so the default only catches runaways.
     :param kd_damp: joint damping of the safety mode (N·m·s/rad).
     :param force_params: parameters of the plain force MPC (heuristic planner).
-    :param mpc_params: parameters of the footstep-optimising MPC (``"mpc"`` planner).
+    :param mpc_params: parameters of the footstep-optimising MPC (``"mpc"`` planner): spec
+        §8 defaults with :data:`MPC_PLANNER_W_STATE` and the friction pyramid as constraints.
     :param mpc_iterations: SQP iterations per cycle of the footstep MPC (1 = RTI).
     """
 
@@ -116,7 +124,7 @@ class ControllerConfig:
     max_offset: float = 0.155
     t_lock: float | None = None
     command_ramp: float = 1.0
-    anchor_xy: float = 0.05
+    anchor_xy: float = 0.15
     anchor_yaw: float = 0.1
     torque_limit: float = 2.7
     fault_tilt: float = 1.0
@@ -124,8 +132,7 @@ class ControllerConfig:
     kd_damp: float = 0.1
     force_params: MPCParams = field(default_factory=MPCParams.force_mpc)
     mpc_params: MPCParams = field(default_factory=lambda: MPCParams(
-        w_state=(4.0, 4.0, 400.0, 0.0625, 0.0625, 100.0, 0.04, 0.04, 0.04, 0.0, 0.0, 0.09),
-        w_force=1e-6, friction="constraint"))
+        w_state=MPC_PLANNER_W_STATE, friction="constraint"))
     mpc_iterations: int = 1
 
     def __post_init__(self) -> None:

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import replace
 
 import gymnasium as gym
 import numpy as np
@@ -269,8 +268,15 @@ class Solo12FootstepEnv(gym.Env):
       ``plan``, ``targets``, ``stance``, ``stats``, ``current_command()``, ``config``). It is
       **rebuilt at every reset** (fresh solver state makes episodes reproducible): fetch it
       again after ``reset``.
+      A decision point lies *between* two MPC cycles: the next cycle has not run yet, so
+      ``controller.schedule`` still describes the node that just ended (after ``reset`` the
+      first cycle uses node 0 without advancing); the ``info`` timings below are already
+      those of the next cycle.
     - ``env.unwrapped.sim``: the :class:`~envs.sim.Solo12Sim` (``state()``, ``contacts()``,
       ``foot_positions()``, ...); rebuilt on reset when the added mass changes.
+    - In worker processes started by spawn or forkserver (SB3's ``SubprocVecEnv``), make
+      the env as ``gym.make("envs:Solo12Footstep-v0")`` so that the worker imports the
+      package that registers it.
     - ``info`` of ``reset`` and ``step`` describes the **next** decision (the one the next
       action controls): ``"liftoff"`` (4,) bool, feet lifting off at its start;
       ``"settable"`` (4,) bool, feet whose action entries it applies; ``"command"`` (3,) target

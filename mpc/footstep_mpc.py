@@ -303,7 +303,7 @@ class _Pattern:
                           max_iter=int(p.max_osqp_iter), warm_starting=True,
                           # a fixed interval keeps the iterations (and results) deterministic;
                           # OSQP's default adapts rho on a wall-clock criterion
-                          adaptive_rho_interval=int(__import__("os").environ.get("RHO_INT", 25)))
+                          adaptive_rho_interval=25)
 
 
 class FootstepMPC:

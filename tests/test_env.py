@@ -7,7 +7,6 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
-import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -434,5 +433,31 @@ def test_rgb_array_render_draws_footholds():
         for colour in ([230, 30, 30], [30, 200, 30], [30, 90, 240], [240, 200, 20]):
             assert np.all(img == colour, axis=2).sum() >= 9  # a marker per foot
         assert Solo12FootstepEnv().render() is None  # no render mode
+    finally:
+        e.close()
+
+
+def _heuristic_expert(env, info):
+    """Raibert + capture-point footholds from the documented state (controller, sim, info)."""
+    ctrl, st = env.controller, env.sim.state()
+    cfg = ctrl.config
+    return heuristic_footholds(st.base_pos[:2], info["base_yaw"], st.base_lin_vel, st.base_ang_vel[2],
+                               info["command_in_effect"], ctrl.shoulders_base, info["stance_duration"],
+                               info["time_to_touchdown"], height=cfg.height, k=cfg.k_heuristic,
+                               max_offset=cfg.max_offset)
+
+
+def test_planner_expert_through_the_documented_state():
+    e = gym.make("Solo12Footstep-v0", episode_seconds=5.0, max_episode_steps=-1)
+    try:
+        _, info = e.reset(seed=10)  # a fast turn (wz 0.56 rad/s): zero actions fall here
+        u = e.unwrapped
+        while True:
+            action = u.footholds_to_action(_heuristic_expert(u, info))
+            _, _, term, trunc, info = e.step(action)
+            assert not term, f"expert fell at t={info['t']:.2f}"
+            if trunc:
+                break
+        assert info["reward_raw"]["lin_vel"] > 0.5
     finally:
         e.close()
