@@ -26,15 +26,16 @@ IK and its stiffness is the same in every leg configuration; with ``Kp = 300 N/m
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from mpc.footstep_mpc import FootstepMPC, Plan
-from mpc.gait import GAIT_NAMES, GaitSchedule, make_gait
+from mpc.gait import GAIT_NAMES, GaitSchedule, landing_feet, make_gait
 from mpc.heuristic import heuristic_footholds
 from mpc.params import MPCParams
-from mpc.references import arc_displacement, build_reference
+from mpc.references import build_reference
 from mpc.swing import SwingTrajectory
 
 from .kinematics import Kinematics
@@ -189,6 +190,7 @@ class LocomotionController:
         self.command = np.zeros(3)
         self.stats = ControllerStats()
         self._external_targets: np.ndarray | None = None
+        self._steps_cache: dict = {}
         self._reset_state()
 
     # ------------------------------------------------------------------ public API
@@ -355,51 +357,55 @@ class LocomotionController:
         """Integrate the command into the odometry anchor, then bound its offset."""
         cfg = self.config
         if self.tick > 0:
-            self.anchor_xy = self.anchor_xy + arc_displacement(self.anchor_yaw, cmd[:2], cmd[2], cfg.mpc_dt)
+            # exact constant-twist step over one node (straight line when wz = 0)
+            half = 0.5 * cmd[2] * cfg.mpc_dt
+            scale = cfg.mpc_dt * (math.sin(half) / half if half != 0.0 else 1.0)
+            c, s = math.cos(self.anchor_yaw + half), math.sin(self.anchor_yaw + half)
+            self.anchor_xy = self.anchor_xy + scale * np.array([c * cmd[0] - s * cmd[1], s * cmd[0] + c * cmd[1]])
             self.anchor_yaw += cmd[2] * cfg.mpc_dt
         offset = self.anchor_xy - x0[:2]
-        dist = np.linalg.norm(offset)
+        dist = math.hypot(offset[0], offset[1])
         if dist > cfg.anchor_xy:
             self.anchor_xy = x0[:2] + offset * (cfg.anchor_xy / dist)
-        yaw_err = np.angle(np.exp(1j * (self.anchor_yaw - x0[5])))
-        self.anchor_yaw = x0[5] + float(np.clip(yaw_err, -cfg.anchor_yaw, cfg.anchor_yaw))
+        yaw_err = math.remainder(self.anchor_yaw - x0[5], 2 * math.pi)
+        self.anchor_yaw = x0[5] + min(max(yaw_err, -cfg.anchor_yaw), cfg.anchor_yaw)
 
     def _heuristic_plan(self, x0, cmd, G, x_ref, shoulders, ttd):
         """Heuristic footholds for every step node of the horizon, then the force MPC."""
         cfg, sched = self.config, self.schedule
-        t_stance = sched.stance_duration()
         steps = self.mpc_steps(G)
-        footholds = np.zeros((len(steps), 4, 2))
-        current = self.feet.copy()
         swinging = ~self.stance
         new_targets = self.targets.copy()
-        for s, (k, mask) in enumerate(steps):
-            # For the feet in the air the first landing is now-targeted; later landings
-            # are predicted at their touchdown time k·dt.
-            t_rem = np.where(swinging & (ttd > 0) & (s == 0), ttd, k * cfg.mpc_dt)
-            holds = heuristic_footholds(x0[:2], x0[5], x0[6:9], x0[11], cmd, self.shoulders_base,
-                                        t_stance, t_rem, height=cfg.height, k=cfg.k_heuristic,
-                                        max_offset=cfg.max_offset, g=self.mpc.params.g)
-            if s == 0:
-                first = mask & swinging
-                new_targets[first] = holds[first]
-                holds = np.where(self.locked[:, None], self.targets, holds)
-            current = np.where(mask[:, None], holds, current)
-            footholds[s] = current
         feet_in = np.where(self.locked[:, None], self.targets, self.feet)
-        if len(steps):
+        footholds = np.zeros((len(steps), 4, 2))
+        if steps:
+            # Touchdown times: the feet now in the air land at their own time (first step),
+            # the later landings at their step node.
+            t_rem = np.array([np.full(4, k * cfg.mpc_dt) for k, _ in steps])
+            t_rem[0] = np.where(swinging & (ttd > 0), ttd, t_rem[0])
+            holds = heuristic_footholds(x0[:2], x0[5], x0[6:9], x0[11], cmd, self.shoulders_base,
+                                        sched.stance_duration(), t_rem, height=cfg.height,
+                                        k=cfg.k_heuristic, max_offset=cfg.max_offset, g=self.mpc.params.g)
             first = steps[0][1] & swinging
-            footholds[:, first] = np.where(self.locked[first][:, None], self.targets[first],
-                                           new_targets[first])
+            new_targets[first] = holds[0, first]
+            # A locked target is where the foot lands, whatever the heuristic says now.
+            holds[0] = np.where((first & self.locked)[:, None], self.targets, holds[0])
+            current = feet_in
+            for s, (_, mask) in enumerate(steps):
+                current = np.where(mask[:, None], holds[s], current)
+                footholds[s] = current
             feet_in[first] = footholds[0, first]
         plan = self.mpc.solve(x0, feet_in, G, x_ref, shoulders, footholds=footholds)
         return plan, new_targets
 
-    @staticmethod
-    def mpc_steps(G) -> list:
-        from mpc.gait import landing_feet
-        row_start = np.concatenate([[0], np.cumsum(G[:, 0])[:-1]])
-        return [(int(row_start[r]), mask) for r, mask in landing_feet(G)]
+    def mpc_steps(self, G) -> list:
+        """``[(dynamic-node index, landing mask), ...]`` of the step nodes of ``G`` (cached)."""
+        key = G.tobytes()
+        steps = self._steps_cache.get(key)
+        if steps is None:
+            row_start = np.concatenate([[0], np.cumsum(G[:, 0])[:-1]])
+            steps = self._steps_cache[key] = [(int(row_start[r]), mask) for r, mask in landing_feet(G)]
+        return steps
 
     def _record_plan(self, plan: Plan) -> None:
         self.plan = plan

@@ -25,8 +25,8 @@ def _per_foot(value, name: str) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.ndim == 0:
         arr = np.full(4, float(arr))
-    if arr.shape != (4,):
-        raise ValueError(f"{name} must be a scalar or a (4,) array, got shape {arr.shape}")
+    if arr.ndim < 1 or arr.shape[-1] != 4:
+        raise ValueError(f"{name} must be a scalar or a (..., 4) array, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)) or np.any(arr < 0):
         raise ValueError(f"{name} must be finite and >= 0, got {arr.tolist()}")
     return arr
@@ -57,13 +57,13 @@ def heuristic_footholds(
     :param shoulders_base: ``(4, 2)`` shoulder ground projections in the base frame
         (``None``: :data:`mpc.references.SOLO12_SHOULDERS`); a ``(4, 3)`` array uses xy.
     :param t_stance: stance duration (s), scalar or ``(4,)``, ``>= 0``.
-    :param t_remaining: time until touchdown (s), scalar or ``(4,)``, ``>= 0`` (0 for feet
-        on the ground: no prediction).
+    :param t_remaining: time until touchdown (s), scalar, ``(4,)`` or ``(M, 4)`` for M
+        touchdowns at once, ``>= 0`` (0 for feet on the ground: no prediction).
     :param height: CoM height ``h`` (m), ``> 0``.
     :param k: feedback gain on the velocity error (s).
     :param max_offset: clamp of the deviation from the shoulder per axis (m), ``>= 0``.
     :param g: gravity (m/s²), ``> 0``.
-    :returns: ``(4, 2)`` world xy footholds, FL, FR, HL, HR.
+    :returns: ``(4, 2)`` (or ``(M, 4, 2)``) world xy footholds, FL, FR, HL, HR.
     """
     base = np.asarray(base_xy, dtype=float).reshape(-1)
     if base.size not in (2, 3) or not np.all(np.isfinite(base)):
@@ -102,6 +102,6 @@ def heuristic_footholds(
     offset = np.clip(offset, -max_offset, max_offset)
     local = sh + offset  # (4, 2) horizontal frame at touchdown
     # Base motion over the remaining swing at the measured constant twist (horizontal frame now).
-    disp = arc_displacement(0.0, v_h, float(wz), tr)  # (4, 2)
+    disp = arc_displacement(0.0, v_h, float(wz), tr)  # (..., 4, 2)
     local = disp + rotate_xy(float(wz) * tr, local)
     return base[:2] + rotate_xy(float(yaw), local)

@@ -93,7 +93,7 @@ def test_rotating_the_inputs_rotates_the_output():
         (dict(command=(np.inf, 0.0, 0.0)), r"command must be a finite"),
         (dict(v_world=[0.0]), r"v_world must be"),
         (dict(t_stance=-0.1), r"t_stance must be finite and >= 0"),
-        (dict(t_remaining=np.zeros(3)), r"t_remaining must be a scalar or a \(4,\) array"),
+        (dict(t_remaining=np.zeros(3)), r"t_remaining must be a scalar or a \(\.\.\., 4\) array"),
         (dict(shoulders_base=np.zeros((4, 4))), r"shoulders_base must be"),
         (dict(height=0.0), r"height must be > 0"),
         (dict(max_offset=-1.0), r"max_offset must be >= 0"),
@@ -102,3 +102,14 @@ def test_rotating_the_inputs_rotates_the_output():
 def test_errors(kw, match):
     with pytest.raises(ValueError, match=match):
         call(**kw)
+
+
+def test_batched_touchdowns_match_single_calls():
+    """(M, 4) remaining times give the same footholds as M separate calls."""
+    args = dict(base_xy=(0.3, -0.1), yaw=0.4, v_world=(0.35, 0.1), wz=0.3, command=(0.3, 0.1, 0.3),
+                shoulders_base=None, t_stance=0.16)
+    t_rem = np.array([[0.02, 0.1, 0.0, 0.16], [0.3, 0.3, 0.3, 0.3]])
+    batched = heuristic_footholds(t_remaining=t_rem, **args)
+    assert batched.shape == (2, 4, 2)
+    for m in range(2):
+        np.testing.assert_allclose(batched[m], heuristic_footholds(t_remaining=t_rem[m], **args), atol=1e-12)
