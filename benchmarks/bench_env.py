@@ -13,7 +13,8 @@
 
 ``python -m benchmarks.bench_env --survival 50`` instead runs 50 seeded (seeds 0..49)
 10 s episodes with zero actions and default arguments and reports the fraction that end
-without a fall (:func:`zero_action_survival`).
+without a fall (:func:`zero_action_survival`); ``--policy heuristic`` runs the Raibert
+expert of :func:`heuristic_policy` instead (a planner policy using the documented state).
 """
 
 from __future__ import annotations
@@ -27,7 +28,8 @@ import pybullet as p
 
 from envs.footstep_env import Solo12FootstepEnv
 
-__all__ = ["connected_clients", "env_speed", "reset_leak", "rss_mb", "run", "zero_action_survival"]
+__all__ = ["connected_clients", "env_speed", "heuristic_policy", "reset_leak", "rss_mb", "run",
+           "zero_action_survival"]
 
 
 def rss_mb() -> float:
@@ -108,15 +110,38 @@ def reset_leak(resets: int = 200, **env_kwargs) -> dict:
     }
 
 
-def zero_action_survival(episodes: int = 50, first_seed: int = 0, progress: bool = True, **env_kwargs) -> dict:
+def heuristic_policy(env: Solo12FootstepEnv, info: dict) -> np.ndarray:
+    """A planner policy through the documented state: the controller's own Raibert +
+    capture-point footholds (:func:`mpc.heuristic.heuristic_footholds`, measured velocity
+    feedback) for the next decision, converted with ``footholds_to_action``.
+
+    :param env: the unwrapped env.
+    :param info: the ``info`` of the last ``reset``/``step``.
+    """
+    from mpc.heuristic import heuristic_footholds
+
+    ctrl, st = env.controller, env.sim.state()
+    cfg = ctrl.config
+    world = heuristic_footholds(st.base_pos[:2], info["base_yaw"], st.base_lin_vel, st.base_ang_vel[2],
+                                info["command_in_effect"], ctrl.shoulders_base, info["stance_duration"],
+                                info["time_to_touchdown"], height=cfg.height, k=cfg.k_heuristic,
+                                max_offset=cfg.max_offset)
+    return env.footholds_to_action(world)
+
+
+def zero_action_survival(episodes: int = 50, first_seed: int = 0, progress: bool = True,
+                         policy: str = "zero", **env_kwargs) -> dict:
     """Fraction of seeded episodes (zero actions) that end without a fall.
 
     :param episodes: number of episodes, seeds ``first_seed .. first_seed + episodes - 1``.
     :param first_seed: first seed.
     :param progress: print one line per episode.
+    :param policy: ``"zero"`` (zero actions) or ``"heuristic"`` (:func:`heuristic_policy`).
     :param env_kwargs: arguments of :class:`Solo12FootstepEnv` (default: defaults).
     :returns: ``{"episodes", "survived", "survival_rate", "falls": [(seed, t, command)]}``.
     """
+    if policy not in ("zero", "heuristic"):
+        raise ValueError(f"policy must be 'zero' or 'heuristic', got {policy!r}")
     env = Solo12FootstepEnv(**env_kwargs)
     action = np.zeros(8, dtype=np.float32)
     falls = []
@@ -125,6 +150,8 @@ def zero_action_survival(episodes: int = 50, first_seed: int = 0, progress: bool
         for seed in range(first_seed, first_seed + episodes):
             _, info = env.reset(seed=seed)
             while True:
+                if policy == "heuristic":
+                    action = heuristic_policy(env, info)
                 _, _, term, trunc, info = env.step(action)
                 if term or trunc:
                     break
@@ -136,7 +163,7 @@ def zero_action_survival(episodes: int = 50, first_seed: int = 0, progress: bool
     finally:
         env.close()
     survived = episodes - len(falls)
-    return {"episodes": episodes, "survived": survived, "survival_rate": survived / episodes,
+    return {"policy": policy, "episodes": episodes, "survived": survived, "survival_rate": survived / episodes,
             "falls": falls, "wall_s": time.perf_counter() - wall0}
 
 
@@ -204,11 +231,14 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--resets", type=int, default=200, help="resets of the leak check")
     parser.add_argument("--survival", type=int, default=0, metavar="N",
                         help="instead: zero-action survival over N seeded 10 s episodes")
+    parser.add_argument("--policy", choices=("zero", "heuristic"), default="zero",
+                        help="policy of the survival run (heuristic: Raibert expert via the env API)")
+    parser.add_argument("--first-seed", type=int, default=0, help="first seed of the survival run")
     parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
     args = parser.parse_args(argv)
     if args.survival:
-        res = zero_action_survival(args.survival)
-        print(f"zero-action survival: {res['survived']}/{res['episodes']} = {res['survival_rate']:.0%} "
+        res = zero_action_survival(args.survival, first_seed=args.first_seed, policy=args.policy)
+        print(f"{args.policy}-policy survival: {res['survived']}/{res['episodes']} = {res['survival_rate']:.0%} "
               f"of 10 s episodes without a fall ({res['wall_s']:.0f} s wall)")
     else:
         res = run(args.seconds, args.resets)

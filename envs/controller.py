@@ -96,11 +96,16 @@ class ControllerConfig:
     :param t_lock: the swing target is locked this long before touchdown (s);
         ``None``: 0.07 s for the heuristic, ``mpc_params.t_freeze`` for ``"mpc"``.
     :param command_ramp: time over which a new command is ramped in (s).
-    :param anchor_xy: the reference starts from an odometry anchor that integrates the
-        command, kept within this distance of the measured CoM (m); it removes the slow
-        velocity bias of a reference that restarts from the measured position every cycle.
-        0 restarts from the measured position.
-    :param anchor_yaw: the same bound for the reference yaw (rad).
+    :param anchor_gain: odometry feedback (1/s): an anchor integrates the command, and the
+        reference velocity is the command plus ``anchor_gain`` times the anchor's offset
+        from the measured CoM (and the same for yaw). It removes the slow velocity bias of
+        a reference that restarts from the measured state each cycle, while a push is
+        corrected gently (a stiff position reference halved the push recovery). 0 = off;
+        ``None``: 1.0 for the heuristic, 3.0 for ``"mpc"`` (whose turning drifts 0.03 m/s
+        with 1.0).
+    :param anchor_xy: bound of the anchor's offset from the measured CoM (m); beyond it the
+        anchor is dragged along (e.g. after a push).
+    :param anchor_yaw: the same bound for the yaw (rad).
     :param torque_limit: per-joint torque saturation (N·m).
     :param fault_tilt: |roll| or |pitch| beyond this latches damping mode (rad).
     :param fault_joint_speed: |q̇| beyond this latches damping mode (rad/s); impacts in
@@ -108,8 +113,16 @@ class ControllerConfig:
     :param kd_damp: joint damping of the safety mode (N·m·s/rad).
     :param force_params: parameters of the plain force MPC (heuristic planner).
     :param mpc_params: parameters of the footstep-optimising MPC (``"mpc"`` planner): spec
-        §8 defaults with :data:`MPC_PLANNER_W_STATE` and the friction pyramid as constraints.
+        §8 defaults with :data:`MPC_PLANNER_W_STATE`, the shoulder weights ×10 (0.9, 1.6),
+        ``t_freeze`` 0.08 s and the friction pyramid as constraints. Tried (push recovery,
+        1.5/2.0 N·s lateral, 8 each): spec weights 2/8, 0/8; shoulder ×10 8/8, 4/8 but a fall
+        at 0.6 m/s; + freeze/lock 0.08 s instead of 0.06: 8/8, 2/8 and 0.6 m/s tracked;
+        3 SQP iterations per cycle instead of 1: 0/8 at 1.5.
     :param mpc_iterations: SQP iterations per cycle of the footstep MPC (1 = RTI).
+    :param shoulder_shift: shift the footstep MPC's shoulder references by the heuristic's
+        velocity offset (as QRW does); without it the MPC recovers far fewer pushes, since
+        its reference velocity is the command and it brakes with friction forces instead of
+        stepping out.
     """
 
     planner: str = "heuristic"
@@ -125,16 +138,18 @@ class ControllerConfig:
     max_offset: float = 0.155
     t_lock: float | None = None
     command_ramp: float = 1.0
-    anchor_xy: float = 0.15
-    anchor_yaw: float = 0.1
+    anchor_gain: float | None = None
+    anchor_xy: float = 0.1
+    anchor_yaw: float = 0.2
     torque_limit: float = 2.7
     fault_tilt: float = 1.0
     fault_joint_speed: float = 200.0
     kd_damp: float = 0.1
     force_params: MPCParams = field(default_factory=MPCParams.force_mpc)
     mpc_params: MPCParams = field(default_factory=lambda: MPCParams(
-        w_state=MPC_PLANNER_W_STATE, friction="constraint"))
+        w_state=MPC_PLANNER_W_STATE, w_shoulder=(0.9, 1.6), t_freeze=0.08, friction="constraint"))
     mpc_iterations: int = 1
+    shoulder_shift: bool = True
 
     def __post_init__(self) -> None:
         if self.planner not in PLANNERS:
@@ -150,6 +165,12 @@ class ControllerConfig:
                 raise ValueError(f"ControllerConfig.{name} must be finite and >= 0, got {value}")
         if int(self.mpc_iterations) < 1:
             raise ValueError(f"mpc_iterations must be >= 1, got {self.mpc_iterations}")
+
+    @property
+    def anchor_feedback(self) -> float:
+        if self.anchor_gain is not None:
+            return self.anchor_gain
+        return 3.0 if self.planner == "mpc" else 1.0
 
     @property
     def lock_time(self) -> float:
@@ -303,9 +324,8 @@ class LocomotionController:
         self.locked &= ~contacts
         self.locked &= ~lifting
 
-        cmd = self.current_command()
-        self._advance_anchor(x0, cmd)
-        x_ref, shoulders = build_reference(self.anchor_xy, self.anchor_yaw, cmd, n_nodes=cfg.n_nodes, dt=cfg.mpc_dt,
+        cmd = self._advance_anchor(x0, self.current_command())
+        x_ref, shoulders = build_reference(x0[:3], x0[5], cmd, n_nodes=cfg.n_nodes, dt=cfg.mpc_dt,
                                            height=cfg.height, shoulders_base=self.shoulders_base)
         self.x_ref, self.shoulders = x_ref, shoulders
         G = sched.matrix
@@ -318,6 +338,9 @@ class LocomotionController:
         else:
             freeze = bool(np.any(swinging) and np.min(np.where(swinging, ttd, np.inf)) <= cfg.lock_time + 1e-9)
             feet_in = np.where(self.locked[:, None], self.targets, self.feet)
+            if cfg.shoulder_shift:
+                shoulders = self._shifted_shoulders(x0, cmd, shoulders)
+                self.shoulders = shoulders
             plan = self.mpc.solve(x0, feet_in, G, x_ref, shoulders,
                                   feet_last=self.targets if freeze else None,
                                   max_iterations=cfg.mpc_iterations)
@@ -353,8 +376,9 @@ class LocomotionController:
         pos, vel, _ = self.swing.evaluate(elapsed + ticks)
         self._node_swing_pos, self._node_swing_vel = pos, vel
 
-    def _advance_anchor(self, x0: np.ndarray, cmd: np.ndarray) -> None:
-        """Integrate the command into the odometry anchor, then bound its offset."""
+    def _advance_anchor(self, x0: np.ndarray, cmd: np.ndarray) -> np.ndarray:
+        """Integrate the command into the odometry anchor, bound its offset, and return the
+        command corrected by the offset (yaw frame)."""
         cfg = self.config
         if self.tick > 0:
             # exact constant-twist step over one node (straight line when wz = 0)
@@ -366,9 +390,28 @@ class LocomotionController:
         offset = self.anchor_xy - x0[:2]
         dist = math.hypot(offset[0], offset[1])
         if dist > cfg.anchor_xy:
-            self.anchor_xy = x0[:2] + offset * (cfg.anchor_xy / dist)
-        yaw_err = math.remainder(self.anchor_yaw - x0[5], 2 * math.pi)
-        self.anchor_yaw = x0[5] + min(max(yaw_err, -cfg.anchor_yaw), cfg.anchor_yaw)
+            offset = offset * (cfg.anchor_xy / dist)
+            self.anchor_xy = x0[:2] + offset
+        yaw_err = min(max(math.remainder(self.anchor_yaw - x0[5], 2 * math.pi), -cfg.anchor_yaw), cfg.anchor_yaw)
+        self.anchor_yaw = x0[5] + yaw_err
+        c, s = math.cos(x0[5]), math.sin(x0[5])
+        k = cfg.anchor_feedback
+        return cmd + k * np.array([c * offset[0] + s * offset[1], -s * offset[0] + c * offset[1], yaw_err])
+
+    def _shifted_shoulders(self, x0, cmd, shoulders) -> np.ndarray:
+        """Shoulder references shifted by the velocity heuristic (spec §4: "optionally
+        shifted by a velocity heuristic"): the heuristic's offset from the shoulder, from the
+        measured velocity, carried along the reference yaw."""
+        cfg = self.config
+        holds = heuristic_footholds(x0[:2], x0[5], x0[6:9], x0[11], cmd, self.shoulders_base,
+                                    self.schedule.stance_duration(), 0.0, height=cfg.height,
+                                    k=cfg.k_heuristic, max_offset=cfg.max_offset, g=self.mpc.params.g)
+        c, s = math.cos(x0[5]), math.sin(x0[5])
+        offset_world = holds - x0[:2] - self.shoulders_base @ np.array([[c, s], [-s, c]])
+        dyaw = self.x_ref[:, 5] - x0[5]                                   # (N+1,)
+        cd, sd = np.cos(dyaw), np.sin(dyaw)
+        rot = np.stack([np.stack([cd, -sd], -1), np.stack([sd, cd], -1)], -2)   # (N+1, 2, 2)
+        return shoulders + np.einsum("kab,ib->kia", rot, offset_world)
 
     def _heuristic_plan(self, x0, cmd, G, x_ref, shoulders, ttd):
         """Heuristic footholds for every step node of the horizon, then the force MPC."""

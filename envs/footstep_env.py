@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import time
+import weakref
 
 import gymnasium as gym
 import numpy as np
@@ -112,7 +113,8 @@ class Solo12FootstepEnv(gym.Env):
     16 nodes of 20 ms) driven by a force MPC run every 20 ms (``planner="heuristic"`` of
     :class:`envs.controller.LocomotionController`; the policy's footholds replace the
     heuristic ones through ``controller.set_footholds``), 5th-order swing trajectories and
-    the 1 kHz stance/swing leg control. The robot must track a random velocity command
+    the 1 kHz stance/swing leg control; the force MPC also plans with the policy's
+    footholds (see :meth:`_install_plan_adapter`). The robot must track a random velocity command
     ``(vx, vy, wz)`` (horizontal frame) without falling, under optional pushes, friction and
     added-mass randomisation.
 
@@ -497,9 +499,11 @@ class Solo12FootstepEnv(gym.Env):
         sim = self._sim
         sim.set_friction(scen["friction"])
         state = sim.reset(q=np.asarray(STANDING_Q) + np.asarray(scen["joint_noise"]))
-        # A fresh controller per episode: the OSQP workspaces keep their adapted step size
-        # (rho) across solves, so reusing them would make episodes depend on history.
+        # A fresh controller per episode: its OSQP workspaces keep their state (iterates,
+        # step size rho) across solves, so reusing them would make episodes depend on history.
         self._ctrl = LocomotionController(self.controller_config, self._kin_ctrl)
+        self._plan_with_chosen = False
+        self._install_plan_adapter(self._ctrl)
         self._ctrl.reset(state)
         self._command = np.array(scen["command"], dtype=float)
         self._ctrl.set_command(self._command, ramp=True)
@@ -563,6 +567,48 @@ class Solo12FootstepEnv(gym.Env):
             "joint_noise": tuple(float(v) for v in noise),
         }
 
+    def _install_plan_adapter(self, ctrl: LocomotionController) -> None:
+        """Make the episode's force MPC plan with the policy's footholds.
+
+        ``set_footholds`` moves the swing targets, but the heuristic planner still hands the
+        force MPC its own heuristic footholds for the first landing of the feet in the air
+        (until their target locks), so the planned forces anticipate a foot position that
+        will not happen. Measured here: with this adapter a step-mode Raibert expert
+        survived fast turns that it fell on without it. The adapter wraps this controller's
+        ``mpc.solve`` (public signature of :meth:`mpc.footstep_mpc.FootstepMPC.solve`,
+        ``footholds`` ``(S, 4, 2)`` = foot positions after each step node) and sets, for the
+        swinging feet of the first step node, their position to the env's target from that
+        step until their next landing, and the same in ``feet``. It is idempotent: if the
+        controller already plans with the external targets, nothing changes.
+        """
+        # Weak references only: a closure holding the controller (or the env) stored on its
+        # own MPC would make a reference cycle, freed by the cyclic GC only, which let the
+        # OSQP workspaces of old episodes pile up (≈ 0.2 MB per reset).
+        ctrl_ref, mpc_ref, env_ref = weakref.ref(ctrl), weakref.ref(ctrl.mpc), weakref.ref(self)
+        solve = type(ctrl.mpc).solve
+
+        def solve_with_env_targets(x0, feet, gait, x_ref, shoulders, feet_last=None, footholds=None,
+                                   **kwargs):
+            env, ctrl = env_ref(), ctrl_ref()
+            if env is not None and ctrl is not None and env._plan_with_chosen and footholds is not None:
+                steps = ctrl.mpc_steps(gait)
+                first = steps[0][1] & ~ctrl.stance if steps else np.zeros(4, dtype=bool)
+                if first.any():
+                    targets = env._chosen
+                    footholds = np.array(footholds, dtype=float)
+                    feet = np.array(feet, dtype=float)
+                    landed_again = np.zeros(4, dtype=bool)
+                    for s, (_, mask) in enumerate(steps):
+                        if s > 0:
+                            landed_again |= mask
+                        keep = first & ~landed_again
+                        footholds[s, keep] = targets[keep]
+                    feet[first] = targets[first]
+            return solve(mpc_ref(), x0, feet, gait, x_ref, shoulders, feet_last=feet_last,
+                         footholds=footholds, **kwargs)
+
+        ctrl.mpc.solve = solve_with_env_targets
+
     def _build_or_restore_sim(self, added_mass: float) -> None:
         if self._sim is not None and self._sim_added_mass == added_mass:
             # Back to the saved just-built world: no contact caches or solver warm starts
@@ -588,6 +634,7 @@ class Solo12FootstepEnv(gym.Env):
         settable = self._settable
         self._chosen[settable] = world[settable]
         self._ctrl.set_footholds(self._chosen)
+        self._plan_with_chosen = True
         n_clipped = int(np.count_nonzero(clipped_mask.reshape(4, 2)[settable]))
         self._clipped_total += n_clipped
 

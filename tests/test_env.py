@@ -461,3 +461,37 @@ def test_planner_expert_through_the_documented_state():
         assert info["reward_raw"]["lin_vel"] > 0.5
     finally:
         e.close()
+
+
+def test_force_mpc_plans_with_the_chosen_footholds():
+    e = Solo12FootstepEnv(decision="cycle")
+    try:
+        _, info = e.reset(seed=0)
+        rng = np.random.default_rng(2)
+        for _ in range(6):
+            settable = info["settable"]
+            chosen = e.action_to_footholds(rng.uniform(-0.8, 0.8, 8))
+            _, _, _, _, info = e.step(e.footholds_to_action(chosen))
+            plan = e.controller.plan
+            first = plan.landing[0] & ~e.controller.stance & settable
+            assert first.any()
+            # The MPC's first landing of the feet in the air is the env's target, not the
+            # controller's own heuristic one.
+            np.testing.assert_allclose(plan.footholds[0, first], chosen[first], atol=1e-6)
+    finally:
+        e.close()
+
+
+def test_old_controllers_are_freed_without_the_cyclic_gc(env):
+    import gc
+    import weakref
+
+    env.reset(seed=0)
+    env.step(ZERO)
+    old = weakref.ref(env.controller)
+    gc.disable()
+    try:
+        env.reset(seed=1)
+        assert old() is None  # no reference cycle keeps the last episode's solver alive
+    finally:
+        gc.enable()
