@@ -430,8 +430,11 @@ class LocomotionController:
                                         sched.stance_duration(), t_rem, height=cfg.height,
                                         k=cfg.k_heuristic, max_offset=cfg.max_offset, g=self.mpc.params.g)
             first = steps[0][1] & swinging
+            if self._external_targets is not None:      # footholds chosen outside (the env)
+                holds[0] = np.where(first[:, None], self._external_targets, holds[0])
             new_targets[first] = holds[0, first]
-            # A locked target is where the foot lands, whatever the heuristic says now.
+            # A locked target is where the foot lands, whatever the planner says now; the force
+            # MPC plans with the footholds that will really be used.
             holds[0] = np.where((first & self.locked)[:, None], self.targets, holds[0])
             current = feet_in
             for s, (_, mask) in enumerate(steps):

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import time
-import weakref
 
 import gymnasium as gym
 import numpy as np
@@ -114,7 +113,7 @@ class Solo12FootstepEnv(gym.Env):
     :class:`envs.controller.LocomotionController`; the policy's footholds replace the
     heuristic ones through ``controller.set_footholds``), 5th-order swing trajectories and
     the 1 kHz stance/swing leg control; the force MPC also plans with the policy's
-    footholds (see :meth:`_install_plan_adapter`). The robot must track a random velocity command
+    footholds. The robot must track a random velocity command
     ``(vx, vy, wz)`` (horizontal frame) without falling, under optional pushes, friction and
     added-mass randomisation.
 
@@ -139,7 +138,9 @@ class Solo12FootstepEnv(gym.Env):
     foot position in the base frame, ≈ (±0.1946, ±0.147) m) at the foot's next touchdown,
     predicted from the measured base position and yaw by integrating the command in effect
     (the ramped command ``controller.current_command()``) over the time to touchdown, plus
-    ``t_stance/2 · v_cmd``; ``info["nominal_footholds"]`` and :meth:`nominal_footholds` give
+    ``t_stance/2 · v_cmd``, where ``v_cmd`` is the shoulder's commanded velocity (the yaw
+    rate included: exactly, the shoulder's projection at mid-stance under the constant
+    command); ``info["nominal_footholds"]`` and :meth:`nominal_footholds` give
     it in world xy. A zero action therefore steps on the command-driven Raibert point,
     without velocity feedback.
 
@@ -502,8 +503,6 @@ class Solo12FootstepEnv(gym.Env):
         # A fresh controller per episode: its OSQP workspaces keep their state (iterates,
         # step size rho) across solves, so reusing them would make episodes depend on history.
         self._ctrl = LocomotionController(self.controller_config, self._kin_ctrl)
-        self._plan_with_chosen = False
-        self._install_plan_adapter(self._ctrl)
         self._ctrl.reset(state)
         self._command = np.array(scen["command"], dtype=float)
         self._ctrl.set_command(self._command, ramp=True)
@@ -567,48 +566,6 @@ class Solo12FootstepEnv(gym.Env):
             "joint_noise": tuple(float(v) for v in noise),
         }
 
-    def _install_plan_adapter(self, ctrl: LocomotionController) -> None:
-        """Make the episode's force MPC plan with the policy's footholds.
-
-        ``set_footholds`` moves the swing targets, but the heuristic planner still hands the
-        force MPC its own heuristic footholds for the first landing of the feet in the air
-        (until their target locks), so the planned forces anticipate a foot position that
-        will not happen. Measured here: with this adapter a step-mode Raibert expert
-        survived fast turns that it fell on without it. The adapter wraps this controller's
-        ``mpc.solve`` (public signature of :meth:`mpc.footstep_mpc.FootstepMPC.solve`,
-        ``footholds`` ``(S, 4, 2)`` = foot positions after each step node) and sets, for the
-        swinging feet of the first step node, their position to the env's target from that
-        step until their next landing, and the same in ``feet``. It is idempotent: if the
-        controller already plans with the external targets, nothing changes.
-        """
-        # Weak references only: a closure holding the controller (or the env) stored on its
-        # own MPC would make a reference cycle, freed by the cyclic GC only, which let the
-        # OSQP workspaces of old episodes pile up (≈ 0.2 MB per reset).
-        ctrl_ref, mpc_ref, env_ref = weakref.ref(ctrl), weakref.ref(ctrl.mpc), weakref.ref(self)
-        solve = type(ctrl.mpc).solve
-
-        def solve_with_env_targets(x0, feet, gait, x_ref, shoulders, feet_last=None, footholds=None,
-                                   **kwargs):
-            env, ctrl = env_ref(), ctrl_ref()
-            if env is not None and ctrl is not None and env._plan_with_chosen and footholds is not None:
-                steps = ctrl.mpc_steps(gait)
-                first = steps[0][1] & ~ctrl.stance if steps else np.zeros(4, dtype=bool)
-                if first.any():
-                    targets = env._chosen
-                    footholds = np.array(footholds, dtype=float)
-                    feet = np.array(feet, dtype=float)
-                    landed_again = np.zeros(4, dtype=bool)
-                    for s, (_, mask) in enumerate(steps):
-                        if s > 0:
-                            landed_again |= mask
-                        keep = first & ~landed_again
-                        footholds[s, keep] = targets[keep]
-                    feet[first] = targets[first]
-            return solve(mpc_ref(), x0, feet, gait, x_ref, shoulders, feet_last=feet_last,
-                         footholds=footholds, **kwargs)
-
-        ctrl.mpc.solve = solve_with_env_targets
-
     def _build_or_restore_sim(self, added_mass: float) -> None:
         if self._sim is not None and self._sim_added_mass == added_mass:
             # Back to the saved just-built world: no contact caches or solver warm starts
@@ -634,7 +591,6 @@ class Solo12FootstepEnv(gym.Env):
         settable = self._settable
         self._chosen[settable] = world[settable]
         self._ctrl.set_footholds(self._chosen)
-        self._plan_with_chosen = True
         n_clipped = int(np.count_nonzero(clipped_mask.reshape(4, 2)[settable]))
         self._clipped_total += n_clipped
 
@@ -785,19 +741,23 @@ class Solo12FootstepEnv(gym.Env):
         self._nominal = self._nominal_at(state.base_pos[:2], self._yaw, ctrl.current_command(), t_td, t_stance)
 
     def _nominal_at(self, base_xy, yaw, cmd, t_td, t_stance) -> np.ndarray:
-        """Shoulder projections at touchdown under the constant command, + t_stance/2·v_cmd."""
+        """Shoulder projections at touchdown under the constant command, advanced by
+        ``t_stance/2`` of the shoulder's commanded velocity: exactly, the shoulder's ground
+        projection at mid-stance under the constant twist (the yaw rate moves a shoulder by
+        ``wz × r`` too; for ``wz = 0`` this is ``+ t_stance/2 · v_cmd``)."""
         v = np.asarray(cmd[:2], dtype=float)
         wz = float(cmd[2])
-        base_td = base_xy + arc_displacement(yaw, v, wz, t_td)          # (4, 2)
-        local = self._ctrl.shoulders_base + 0.5 * t_stance[:, None] * v  # (4, 2)
-        return base_td + rotate_xy(yaw + wz * t_td, local)
+        t_mid = t_td + 0.5 * t_stance                                    # (4,)
+        base_mid = base_xy + arc_displacement(yaw, v, wz, t_mid)         # (4, 2)
+        return base_mid + rotate_xy(yaw + wz * t_mid, self._ctrl.shoulders_base)
 
     # ======================================================================= helpers (API)
     def nominal_footholds(self) -> np.ndarray:
         """(4, 2) world xy nominal footholds of the next decision (action zero), FL FR HL HR.
 
         For each foot: the ground projection of its shoulder at its next touchdown, predicted
-        from the measured base pose under the command in effect, plus ``t_stance/2·v_cmd``.
+        from the measured base pose under the command in effect, plus ``t_stance/2·v_cmd``
+        (the shoulder's commanded velocity, yaw rate included).
         """
         self._require_reset()
         return self._nominal.copy()

@@ -277,15 +277,23 @@ def test_foothold_helpers_round_trip_and_nominal(env):
     assert env.footholds_to_action(inside).dtype == np.float32
     with pytest.raises(ValueError, match="world_xy"):
         env.footholds_to_action(np.zeros((4, 3)))
-    # The nominal is the heuristic formula with v = v_cmd and no capture-point term.
+    # The nominal is each shoulder's ground projection at mid-stance under the constant
+    # command: integrate the twist numerically from the measured base pose.
     st = env.sim.state()
     cmd = info["command_in_effect"]
-    v_world = np.array([math.cos(info["base_yaw"]) * cmd[0] - math.sin(info["base_yaw"]) * cmd[1],
-                        math.sin(info["base_yaw"]) * cmd[0] + math.cos(info["base_yaw"]) * cmd[1]])
-    expected = heuristic_footholds(st.base_pos[:2], info["base_yaw"], v_world, cmd[2], cmd,
-                                   env.controller.shoulders_base, info["stance_duration"],
-                                   info["time_to_touchdown"], height=1e-12, max_offset=1.0)
-    np.testing.assert_allclose(info["nominal_footholds"], expected, atol=1e-12)
+    t_mid = info["time_to_touchdown"] + 0.5 * info["stance_duration"]
+    expected = np.zeros((4, 2))
+    for i in range(4):
+        xy, yaw, n = st.base_pos[:2].copy(), info["base_yaw"], 4000
+        h = t_mid[i] / n
+        for _ in range(n):                       # midpoint rule on the constant twist
+            mid = yaw + 0.5 * h * cmd[2]
+            xy += h * np.array([math.cos(mid) * cmd[0] - math.sin(mid) * cmd[1],
+                                math.sin(mid) * cmd[0] + math.cos(mid) * cmd[1]])
+            yaw += h * cmd[2]
+        sh = env.controller.shoulders_base[i]
+        expected[i] = xy + [math.cos(yaw) * sh[0] - math.sin(yaw) * sh[1], math.sin(yaw) * sh[0] + math.cos(yaw) * sh[1]]
+    np.testing.assert_allclose(info["nominal_footholds"], expected, atol=1e-8)
     assert np.allclose(info["time_to_touchdown"][info["liftoff"]], 0.16)
     assert np.allclose(info["stance_duration"], 0.16)
 

@@ -1,0 +1,9 @@
+"""Policies of the footstep env: the MPC expert, the heuristic, baselines, residual
+actions and imitation (behaviour cloning, DAgger). All offer SB3's ``predict``."""
+
+from .bc import BCConfig, BCPolicy, DAggerConfig, dagger
+from .policies import HeuristicPolicy, MPCExpert, PlannerPolicy, RandomPolicy, ZeroPolicy
+from .residual import ResidualWrapper
+
+__all__ = ["BCConfig", "BCPolicy", "DAggerConfig", "HeuristicPolicy", "MPCExpert", "PlannerPolicy",
+           "RandomPolicy", "ResidualWrapper", "ZeroPolicy", "dagger"]

@@ -1,0 +1,283 @@
+"""Behaviour cloning and DAgger with the MPC expert as oracle (plain torch; the
+``imitation`` library pins gymnasium 0.29, so it is not used)."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from .policies import BasePolicy
+
+__all__ = ["BCConfig", "BCPolicy", "DAggerConfig", "dagger", "rollout_labels"]
+
+
+@dataclass
+class BCConfig:
+    """Hyper-parameters of behaviour cloning.
+
+    :param hidden: hidden layer widths of the MLP (default two layers of 256).
+    :param activation: ``"tanh"`` or ``"relu"`` (default tanh, as SB3's MLP policies).
+    :param lr: Adam learning rate (default 1e-3).
+    :param weight_decay: Adam weight decay (default 0).
+    :param epochs: passes over the data (default 100).
+    :param batch_size: minibatch size (default 256).
+    :param masked_loss: compute the MSE only on the entries of the feet whose footholds the
+        decision applies (``settable``; ignored entries are 0 in expert data) when the mask
+        is given (default True).
+    :param seed: torch seed of the initialisation and the minibatch order (default 0).
+    """
+
+    hidden: tuple = (256, 256)
+    activation: str = "tanh"
+    lr: float = 1e-3
+    weight_decay: float = 0.0
+    epochs: int = 100
+    batch_size: int = 256
+    masked_loss: bool = True
+    seed: int = 0
+
+    def __post_init__(self):
+        self.hidden = tuple(int(h) for h in self.hidden)
+        if self.activation not in ("tanh", "relu"):
+            raise ValueError(f"activation must be 'tanh' or 'relu', got {self.activation!r}")
+        if self.epochs < 0 or self.batch_size < 1 or not self.lr > 0:
+            raise ValueError("epochs must be >= 0, batch_size >= 1 and lr > 0")
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "BCConfig":
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in known})
+
+
+class _MLP(nn.Module):
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple, activation: str):
+        super().__init__()
+        act = nn.Tanh if activation == "tanh" else nn.ReLU
+        layers, d = [], obs_dim
+        for h in hidden:
+            layers += [nn.Linear(d, h), act()]
+            d = h
+        layers.append(nn.Linear(d, act_dim))
+        self.net = nn.Sequential(*layers)
+        self.register_buffer("obs_mean", torch.zeros(obs_dim))
+        self.register_buffer("obs_std", torch.ones(obs_dim))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.net((obs - self.obs_mean) / self.obs_std)
+
+
+class BCPolicy(BasePolicy):
+    """MLP policy ``obs → action`` with the observation normalisation stored in the model.
+
+    ``predict`` is SB3-compatible (single ``(67,)`` or batched ``(n, 67)``; actions clipped
+    to ``[-1, 1]``). ``save(path)`` writes one ``torch.save`` file with the weights, the
+    normalisation and the config; ``BCPolicy.load(path)`` restores it exactly.
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int = 8, config: BCConfig | None = None):
+        self.config = config or BCConfig()
+        self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
+        torch.manual_seed(self.config.seed)
+        self.model = _MLP(self.obs_dim, self.act_dim, self.config.hidden, self.config.activation)
+        self.model.eval()
+
+    # ------------------------------------------------------------------ acting
+    def _act(self, obs, single):
+        with torch.no_grad():
+            out = self.model(torch.as_tensor(obs, dtype=torch.float32)).numpy()
+        return np.clip(out, -1.0, 1.0)
+
+    # ------------------------------------------------------------------ training
+    def set_normalization(self, obs: np.ndarray) -> None:
+        obs = np.asarray(obs, dtype=np.float64)
+        mean = obs.mean(axis=0)
+        std = obs.std(axis=0)
+        std = np.where(std < 1e-6, 1.0, std)   # constant entries (e.g. flags) pass through
+        self.model.obs_mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
+        self.model.obs_std.copy_(torch.as_tensor(std, dtype=torch.float32))
+
+    def fit(self, obs, actions, mask=None, writer=None, progress: bool = False, tag: str = "bc",
+            global_step0: int = 0) -> list[float]:
+        """Fit on ``(obs (M, 67), actions (M, 8))`` with optional ``mask (M, 4)`` or ``(M, 8)``
+        of applied entries; recomputes the normalisation. Returns the per-epoch losses."""
+        cfg = self.config
+        obs = np.asarray(obs, dtype=np.float32)
+        actions = np.clip(np.asarray(actions, dtype=np.float32), -1.0, 1.0)
+        if obs.ndim != 2 or actions.shape != (obs.shape[0], self.act_dim) or obs.shape[1] != self.obs_dim:
+            raise ValueError(f"obs {obs.shape} / actions {actions.shape} do not match "
+                             f"({self.obs_dim}, {self.act_dim})")
+        if len(obs) == 0:
+            raise ValueError("no training samples")
+        if mask is not None and cfg.masked_loss:
+            m = np.asarray(mask, dtype=np.float32)
+            if m.shape[1] == 4:
+                m = np.repeat(m, 2, axis=1)
+        else:
+            m = np.ones_like(actions)
+        self.set_normalization(obs)
+        gen = torch.Generator().manual_seed(cfg.seed)
+        X, Y, W = (torch.as_tensor(a) for a in (obs, actions, m))
+        opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        losses = []
+        it = range(cfg.epochs)
+        if progress:
+            from tqdm import tqdm
+            it = tqdm(it, desc=tag, unit="epoch")
+        self.model.train()
+        for epoch in it:
+            perm = torch.randperm(len(X), generator=gen)
+            total, count = 0.0, 0.0
+            for start in range(0, len(X), cfg.batch_size):
+                idx = perm[start:start + cfg.batch_size]
+                w = W[idx]
+                err = (self.model(X[idx]) - Y[idx]) ** 2 * w
+                loss = err.sum() / w.sum().clamp(min=1.0)
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                total += float(err.sum())
+                count += float(w.sum())
+            losses.append(total / max(count, 1.0))
+            if writer is not None:
+                writer.add_scalar(f"{tag}/loss", losses[-1], global_step0 + epoch)
+            if progress:
+                it.set_postfix(loss=f"{losses[-1]:.4g}")
+        self.model.eval()
+        return losses
+
+    # ------------------------------------------------------------------ persistence
+    def save(self, path) -> None:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        torch.save({"format": "solostep-bc-v1", "obs_dim": self.obs_dim, "act_dim": self.act_dim,
+                    "config": asdict(self.config), "state_dict": self.model.state_dict()}, path)
+
+    @classmethod
+    def load(cls, path) -> "BCPolicy":
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"BC checkpoint not found: {path}")
+        try:
+            blob = torch.load(path, map_location="cpu", weights_only=False)
+        except Exception as exc:
+            raise ValueError(f"cannot read BC checkpoint {path}: {exc}") from None
+        if not isinstance(blob, dict) or blob.get("format") != "solostep-bc-v1":
+            raise ValueError(f"{path} is not a solostep BC checkpoint")
+        pol = cls(blob["obs_dim"], blob["act_dim"], BCConfig.from_dict(blob["config"]))
+        pol.model.load_state_dict(blob["state_dict"])
+        pol.model.eval()
+        return pol
+
+
+# ============================================================================== DAgger
+@dataclass
+class DAggerConfig:
+    """Hyper-parameters of DAgger.
+
+    :param iterations: learner rollouts + relabel + retrain rounds (default 4).
+    :param episodes_per_iteration: episodes rolled out per round (default 5).
+    :param beta0: probability of executing the expert's action in round 0 (default 1.0:
+        the first round is expert data when no initial dataset is given).
+    :param beta_decay: ``β_i = beta0 · beta_decay**i`` (default 0.5); per decision the expert
+        acts with probability β_i, the learner otherwise; the expert labels every state.
+    :param seed: seed of the episodes (round r, episode e → ``seed + r·episodes + e``), the
+        mixing draws and the BC fits (default 0).
+    :param bc: the :class:`BCConfig` of every retraining (from scratch each round).
+    """
+
+    iterations: int = 4
+    episodes_per_iteration: int = 5
+    beta0: float = 1.0
+    beta_decay: float = 0.5
+    seed: int = 0
+    bc: BCConfig = field(default_factory=BCConfig)
+
+    def __post_init__(self):
+        if isinstance(self.bc, dict):
+            self.bc = BCConfig.from_dict(self.bc)
+        if self.iterations < 1 or self.episodes_per_iteration < 1:
+            raise ValueError("iterations and episodes_per_iteration must be >= 1")
+        if not 0.0 <= self.beta0 <= 1.0 or not 0.0 <= self.beta_decay <= 1.0:
+            raise ValueError("beta0 and beta_decay must be in [0, 1]")
+
+    def beta(self, i: int) -> float:
+        return float(self.beta0 * self.beta_decay ** i)
+
+
+def rollout_labels(env, expert, learner, beta: float, seeds, rng: np.random.Generator):
+    """Roll out the β-mixture on ``env`` for the given seeds; the expert labels every
+    visited state. Returns ``obs (M, 67)``, ``labels (M, 8)``, ``masks (M, 4)`` and the
+    per-episode ``(seed, decisions, fell)``."""
+    O, A, K, eps = [], [], [], []
+    for seed in seeds:
+        obs, info = env.reset(seed=int(seed))
+        n, fell = 0, False
+        while True:
+            a_exp, _ = expert.predict(obs)
+            O.append(np.asarray(obs, dtype=np.float32))
+            A.append(a_exp)
+            K.append(np.asarray(expert.last_record["settable"], dtype=bool))
+            if learner is None or rng.random() < beta:
+                a = a_exp
+            else:
+                a, _ = learner.predict(obs)
+            obs, _, term, trunc, info = env.step(a)
+            n += 1
+            if term or trunc:
+                fell = bool(term)
+                break
+        eps.append((int(seed), n, fell))
+    return np.array(O), np.array(A), np.array(K), eps
+
+
+def dagger(env, expert=None, config: DAggerConfig | None = None, initial=None, writer=None,
+           progress: bool = False, log=None):
+    """DAgger (Ross et al. 2011) with the MPC expert as oracle.
+
+    :param env: a single footstep env (the expert is built on it if ``expert`` is None).
+    :param expert: an :class:`agents.policies.MPCExpert` on ``env``.
+    :param config: :class:`DAggerConfig`.
+    :param initial: optional ``(obs, actions, masks)`` expert data aggregated before round 0.
+    :param writer: optional TensorBoard ``SummaryWriter``.
+    :returns: ``(learner BCPolicy, history list of per-round dicts)``.
+    """
+    from .policies import MPCExpert
+
+    cfg = config or DAggerConfig()
+    expert = expert if expert is not None else MPCExpert(env)
+    rng = np.random.default_rng(cfg.seed)
+    obs_dim = env.observation_space.shape[0]
+    O = [] if initial is None else [np.asarray(initial[0], dtype=np.float32)]
+    A = [] if initial is None else [np.asarray(initial[1], dtype=np.float32)]
+    K = [] if initial is None else [np.asarray(initial[2], dtype=bool)]
+    learner = None
+    if initial is not None and len(initial[0]):
+        learner = BCPolicy(obs_dim, 8, cfg.bc)
+        learner.fit(O[0], A[0], K[0])
+    history = []
+    for i in range(cfg.iterations):
+        beta = cfg.beta(i) if learner is not None else 1.0
+        seeds = [cfg.seed + i * cfg.episodes_per_iteration + e for e in range(cfg.episodes_per_iteration)]
+        o, a, k, eps = rollout_labels(env, expert, learner, beta, seeds, rng)
+        O.append(o), A.append(a), K.append(k)
+        obs_all, act_all, mask_all = np.concatenate(O), np.concatenate(A), np.concatenate(K)
+        learner = BCPolicy(obs_dim, 8, cfg.bc)
+        losses = learner.fit(obs_all, act_all, mask_all, writer=writer, progress=progress,
+                             tag=f"dagger/iter{i}")
+        falls = sum(f for _, _, f in eps)
+        rec = {"iteration": i, "beta": beta, "episodes": len(eps), "falls": int(falls),
+               "labels": int(len(obs_all)), "final_loss": float(losses[-1]) if losses else math.nan}
+        history.append(rec)
+        if writer is not None:
+            writer.add_scalar("dagger/labels", rec["labels"], i)
+            writer.add_scalar("dagger/rollout_fall_rate", falls / len(eps), i)
+            writer.add_scalar("dagger/beta", beta, i)
+        if log is not None:
+            log(json.dumps(rec))
+    return learner, history

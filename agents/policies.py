@@ -1,0 +1,212 @@
+"""Hand-written policies of the footstep env, all with SB3's ``predict`` interface.
+
+``predict(obs, state=None, episode_start=None, deterministic=True) -> (action, state)``:
+a single observation ``(67,)`` gives one action ``(8,)``; a batch ``(n, 67)`` gives
+``(n, 8)``. Planner policies (:class:`MPCExpert`, :class:`HeuristicPolicy`) read the full
+state, so they are built with the env they act in: a single gym env (any wrappers) or an
+in-process ``DummyVecEnv`` (possibly wrapped, e.g. ``VecNormalize``), one planner per
+sub-env; the observation only fixes the batch size. For a ``SubprocVecEnv`` run them per
+env inside the workers (``solostep evaluate --num-workers`` does that).
+
+Entries of feet that the next decision ignores (not in ``info["settable"]``) are set to 0
+by the planner policies, so their actions are a deterministic function of the state.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from envs.controller import ControllerConfig
+from envs.kinematics import Kinematics
+from mpc.footstep_mpc import FootstepMPC
+from mpc.heuristic import heuristic_footholds
+
+from .planning import decision_context, unwrap_envs
+
+__all__ = ["BasePolicy", "HeuristicPolicy", "MPCExpert", "PlannerPolicy", "RandomPolicy", "ZeroPolicy"]
+
+
+class BasePolicy:
+    """SB3-style ``predict`` on single or batched observations."""
+
+    def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
+        obs = np.asarray(obs, dtype=np.float32)
+        if obs.ndim == 1:
+            return self._act(obs[None], single=True)[0].astype(np.float32), state
+        return self._act(obs, single=False).astype(np.float32), state
+
+    def _act(self, obs: np.ndarray, single: bool) -> np.ndarray:  # (n, 67) -> (n, 8)
+        raise NotImplementedError
+
+
+class ZeroPolicy(BasePolicy):
+    """Always the nominal footholds (action 0)."""
+
+    def _act(self, obs, single):
+        return np.zeros((obs.shape[0], 8), dtype=np.float32)
+
+
+class RandomPolicy(BasePolicy):
+    """Uniform actions from the action space's own seeded sampler.
+
+    :param action_space: the env's ``Box(-1, 1, (8,))``.
+    :param seed: seeds ``action_space`` (``None``: leave it as it is).
+    """
+
+    def __init__(self, action_space, seed: int | None = None):
+        self.action_space = action_space
+        if seed is not None:
+            self.action_space.seed(seed)
+
+    def _act(self, obs, single):
+        return np.stack([self.action_space.sample() for _ in range(obs.shape[0])])
+
+
+def settable_feet(env, ctx) -> np.ndarray:
+    """``info["settable"]`` of the next decision, recomputed from the context."""
+    if env.decision == "step":
+        return ctx.lifting.copy()
+    return ctx.swinging & ~(np.asarray(env.controller.locked, dtype=bool) & ~ctx.lifting)
+
+
+class PlannerPolicy(BasePolicy):
+    """A policy that computes world footholds from the full state of each env.
+
+    :param env: a gym env or an in-process VecEnv (see the module docstring).
+    """
+
+    def __init__(self, env):
+        self.env = env
+        self._envs = unwrap_envs(env)
+        self._kins = [Kinematics() for _ in self._envs]
+        self.records: list = [None] * len(self._envs)   #: last decision record per env
+
+    @property
+    def last_record(self):
+        """The record of the last decision of env 0 (single-env use)."""
+        return self.records[0]
+
+    def _act(self, obs, single):
+        if obs.shape[0] != len(self._envs):
+            raise ValueError(f"obs batch of {obs.shape[0]} for {len(self._envs)} env(s)")
+        out = np.empty((obs.shape[0], 8), dtype=np.float32)
+        for j, env in enumerate(self._envs):
+            out[j] = self._plan_env(j, env)
+        return out
+
+    def _plan_env(self, j: int, env) -> np.ndarray:
+        world, settable, record = self._footholds(j, env)
+        action = np.clip(env.footholds_to_action(world), -1.0, 1.0)
+        action[~np.repeat(settable, 2)] = 0.0
+        record["settable"] = settable
+        self.records[j] = record
+        return action
+
+    def _footholds(self, j, env):  # -> world (4, 2), settable (4,), record dict
+        raise NotImplementedError
+
+    def _heuristic(self, env, ctx) -> np.ndarray:
+        """Raibert + capture-point footholds of the swinging feet at their touchdown (the
+        ``planner="heuristic"`` first step), nominal for the others."""
+        cfg = env.controller.config
+        x0 = ctx.x0
+        t_rem = np.where(ctx.swinging & (ctx.ttd > 0) & np.isfinite(ctx.ttd), ctx.ttd, 0.0)
+        holds = heuristic_footholds(x0[:2], x0[5], x0[6:9], x0[11], ctx.command,
+                                    env.controller.shoulders_base, ctx.stance_duration, t_rem,
+                                    height=cfg.height, k=cfg.k_heuristic, max_offset=cfg.max_offset)
+        return np.where(ctx.swinging[:, None], holds, env.nominal_footholds())
+
+
+class HeuristicPolicy(PlannerPolicy):
+    """The Raibert + capture-point planner (:func:`mpc.heuristic.heuristic_footholds`) in
+    the env's action space: the footholds the built-in heuristic planner would choose."""
+
+    def _footholds(self, j, env):
+        ctx = decision_context(env, self._kins[j], shift=False)
+        world = self._heuristic(env, ctx)
+        return world, settable_feet(env, ctx), {"footholds": world.copy()}
+
+
+class MPCExpert(PlannerPolicy):
+    """The footstep-optimising MPC (its own :class:`FootstepMPC` with
+    ``ControllerConfig().mpc_params``) choosing the footholds from the full state.
+
+    At each decision it solves the problem the ``planner="mpc"`` controller would solve at
+    the next cycle (:func:`agents.planning.decision_context`: x0, gait horizon, feet,
+    anchor-corrected references, heuristic-shifted shoulders, ``feet_last`` = held targets
+    when a swinging foot lands within ``t_freeze``) and takes, per foot, its first planned
+    landing. A failed solve (``plan.fallback``) falls back to the heuristic footholds.
+
+    :param env: gym env or in-process VecEnv.
+    :param max_iterations: SQP iterations per decision; ``None``: 3 with
+        ``decision="step"`` (the decisions are 8 cycles apart: the previous solution is
+        stale, so each decision starts cold), 1 (RTI, warm-started) with ``"cycle"``.
+    :param params: MPC parameters (default ``ControllerConfig().mpc_params``).
+
+    ``records[j]`` / ``last_record`` after each ``predict``: ``footholds`` (4, 2) world
+    first landings planned by the MPC (NaN for a foot that does not land in the horizon),
+    ``forces`` (4, 3) first-node forces, ``wall_time`` (s), ``osqp_iterations``,
+    ``iterations``, ``fallback``, ``converged``, ``cost``, ``status``, ``settable``.
+    """
+
+    def __init__(self, env, max_iterations: int | None = None, params=None):
+        super().__init__(env)
+        base = params if params is not None else ControllerConfig().mpc_params
+        self._params = base
+        self._mpcs: list = [None] * len(self._envs)
+        self._ctrls: list = [None] * len(self._envs)
+        self.max_iterations = max_iterations
+        self.failures = 0
+        self.solves = 0
+
+    def _mpc_for(self, j, env):
+        ctrl = env.controller
+        cfg = ctrl.config
+        if self._mpcs[j] is None:
+            self._mpcs[j] = FootstepMPC(replace(self._params, dt=cfg.mpc_dt, mass=self._kins[j].total_mass))
+        mpc = self._mpcs[j]
+        if self._ctrls[j] is not ctrl:      # a new episode: forget the previous plan
+            mpc.reset()
+            self._ctrls[j] = ctrl
+        return mpc
+
+    def _footholds(self, j, env):
+        mpc = self._mpc_for(j, env)
+        step_mode = env.decision == "step"
+        iters = self.max_iterations or (3 if step_mode else 1)
+        if step_mode:
+            mpc.reset()
+        ctx = decision_context(env, self._kins[j], anchor_gain=None, shift=True, g=mpc.params.g)
+        t_freeze = mpc.params.t_freeze
+        freeze = bool(np.any(ctx.swinging) and np.min(np.where(ctx.swinging, ctx.ttd, np.inf)) <= t_freeze + 1e-9)
+        plan = mpc.solve(ctx.x0, ctx.feet, ctx.gait, ctx.x_ref, ctx.shoulders,
+                         feet_last=ctx.targets if freeze else None, max_iterations=iters)
+        self.solves += 1
+        first = np.full((4, 2), np.nan)
+        landing = np.asarray(plan.landing, dtype=bool).reshape(-1, 4)
+        for i in range(4):
+            hit = np.flatnonzero(landing[:, i])
+            if hit.size:
+                first[i] = plan.footholds[hit[0], i]
+        fallback = bool(plan.fallback)
+        heur = self._heuristic(env, ctx)
+        if fallback:
+            self.failures += 1
+            world = heur
+        else:
+            world = np.where(np.isfinite(first), first, env.nominal_footholds())
+        record = {
+            "footholds": first,
+            "forces": np.asarray(plan.forces[0], dtype=float).copy() if len(plan.forces) else np.zeros((4, 3)),
+            "wall_time": float(plan.wall_time),
+            "osqp_iterations": int(plan.osqp_iterations),
+            "iterations": int(plan.iterations),
+            "fallback": fallback,
+            "converged": bool(plan.converged),
+            "cost": float(plan.cost) if math.isfinite(float(plan.cost)) else float("nan"),
+            "status": str(plan.status),
+        }
+        return world, settable_feet(env, ctx), record

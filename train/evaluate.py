@@ -1,0 +1,400 @@
+"""Evaluate footstep policies on the seeded evaluation suites and write results.json/csv/png.
+
+Example::
+
+    solostep evaluate --policy mpc heuristic --suite flat --episodes 50 --out out/eval
+    solostep evaluate --policy bc --checkpoint out/bc/model.pt --suite all --episodes 20
+
+Episode ``j`` of every policy uses seed ``--seed + j``, so all policies meet identical
+scenarios (commands, pushes, friction, mass: ``info["scenario"]``). Success = the episode
+reaches its time limit (``episode_seconds``) without a fall.
+
+Metrics per policy and suite (means over episodes unless said otherwise):
+
+- ``success_rate`` and ``success_ci95`` (Wilson score interval, 95%);
+- ``mean_episode_s``: simulated seconds until the fall or the time limit;
+- ``vel_rmse`` (m/s) / ``yaw_rmse`` (rad/s): RMSE over decisions of the mean horizontal
+  velocity over the decision (displacement / duration, in the yaw frame at its start)
+  minus the mean ramped command, and the same for the yaw rate;
+- ``cost_of_transport``: Σ joint energy ``|τ·q̇|`` / Σ (m·g·horizontal distance), pooled
+  over the episodes (m includes the added mass);
+- ``foot_slip``: mean over decisions of the foot-slip reward term (m/s summed over feet);
+- ``mean_return``; ``mpc_failures``: force-MPC fallbacks of the env's controller plus, for
+  ``mpc``, failed expert solves (a sum); ``wall_s``: wall-clock seconds of the evaluation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .suites import SUITES, make_env, parse_env_kwargs, resolve_suites, suite_kwargs
+
+POLICIES = ("heuristic", "mpc", "bc", "dagger", "ppo", "residual", "random", "zero")
+METRICS = ("success_rate", "mean_episode_s", "vel_rmse", "yaw_rmse", "cost_of_transport",
+           "foot_slip", "mean_return", "mpc_failures", "wall_s")
+
+
+# ============================================================================ policies
+def _find_vecnormalize(zip_path: Path) -> Path | None:
+    for cand in (zip_path.with_name(zip_path.stem + "_vecnormalize.pkl"),
+                 zip_path.with_name("vecnormalize.pkl"), zip_path.with_suffix(".pkl")):
+        if cand.is_file():
+            return cand
+    return None
+
+
+class SB3Policy:
+    """An SB3 model zip (+ optional VecNormalize pickle next to it) behind ``predict``."""
+
+    def __init__(self, path: Path):
+        from stable_baselines3 import PPO
+
+        try:
+            self.model = PPO.load(str(path), device="cpu")
+        except Exception as exc:
+            raise ValueError(f"cannot load SB3 checkpoint {path}: {exc}") from None
+        self.vecnorm = None
+        vn = _find_vecnormalize(path)
+        if vn is not None:
+            import pickle
+            with open(vn, "rb") as fh:
+                self.vecnorm = pickle.load(fh)
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        o = np.asarray(obs, dtype=np.float32)
+        if self.vecnorm is not None and getattr(self.vecnorm, "norm_obs", True):
+            o = self.vecnorm.normalize_obs(o).astype(np.float32)
+        return self.model.predict(o, state=state, episode_start=episode_start, deterministic=deterministic)
+
+
+def infer_policy(checkpoint: str) -> str:
+    """Policy kind of a checkpoint path: ``.zip`` → ``ppo``, else ``bc``."""
+    return "ppo" if str(checkpoint).endswith(".zip") else "bc"
+
+
+def check_policy(name: str, checkpoint: str | None) -> None:
+    """Bad input → ValueError / FileNotFoundError naming it (before any rollout)."""
+    if name not in POLICIES:
+        raise ValueError(f"unknown policy {name!r}; known: {', '.join(POLICIES)}")
+    if name in ("bc", "dagger", "ppo", "residual"):
+        if not checkpoint:
+            raise ValueError(f"--policy {name} needs --checkpoint PATH "
+                             f"({'a model.pt from solostep train' if name in ('bc', 'dagger') else 'an SB3 model zip'})")
+        if not Path(checkpoint).is_file():
+            raise FileNotFoundError(f"checkpoint not found: {checkpoint}")
+
+
+def build(name: str, env_kwargs: dict, checkpoint: str | None = None, seed: int = 0,
+          render_mode: str | None = None, residual_base: str = "heuristic", residual_scale: float = 0.3):
+    """``(env, policy)`` for policy ``name`` (the env is wrapped for ``residual``)."""
+    from agents import BCPolicy, HeuristicPolicy, MPCExpert, RandomPolicy, ResidualWrapper, ZeroPolicy
+
+    env = make_env(env_kwargs, render_mode=render_mode)
+    if name == "heuristic":
+        return env, HeuristicPolicy(env)
+    if name == "mpc":
+        return env, MPCExpert(env)
+    if name == "zero":
+        return env, ZeroPolicy()
+    if name == "random":
+        return env, RandomPolicy(env.action_space, seed=seed)
+    if name in ("bc", "dagger"):
+        return env, BCPolicy.load(checkpoint)
+    if name == "ppo":
+        return env, SB3Policy(Path(checkpoint))
+    if name == "residual":
+        meta = Path(checkpoint).with_name("residual.json")
+        if meta.is_file():
+            info = json.loads(meta.read_text())
+            residual_base = info.get("base", residual_base)
+            residual_scale = float(info.get("scale", residual_scale))
+        base = {"heuristic": HeuristicPolicy, "mpc": MPCExpert}.get(residual_base)
+        base = base(env) if base is not None else ZeroPolicy()
+        return ResidualWrapper(env, base, residual_scale), SB3Policy(Path(checkpoint))
+    raise ValueError(f"unknown policy {name!r}")
+
+
+# ============================================================================ episodes
+def _yaw(quat) -> float:
+    x, y, z, w = quat
+    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def run_episode(env, policy, seed: int, frames: list | None = None) -> dict:
+    """One episode; returns its metrics and its scenario."""
+    u = env.unwrapped
+    t0 = time.perf_counter()
+    obs, info = env.reset(seed=int(seed))
+    scenario = info["scenario"]
+    if frames is not None:
+        frames.append(env.render())
+    ret, n, fell = 0.0, 0, False
+    v_err2, w_err2, slip, energy, dist = [], [], [], 0.0, 0.0
+    s = u.sim.state()
+    pos, yaw, t, cmd = s.base_pos[:2].copy(), _yaw(s.base_quat), info["t"], info["command_in_effect"]
+    while True:
+        action, _ = policy.predict(obs, deterministic=True)
+        obs, r, term, trunc, info = env.step(action)
+        n += 1
+        ret += float(r)
+        s = u.sim.state()
+        pos1, yaw1, t1, cmd1 = s.base_pos[:2].copy(), _yaw(s.base_quat), info["t"], info["command_in_effect"]
+        dt = max(t1 - t, 1e-9)
+        d = pos1 - pos
+        c, sn = math.cos(yaw), math.sin(yaw)
+        v = np.array([c * d[0] + sn * d[1], -sn * d[0] + c * d[1]]) / dt
+        cm = 0.5 * (np.asarray(cmd) + np.asarray(cmd1))
+        v_err2.append(float(np.sum((v - cm[:2]) ** 2)))
+        w_err2.append(float((math.remainder(yaw1 - yaw, 2 * math.pi) / dt - cm[2]) ** 2))
+        slip.append(info["reward_raw"]["foot_slip"])
+        energy += info["reward_raw"]["energy"]
+        dist += float(np.hypot(*d))
+        pos, yaw, t, cmd = pos1, yaw1, t1, cmd1
+        if frames is not None:
+            frames.append(env.render())
+        if term or trunc:
+            fell = bool(term)
+            break
+    ctrl = u.controller
+    failures = int(ctrl.stats.mpc_failures) if ctrl is not None else 0
+    mass = float(ctrl.kin.total_mass) + float(scenario["added_mass"])
+    return {
+        "seed": int(seed), "success": not fell, "episode_s": float(info["t"]), "decisions": n,
+        "return": ret, "vel_mse": float(np.mean(v_err2)), "yaw_mse": float(np.mean(w_err2)),
+        "foot_slip": float(np.mean(slip)), "energy": energy, "mgd": mass * 9.81 * dist,
+        "mpc_failures": failures, "wall_s": time.perf_counter() - t0, "scenario": scenario,
+    }
+
+
+_WORKER: dict = {}
+
+
+def _worker_init(spec: dict) -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        import torch
+        torch.set_num_threads(1)
+    except ImportError:
+        pass
+    _WORKER["env"], _WORKER["policy"] = build(**spec)
+    _WORKER["expert_failures"] = 0
+
+
+def _worker_episode(seed: int) -> dict:
+    pol = _WORKER["policy"]
+    before = getattr(pol, "failures", 0)
+    res = run_episode(_WORKER["env"], pol, seed)
+    res["mpc_failures"] += getattr(pol, "failures", 0) - before
+    return res
+
+
+def run_episodes(spec: dict, seeds: list, num_workers: int = 1, progress: bool = True, desc: str = "") -> list:
+    """Episodes of ``spec`` (kwargs of :func:`build`) for ``seeds``, in order."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(seeds), desc=desc, unit="ep", disable=not progress, file=sys.stderr)
+    out = []
+    try:
+        if num_workers <= 1:
+            _worker_init(spec)
+            import signal
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+            for s in seeds:
+                out.append(_worker_episode(s))
+                bar.update(1)
+        else:
+            import multiprocessing as mp
+            ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+            with ctx.Pool(min(num_workers, len(seeds)), initializer=_worker_init, initargs=(spec,)) as pool:
+                for res in pool.imap(_worker_episode, seeds):
+                    out.append(res)
+                    bar.update(1)
+    finally:
+        bar.close()
+    return out
+
+
+# ============================================================================ aggregation
+def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = k / n
+    den = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def aggregate(eps: list, wall_s: float) -> dict:
+    n = len(eps)
+    k = sum(e["success"] for e in eps)
+    mgd = sum(e["mgd"] for e in eps)
+    return {
+        "episodes": n,
+        "success_rate": k / n,
+        "success_ci95": list(wilson(k, n)),
+        "mean_episode_s": float(np.mean([e["episode_s"] for e in eps])),
+        "vel_rmse": float(math.sqrt(np.mean([e["vel_mse"] for e in eps]))),
+        "yaw_rmse": float(math.sqrt(np.mean([e["yaw_mse"] for e in eps]))),
+        "cost_of_transport": float(sum(e["energy"] for e in eps) / mgd) if mgd > 0 else float("nan"),
+        "foot_slip": float(np.mean([e["foot_slip"] for e in eps])),
+        "mean_return": float(np.mean([e["return"] for e in eps])),
+        "mpc_failures": int(sum(e["mpc_failures"] for e in eps)),
+        "wall_s": float(wall_s),
+    }
+
+
+def markdown_table(results: dict) -> str:
+    cols = ["policy", "suite", "episodes", "success", "CI95", "ep s", "vel rmse", "yaw rmse",
+            "CoT", "slip", "return", "MPC fail", "wall s"]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for pol, suites in results.items():
+        for suite, m in suites.items():
+            lo, hi = m["success_ci95"]
+            lines.append(f"| {pol} | {suite} | {m['episodes']} | {m['success_rate']:.2f} | [{lo:.2f}, {hi:.2f}] | "
+                         f"{m['mean_episode_s']:.2f} | {m['vel_rmse']:.3f} | {m['yaw_rmse']:.3f} | "
+                         f"{m['cost_of_transport']:.2f} | {m['foot_slip']:.3f} | {m['mean_return']:.2f} | "
+                         f"{m['mpc_failures']} | {m['wall_s']:.1f} |")
+    return "\n".join(lines)
+
+
+def plot_metrics(results: dict, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = ["success_rate", "mean_episode_s", "vel_rmse", "yaw_rmse", "cost_of_transport",
+             "foot_slip", "mean_return", "mpc_failures"]
+    policies = list(results)
+    suites = sorted({s for p in results.values() for s in p}, key=lambda s: list(SUITES).index(s))
+    fig, axes = plt.subplots(2, 4, figsize=(16, 7))
+    width = 0.8 / max(len(suites), 1)
+    x = np.arange(len(policies))
+    for ax, metric in zip(axes.ravel(), names):
+        for j, suite in enumerate(suites):
+            vals = [results[p].get(suite, {}).get(metric, np.nan) for p in policies]
+            yerr = None
+            if metric == "success_rate":
+                lo = [v - results[p][suite]["success_ci95"][0] if suite in results[p] else 0 for p, v in zip(policies, vals)]
+                hi = [results[p][suite]["success_ci95"][1] - v if suite in results[p] else 0 for p, v in zip(policies, vals)]
+                yerr = [lo, hi]
+            ax.bar(x + (j - (len(suites) - 1) / 2) * width, vals, width, yerr=yerr, capsize=3, label=suite)
+        ax.set_xticks(x, policies, rotation=30)
+        ax.set_title(metric)
+    axes[0, 0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+# ============================================================================ CLI
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--policy", nargs="+", default=None, metavar="NAME",
+                        help=f"policies to evaluate: {', '.join(POLICIES)} (default heuristic, or "
+                             f"the kind of --checkpoint)")
+    parser.add_argument("--checkpoint", default=None, metavar="PATH",
+                        help="model for bc/dagger (model.pt) or ppo/residual (SB3 zip, VecNormalize "
+                             "pickle next to it if present); alone, its kind is inferred")
+    parser.add_argument("--suite", nargs="+", default=["flat"], metavar="SUITE",
+                        help=f"suites: {', '.join(list(SUITES) + ['all'])} (default flat)")
+    parser.add_argument("--env-kwargs", default=None, metavar="JSON", help="env kwargs overriding the suite's")
+    parser.add_argument("--episodes", type=int, default=10, help="episodes per policy and suite (default 10)")
+    parser.add_argument("--seed", type=int, default=0, help="episode j uses seed SEED+j (default 0)")
+    parser.add_argument("--num-workers", type=int, default=1, help="worker processes (default 1)")
+    parser.add_argument("--out", default="out/eval", metavar="DIR", help="output folder (default out/eval)")
+    parser.add_argument("--video", action="store_true", help="mp4 of the first episode per policy and suite")
+    parser.add_argument("--residual-base", default="heuristic", choices=("heuristic", "mpc", "zero"),
+                        help="base policy of --policy residual (residual.json next to the checkpoint wins)")
+    parser.add_argument("--residual-scale", type=float, default=0.3, help="residual scale (default 0.3)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def run(args: argparse.Namespace) -> int:
+    policies = args.policy or ([infer_policy(args.checkpoint)] if args.checkpoint else ["heuristic"])
+    for name in policies:
+        check_policy(name, args.checkpoint)
+    suites = resolve_suites(args.suite)
+    overrides = parse_env_kwargs(args.env_kwargs)
+    if args.episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+    if args.num_workers < 1:
+        raise ValueError(f"--num-workers must be >= 1, got {args.num_workers}")
+    for suite in suites:   # validate the env kwargs before any rollout
+        make_env(suite_kwargs(suite, overrides)).close()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    seeds = [args.seed + j for j in range(args.episodes)]
+    results, episodes = {}, {}
+    for name in policies:
+        results[name], episodes[name] = {}, {}
+        for suite in suites:
+            spec = {"name": name, "env_kwargs": suite_kwargs(suite, overrides), "checkpoint": args.checkpoint,
+                    "seed": args.seed, "residual_base": args.residual_base, "residual_scale": args.residual_scale}
+            t0 = time.perf_counter()
+            eps = run_episodes(spec, seeds, args.num_workers, progress=not args.quiet, desc=f"{name}/{suite}")
+            results[name][suite] = aggregate(eps, time.perf_counter() - t0)
+            episodes[name][suite] = [{k: v for k, v in e.items() if k != "scenario"} for e in eps]
+            if args.video:
+                _video(spec, seeds[0], out / "videos" / f"{name}_{suite}.mp4")
+    doc = {"seeds": seeds, "suites": {s: suite_kwargs(s, overrides) for s in suites},
+           "results": results, "episodes": episodes}
+    (out / "results.json").write_text(json.dumps(doc, indent=2, default=_json_default))
+    with open(out / "results.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["policy", "suite", "episodes", "success_rate", "success_ci95_lo", "success_ci95_hi"] + list(METRICS[1:]))
+        for pol, ss in results.items():
+            for suite, m in ss.items():
+                w.writerow([pol, suite, m["episodes"], m["success_rate"], *m["success_ci95"]] + [m[k] for k in METRICS[1:]])
+    plot_metrics(results, out / "metrics.png")
+    table = markdown_table(results)
+    print(table)
+    print(f"results written to {out / 'results.json'}, {out / 'results.csv'}, {out / 'metrics.png'}")
+    return 0
+
+
+def _json_default(o):
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, tuple):
+        return list(o)
+    raise TypeError(type(o).__name__)
+
+
+def _video(spec: dict, seed: int, path: Path) -> None:
+    import imageio.v2 as imageio
+
+    env, policy = build(**spec, render_mode="rgb_array")
+    frames: list = []
+    try:
+        run_episode(env, policy, seed, frames=frames)
+    finally:
+        env.close()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fps = float(env.unwrapped.metadata.get("render_fps", 6.25))
+    imageio.mimsave(str(path), frames, fps=fps, macro_block_size=1)
+    print(f"video written to {path}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .cli import run_module
+    return run_module("train.evaluate", argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

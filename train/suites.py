@@ -1,0 +1,74 @@
+"""Evaluation suites: the env kwargs of each, defined in this one place.
+
+| suite | env kwargs (on top of the env defaults) |
+|-------|-----------------------------------------|
+| ``flat`` | none: the defaults (friction 0.8, no pushes, no added mass, random command) |
+| ``pushes`` | ``push_impulse_range=(1.0, 2.5)`` N·s, ``push_interval_range=(1.0, 3.0)`` s |
+| ``low-friction`` | ``friction_range=(0.4, 0.6)`` |
+| ``heavy`` | ``added_mass_range=(0.3, 0.8)`` kg (the controller is not told) |
+
+``all`` means every suite above. ``--env-kwargs`` entries override a suite's.
+"""
+
+from __future__ import annotations
+
+import json
+
+SUITES: dict[str, dict] = {
+    "flat": {},
+    "pushes": {"push_impulse_range": (1.0, 2.5), "push_interval_range": (1.0, 3.0)},
+    "low-friction": {"friction_range": (0.4, 0.6)},
+    "heavy": {"added_mass_range": (0.3, 0.8)},
+}
+
+__all__ = ["SUITES", "parse_env_kwargs", "suite_kwargs", "resolve_suites"]
+
+
+def resolve_suites(names) -> list[str]:
+    """Suite names (``all`` expanded), checked; unknown → ``ValueError`` naming it."""
+    out = []
+    for name in names:
+        if name == "all":
+            out += [s for s in SUITES if s not in out]
+        elif name in SUITES:
+            if name not in out:
+                out.append(name)
+        else:
+            raise ValueError(f"unknown suite {name!r}; known: {', '.join(list(SUITES) + ['all'])}")
+    return out
+
+
+def parse_env_kwargs(text: str | None) -> dict:
+    """``--env-kwargs`` JSON object → dict; malformed → ``ValueError`` naming the option."""
+    if not text:
+        return {}
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"--env-kwargs is not valid JSON ({exc.msg} at char {exc.pos}): {text!r}") from None
+    if not isinstance(value, dict):
+        raise ValueError(f"--env-kwargs must be a JSON object, got {text!r}")
+    if "render_mode" in value or "controller_config" in value:
+        raise ValueError("--env-kwargs may not set render_mode or controller_config")
+    return value
+
+
+def suite_kwargs(suite: str, overrides: dict | None = None) -> dict:
+    """The env kwargs of ``suite`` with ``overrides`` applied."""
+    if suite not in SUITES:
+        raise ValueError(f"unknown suite {suite!r}; known: {', '.join(SUITES)}")
+    return {**SUITES[suite], **(overrides or {})}
+
+
+def make_env(env_kwargs: dict, render_mode: str | None = None):
+    """``gym.make("envs:Solo12Footstep-v0", max_episode_steps=-1, **env_kwargs)``: the env's
+    own truncation at ``episode_seconds`` applies (any decision mode); bad kwargs →
+    ``ValueError`` naming ``--env-kwargs``."""
+    import gymnasium as gym
+
+    try:
+        return gym.make("envs:Solo12Footstep-v0", max_episode_steps=-1, render_mode=render_mode, **env_kwargs)
+    except TypeError as exc:
+        raise ValueError(f"--env-kwargs: {exc}") from None
+    except ValueError as exc:
+        raise ValueError(f"--env-kwargs: {exc}") from None
