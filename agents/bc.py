@@ -141,7 +141,7 @@ class BCPolicy(BasePolicy):
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
-                total += float(err.sum())
+                total += float(err.detach().sum())
                 count += float(w.sum())
             losses.append(total / max(count, 1.0))
             if writer is not None:

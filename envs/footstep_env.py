@@ -23,6 +23,7 @@ from .controller import COMMAND_LIMITS, ControllerConfig, LocomotionController, 
 from .kinematics import Kinematics
 from .robot_model import STANDING_Q
 from .sim import MAX_PUSH_IMPULSE, Solo12Sim
+from .validation import check_range, check_scalar
 from .walking import is_fallen
 
 __all__ = ["DECISIONS", "DEFAULT_REWARD_WEIGHTS", "OBS_LAYOUT", "Solo12FootstepEnv"]
@@ -68,33 +69,6 @@ _FOOT_COLOURS = np.array([[230, 30, 30], [30, 200, 30], [30, 90, 240], [240, 200
 
 
 # ------------------------------------------------------------------------- validation
-def _scalar(name: str, value, lo: float, hi: float, lo_open: bool = False) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a finite number, got {value!r}") from None
-    bad_lo = v <= lo if lo_open else v < lo
-    if not math.isfinite(v) or bad_lo or v > hi:
-        interval = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
-        raise ValueError(f"{name} must be finite in {interval}, got {value!r}")
-    return v
-
-
-def _range(name: str, value, lo: float, hi: float, lo_open: bool = False) -> tuple[float, float]:
-    """Validate a ``(min, max)`` pair with ``lo <= min <= max <= hi``."""
-    try:
-        arr = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a (min, max) pair of numbers, got {value!r}") from None
-    if arr.size != 2:
-        raise ValueError(f"{name} must be a (min, max) pair, got {value!r}")
-    a = _scalar(f"{name}[0] (min)", arr[0], lo, hi, lo_open)
-    b = _scalar(f"{name}[1] (max)", arr[1], lo, hi, lo_open)
-    if a > b:
-        raise ValueError(f"{name}: min {a:g} > max {b:g}")
-    return a, b
-
-
 def _rpy(quat) -> tuple[float, float, float]:
     x, y, z, w = quat
     roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
@@ -342,8 +316,8 @@ class Solo12FootstepEnv(gym.Env):
                              f"footholds), got {controller_config.planner!r}")
         self.decision = decision
         self.collision = collision
-        self.episode_seconds = _scalar("episode_seconds", episode_seconds, 0.0, 600.0, lo_open=True)
-        self.action_scale = _scalar("action_scale", action_scale, 0.0, 0.5, lo_open=True)
+        self.episode_seconds = check_scalar("episode_seconds", episode_seconds, 0.0, 600.0, lo_open=True)
+        self.action_scale = check_scalar("action_scale", action_scale, 0.0, 0.5, lo_open=True)
         try:
             cr = np.asarray(command_range, dtype=float)
         except (TypeError, ValueError):
@@ -351,16 +325,16 @@ class Solo12FootstepEnv(gym.Env):
         if cr.shape != (3, 2):
             raise ValueError(f"command_range must be 3 (min, max) pairs (vx, vy, wz), got shape {cr.shape}")
         self.command_range = tuple(
-            _range(f"command_range[{i}] ({axis})", cr[i], -lim, lim)
+            check_range(f"command_range[{i}] ({axis})", cr[i], -lim, lim)
             for i, (axis, lim) in enumerate(zip(("vx", "vy", "wz"), COMMAND_LIMITS))
         )
-        self.command_change_prob = _scalar("command_change_prob", command_change_prob, 0.0, 1.0)
-        self.push_impulse_range = _range("push_impulse_range", push_impulse_range, 0.0, MAX_PUSH_IMPULSE)
-        self.push_interval_range = _range("push_interval_range", push_interval_range, 0.0, 600.0,
+        self.command_change_prob = check_scalar("command_change_prob", command_change_prob, 0.0, 1.0)
+        self.push_impulse_range = check_range("push_impulse_range", push_impulse_range, 0.0, MAX_PUSH_IMPULSE)
+        self.push_interval_range = check_range("push_interval_range", push_interval_range, 0.0, 600.0,
                                           lo_open=True)
-        self.friction_range = _range("friction_range", friction_range, 0.0, 5.0, lo_open=True)
-        self.added_mass_range = _range("added_mass_range", added_mass_range, 0.0, 5.0)
-        self.init_noise = _scalar("init_noise", init_noise, 0.0, 0.5)
+        self.friction_range = check_range("friction_range", friction_range, 0.0, 5.0, lo_open=True)
+        self.added_mass_range = check_range("added_mass_range", added_mass_range, 0.0, 5.0)
+        self.init_noise = check_scalar("init_noise", init_noise, 0.0, 0.5)
         weights = dict(DEFAULT_REWARD_WEIGHTS)
         if reward_weights is not None:
             if not isinstance(reward_weights, dict):
@@ -370,7 +344,7 @@ class Solo12FootstepEnv(gym.Env):
                 raise ValueError(f"reward_weights has unknown keys {sorted(unknown)}; "
                                  f"known: {sorted(weights)}")
             for key, value in reward_weights.items():
-                weights[key] = _scalar(f"reward_weights[{key!r}]", value, -1e6, 1e6)
+                weights[key] = check_scalar(f"reward_weights[{key!r}]", value, -1e6, 1e6)
         self.reward_weights = weights
         try:
             ts = np.asarray(tracking_sigma, dtype=float).reshape(-1)
@@ -378,8 +352,8 @@ class Solo12FootstepEnv(gym.Env):
             raise ValueError(f"tracking_sigma must be two numbers, got {tracking_sigma!r}") from None
         if ts.size != 2:
             raise ValueError(f"tracking_sigma must be two numbers (lin, yaw), got {tracking_sigma!r}")
-        self.tracking_sigma = (_scalar("tracking_sigma[0]", ts[0], 0.0, 1e3, lo_open=True),
-                               _scalar("tracking_sigma[1]", ts[1], 0.0, 1e3, lo_open=True))
+        self.tracking_sigma = (check_scalar("tracking_sigma[0]", ts[0], 0.0, 1e3, lo_open=True),
+                               check_scalar("tracking_sigma[1]", ts[1], 0.0, 1e3, lo_open=True))
         self.render_mode = render_mode
 
         # ---------------------------------------------------------------- gait tables

@@ -25,6 +25,7 @@ from envs.robot_model import (
     standing_base_height,
     urdf_path,
 )
+from envs.validation import check_scalar
 
 __all__ = ["Contacts", "SimState", "Solo12Sim"]
 
@@ -57,26 +58,6 @@ class Contacts:
     foot_contact: np.ndarray  #: (4,) bool, foot touching the ground (normal force > 0)
     foot_force: np.ndarray  #: (4,) total normal force per foot (N)
     body_contact: bool  #: any non-foot link of the robot touching the ground
-
-
-def _check_finite_range(name: str, value: float, lo: float, hi: float, lo_open: bool) -> float:
-    """Validate a scalar; ``lo_open`` makes the lower bound exclusive.
-
-    :param name: field name for the error message.
-    :param value: value to check.
-    :param lo: lower bound.
-    :param hi: upper bound (inclusive).
-    :param lo_open: whether ``lo`` itself is excluded.
-    """
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a finite number, got {value!r}") from None
-    bad_lo = v <= lo if lo_open else v < lo
-    if not math.isfinite(v) or bad_lo or v > hi:
-        interval = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
-        raise ValueError(f"{name} must be finite in {interval}, got {value!r}")
-    return v
 
 
 def _vector(name: str, value, size: int) -> np.ndarray:
@@ -112,12 +93,12 @@ class Solo12Sim:
         self._client = -1  # set first so close()/__del__ work if validation fails
         if collision not in ("lean", "mesh"):
             raise ValueError(f"collision must be one of {{'lean', 'mesh'}}, got {collision!r}")
-        self._dt = _check_finite_range("dt", dt, 0.0, 0.01, lo_open=True)
-        friction = _check_finite_range("friction", friction, 0.0, 5.0, lo_open=True)
-        self._torque_limit = _check_finite_range(
+        self._dt = check_scalar("dt", dt, 0.0, 0.01, lo_open=True)
+        friction = check_scalar("friction", friction, 0.0, 5.0, lo_open=True)
+        self._torque_limit = check_scalar(
             "torque_limit", torque_limit, 0.0, 100.0, lo_open=True
         )
-        self._added_mass = _check_finite_range("added_mass", added_mass, 0.0, 5.0, lo_open=False)
+        self._added_mass = check_scalar("added_mass", added_mass, 0.0, 5.0, lo_open=False)
         self.collision = collision
         self._standing_height = standing_base_height(collision)
 
@@ -342,7 +323,7 @@ class Solo12Sim:
         :param mu: friction coefficient, finite in (0, 5].
         """
         cid = self._check_open()
-        mu = _check_finite_range("friction", mu, 0.0, 5.0, lo_open=True)
+        mu = check_scalar("friction", mu, 0.0, 5.0, lo_open=True)
         p.changeDynamics(self._plane, -1, lateralFriction=mu, physicsClientId=cid)
         self._friction = mu
 

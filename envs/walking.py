@@ -15,6 +15,7 @@ import numpy as np
 from .controller import ControllerConfig, LocomotionController, check_command
 from .kinematics import Kinematics
 from .sim import Solo12Sim
+from .validation import check_scalar
 
 #: Fall criteria of the project (issue "foundation").
 FALL_HEIGHT = 0.12
@@ -103,10 +104,8 @@ def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: floa
     :param config: controller configuration (``planner`` and ``gait`` override its fields).
     """
     cmd = check_command(command)
-    if not (np.isfinite(duration) and 0 < duration <= 600):
-        raise ValueError(f"duration must be in (0, 600] s, got {duration}")
-    if not (np.isfinite(friction) and 0 < friction <= 5):
-        raise ValueError(f"friction must be in (0, 5], got {friction}")
+    check_scalar("duration", duration, 0.0, 600.0, lo_open=True)
+    check_scalar("friction", friction, 0.0, 5.0, lo_open=True)
     push_list = sorted(check_push(p) for p in pushes)
     from dataclasses import replace
     cfg = replace(config or ControllerConfig(), planner=planner, gait=gait)

@@ -1,0 +1,118 @@
+"""Policies of ``agents``: predict shapes, BC persistence, residual wrapper, DAgger, seeds."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+import envs  # noqa: F401  (registers the env)
+from agents import (BCConfig, BCPolicy, DAggerConfig, HeuristicPolicy, MPCExpert, RandomPolicy,
+                    ResidualWrapper, ZeroPolicy, dagger)
+
+KW = {"episode_seconds": 0.5}
+
+
+def make(**kw):
+    return gym.make("Solo12Footstep-v0", max_episode_steps=-1, **{**KW, **kw})
+
+
+def _policies(env):
+    return {"zero": ZeroPolicy(), "random": RandomPolicy(env.action_space, seed=0),
+            "heuristic": HeuristicPolicy(env), "mpc": MPCExpert(env),
+            "bc": BCPolicy(env.observation_space.shape[0], 8, BCConfig(epochs=0))}
+
+
+@pytest.mark.parametrize("decision", ["step", "cycle"])
+def test_predict_single_env(decision):
+    env = make(decision=decision)
+    obs, info = env.reset(seed=0)
+    for name, pol in _policies(env).items():
+        a, state = pol.predict(obs)
+        assert a.shape == (8,) and a.dtype == np.float32 and state is None, name
+        assert np.all(np.abs(a) <= 1.0) and np.all(np.isfinite(a)), name
+    mpc = MPCExpert(env)
+    for _ in range(3):
+        a, _ = mpc.predict(obs)
+        rec = mpc.last_record
+        assert rec["footholds"].shape == (4, 2) and rec["forces"].shape == (4, 3)
+        np.testing.assert_array_equal(rec["settable"], info["settable"])
+        assert np.all(a.reshape(4, 2)[~info["settable"]] == 0)
+        obs, _, term, trunc, info = env.step(a)
+    env.close()
+
+
+def test_predict_vecenv():
+    venv = DummyVecEnv([make, make])
+    venv.seed(0)
+    obs = venv.reset()
+    for name, pol in _policies(venv).items():
+        a, _ = pol.predict(obs)
+        assert a.shape == (2, 8), name
+    obs, *_ = venv.step(MPCExpert(venv).predict(obs)[0])
+    assert obs.shape == (2, 67)
+    venv.close()
+
+
+def test_bc_save_load_round_trip(tmp_path):
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(64, 67)).astype(np.float32)
+    act = np.tanh(obs[:, :8])
+    pol = BCPolicy(67, 8, BCConfig(epochs=3, hidden=(32, 32), seed=1))
+    losses = pol.fit(obs, act, mask=np.ones((64, 4), bool))
+    assert len(losses) == 3 and np.all(np.isfinite(losses))
+    pol.save(tmp_path / "m.pt")
+    back = BCPolicy.load(tmp_path / "m.pt")
+    assert back.config == pol.config
+    np.testing.assert_array_equal(back.predict(obs)[0], pol.predict(obs)[0])
+    np.testing.assert_array_equal(back.predict(obs[0])[0], pol.predict(obs[0])[0])
+    with pytest.raises(FileNotFoundError):
+        BCPolicy.load(tmp_path / "missing.pt")
+
+
+def test_residual_zero_reproduces_base():
+    plain = make()
+    base_plain = HeuristicPolicy(plain)
+    obs, _ = plain.reset(seed=3)
+    inner = make()
+    wrapped = ResidualWrapper(inner, HeuristicPolicy(inner), residual_scale=0.5)
+    wobs, winfo = wrapped.reset(seed=3)
+    assert wrapped.observation_space.shape == (75,) and wobs.shape == (75,)
+    for _ in range(3):
+        a_base, _ = base_plain.predict(obs)
+        np.testing.assert_allclose(wobs[:67], obs)
+        np.testing.assert_allclose(wobs[67:], a_base)
+        wobs, _, _, _, winfo = wrapped.step(np.zeros(8, dtype=np.float32))
+        np.testing.assert_allclose(winfo["env_action"], a_base)
+        obs, *_ = plain.step(a_base)
+    np.testing.assert_allclose(wobs[:67], obs)
+    plain.close(), wrapped.close()
+
+
+def test_dagger_one_iteration():
+    env = make(episode_seconds=0.4)
+    cfg = DAggerConfig(iterations=1, episodes_per_iteration=1, bc=BCConfig(epochs=2, hidden=(16,)))
+    rng = np.random.default_rng(0)
+    initial = (rng.normal(size=(8, 67)).astype(np.float32), np.zeros((8, 8), np.float32), np.ones((8, 4), bool))
+    learner, hist = dagger(env, config=cfg, initial=initial)
+    assert isinstance(learner, BCPolicy)
+    assert hist[0]["labels"] > 8 and hist[0]["beta"] == 1.0
+    assert learner.predict(env.reset(seed=0)[0])[0].shape == (8,)
+    env.close()
+
+
+def test_seeded_scenarios_identical_across_policies():
+    kw = {"push_impulse_range": (1.0, 2.0), "friction_range": (0.5, 0.9), "added_mass_range": (0.0, 0.5)}
+    scen = {}
+    for name in ("heuristic", "mpc", "random"):
+        env = make(**kw)
+        pol = {"heuristic": HeuristicPolicy, "mpc": MPCExpert}.get(name)
+        pol = pol(env) if pol else RandomPolicy(env.action_space, seed=5)
+        out = []
+        for seed in (11, 12):
+            obs, info = env.reset(seed=seed)
+            obs, _, _, _, info = env.step(pol.predict(obs)[0])
+            out.append(info["scenario"])
+        scen[name] = out
+        env.close()
+    assert scen["heuristic"] == scen["mpc"] == scen["random"]
+    assert scen["mpc"][0] != scen["mpc"][1]

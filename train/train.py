@@ -1,0 +1,134 @@
+"""Train imitation policies: ``solostep train bc`` (behaviour cloning on a Minari dataset)
+and ``solostep train dagger`` (DAgger with the MPC expert as oracle).
+
+Examples::
+
+    solostep train bc --dataset-id solostep/flat-mpc-v0 --epochs 100 --out out/bc
+    solostep train dagger --iterations 5 --episodes-per-iteration 10 --out out/dagger
+
+Writes ``DIR/model.pt`` (:meth:`agents.BCPolicy.save`; evaluate it with
+``solostep evaluate --policy bc --checkpoint DIR/model.pt``), ``DIR/config.json`` (the
+resolved hyper-parameters and arguments), ``DIR/history.json`` and TensorBoard logs in
+``DIR/tb``. Hyper-parameters: :class:`agents.bc.BCConfig` (BC, and every DAgger
+retraining) and :class:`agents.bc.DAggerConfig`, with their documented defaults.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+ALGORITHMS = ("bc", "dagger")
+
+
+def load_expert_data(dataset_id: str, root: str | None = None):
+    """``(obs (M, 67), actions (M, 8), settable (M, 4))`` of every step of a Minari dataset."""
+    if root:
+        os.environ["MINARI_DATASETS_PATH"] = os.path.abspath(root)
+    import minari
+    from minari.storage.datasets_root_dir import get_dataset_path
+
+    path = get_dataset_path(dataset_id)
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"dataset {dataset_id!r} not found at {path} (collect it with solostep collect)")
+    try:
+        ds = minari.load_dataset(dataset_id)
+    except Exception as exc:
+        raise ValueError(f"cannot load dataset {dataset_id!r}: {exc}") from None
+    O, A, K = [], [], []
+    for ep in ds.iterate_episodes():
+        n = len(ep.actions)
+        O.append(np.asarray(ep.observations[:n], dtype=np.float32))
+        A.append(np.asarray(ep.actions, dtype=np.float32))
+        infos = ep.infos or {}
+        K.append(np.asarray(infos["settable"][:n], dtype=bool) if "settable" in infos else np.ones((n, 4), bool))
+    if not O:
+        raise ValueError(f"dataset {dataset_id!r} has no episodes")
+    return np.concatenate(O), np.concatenate(A), np.concatenate(K), ds.total_episodes
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("algorithm", metavar="{bc,dagger}", help="bc or dagger")
+    parser.add_argument("--dataset-id", default=None,
+                        help="Minari dataset of expert rollouts (bc: required; dagger: optional initial data)")
+    parser.add_argument("--root", default=None, metavar="DIR", help="datasets folder (default: Minari's)")
+    parser.add_argument("--epochs", type=int, default=None, help="BC epochs (default: BCConfig.epochs = 100)")
+    parser.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    parser.add_argument("--out", default=None, metavar="DIR", help="output folder (default out/<algorithm>)")
+    parser.add_argument("--iterations", type=int, default=None, help="dagger rounds (default DAggerConfig: 4)")
+    parser.add_argument("--episodes-per-iteration", type=int, default=None,
+                        help="dagger episodes per round (default DAggerConfig: 5)")
+    parser.add_argument("--env-kwargs", default=None, metavar="JSON", help="dagger: env kwargs (default: the env defaults)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.algorithm not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {args.algorithm!r}; known: {', '.join(ALGORITHMS)}")
+    import torch
+    from torch.utils.tensorboard import SummaryWriter
+
+    from agents.bc import BCConfig, BCPolicy, DAggerConfig, dagger
+
+    from .suites import make_env, parse_env_kwargs
+
+    torch.set_num_threads(1)
+    if args.epochs is not None and args.epochs < 0:
+        raise ValueError(f"--epochs must be >= 0, got {args.epochs}")
+    bc_cfg = BCConfig(seed=args.seed, **({"epochs": args.epochs} if args.epochs is not None else {}))
+    out = Path(args.out or f"out/{args.algorithm}")
+    t0 = time.perf_counter()
+    if args.algorithm == "bc":
+        if not args.dataset_id:
+            raise ValueError("train bc needs --dataset-id")
+        obs, act, mask, n_eps = load_expert_data(args.dataset_id, args.root)
+        out.mkdir(parents=True, exist_ok=True)
+        writer = SummaryWriter(str(out / "tb"))
+        policy = BCPolicy(obs.shape[1], act.shape[1], bc_cfg)
+        losses = policy.fit(obs, act, mask, writer=writer, progress=not args.quiet, tag="bc")
+        history = {"losses": losses, "labels": int(len(obs)), "episodes": int(n_eps)}
+        config = {"algorithm": "bc", "dataset_id": args.dataset_id, "bc": asdict(bc_cfg)}
+    else:
+        env_kwargs = parse_env_kwargs(args.env_kwargs)
+        kw = {k: v for k, v in (("iterations", args.iterations),
+                                ("episodes_per_iteration", args.episodes_per_iteration)) if v is not None}
+        dcfg = DAggerConfig(seed=args.seed, bc=bc_cfg, **kw)
+        initial = None
+        if args.dataset_id:
+            obs, act, mask, _ = load_expert_data(args.dataset_id, args.root)
+            initial = (obs, act, mask)
+        env = make_env(env_kwargs)
+        out.mkdir(parents=True, exist_ok=True)
+        writer = SummaryWriter(str(out / "tb"))
+        try:
+            policy, rounds = dagger(env, config=dcfg, initial=initial, writer=writer,
+                                    progress=not args.quiet, log=print)
+        finally:
+            env.close()
+        history = {"rounds": rounds, "labels": rounds[-1]["labels"]}
+        config = {"algorithm": "dagger", "dataset_id": args.dataset_id, "env_kwargs": env_kwargs,
+                  "dagger": asdict(dcfg)}
+    writer.close()
+    policy.save(out / "model.pt")
+    config["wall_s"] = time.perf_counter() - t0
+    (out / "config.json").write_text(json.dumps(config, indent=2, default=list))
+    (out / "history.json").write_text(json.dumps(history, indent=2))
+    print(f"{args.algorithm}: {history['labels']} expert labels, model written to {out / 'model.pt'} "
+          f"({config['wall_s']:.1f} s)")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .cli import run_module
+    return run_module("train.train", argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
