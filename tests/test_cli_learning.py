@@ -1,0 +1,140 @@
+"""CLI smoke tests of collect / train / evaluate with tiny budgets, and bad input."""
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from train.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = '{"episode_seconds": 0.5}'
+
+
+def _load(root, dataset_id):
+    import minari
+
+    old = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(root)
+    try:
+        return minari.load_dataset(dataset_id)
+    finally:
+        if old is None:
+            os.environ.pop("MINARI_DATASETS_PATH")
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = old
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("datasets")
+    old = os.environ.get("MINARI_DATASETS_PATH")
+    rc = main(["collect", "--dataset-id", "solostep/tiny-v0", "--episodes", "1", "--env-kwargs", TINY,
+               "--root", str(root), "--quiet"])
+    assert rc == 0
+    rc = main(["collect", "--dataset-id", "solostep/tiny-v0", "--episodes", "1", "--env-kwargs", TINY,
+               "--root", str(root), "--resume", "--quiet"])
+    assert rc == 0
+    if old is None:
+        os.environ.pop("MINARI_DATASETS_PATH", None)
+    else:
+        os.environ["MINARI_DATASETS_PATH"] = old
+    return root
+
+
+def test_collect_dataset_fields(dataset):
+    ds = _load(dataset, "solostep/tiny-v0")
+    assert ds.total_episodes == 2
+    seeds = [m["seed"] for m in ds.storage.get_episode_metadata(range(2))]
+    assert sorted(seeds) == [0, 1]
+    ep = ds[0]
+    n = len(ep.actions)
+    assert n > 0 and ep.observations.shape == (n + 1, 67) and ep.actions.shape == (n, 8)
+    assert len(ep.rewards) == len(ep.terminations) == len(ep.truncations) == n
+    assert ep.truncations[-1] and not ep.terminations.any()
+    for key, shape in (("mpc_footholds", (4, 2)), ("mpc_forces", (4, 3)), ("mpc_wall_time", ()),
+                       ("settable", (4,)), ("mpc_fallback", ())):
+        assert ep.infos[key].shape == (n + 1,) + shape, key
+    assert (ep.infos["mpc_wall_time"][:n] > 0).all()
+
+
+def test_train_bc_then_evaluate(dataset, tmp_path):
+    out = tmp_path / "bc"
+    assert main(["train", "bc", "--dataset-id", "solostep/tiny-v0", "--root", str(dataset), "--epochs", "2",
+                 "--out", str(out), "--quiet"]) == 0
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["bc"]["epochs"] == 2 and (out / "model.pt").is_file() and any((out / "tb").iterdir())
+    ev = tmp_path / "eval"
+    assert main(["evaluate", "--policy", "bc", "zero", "--checkpoint", str(out / "model.pt"), "--suite", "flat",
+                 "heavy", "--episodes", "1", "--env-kwargs", TINY, "--out", str(ev), "--quiet"]) == 0
+    doc = json.loads((ev / "results.json").read_text())
+    for pol in ("bc", "zero"):
+        for suite in ("flat", "heavy"):
+            m = doc["results"][pol][suite]
+            assert m["episodes"] == 1
+            lo, hi = m["success_ci95"]
+            assert 0 <= lo <= m["success_rate"] <= hi <= 1
+            for key in ("mean_episode_s", "vel_rmse", "yaw_rmse", "cost_of_transport", "foot_slip",
+                        "mean_return", "mpc_failures", "wall_s"):
+                assert math.isfinite(m[key]), (pol, suite, key)
+    assert (ev / "results.csv").read_text().count("\n") == 5 and (ev / "metrics.png").is_file()
+
+
+def test_evaluate_ppo_checkpoint(tmp_path):
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
+    import envs  # noqa: F401
+
+    env = gym.make("Solo12Footstep-v0", max_episode_steps=-1, episode_seconds=0.5)
+    PPO("MlpPolicy", env, n_steps=8, batch_size=8, device="cpu").save(tmp_path / "ppo.zip")
+    env.close()
+    assert main(["evaluate", "--checkpoint", str(tmp_path / "ppo.zip"), "--episodes", "1", "--env-kwargs", TINY,
+                 "--out", str(tmp_path / "ev"), "--quiet"]) == 0
+    assert "ppo" in json.loads((tmp_path / "ev" / "results.json").read_text())["results"]
+
+
+def test_interrupted_collect_keeps_episodes(tmp_path):
+    cmd = [sys.executable, "-m", "train.collect", "--dataset-id", "solostep/int-v0", "--episodes", "30",
+           "--env-kwargs", TINY, "--root", str(tmp_path), "--quiet"]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    line = ""
+    while time.time() < deadline:
+        line = proc.stdout.readline()
+        if line.startswith("episode 1 written") or not line:
+            break
+    assert line.startswith("episode 1 written"), proc.stderr.read()
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    ds = _load(tmp_path, "solostep/int-v0")
+    assert 1 <= ds.total_episodes < 30
+    assert len(ds[0].actions) > 0
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["evaluate", "--policy", "nope"], "nope"),
+    (["evaluate", "--suite", "moon"], "moon"),
+    (["evaluate", "--policy", "bc", "--checkpoint", "/no/such/model.pt"], "/no/such/model.pt"),
+    (["evaluate", "--policy", "ppo"], "--checkpoint"),
+    (["evaluate", "--env-kwargs", "{bad"], "--env-kwargs"),
+    (["evaluate", "--env-kwargs", '{"friction_range": [2, 1]}'], "friction_range"),
+    (["collect", "--dataset-id", "solostep/x-v0", "--env-kwargs", "[1]"], "--env-kwargs"),
+    (["train", "bc", "--dataset-id", "solostep/missing-v0", "--root", "/tmp/solostep-no-datasets"], "missing-v0"),
+    (["train", "ppo2"], "ppo2"),
+    (["train", "dagger", "--env-kwargs", '{"nonsense": 1}'], "nonsense"),
+])
+def test_bad_input_one_line_exit_2(argv, needle, capsys, tmp_path):
+    rc = main(argv + (["--out", str(tmp_path / "o")] if argv[0] != "collect" else ["--root", str(tmp_path)]))
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2
+    assert len(err) == 1 and "error:" in err[0] and needle in err[0], err
