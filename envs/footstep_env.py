@@ -114,7 +114,10 @@ class Solo12FootstepEnv(gym.Env):
     (the ramped command ``controller.current_command()``) over the time to touchdown, plus
     ``t_stance/2 · v_cmd``, where ``v_cmd`` is the shoulder's commanded velocity (the yaw
     rate included: exactly, the shoulder's projection at mid-stance under the constant
-    command); ``info["nominal_footholds"]`` and :meth:`nominal_footholds` give
+    command), plus the heuristic's capture-point term at the commanded velocity
+    ``½·√(h/g)·(v_cmd × ω_cmd)`` (the centripetal support of a turning walk; zero unless
+    both translating and turning) — i.e. the heuristic foothold at ``v = v_cmd``;
+    ``info["nominal_footholds"]`` and :meth:`nominal_footholds` give
     it in world xy. A zero action therefore steps on the command-driven Raibert point,
     without velocity feedback.
 
@@ -234,6 +237,7 @@ class Solo12FootstepEnv(gym.Env):
     | ``tracking_sigma`` | (float, float) | ``(0.05, 0.1)`` | ``σ_lin`` ((m/s)²), ``σ_yaw`` ((rad/s)²) of the tracking terms, > 0 |
     | ``render_mode`` | str or None | ``None`` | ``"rgb_array"`` (320×240 headless camera following the robot, footholds drawn) or ``"human"`` (PyBullet GUI) |
     | ``controller_config`` | ControllerConfig or None | ``None`` | controller parameters (default :class:`envs.controller.ControllerConfig`); ``planner`` must be ``"heuristic"`` and the gait must lift feet off |
+    | ``track_nominal`` | bool | ``True`` | the chosen offset of a foot in the air is re-applied, at every MPC cycle until its target locks, to the nominal foothold re-predicted from the measured state (the action stays *relative to the nominal* while the swing unfolds); ``False``: the world target is fixed at the decision |
 
     Invalid values raise ``ValueError`` naming the argument (``min > max`` included).
 
@@ -296,8 +300,10 @@ class Solo12FootstepEnv(gym.Env):
         tracking_sigma=(0.05, 0.1),
         render_mode: str | None = None,
         controller_config: ControllerConfig | None = None,
+        track_nominal: bool = True,
     ) -> None:
         self._sim: Solo12Sim | None = None  # first, so close() works if validation fails
+        self.track_nominal = bool(track_nominal)
         # ---------------------------------------------------------------- validation
         if decision not in DECISIONS:
             raise ValueError(f"decision must be one of {DECISIONS}, got {decision!r}")
@@ -485,6 +491,7 @@ class Solo12FootstepEnv(gym.Env):
         self._push_idx = 0
         self._change_idx = 0
         self._chosen = self._ctrl.targets.copy()
+        self._offsets = np.zeros((4, 2))          # chosen offsets (horizontal frame, m)
         self._prev_action = np.zeros(8, dtype=np.float32)
         self._clipped_total = 0
         self._ready = True
@@ -564,6 +571,7 @@ class Solo12FootstepEnv(gym.Env):
         world = self._action_world(a)
         settable = self._settable
         self._chosen[settable] = world[settable]
+        self._offsets[settable] = self.action_scale * a.reshape(4, 2)[settable]
         self._ctrl.set_footholds(self._chosen)
         n_clipped = int(np.count_nonzero(clipped_mask.reshape(4, 2)[settable]))
         self._clipped_total += n_clipped
@@ -638,6 +646,8 @@ class Solo12FootstepEnv(gym.Env):
                 self._command = np.array(changes[self._change_idx][1:], dtype=float)
                 ctrl.set_command(self._command, ramp=True)
                 self._change_idx += 1
+            if self.track_nominal and n > 1 and tick % self._tpn == 0:
+                self._retarget(state)
             tau = ctrl.step(state)
             j = n - 1
             kin = ctrl.kin
@@ -714,16 +724,35 @@ class Solo12FootstepEnv(gym.Env):
         self._t_td, self._t_stance = t_td, t_stance
         self._nominal = self._nominal_at(state.base_pos[:2], self._yaw, ctrl.current_command(), t_td, t_stance)
 
+    def _retarget(self, state) -> None:
+        """Before an MPC cycle inside a decision: chosen offset + re-predicted nominal for
+        the feet in the air whose target is not locked (``track_nominal``)."""
+        ctrl = self._ctrl
+        k = self._upcoming_node()
+        free = ~self._C[k] & ~(ctrl.locked & ~self._liftoff[k])
+        if not free.any():
+            return
+        td = self._td_nodes[k]
+        t_td = np.where(np.isfinite(td), td, 0.0) * self._node_dt
+        yaw = _rpy(state.base_quat)[2]
+        nominal = self._nominal_at(state.base_pos[:2], yaw, ctrl.current_command(), t_td,
+                                   self._stance_nodes[k] * self._node_dt)
+        world = nominal + rotate_xy(yaw, self._offsets)
+        self._chosen[free] = world[free]
+        ctrl.set_footholds(self._chosen)
+
     def _nominal_at(self, base_xy, yaw, cmd, t_td, t_stance) -> np.ndarray:
-        """Shoulder projections at touchdown under the constant command, advanced by
-        ``t_stance/2`` of the shoulder's commanded velocity: exactly, the shoulder's ground
-        projection at mid-stance under the constant twist (the yaw rate moves a shoulder by
-        ``wz × r`` too; for ``wz = 0`` this is ``+ t_stance/2 · v_cmd``)."""
+        """The heuristic foothold at the commanded velocity: each shoulder's ground projection
+        at mid-stance under the constant command (touchdown + ``t_stance/2`` of the
+        shoulder's commanded velocity, yaw rate included), plus the capture-point term
+        ``½·√(h/g)·(v_cmd × ω_cmd)`` (the velocity-feedback term vanishes at ``v = v_cmd``).
+        Without that term a turning walk has no centripetal support and drifts outward."""
         v = np.asarray(cmd[:2], dtype=float)
         wz = float(cmd[2])
         t_mid = t_td + 0.5 * t_stance                                    # (4,)
         base_mid = base_xy + arc_displacement(yaw, v, wz, t_mid)         # (4, 2)
-        return base_mid + rotate_xy(yaw + wz * t_mid, self._ctrl.shoulders_base)
+        capture = 0.5 * math.sqrt(self._ctrl.config.height / 9.81) * np.array([v[1] * wz, -v[0] * wz])
+        return base_mid + rotate_xy(yaw + wz * t_mid, self._ctrl.shoulders_base + capture)
 
     # ======================================================================= helpers (API)
     def nominal_footholds(self) -> np.ndarray:

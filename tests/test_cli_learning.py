@@ -100,6 +100,23 @@ def test_evaluate_ppo_checkpoint(tmp_path):
     assert "ppo" in json.loads((tmp_path / "ev" / "results.json").read_text())["results"]
 
 
+def test_evaluate_residual_checkpoint_and_video(tmp_path):
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
+    import envs  # noqa: F401
+    from agents import ResidualWrapper, ZeroPolicy
+
+    env = ResidualWrapper(gym.make("Solo12Footstep-v0", max_episode_steps=-1, episode_seconds=0.5), ZeroPolicy())
+    PPO("MlpPolicy", env, n_steps=8, batch_size=8, device="cpu").save(tmp_path / "res.zip")
+    env.close()
+    (tmp_path / "residual.json").write_text('{"base": "heuristic", "scale": 0.2}')
+    assert main(["evaluate", "--policy", "residual", "--checkpoint", str(tmp_path / "res.zip"), "--episodes", "1",
+                 "--env-kwargs", TINY, "--out", str(tmp_path / "ev"), "--video", "--quiet"]) == 0
+    assert "residual" in json.loads((tmp_path / "ev" / "results.json").read_text())["results"]
+    assert (tmp_path / "ev" / "videos" / "residual_flat.mp4").stat().st_size > 0
+
+
 def test_interrupted_collect_keeps_episodes(tmp_path):
     cmd = [sys.executable, "-m", "train.collect", "--dataset-id", "solostep/int-v0", "--episodes", "30",
            "--env-kwargs", TINY, "--root", str(tmp_path), "--quiet"]
@@ -126,6 +143,7 @@ def test_interrupted_collect_keeps_episodes(tmp_path):
     (["evaluate", "--suite", "moon"], "moon"),
     (["evaluate", "--policy", "bc", "--checkpoint", "/no/such/model.pt"], "/no/such/model.pt"),
     (["evaluate", "--policy", "ppo"], "--checkpoint"),
+    (["evaluate", "--policy", "bc", "--checkpoint", __file__, "--num-workers", "2"], "checkpoint"),
     (["evaluate", "--env-kwargs", "{bad"], "--env-kwargs"),
     (["evaluate", "--env-kwargs", '{"friction_range": [2, 1]}'], "friction_range"),
     (["collect", "--dataset-id", "solostep/x-v0", "--env-kwargs", "[1]"], "--env-kwargs"),

@@ -278,7 +278,8 @@ def test_foothold_helpers_round_trip_and_nominal(env):
     with pytest.raises(ValueError, match="world_xy"):
         env.footholds_to_action(np.zeros((4, 3)))
     # The nominal is each shoulder's ground projection at mid-stance under the constant
-    # command: integrate the twist numerically from the measured base pose.
+    # command (integrate the twist numerically from the measured base pose), plus the
+    # capture-point term at the commanded velocity.
     st = env.sim.state()
     cmd = info["command_in_effect"]
     t_mid = info["time_to_touchdown"] + 0.5 * info["stance_duration"]
@@ -291,14 +292,17 @@ def test_foothold_helpers_round_trip_and_nominal(env):
             xy += h * np.array([math.cos(mid) * cmd[0] - math.sin(mid) * cmd[1],
                                 math.sin(mid) * cmd[0] + math.cos(mid) * cmd[1]])
             yaw += h * cmd[2]
-        sh = env.controller.shoulders_base[i]
+        h = env.controller.config.height
+        sh = env.controller.shoulders_base[i] + 0.5 * math.sqrt(h / 9.81) * np.array([cmd[1] * cmd[2], -cmd[0] * cmd[2]])
         expected[i] = xy + [math.cos(yaw) * sh[0] - math.sin(yaw) * sh[1], math.sin(yaw) * sh[0] + math.cos(yaw) * sh[1]]
     np.testing.assert_allclose(info["nominal_footholds"], expected, atol=1e-8)
     assert np.allclose(info["time_to_touchdown"][info["liftoff"]], 0.16)
     assert np.allclose(info["stance_duration"], 0.16)
 
 
-def test_chosen_footholds_are_where_the_feet_land(env):
+@pytest.mark.parametrize("track_nominal", [False, True])
+def test_chosen_footholds_are_where_the_feet_land(track_nominal):
+    env = Solo12FootstepEnv(track_nominal=track_nominal)
     env.reset(seed=2, options={"command": (0.2, 0.0, 0.0)})
     for _ in range(3):
         _, _, _, _, info = env.step(ZERO)
@@ -309,10 +313,13 @@ def test_chosen_footholds_are_where_the_feet_land(env):
         chosen = env.action_to_footholds(a)
         _, _, term, _, info = env.step(a)
         assert not term
-        # After the step the feet that lifted off have landed on their targets.
-        np.testing.assert_allclose(info["targets"][lifting], chosen[lifting], atol=1e-12)
+        # After the step the feet that lifted off have landed on their targets: exactly the
+        # decision's when the target is fixed, the re-predicted nominal + offset otherwise.
+        tol = 0.01 if track_nominal else 1e-12
+        np.testing.assert_allclose(info["targets"][lifting], chosen[lifting], atol=tol)
         landed = env.sim.foot_positions()[lifting, :2]
-        np.testing.assert_allclose(landed, chosen[lifting], atol=0.02)
+        np.testing.assert_allclose(landed, info["targets"][lifting], atol=0.02)
+    env.close()
 
 
 # --------------------------------------------------------------------------- episodes

@@ -333,6 +333,10 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--num-workers must be >= 1, got {args.num_workers}")
     for suite in suites:   # validate the env kwargs before any rollout
         make_env(suite_kwargs(suite, overrides)).close()
+    for name in policies:  # load every checkpoint here: a failure inside a worker would hang the pool
+        env, _ = build(name, suite_kwargs(suites[0], overrides), args.checkpoint, args.seed,
+                       residual_base=args.residual_base, residual_scale=args.residual_scale)
+        env.close()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     seeds = [args.seed + j for j in range(args.episodes)]
