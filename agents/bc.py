@@ -210,11 +210,15 @@ class DAggerConfig:
         return float(self.beta0 * self.beta_decay ** i)
 
 
-def rollout_labels(env, expert, learner, beta: float, seeds, rng: np.random.Generator):
+def rollout_labels(env, expert, learner, beta: float, seeds, rng: np.random.Generator,
+                   progress: bool = False, desc: str = "rollouts"):
     """Roll out the β-mixture on ``env`` for the given seeds; the expert labels every
     visited state. Returns ``obs (M, 67)``, ``labels (M, 8)``, ``masks (M, 4)`` and the
     per-episode ``(seed, decisions, fell)``."""
     O, A, K, eps = [], [], [], []
+    if progress:
+        from tqdm import tqdm
+        seeds = tqdm(list(seeds), desc=desc, unit="ep")
     for seed in seeds:
         obs, info = env.reset(seed=int(seed))
         n, fell = 0, False
@@ -264,7 +268,8 @@ def dagger(env, expert=None, config: DAggerConfig | None = None, initial=None, w
     for i in range(cfg.iterations):
         beta = cfg.beta(i) if learner is not None else 1.0
         seeds = [cfg.seed + i * cfg.episodes_per_iteration + e for e in range(cfg.episodes_per_iteration)]
-        o, a, k, eps = rollout_labels(env, expert, learner, beta, seeds, rng)
+        o, a, k, eps = rollout_labels(env, expert, learner, beta, seeds, rng, progress=progress,
+                                      desc=f"dagger/iter{i} rollouts (beta {beta:.3g})")
         O.append(o), A.append(a), K.append(k)
         obs_all, act_all, mask_all = np.concatenate(O), np.concatenate(A), np.concatenate(K)
         learner = BCPolicy(obs_dim, 8, cfg.bc)

@@ -165,13 +165,13 @@ class MPCExpert(PlannerPolicy):
     def _mpc_for(self, j, env):
         ctrl = env.controller
         cfg = ctrl.config
-        if self._mpcs[j] is None:
+        if self._ctrls[j] is not ctrl:
+            # A new episode (the env rebuilds its controller at reset): a fresh MPC, since its
+            # OSQP workspaces keep their state (iterates, rho) across solves, and reusing them
+            # would make an episode depend on the episodes before it.
             self._mpcs[j] = FootstepMPC(replace(self._params, dt=cfg.mpc_dt, mass=self._kins[j].total_mass))
-        mpc = self._mpcs[j]
-        if self._ctrls[j] is not ctrl:      # a new episode: forget the previous plan
-            mpc.reset()
             self._ctrls[j] = ctrl
-        return mpc
+        return self._mpcs[j]
 
     def _footholds(self, j, env):
         mpc = self._mpc_for(j, env)

@@ -7,8 +7,9 @@ replayed through a fresh planner (so changes are compared on the same problems):
   footstep-optimising MPC, walking at 0.3 m/s and trotting in place: median wall time of
   the whole ``solve`` call, median OSQP time (``solve_time + update_time``; the update
   holds the re-factorisation after an ``Ax`` update) and the median of their ratio;
-* the converged SQP of the footstep MPC (``max_iterations=30``, warm-started as in the
-  loop): median iterations and time.
+* the converged SQP of the footstep MPC (``max_iterations=50``, warm-started as in the
+  loop), at the loop's OSQP tolerances and at the cross-check's tight ones: median
+  iterations, time and the fraction that converged.
 """
 
 from __future__ import annotations
@@ -22,7 +23,9 @@ from benchmarks.mpc_replay import record_problems, replay
 from mpc.footstep_mpc import FootstepMPC
 
 
-def converged_sqp(params, calls, sample: int = 40, max_iterations: int = 30) -> dict:
+def converged_sqp(params, calls, sample: int = 40, max_iterations: int = 50) -> dict:
+    """SQP to convergence on the last ``sample`` recorded problems (the earlier ones are
+    solved by RTI to warm the planner up as in the loop)."""
     mpc = FootstepMPC(params)
     iters, wall, conv = [], [], []
     for j, kwargs in enumerate(calls):
@@ -43,7 +46,13 @@ def run(duration: float = 3.0) -> dict:
             params, calls = record_problems(planner, command, duration)
             results[f"{label}, {where}"] = replay(params, calls)
             if planner == "mpc" and where.startswith("walking"):
-                results["footstep MPC converged SQP, walking 0.3 m/s"] = converged_sqp(params, calls)
+                # loop tolerances: OSQP eps 1e-5 leaves ~1e-5 noise in the iterate
+                results["footstep MPC converged SQP (eps 1e-5, sqp_tol 1e-4), walking 0.3 m/s"] = \
+                    converged_sqp(params.replace(sqp_tol=1e-4), calls)
+                # the cross-check's tolerances
+                results["footstep MPC converged SQP (eps 1e-8, polished, sqp_tol 1e-6), walking 0.3 m/s"] = \
+                    converged_sqp(params.replace(eps_abs=1e-8, eps_rel=1e-8, polishing=True, sqp_tol=1e-6,
+                                                 max_osqp_iter=20000), calls)
     return results
 
 

@@ -16,7 +16,7 @@ from benchmarks.bench_sim import bare_stepping_rtf
 from envs.walking import run_walk
 
 
-def run(repeats: int = 3, seconds: float = 4.0, collision: str = "lean") -> dict:
+def run(repeats: int = 3, seconds: float = 10.0, collision: str = "lean") -> dict:
     res = {}
     base = []
     walks = {("heuristic", 0.3): [], ("heuristic", 0.0): [], ("mpc", 0.3): [], ("mpc", 0.0): []}
@@ -35,7 +35,8 @@ def run(repeats: int = 3, seconds: float = 4.0, collision: str = "lean") -> dict
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--seconds", type=float, default=4.0)
+    parser.add_argument("--seconds", type=float, default=10.0,
+                        help="simulated seconds per walk (long enough to amortise the 16 OSQP setups)")
     parser.add_argument("--collision", default="lean", choices=["lean", "mesh"])
     parser.add_argument("--json")
     args = parser.parse_args(argv)

@@ -116,3 +116,22 @@ def test_seeded_scenarios_identical_across_policies():
         env.close()
     assert scen["heuristic"] == scen["mpc"] == scen["random"]
     assert scen["mpc"][0] != scen["mpc"][1]
+
+
+def test_mpc_expert_episodes_do_not_depend_on_history():
+    def actions(env, pol, seed):
+        obs, _ = env.reset(seed=seed)
+        out = []
+        while True:
+            a, _ = pol.predict(obs)
+            out.append(a)
+            obs, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                return np.array(out)
+
+    env_a, env_b = make(), make()
+    pol_a, pol_b = MPCExpert(env_a), MPCExpert(env_b)
+    first = actions(env_a, pol_a, 7)
+    actions(env_b, pol_b, 8)                      # another episode before
+    np.testing.assert_array_equal(actions(env_b, pol_b, 7), first)
+    env_a.close(), env_b.close()

@@ -94,7 +94,14 @@ def test_evaluate_ppo_checkpoint(tmp_path):
 
     env = gym.make("Solo12Footstep-v0", max_episode_steps=-1, episode_seconds=0.5)
     PPO("MlpPolicy", env, n_steps=8, batch_size=8, device="cpu").save(tmp_path / "ppo.zip")
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    VecNormalize(DummyVecEnv([lambda: env])).save(str(tmp_path / "ppo_vecnormalize.pkl"))
     env.close()
+    from train.evaluate import SB3Policy
+
+    pol = SB3Policy(tmp_path / "ppo.zip")
+    assert pol.vecnorm is not None and pol.predict(env.observation_space.sample())[0].shape == (8,)
     assert main(["evaluate", "--checkpoint", str(tmp_path / "ppo.zip"), "--episodes", "1", "--env-kwargs", TINY,
                  "--out", str(tmp_path / "ev"), "--quiet"]) == 0
     assert "ppo" in json.loads((tmp_path / "ev" / "results.json").read_text())["results"]

@@ -53,7 +53,9 @@ def _find_vecnormalize(zip_path: Path) -> Path | None:
 
 
 class SB3Policy:
-    """An SB3 model zip (+ optional VecNormalize pickle next to it) behind ``predict``."""
+    """An SB3 PPO model zip behind ``predict``, with the observation normalisation of a
+    ``VecNormalize`` pickle next to it if present (``<stem>_vecnormalize.pkl``,
+    ``vecnormalize.pkl`` or ``<stem>.pkl``, first found)."""
 
     def __init__(self, path: Path):
         from stable_baselines3 import PPO
