@@ -33,8 +33,10 @@ import numpy as np
 
 from mpc.footstep_mpc import FootstepMPC, Plan
 from mpc.gait import GAIT_NAMES, GaitSchedule, landing_feet, make_gait
+from mpc.heuristic import _footholds as _heuristic_core
 from mpc.heuristic import heuristic_footholds
 from mpc.params import MPCParams
+from mpc.references import _reference as _reference_core
 from mpc.references import build_reference
 from mpc.swing import SwingTrajectory
 
@@ -212,6 +214,11 @@ class LocomotionController:
         self.stats = ControllerStats()
         self._external_targets: np.ndarray | None = None
         self._steps_cache: dict = {}
+        self._footholds_checked = self._reference_checked = False
+        # build_reference's own copy of the shoulders: a contiguous float (4, 2) array.
+        self._shoulders_xy = np.array(self.shoulders_base[:, :2], dtype=float)
+        self._zeros4 = np.zeros(4)
+        self._zeros4.setflags(write=False)
         self._reset_state()
 
     # ------------------------------------------------------------------ public API
@@ -274,9 +281,12 @@ class LocomotionController:
         kin = self.kin
         force = (cfg.kp_swing * (self._node_swing_pos[j] - kin.foot_pos)
                  + cfg.kd_swing * (self._node_swing_vel[j] - kin.foot_vel))
-        force[self.stance] = -self.stance_forces[self.stance]
+        # Stance rows take the MPC force (negated and masked once per cycle, see _mpc_cycle).
+        np.copyto(force, self._stance_force_cmd, where=self._stance_rows)
         tau = np.einsum("iaj,ia->ij", kin.leg_jacobians, force).reshape(12) + kin.gravity
-        return np.clip(tau, -cfg.torque_limit, cfg.torque_limit)
+        # maximum/minimum in place: same values as np.clip, a fraction of its call overhead.
+        lim = cfg.torque_limit
+        return np.minimum(np.maximum(tau, -lim, out=tau), lim, out=tau)
 
     # ------------------------------------------------------------------ internals
     def _reset_state(self) -> None:
@@ -288,6 +298,7 @@ class LocomotionController:
         self.stats = ControllerStats()
         self.stance = np.ones(4, dtype=bool)
         self.stance_forces = np.zeros((4, 3))
+        self._set_stance_cmd()
         self._node_swing_pos = np.zeros((self.ticks_per_node, 4, 3))
         self._node_swing_vel = np.zeros((self.ticks_per_node, 4, 3))
         self.locked = np.zeros(4, dtype=bool)
@@ -297,6 +308,11 @@ class LocomotionController:
         self.shoulders = None
         self.landed = []        # (time, foot, xy) of every touchdown, for plots and metrics
         self.planned_log = []   # (time, foot, xy) of every cycle's target of a swinging foot
+
+    def _set_stance_cmd(self) -> None:
+        """Per-cycle operands of the 1 kHz stance rows: ``-stance_forces`` and the mask."""
+        self._stance_force_cmd = -self.stance_forces
+        self._stance_rows = self.stance[:, None]
 
     def _update_kinematics(self, s: SimState) -> None:
         self.kin.update(s.base_pos, s.base_quat, s.q, s.base_lin_vel, s.base_ang_vel, s.dq)
@@ -325,8 +341,7 @@ class LocomotionController:
         self.locked &= ~lifting
 
         cmd = self._advance_anchor(x0, self.current_command())
-        x_ref, shoulders = build_reference(x0[:3], x0[5], cmd, n_nodes=cfg.n_nodes, dt=cfg.mpc_dt,
-                                           height=cfg.height, shoulders_base=self.shoulders_base)
+        x_ref, shoulders = self._reference(x0, cmd)
         self.x_ref, self.shoulders = x_ref, shoulders
         G = sched.matrix
         ttd = sched.time_to_touchdown()
@@ -357,6 +372,7 @@ class LocomotionController:
         for i in np.flatnonzero(swinging):
             self.planned_log.append((self.time, int(i), self.targets[i].copy()))
         self.stance_forces = plan.forces[0].copy()
+        self._set_stance_cmd()
 
         # Swing trajectories: start at lift-off from the measured foot; re-fit the others from
         # their desired state so the reference stays smooth.
@@ -398,19 +414,50 @@ class LocomotionController:
         k = cfg.anchor_feedback
         return cmd + k * np.array([c * offset[0] + s * offset[1], -s * offset[0] + c * offset[1], yaw_err])
 
+    def _reference(self, x0, cmd) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`mpc.references.build_reference` from ``x0``; like :meth:`_footholds`, the
+        public (validating) function runs first and whenever ``x0`` or ``cmd`` is not finite."""
+        cfg = self.config
+        if self._reference_checked and math.isfinite(x0.sum() + cmd.sum()):
+            return _reference_core(x0[:3], x0[5], cmd, int(cfg.n_nodes), cfg.mpc_dt, cfg.height,
+                                   self._shoulders_xy, 0.0)
+        out = build_reference(x0[:3], x0[5], cmd, n_nodes=cfg.n_nodes, dt=cfg.mpc_dt,
+                              height=cfg.height, shoulders_base=self.shoulders_base)
+        self._reference_checked = True
+        return out
+
+    def _footholds(self, x0, cmd, t_stance, t_remaining) -> np.ndarray:
+        """:func:`mpc.heuristic.heuristic_footholds` of the measured state ``x0``.
+
+        The public function validates every argument (≈ half its cost). The first call goes
+        through it, which validates the constant ones (config, shoulders); later calls skip
+        to the unchecked core unless an array input is not finite, in which case the public
+        function runs again and raises its usual error.
+        """
+        cfg = self.config
+        if self._footholds_checked and math.isfinite(x0.sum() + cmd.sum() + t_stance.sum()
+                                                     + t_remaining.sum()):
+            return _heuristic_core(x0[:2], x0[5], x0[6:9], x0[11], cmd, self.shoulders_base,
+                                   t_stance, t_remaining, cfg.height, cfg.k_heuristic,
+                                   cfg.max_offset, self.mpc.params.g)
+        holds = heuristic_footholds(x0[:2], x0[5], x0[6:9], x0[11], cmd, self.shoulders_base,
+                                    t_stance, t_remaining, height=cfg.height,
+                                    k=cfg.k_heuristic, max_offset=cfg.max_offset, g=self.mpc.params.g)
+        self._footholds_checked = True
+        return holds
+
     def _shifted_shoulders(self, x0, cmd, shoulders) -> np.ndarray:
         """Shoulder references shifted by the velocity heuristic (spec §4: "optionally
         shifted by a velocity heuristic"): the heuristic's offset from the shoulder, from the
         measured velocity, carried along the reference yaw."""
         cfg = self.config
-        holds = heuristic_footholds(x0[:2], x0[5], x0[6:9], x0[11], cmd, self.shoulders_base,
-                                    self.schedule.stance_duration(), 0.0, height=cfg.height,
-                                    k=cfg.k_heuristic, max_offset=cfg.max_offset, g=self.mpc.params.g)
+        holds = self._footholds(x0, cmd, self.schedule.stance_duration(), self._zeros4)
         c, s = math.cos(x0[5]), math.sin(x0[5])
         offset_world = holds - x0[:2] - self.shoulders_base @ np.array([[c, s], [-s, c]])
         dyaw = self.x_ref[:, 5] - x0[5]                                   # (N+1,)
         cd, sd = np.cos(dyaw), np.sin(dyaw)
-        rot = np.stack([np.stack([cd, -sd], -1), np.stack([sd, cd], -1)], -2)   # (N+1, 2, 2)
+        rot = np.empty((dyaw.size, 2, 2))                                   # (N+1, 2, 2)
+        rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1] = cd, -sd, sd, cd
         return shoulders + np.einsum("kab,ib->kia", rot, offset_world)
 
     def _heuristic_plan(self, x0, cmd, G, x_ref, shoulders, ttd):
@@ -426,9 +473,7 @@ class LocomotionController:
             # the later landings at their step node.
             t_rem = np.array([np.full(4, k * cfg.mpc_dt) for k, _ in steps])
             t_rem[0] = np.where(swinging & (ttd > 0), ttd, t_rem[0])
-            holds = heuristic_footholds(x0[:2], x0[5], x0[6:9], x0[11], cmd, self.shoulders_base,
-                                        sched.stance_duration(), t_rem, height=cfg.height,
-                                        k=cfg.k_heuristic, max_offset=cfg.max_offset, g=self.mpc.params.g)
+            holds = self._footholds(x0, cmd, sched.stance_duration(), t_rem)
             first = steps[0][1] & swinging
             if self._external_targets is not None:      # footholds chosen outside (the env)
                 holds[0] = np.where(first[:, None], self._external_targets, holds[0])

@@ -31,6 +31,9 @@ from envs.robot_model import FOOT_NAMES, LEG_NAMES, STANDING_Q, stock_urdf_path
 __all__ = ["Kinematics", "quat_to_matrix"]
 
 _LEGS = np.arange(4)
+# Flat indices into the (4, 3, 18) foot Jacobians of each leg's own joint columns
+# 6+3i .. 8+3i (the block diagonal of (4, 3, 4, 3)): one take() instead of fancy indexing.
+_LEG_BLOCKS = np.arange(4 * 3 * 18).reshape(4, 3, 18)[:, :, 6:].reshape(4, 3, 4, 3)[_LEGS, :, _LEGS, :]
 
 
 def quat_to_matrix(quat_xyzw: np.ndarray) -> np.ndarray:
@@ -132,8 +135,7 @@ class Kinematics:
         # Four feet (not joints); list + one np.array beats item assignment here.
         jac = np.array([jac_fn(model, data, fid, lwa) for fid in fids])[:, :3]
         pos = np.array([oMf[fid].translation for fid in fids])
-        # Columns of leg i's own joints are 6+3i .. 8+3i: the block diagonal of (4,3,4,3).
-        self.leg_jacobians = jac[:, :, 6:].reshape(4, 3, 4, 3)[_LEGS, :, _LEGS, :]
+        self.leg_jacobians = jac.take(_LEG_BLOCKS)
         self.foot_jacobians = jac
         self.foot_pos = pos
         self.foot_vel = jac @ vel

@@ -271,10 +271,14 @@ class Solo12Sim:
         cid = self._client
         if cid < 0:
             raise RuntimeError("Solo12Sim is closed")
-        tau = np.clip(np.asarray(tau, dtype=float), -self._torque_limit, self._torque_limit)
+        lim = self._torque_limit
+        # maximum/minimum: the values of np.clip (NaN kept) without its call overhead
+        tau = np.minimum(np.maximum(np.asarray(tau, dtype=float), -lim), lim)
         if tau.shape != (12,):
             raise ValueError(f"tau must have shape (12,), got {tau.shape}")
-        if not np.all(np.isfinite(tau)):
+        # After the clip only NaN can be non-finite, and the sum of 12 bounded values is
+        # finite unless one is NaN: one scalar test instead of isfinite + all.
+        if not math.isfinite(tau.sum()):
             raise ValueError("tau must be finite")  # NaN would silently poison the solver
         if self._pending_force is not None:
             # External forces are cleared by PyBullet after each stepSimulation, so a push
@@ -390,6 +394,12 @@ class Solo12Sim:
             np.add.at(force, slot[is_foot], normal[is_foot])
             body = bool(np.any(normal[~is_foot] > 0.0))
         return Contacts(foot_contact=force > 0.0, foot_force=force, body_contact=body)
+
+    def _body_contact(self) -> bool:
+        """``contacts().body_contact`` without the per-foot forces (the fall check's need)."""
+        cid = self._check_open()
+        points = p.getContactPoints(bodyA=self._robot, bodyB=self._plane, physicsClientId=cid)
+        return any(c[9] > 0.0 and _FOOT_SLOT[c[3] + 1] < 0 for c in points)
 
     def render(
         self,

@@ -39,12 +39,12 @@ def is_fallen(sim: Solo12Sim, base_pos: np.ndarray, base_quat: np.ndarray) -> bo
     """Base z < 0.12 m, |roll| or |pitch| > 0.6 rad, or a non-foot link on the ground."""
     if base_pos[2] < FALL_HEIGHT:
         return True
-    x, y, z, w = base_quat
+    x, y, z, w = base_quat.tolist() if isinstance(base_quat, np.ndarray) else base_quat
     roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
     if abs(roll) > FALL_TILT or abs(pitch) > FALL_TILT:
         return True
-    return sim.contacts().body_contact
+    return sim._body_contact()
 
 
 def period_velocity_rmse(t, vel_h, wz, command, period, t_from):
@@ -143,10 +143,12 @@ def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: floa
             sim.step(tau)
             state = sim.state()
             if tick % log_every == 0:
-                x, y, z, w = state.base_quat
+                # Python floats: unpacking and scalar arithmetic on numpy elements is slower
+                # (same IEEE operations, same values).
+                x, y, z, w = state.base_quat.tolist()
                 yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
                 c, s = math.cos(yaw), math.sin(yaw)
-                v = state.base_lin_vel
+                v = state.base_lin_vel.tolist()
                 t_log[j] = now + cfg.dt
                 pos_log[j] = state.base_pos
                 vel_log[j] = (c * v[0] + s * v[1], -s * v[0] + c * v[1])

@@ -239,6 +239,9 @@ class GaitSchedule:
         self.n_nodes = int(self.contacts.shape[0])
         self._node = 0
         self._matrix = self.G.copy()
+        # roll_gait is a pure function of the matrix and the clock cycles through N of them:
+        # memoised per matrix (the cached arrays are never handed out, `matrix` copies).
+        self._rolled: dict[bytes, np.ndarray] = {}
         self._build_tables()
 
     # --- construction --------------------------------------------------------------------
@@ -302,7 +305,11 @@ class GaitSchedule:
 
     def advance(self) -> None:
         """Roll by one node (call once per MPC cycle)."""
-        self._matrix = roll_gait(self._matrix)
+        key = self._matrix.tobytes()  # (R, 5) int64: the length encodes R
+        rolled = self._rolled.get(key)
+        if rolled is None:
+            rolled = self._rolled[key] = roll_gait(self._matrix)
+        self._matrix = rolled
         self._node = (self._node + 1) % self.n_nodes
 
     def reset(self, node: int = 0) -> None:

@@ -93,7 +93,13 @@ def heuristic_footholds(
         sh = sh[:, :2]
     ts = _per_foot(t_stance, "t_stance")
     tr = _per_foot(t_remaining, "t_remaining")
+    return _footholds(base, yaw, v, wz, cmd, sh, ts, tr, height, k, max_offset, g)
 
+
+def _footholds(base, yaw, v, wz, cmd, sh, ts, tr, height, k, max_offset, g) -> np.ndarray:
+    """:func:`heuristic_footholds` on validated inputs: float arrays ``base (2|3,)``,
+    ``v (2|3,)``, ``cmd (3,)``, ``sh (4, 2)``, ``ts (4,)``, ``tr (..., 4)`` (the controller
+    calls it directly once its inputs are known to be valid)."""
     v_h = rotate_xy(-float(yaw), v[:2])  # measured velocity, horizontal frame
     v_cmd = cmd[:2]
     w_cmd = cmd[2]

@@ -138,8 +138,13 @@ def build_reference(
         raise ValueError(f"height must be finite, got {height}")
     if not np.isfinite(v_shift_gain):
         raise ValueError(f"v_shift_gain must be finite, got {v_shift_gain}")
-    sh = _shoulders(shoulders_base)
-    n = int(n_nodes)
+    return _reference(p0, yaw0, cmd, int(n_nodes), dt, height, _shoulders(shoulders_base), v_shift_gain)
+
+
+def _reference(p0, yaw0, cmd, n, dt, height, sh, v_shift_gain):
+    """:func:`build_reference` on validated inputs: float arrays ``p0 (2|3,)``,
+    ``cmd (3,)``, ``sh (4, 2)`` and an int ``n`` (the controller calls it directly once
+    its inputs are known to be valid)."""
     vx, vy, wz = cmd
     t = np.arange(n + 1) * float(dt)
     yaw = float(yaw0) + wz * t

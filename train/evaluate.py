@@ -291,7 +291,8 @@ def plot_metrics(results: dict, path: Path) -> None:
             if metric == "success_rate":
                 lo = [v - results[p][suite]["success_ci95"][0] if suite in results[p] else 0 for p, v in zip(policies, vals)]
                 hi = [results[p][suite]["success_ci95"][1] - v if suite in results[p] else 0 for p, v in zip(policies, vals)]
-                yerr = [lo, hi]
+                # Wilson bounds can sit a rounding error inside the rate (0 or 1 successes)
+                yerr = np.maximum(0.0, np.array([lo, hi], dtype=float))
             ax.bar(x + (j - (len(suites) - 1) / 2) * width, vals, width, yerr=yerr, capsize=3, label=suite)
         ax.set_xticks(x, policies, rotation=30)
         ax.set_title(metric)

@@ -3,7 +3,7 @@
 | suite | env kwargs (on top of the env defaults) |
 |-------|-----------------------------------------|
 | ``flat`` | none: the defaults (friction 0.8, no pushes, no added mass, random command) |
-| ``pushes`` | ``push_impulse_range=(1.0, 2.5)`` N·s, ``push_interval_range=(1.0, 3.0)`` s |
+| ``pushes`` | ``push_impulse_range=(0.5, 1.5)`` N·s, ``push_interval_range=(2.0, 4.0)`` s (2–4 pushes per 10 s episode, random horizontal direction) |
 | ``low-friction`` | ``friction_range=(0.4, 0.6)`` |
 | ``heavy`` | ``added_mass_range=(0.3, 0.8)`` kg (the controller is not told) |
 
@@ -16,7 +16,7 @@ import json
 
 SUITES: dict[str, dict] = {
     "flat": {},
-    "pushes": {"push_impulse_range": (1.0, 2.5), "push_interval_range": (1.0, 3.0)},
+    "pushes": {"push_impulse_range": (0.5, 1.5), "push_interval_range": (2.0, 4.0)},
     "low-friction": {"friction_range": (0.4, 0.6)},
     "heavy": {"added_mass_range": (0.3, 0.8)},
 }
