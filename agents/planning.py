@@ -7,23 +7,21 @@ advanced gait schedule, the MPC state ``x0`` (CoM, rpy, linear and angular veloc
 the simulator state, the feet (measured for stance feet, the held targets for feet in the
 air, the locked targets kept), the anchor-corrected command and the references
 (``build_reference``, shoulders shifted by the velocity heuristic as the ``planner="mpc"``
-controller does, see ``LocomotionController._shifted_shoulders``).
+controller does, see ``LocomotionController.shifted_shoulders``).
 """
 
 from __future__ import annotations
 
 import copy
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from envs.controller import quat_to_rpy
 from envs.kinematics import Kinematics
-from mpc.heuristic import heuristic_footholds
 from mpc.references import build_reference
 
-__all__ = ["DecisionContext", "decision_context", "shifted_shoulders", "unwrap_envs"]
+__all__ = ["DecisionContext", "decision_context", "unwrap_envs"]
 
 
 @dataclass
@@ -66,39 +64,6 @@ def unwrap_envs(env) -> list:
     return [env.unwrapped]
 
 
-def _advance_anchor(ctrl, x0: np.ndarray, cmd: np.ndarray, gain: float) -> np.ndarray:
-    """``LocomotionController._advance_anchor`` on copies (the controller is not changed)."""
-    cfg = ctrl.config
-    anchor_xy, anchor_yaw = np.array(ctrl.anchor_xy, dtype=float), float(ctrl.anchor_yaw)
-    if ctrl.tick > 0:
-        half = 0.5 * cmd[2] * cfg.mpc_dt
-        scale = cfg.mpc_dt * (math.sin(half) / half if half != 0.0 else 1.0)
-        c, s = math.cos(anchor_yaw + half), math.sin(anchor_yaw + half)
-        anchor_xy = anchor_xy + scale * np.array([c * cmd[0] - s * cmd[1], s * cmd[0] + c * cmd[1]])
-        anchor_yaw += cmd[2] * cfg.mpc_dt
-    offset = anchor_xy - x0[:2]
-    dist = math.hypot(offset[0], offset[1])
-    if dist > cfg.anchor_xy:
-        offset = offset * (cfg.anchor_xy / dist)
-    yaw_err = min(max(math.remainder(anchor_yaw - x0[5], 2 * math.pi), -cfg.anchor_yaw), cfg.anchor_yaw)
-    c, s = math.cos(x0[5]), math.sin(x0[5])
-    return cmd + gain * np.array([c * offset[0] + s * offset[1], -s * offset[0] + c * offset[1], yaw_err])
-
-
-def shifted_shoulders(ctrl, schedule, x0, cmd, x_ref, shoulders, g: float = 9.81) -> np.ndarray:
-    """``LocomotionController._shifted_shoulders`` with an explicit schedule and ``x_ref``."""
-    cfg = ctrl.config
-    holds = heuristic_footholds(x0[:2], x0[5], x0[6:9], x0[11], cmd, ctrl.shoulders_base,
-                                schedule.stance_duration(), 0.0, height=cfg.height,
-                                k=cfg.k_heuristic, max_offset=cfg.max_offset, g=g)
-    c, s = math.cos(x0[5]), math.sin(x0[5])
-    offset_world = holds - x0[:2] - ctrl.shoulders_base @ np.array([[c, s], [-s, c]])
-    dyaw = x_ref[:, 5] - x0[5]
-    cd, sd = np.cos(dyaw), np.sin(dyaw)
-    rot = np.stack([np.stack([cd, -sd], -1), np.stack([sd, cd], -1)], -2)
-    return shoulders + np.einsum("kab,ib->kia", rot, offset_world)
-
-
 def decision_context(env, kin: Kinematics, anchor_gain: float | None = None, shift: bool = True,
                      g: float = 9.81) -> DecisionContext:
     """What the next MPC cycle of ``env`` (unwrapped) will see; ``kin`` is the caller's own
@@ -122,11 +87,11 @@ def decision_context(env, kin: Kinematics, anchor_gain: float | None = None, shi
     feet_in = np.where(locked[:, None], targets, feet)
     raw = ctrl.current_command()
     gain = cfg.anchor_feedback if anchor_gain is None else float(anchor_gain)
-    cmd = _advance_anchor(ctrl, x0, raw, gain)
+    cmd = ctrl.anchor_correction(x0, raw, gain)[0]
     x_ref, shoulders = build_reference(x0[:3], x0[5], cmd, n_nodes=cfg.n_nodes, dt=cfg.mpc_dt,
                                        height=cfg.height, shoulders_base=ctrl.shoulders_base)
     if shift:
-        shoulders = shifted_shoulders(ctrl, sched, x0, cmd, x_ref, shoulders, g=g)
+        shoulders = ctrl.shifted_shoulders(x0, cmd, x_ref, shoulders, sched.stance_duration())
     return DecisionContext(x0=x0, schedule=sched, gait=sched.matrix, contacts=contacts,
                            swinging=~contacts, lifting=lifting, locked=locked, feet=feet_in,
                            targets=targets, ttd=sched.time_to_touchdown(),

@@ -10,7 +10,6 @@ from dataclasses import replace
 
 import numpy as np
 
-from envs.controller import ControllerConfig, LocomotionController
 from envs.walking import run_walk
 from mpc.footstep_mpc import FootstepMPC
 

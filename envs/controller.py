@@ -41,7 +41,6 @@ from mpc.references import build_reference
 from mpc.swing import SwingTrajectory
 
 from .kinematics import Kinematics
-from .robot_model import FOOT_RADIUS
 from .sim import SimState
 
 PLANNERS = ("heuristic", "mpc")
@@ -354,7 +353,8 @@ class LocomotionController:
             freeze = bool(np.any(swinging) and np.min(np.where(swinging, ttd, np.inf)) <= cfg.lock_time + 1e-9)
             feet_in = np.where(self.locked[:, None], self.targets, self.feet)
             if cfg.shoulder_shift:
-                shoulders = self._shifted_shoulders(x0, cmd, shoulders)
+                shoulders = self.shifted_shoulders(x0, cmd, self.x_ref, shoulders,
+                                                   self.schedule.stance_duration())
                 self.shoulders = shoulders
             plan = self.mpc.solve(x0, feet_in, G, x_ref, shoulders,
                                   feet_last=self.targets if freeze else None,
@@ -395,24 +395,38 @@ class LocomotionController:
     def _advance_anchor(self, x0: np.ndarray, cmd: np.ndarray) -> np.ndarray:
         """Integrate the command into the odometry anchor, bound its offset, and return the
         command corrected by the offset (yaw frame)."""
+        corrected, self.anchor_xy, self.anchor_yaw = self.anchor_correction(x0, cmd)
+        return corrected
+
+    def anchor_correction(self, x0: np.ndarray, cmd: np.ndarray, gain: float | None = None):
+        """What the next MPC cycle does to the odometry anchor, without changing the
+        controller (expert policies preview the cycle with it).
+
+        :param x0: (12,) centroidal state of the cycle.
+        :param cmd: (3,) ramped command in effect.
+        :param gain: odometry gain (1/s); ``None``: ``config.anchor_feedback``.
+        :returns: ``(corrected command (3,), new anchor xy (2,), new anchor yaw)``.
+        """
         cfg = self.config
+        anchor_xy, anchor_yaw = self.anchor_xy, self.anchor_yaw
         if self.tick > 0:
             # exact constant-twist step over one node (straight line when wz = 0)
             half = 0.5 * cmd[2] * cfg.mpc_dt
             scale = cfg.mpc_dt * (math.sin(half) / half if half != 0.0 else 1.0)
-            c, s = math.cos(self.anchor_yaw + half), math.sin(self.anchor_yaw + half)
-            self.anchor_xy = self.anchor_xy + scale * np.array([c * cmd[0] - s * cmd[1], s * cmd[0] + c * cmd[1]])
-            self.anchor_yaw += cmd[2] * cfg.mpc_dt
-        offset = self.anchor_xy - x0[:2]
+            c, s = math.cos(anchor_yaw + half), math.sin(anchor_yaw + half)
+            anchor_xy = anchor_xy + scale * np.array([c * cmd[0] - s * cmd[1], s * cmd[0] + c * cmd[1]])
+            anchor_yaw += cmd[2] * cfg.mpc_dt
+        offset = anchor_xy - x0[:2]
         dist = math.hypot(offset[0], offset[1])
         if dist > cfg.anchor_xy:
             offset = offset * (cfg.anchor_xy / dist)
-            self.anchor_xy = x0[:2] + offset
-        yaw_err = min(max(math.remainder(self.anchor_yaw - x0[5], 2 * math.pi), -cfg.anchor_yaw), cfg.anchor_yaw)
-        self.anchor_yaw = x0[5] + yaw_err
+            anchor_xy = x0[:2] + offset
+        yaw_err = min(max(math.remainder(anchor_yaw - x0[5], 2 * math.pi), -cfg.anchor_yaw), cfg.anchor_yaw)
+        anchor_yaw = x0[5] + yaw_err
         c, s = math.cos(x0[5]), math.sin(x0[5])
-        k = cfg.anchor_feedback
-        return cmd + k * np.array([c * offset[0] + s * offset[1], -s * offset[0] + c * offset[1], yaw_err])
+        k = cfg.anchor_feedback if gain is None else gain
+        corrected = cmd + k * np.array([c * offset[0] + s * offset[1], -s * offset[0] + c * offset[1], yaw_err])
+        return corrected, anchor_xy, anchor_yaw
 
     def _reference(self, x0, cmd) -> tuple[np.ndarray, np.ndarray]:
         """:func:`mpc.references.build_reference` from ``x0``; like :meth:`_footholds`, the
@@ -446,15 +460,19 @@ class LocomotionController:
         self._footholds_checked = True
         return holds
 
-    def _shifted_shoulders(self, x0, cmd, shoulders) -> np.ndarray:
+    def shifted_shoulders(self, x0, cmd, x_ref, shoulders, stance_duration) -> np.ndarray:
         """Shoulder references shifted by the velocity heuristic (spec §4: "optionally
         shifted by a velocity heuristic"): the heuristic's offset from the shoulder, from the
-        measured velocity, carried along the reference yaw."""
-        cfg = self.config
-        holds = self._footholds(x0, cmd, self.schedule.stance_duration(), self._zeros4)
+        measured velocity, carried along the reference yaw. Pure (expert policies use it).
+
+        :param x0: (12,) centroidal state; :param cmd: (3,) command of the reference;
+        :param x_ref: (N+1, 12) and :param shoulders: (N+1, 4, 2) from the reference builder;
+        :param stance_duration: (4,) stance durations (s) of the gait schedule.
+        """
+        holds = self._footholds(x0, cmd, stance_duration, self._zeros4)
         c, s = math.cos(x0[5]), math.sin(x0[5])
         offset_world = holds - x0[:2] - self.shoulders_base @ np.array([[c, s], [-s, c]])
-        dyaw = self.x_ref[:, 5] - x0[5]                                   # (N+1,)
+        dyaw = x_ref[:, 5] - x0[5]                                        # (N+1,)
         cd, sd = np.cos(dyaw), np.sin(dyaw)
         rot = np.empty((dyaw.size, 2, 2))                                   # (N+1, 2, 2)
         rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1] = cd, -sd, sd, cd

@@ -23,7 +23,7 @@ into the CSC data through precomputed permutations (``update(Px=, Ax=, q=, l=, u
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import osqp
@@ -659,7 +659,6 @@ class FootstepMPC:
         """The previous plan shifted by one node (or a standing guess when there is none)."""
         prev = self._prev
         N = pat.N
-        p = self.params
         if prev is not None and prev.states.shape[0] == N + 1:
             X = np.vstack([prev.states[1:], prev.states[-1:]])
             forces = np.concatenate([prev.forces[1:], prev.forces[-1:]])

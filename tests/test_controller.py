@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from envs.controller import ControllerConfig, LocomotionController, check_command
+from envs.controller import ControllerConfig, check_command
 from envs.walking import check_push, period_velocity_rmse, run_walk
 
 
