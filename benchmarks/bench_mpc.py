@@ -26,7 +26,7 @@ from mpc.footstep_mpc import FootstepMPC
 def converged_sqp(params, calls, sample: int = 40, max_iterations: int = 50) -> dict:
     """SQP to convergence on the last ``sample`` recorded problems (the earlier ones are
     solved by RTI to warm the planner up as in the loop)."""
-    mpc = FootstepMPC(params)
+    mpc = FootstepMPC(params.replace(sqp_fallback=False))   # time the iterate, not the fallback
     iters, wall, conv = [], [], []
     for j, kwargs in enumerate(calls):
         record = j >= len(calls) - sample

@@ -115,7 +115,8 @@ class ControllerConfig:
     :param force_params: parameters of the plain force MPC (heuristic planner).
     :param mpc_params: parameters of the footstep-optimising MPC (``"mpc"`` planner): spec
         §8 defaults with :data:`MPC_PLANNER_W_STATE`, the shoulder weights ×10 (0.9, 1.6),
-        ``t_freeze`` 0.08 s and the friction pyramid as constraints. Tried (push recovery,
+        ``t_freeze`` 0.08 s, the friction pyramid as constraints and ``sqp_fallback`` (a
+        non-converged SQP, with ``mpc_iterations > 1``, uses the shifted previous plan). Tried (push recovery,
         1.5/2.0 N·s lateral, 8 each): spec weights 2/8, 0/8; shoulder ×10 8/8, 4/8 but a fall
         at 0.6 m/s; + freeze/lock 0.08 s instead of 0.06: 8/8, 2/8 and 0.6 m/s tracked;
         3 SQP iterations per cycle instead of 1: 0/8 at 1.5.
@@ -146,9 +147,10 @@ class ControllerConfig:
     fault_tilt: float = 1.0
     fault_joint_speed: float = 200.0
     kd_damp: float = 0.1
-    force_params: MPCParams = field(default_factory=MPCParams.force_mpc)
+    force_params: MPCParams = field(default_factory=lambda: MPCParams.force_mpc(sqp_fallback=True))
     mpc_params: MPCParams = field(default_factory=lambda: MPCParams(
-        w_state=MPC_PLANNER_W_STATE, w_shoulder=(0.9, 1.6), t_freeze=0.08, friction="constraint"))
+        w_state=MPC_PLANNER_W_STATE, w_shoulder=(0.9, 1.6), t_freeze=0.08, friction="constraint",
+        sqp_fallback=True))
     mpc_iterations: int = 1
     shoulder_shift: bool = True
 
@@ -521,7 +523,7 @@ class LocomotionController:
         st = self.stats
         st.mpc_solves += 1
         st.mpc_failures += int(plan.fallback)
-        if self.config.mpc_iterations > 1 and not plan.converged and not plan.fallback:
+        if self.config.mpc_iterations > 1 and not plan.converged:
             st.sqp_not_converged += 1
         st.mpc_wall_times.append(plan.wall_time)
         st.mpc_osqp_times.append(plan.osqp_time)

@@ -335,7 +335,9 @@ class FootstepMPC:
         """Solve the MPC problem from state ``x0``; see spec §10 for the arguments.
 
         Never raises for a failed QP: the shifted previous plan is returned with
-        ``fallback=True`` and ``status="fallback: <osqp status>"``.
+        ``fallback=True`` and ``status="fallback: <osqp status>"``. The same happens when
+        ``max_iterations > 1`` and the SQP does not converge (``params.sqp_fallback``);
+        ``max_iterations=1`` (real-time iteration) is not a convergence test.
         """
         t_start = time.perf_counter()
         params = self.params
@@ -414,17 +416,21 @@ class FootstepMPC:
                 converged = True
                 break
         self.stats["solves"] += 1
-        if not ok:
+        sqp_failed = ok and max_iterations > 1 and not converged and params.sqp_fallback
+        if sqp_failed:
+            self.stats["not_converged"] += 1
+            status = f"SQP not converged in {iterations} iterations (last step {step:.1e})"
+        if not ok or sqp_failed:
             self.stats["failures"] += 1
             plan = self._fallback(pat, x0, feet, x_ref, status)
-            self._prev_z = None
+            self._prev_z = None                      # the next cycle linearises cold
         else:
             plan = self._extract(pat, z, x0, feet, x_ref, shoulders, feet_last if freeze else None,
                                  P_fixed, footholds)
             plan.status = status
             if params.osqp_warm_start == "shifted":
                 plan.duals = y.copy()
-            if max_iterations > 1 and not converged:
+            if max_iterations > 1 and not converged:      # kept with sqp_fallback=False
                 self.stats["not_converged"] += 1
             self._prev_z = z
         plan.iterations, plan.converged, plan.step_size = iterations, converged and ok, step

@@ -64,6 +64,10 @@ class MPCParams:
         time-shifted previous plan, primal and dual: median 150, because the force QP is
         ill-conditioned and a shift does not carry its flat directions over). The SQP
         linearisation point is the shifted previous plan in both cases.
+    :param sqp_fallback: ``True``: an SQP with ``max_iterations > 1`` that does not
+        converge returns the shifted previous plan (``fallback=True``) like a failed QP, as
+        the controller loop uses it; ``False`` (default, for direct use): its last QP
+        solution, flagged ``converged=False``.
     """
 
     dt: float = 0.02
@@ -89,6 +93,7 @@ class MPCParams:
     max_osqp_iter: int = 4000
     sqp_tol: float = 1e-6
     osqp_warm_start: Literal["workspace", "shifted"] = "workspace"
+    sqp_fallback: bool = False
 
     def __post_init__(self) -> None:
         inertia = np.asarray(self.inertia, dtype=float)

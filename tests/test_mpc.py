@@ -491,3 +491,23 @@ def test_params_validation_names_field(field, value):
 def test_params_replace_unknown_field():
     with pytest.raises(ValueError, match="w_foo"):
         MPCParams().replace(w_foo=1.0)
+
+
+def test_non_converged_sqp_falls_back_and_is_counted():
+    """max_iterations > 1 without convergence: the shifted previous plan, counted; never raises."""
+    from mpc.gait import make_gait
+    from mpc.references import build_reference
+
+    params = MPCParams(sqp_tol=1e-14, sqp_fallback=True)       # unreachable: never converges
+    mpc = FootstepMPC(params)
+    x0 = np.zeros(12); x0[2] = 0.216
+    x_ref, sh = build_reference(x0[:3], 0.0, (0.3, 0.0, 0.0))
+    gait = make_gait("trot")
+    first = mpc.solve(x0, sh[0], gait, x_ref, sh, max_iterations=1)   # RTI: no convergence test
+    assert not first.fallback
+    plan = mpc.solve(x0, sh[0], gait, x_ref, sh, max_iterations=3)
+    assert plan.fallback and plan.status.startswith("fallback: SQP not converged")
+    assert mpc.stats["not_converged"] == 1 and mpc.stats["failures"] == 1
+    np.testing.assert_allclose(plan.forces[:-1], first.forces[1:] * plan.contacts[:-1, :, None])
+    kept = FootstepMPC(params.replace(sqp_fallback=False)).solve(x0, sh[0], gait, x_ref, sh, max_iterations=3)
+    assert not kept.fallback and not kept.converged

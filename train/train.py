@@ -65,6 +65,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--iterations", type=int, default=None, help="dagger rounds (default DAggerConfig: 4)")
     parser.add_argument("--episodes-per-iteration", type=int, default=None,
                         help="dagger episodes per round (default DAggerConfig: 5)")
+    parser.add_argument("--beta-decay", type=float, default=None,
+                        help="dagger: expert-execution probability decay per round (default DAggerConfig: 0.5)")
     parser.add_argument("--env-kwargs", default=None, metavar="JSON", help="dagger: env kwargs (default: the env defaults)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
@@ -98,7 +100,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         env_kwargs = parse_env_kwargs(args.env_kwargs)
         kw = {k: v for k, v in (("iterations", args.iterations),
-                                ("episodes_per_iteration", args.episodes_per_iteration)) if v is not None}
+                                ("episodes_per_iteration", args.episodes_per_iteration),
+                                ("beta_decay", args.beta_decay)) if v is not None}
         dcfg = DAggerConfig(seed=args.seed, bc=bc_cfg, **kw)
         initial = None
         if args.dataset_id:
