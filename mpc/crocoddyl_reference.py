@@ -81,7 +81,8 @@ class _NodeData(crocoddyl.ActionDataAbstract):
 
 
 class _StateCostMixin:
-    """½ Σ_j w_state[j] (X − Xref)_j² on the first 12 entries of the augmented state."""
+    """½ Σ_j w_state[j] (X − Xref)_j² on the first 12 entries of the augmented state, and
+    the crocoddyl ``calc`` shared by the node models (each implements ``evaluate``)."""
 
     def _init_state_cost(self, params: MPCParams, x_ref) -> None:
         x_ref = np.asarray(x_ref, dtype=float).reshape(-1)
@@ -94,6 +95,13 @@ class _StateCostMixin:
         e = x[:12] - self.x_ref
         we = self.w_state * e
         return 0.5 * float(e @ we), we
+
+    # -- crocoddyl interface: every node model implements ``evaluate(x, u)`` --------------
+    def calc(self, data, x, u=None):
+        xn, terms = self.evaluate(x, u)
+        data.xnext[:] = xn
+        data.terms = terms
+        data.cost = sum(terms.values())
 
 
 # ---------------------------------------------------------------------------------------
@@ -220,13 +228,6 @@ class DynamicNodeModel(_StateCostMixin, crocoddyl.ActionModelAbstract):
             terms["last"] = 0.5 * self.w_last * float(e @ e)
         return xn, terms
 
-    # -- crocoddyl interface ------------------------------------------------------------
-    def calc(self, data, x, u=None):
-        xn, terms = self.evaluate(x, u)
-        data.xnext[:] = xn
-        data.terms = terms
-        data.cost = sum(terms.values())
-
     def calcDiff(self, data, x, u=None):
         x = np.asarray(x, dtype=float)
         F = self._forces(u)
@@ -337,12 +338,6 @@ class StepNodeModel(_StateCostMixin, crocoddyl.ActionModelAbstract):
             terms["shoulder"] = 0.5 * float(self._w @ (e * e))
         return xn, terms
 
-    def calc(self, data, x, u=None):
-        xn, terms = self.evaluate(x, u)
-        data.xnext[:] = xn
-        data.terms = terms
-        data.cost = sum(terms.values())
-
     def calcDiff(self, data, x, u=None):
         x = np.asarray(x, dtype=float)
         du = self._du(u)
@@ -382,12 +377,6 @@ class TerminalNodeModel(_StateCostMixin, crocoddyl.ActionModelAbstract):
         terms = _zero_terms()
         terms["state"], _ = self._state_cost(x)
         return x.copy(), terms
-
-    def calc(self, data, x, u=None):
-        xn, terms = self.evaluate(x)
-        data.xnext[:] = xn
-        data.terms = terms
-        data.cost = terms["state"]
 
     def calcDiff(self, data, x, u=None):
         Lx = np.zeros(NX)
