@@ -144,7 +144,8 @@ class MPCExpert(PlannerPolicy):
     :param max_iterations: SQP iterations per decision; ``None``: 3 with
         ``decision="step"`` (the decisions are 8 cycles apart: the previous solution is
         stale, so each decision starts cold), 1 (RTI, warm-started) with ``"cycle"``.
-    :param params: MPC parameters (default ``ControllerConfig().mpc_params``).
+    :param params: MPC parameters (default ``ControllerConfig().mpc_params``; its
+        ``sqp_fallback`` is turned off: the SQP budget per decision is fixed).
 
     ``records[j]`` / ``last_record`` after each ``predict``: ``footholds`` (4, 2) world
     first landings planned by the MPC (NaN for a foot that does not land in the horizon),
@@ -155,7 +156,9 @@ class MPCExpert(PlannerPolicy):
     def __init__(self, env, max_iterations: int | None = None, params=None):
         super().__init__(env)
         base = params if params is not None else ControllerConfig().mpc_params
-        self._params = base
+        # A fixed SQP budget per decision (3 cold iterations in step mode), not a convergence
+        # test: keep the last iterate rather than the loop's fallback to the shifted plan.
+        self._params = replace(base, sqp_fallback=False)
         self._mpcs: list = [None] * len(self._envs)
         self._ctrls: list = [None] * len(self._envs)
         self.max_iterations = max_iterations

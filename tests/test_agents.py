@@ -135,3 +135,19 @@ def test_mpc_expert_episodes_do_not_depend_on_history():
     actions(env_b, pol_b, 8)                      # another episode before
     np.testing.assert_array_equal(actions(env_b, pol_b, 7), first)
     env_a.close(), env_b.close()
+
+
+def test_mpc_expert_does_not_fall_back_in_step_mode():
+    """The expert's fixed 3-iteration SQP budget is not a convergence test: no fallbacks."""
+    import gymnasium as gym
+
+    from agents.policies import MPCExpert
+
+    env = gym.make("Solo12Footstep-v0", episode_seconds=1.0)
+    obs, _ = env.reset(seed=0)
+    expert = MPCExpert(env)
+    for _ in range(4):
+        action, _ = expert.predict(obs)
+        obs, *_ = env.step(action)
+    assert expert.solves >= 4 and expert.failures == 0
+    env.close()

@@ -15,7 +15,7 @@ SUBCOMMANDS = {
     "walk": ("train.walk", "simulate the walking controller and report tracking metrics"),
     "collect": ("train.collect", "collect MPC-expert rollouts into a Minari dataset"),
     "evaluate": ("train.evaluate", "evaluate footstep policies on the seeded suites"),
-    "train": ("train.train", "train imitation policies (bc, dagger)"),
+    "train": ("train.train", "train policies (bc, dagger, ppo, residual-ppo)"),
 }
 
 

@@ -1,5 +1,6 @@
-"""Train imitation policies: ``solostep train bc`` (behaviour cloning on a Minari dataset)
-and ``solostep train dagger`` (DAgger with the MPC expert as oracle).
+"""Train policies: ``solostep train bc`` (behaviour cloning on a Minari dataset),
+``solostep train dagger`` (DAgger with the MPC expert as oracle), ``solostep train ppo`` and
+``solostep train residual-ppo`` (Stable-Baselines3 PPO: see :mod:`train.ppo`).
 
 Examples::
 
@@ -25,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-ALGORITHMS = ("bc", "dagger")
+ALGORITHMS = ("bc", "dagger", "ppo", "residual-ppo")
 
 
 def load_expert_data(dataset_id: str, root: str | None = None):
@@ -55,7 +56,9 @@ def load_expert_data(dataset_id: str, root: str | None = None):
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("algorithm", metavar="{bc,dagger}", help="bc or dagger")
+    parser.add_argument("algorithm", metavar="{" + ",".join(ALGORITHMS) + "}",
+                        help="bc, dagger, ppo (SB3 PPO from scratch) or residual-ppo (PPO on a residual "
+                             "over the MPC expert / heuristic; see train/ppo.py)")
     parser.add_argument("--dataset-id", default=None,
                         help="Minari dataset of expert rollouts (bc: required; dagger: optional initial data)")
     parser.add_argument("--root", default=None, metavar="DIR", help="datasets folder (default: Minari's)")
@@ -67,13 +70,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="dagger episodes per round (default DAggerConfig: 5)")
     parser.add_argument("--beta-decay", type=float, default=None,
                         help="dagger: expert-execution probability decay per round (default DAggerConfig: 0.5)")
-    parser.add_argument("--env-kwargs", default=None, metavar="JSON", help="dagger: env kwargs (default: the env defaults)")
+    parser.add_argument("--env-kwargs", default=None, metavar="JSON",
+                        help="dagger/ppo/residual-ppo: env kwargs (default: the env defaults)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    from .ppo import add_arguments as add_ppo_arguments
+    add_ppo_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     if args.algorithm not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {args.algorithm!r}; known: {', '.join(ALGORITHMS)}")
+    if args.algorithm in ("ppo", "residual-ppo"):
+        from .ppo import run as run_ppo
+        return run_ppo(args)
     import torch
     from torch.utils.tensorboard import SummaryWriter
 

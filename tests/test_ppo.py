@@ -1,0 +1,132 @@
+"""``solostep train ppo|residual-ppo`` with tiny budgets: checkpoints that evaluate loads,
+--resume continuing the step count, the zero-residual start, and bad input."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from train.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = '{"episode_seconds": 1.0}'
+TINY = ["--num-envs", "1", "--n-steps", "32", "--batch-size", "32", "--n-epochs", "1", "--eval-every", "32",
+        "--eval-episodes", "1", "--checkpoint-every", "32", "--env-kwargs", ENV, "--quiet"]
+
+
+def _train(algorithm, out, *extra):
+    rc = main(["train", algorithm, "--timesteps", "64", "--out", str(out), *TINY, *extra])
+    assert rc == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def ppo_run(tmp_path_factory):
+    return _train("ppo", tmp_path_factory.mktemp("ppo"))
+
+
+@pytest.fixture(scope="module")
+def residual_run(tmp_path_factory):
+    return _train("residual-ppo", tmp_path_factory.mktemp("residual"))
+
+
+def _num_timesteps(path):
+    from stable_baselines3 import PPO
+
+    return PPO.load(str(path), device="cpu").num_timesteps
+
+
+def _evaluate(policy, checkpoint, out):
+    rc = main(["evaluate", "--policy", policy, "--checkpoint", str(checkpoint), "--episodes", "1",
+               "--env-kwargs", ENV, "--out", str(out), "--quiet"])
+    assert rc == 0
+    res = json.loads((out / "results.json").read_text())["results"][policy]["flat"]
+    assert res["episodes"] == 1
+
+
+def test_ppo_outputs_and_evaluate(ppo_run, tmp_path):
+    for name in ("model.zip", "model_vecnormalize.pkl", "config.json", "checkpoints/rl_model_64_steps.zip",
+                 "checkpoints/rl_model_64_steps_vecnormalize.pkl", "best/best_model.zip",
+                 "best/best_model_vecnormalize.pkl", "eval/evaluations.npz"):
+        assert (ppo_run / name).is_file(), name
+    assert any((ppo_run / "tb").rglob("events.out.tfevents.*"))
+    cfg = json.loads((ppo_run / "config.json").read_text())
+    assert cfg["algorithm"] == "ppo" and cfg["num_timesteps"] == 64 and cfg["ppo"]["n_steps"] == 32
+    assert cfg["env_kwargs"] == {"episode_seconds": 1.0}
+    _evaluate("ppo", ppo_run / "model.zip", tmp_path / "a")
+    _evaluate("ppo", ppo_run / "checkpoints" / "rl_model_32_steps.zip", tmp_path / "b")
+
+
+def test_residual_outputs_and_evaluate(residual_run, tmp_path):
+    meta = json.loads((residual_run / "residual.json").read_text())
+    assert meta == {"base": "mpc", "scale": 0.3}
+    assert json.loads((residual_run / "checkpoints" / "residual.json").read_text()) == meta
+    cfg = json.loads((residual_run / "config.json").read_text())
+    assert cfg["residual"] == meta and cfg["ppo"]["residual_base"] == "mpc"
+    _evaluate("residual", residual_run / "model.zip", tmp_path / "a")
+
+
+def test_resume_continues_step_count(ppo_run, tmp_path):
+    out = tmp_path / "resumed"
+    rc = main(["train", "ppo", "--timesteps", "32", "--resume", str(ppo_run / "model.zip"), "--out", str(out), *TINY])
+    assert rc == 0
+    assert _num_timesteps(ppo_run / "model.zip") == 64
+    assert _num_timesteps(out / "model.zip") == 96
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["start_timesteps"] == 64 and cfg["num_timesteps"] == 96
+    assert (out / "checkpoints" / "rl_model_96_steps_vecnormalize.pkl").is_file()
+    # the VecNormalize statistics carried over: more observations counted than 32 new steps
+    import pickle
+    with open(out / "model_vecnormalize.pkl", "rb") as fh:
+        assert pickle.load(fh).obs_rms.count > 64
+
+
+def test_residual_starts_at_zero():
+    import torch
+
+    from train.ppo import PPOConfig, make_vec_env, new_model
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    torch.set_num_threads(1)
+    cfg = PPOConfig(n_steps=32, batch_size=32)
+    venv = VecNormalize(make_vec_env(1, {"episode_seconds": 1.0}, True, "heuristic", 0.3, seed=0))
+    try:
+        model = new_model(cfg, venv, residual=True)
+        obs = venv.reset()
+        for _ in range(3):
+            act, _ = model.predict(obs, deterministic=True)
+            assert np.abs(act).max() < 1e-6
+            obs, *_ = venv.step(act)
+        rand = np.random.default_rng(0).normal(size=(16, venv.observation_space.shape[0])).astype(np.float32) * 5
+        assert np.abs(model.predict(rand, deterministic=True)[0]).max() < 1e-6
+        std = model.policy.log_std.exp().detach().numpy()
+        assert np.allclose(std, np.exp(cfg.residual_log_std_init))
+    finally:
+        venv.close()
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["train", "sac", "--timesteps", "64"], "unknown algorithm"),
+    (["train", "ppo", "--timesteps", "0"], "--timesteps must be > 0"),
+    (["train", "residual-ppo", "--timesteps", "-5"], "--timesteps must be > 0"),
+    (["train", "ppo", "--timesteps", "64", "--resume", "/nonexistent/model.zip"], "checkpoint not found"),
+    (["train", "ppo", "--timesteps", "64", "--num-envs", "0"], "--num-envs"),
+])
+def test_bad_input_one_line(argv, needle, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and needle in err and "Traceback" not in err
+
+
+def test_unreadable_checkpoint_subprocess(tmp_path):
+    bad = tmp_path / "model.zip"
+    bad.write_bytes(b"not a zip file")
+    r = subprocess.run([sys.executable, "-m", "train.cli", "train", "ppo", "--timesteps", "32", "--resume", str(bad),
+                        "--out", str(tmp_path / "o"), *TINY], cwd=ROOT, capture_output=True, text=True,
+                       env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "OMP_NUM_THREADS": "1"})
+    assert r.returncode == 2
+    lines = [ln for ln in r.stderr.splitlines() if not ln.startswith("pybullet build time")]
+    assert len(lines) == 1 and "cannot load checkpoint" in lines[0] and "Traceback" not in r.stderr

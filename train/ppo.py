@@ -1,0 +1,343 @@
+"""Stable-Baselines3 PPO: ``solostep train ppo`` (footstep policy learned from scratch) and
+``solostep train residual-ppo`` (PPO on :class:`agents.ResidualWrapper` over the MPC expert,
+or ``--base heuristic``).
+
+Examples::
+
+    solostep train ppo --timesteps 200000 --num-envs 2 --out out/ppo
+    solostep train residual-ppo --base mpc --timesteps 50000 --out out/residual
+    solostep train ppo --timesteps 100000 --resume out/ppo/model.zip --out out/ppo
+
+Output folder ``DIR``:
+
+- ``model.zip`` (SB3 PPO) + ``model_vecnormalize.pkl`` (VecNormalize obs + reward stats);
+- ``checkpoints/rl_model_<N>_steps.zip`` + ``checkpoints/rl_model_<N>_steps_vecnormalize.pkl``
+  every ``PPOConfig.checkpoint_every`` env steps;
+- ``best/best_model.zip`` + ``best/best_model_vecnormalize.pkl``: best evaluation so far;
+- ``residual.json`` (residual-ppo only, also in ``checkpoints/`` and ``best/``):
+  ``{"base": "mpc"|"heuristic", "scale": s}`` which ``solostep evaluate --policy residual``
+  reads to rebuild the same wrapper;
+- ``config.json`` (resolved :class:`PPOConfig` and arguments), ``eval/evaluations.npz``,
+  TensorBoard logs in ``tb/``.
+
+Every zip loads with ``solostep evaluate --policy ppo|residual --checkpoint PATH``.
+``--resume CHECKPOINT`` loads the model and its VecNormalize pickle (same lookup as
+evaluate) and trains ``--timesteps`` *more* steps (``reset_num_timesteps=False``: the
+step count, TensorBoard x-axis and checkpoint names continue).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+ALGORITHMS = ("ppo", "residual-ppo")
+BASES = ("mpc", "heuristic")
+
+
+@dataclass
+class PPOConfig:
+    """Hyper-parameters of ``solostep train ppo|residual-ppo`` (defaults documented inline).
+
+    One env step is one footstep decision (0.16 s simulated with ``decision="step"``, 62
+    per 10 s episode); the env runs at ~19 steps/s per CPU core (MPC base: about the same).
+    """
+
+    n_steps: int = 256                    #: rollout steps per env per update
+    batch_size: int = 64                  #: minibatch size (n_steps * num_envs should be a multiple)
+    n_epochs: int = 10                    #: optimisation epochs per update
+    learning_rate: float = 3e-4           #: Adam step size (constant)
+    gamma: float = 0.99                   #: discount per decision (horizon ~100 decisions = 16 s)
+    gae_lambda: float = 0.95              #: GAE lambda
+    clip_range: float = 0.2               #: PPO ratio clip
+    ent_coef: float = 0.0                 #: entropy bonus
+    vf_coef: float = 0.5                  #: value loss weight
+    max_grad_norm: float = 0.5            #: gradient clip
+    net_arch: list = field(default_factory=lambda: [256, 256])  #: hidden layers, pi and vf (separate nets)
+    activation: str = "tanh"              #: "tanh" or "relu"
+    log_std_init: float = -0.5            #: ppo: initial log std of the Gaussian (std 0.61)
+    residual_log_std_init: float = -2.0   #: residual-ppo: initial log std (std 0.14: stay near the base)
+    residual_scale: float = 0.3           #: residual-ppo: action units per residual unit
+    residual_base: str = "mpc"            #: residual-ppo: base policy, "mpc" or "heuristic"
+    norm_obs: bool = True                 #: VecNormalize observations
+    norm_reward: bool = True              #: VecNormalize rewards (by the discounted-return std)
+    clip_obs: float = 10.0                #: VecNormalize observation clip
+    checkpoint_every: int = 10_000        #: env steps (all envs) between checkpoints
+    eval_every: int = 5_000               #: env steps (all envs) between evaluations
+    eval_episodes: int = 3                #: evaluation episodes, seeds eval_seed + 0..eval_episodes-1
+    eval_seed: int = 10_000               #: first evaluation seed (a fixed set, every evaluation)
+
+
+# ============================================================================ envs
+def make_single_env(env_kwargs: dict, residual: bool, base: str, scale: float, seeds: list | None = None):
+    """One ``Monitor``-wrapped env (``ResidualWrapper`` over ``base`` when ``residual``);
+    module-level so SubprocVecEnv workers can build it. ``seeds``: every reset cycles
+    through this fixed list (the evaluation env)."""
+    try:
+        import torch
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover
+        pass
+    from stable_baselines3.common.monitor import Monitor
+
+    from .suites import make_env
+
+    env = make_env(env_kwargs)  # gym.make("envs:Solo12Footstep-v0", ...)
+    if residual:
+        from agents import HeuristicPolicy, MPCExpert, ResidualWrapper
+        env = ResidualWrapper(env, {"mpc": MPCExpert, "heuristic": HeuristicPolicy}[base](env), scale)
+    env = Monitor(env)
+    return FixedSeeds(env, seeds) if seeds is not None else env
+
+
+def _fixed_seeds_cls():
+    import gymnasium as gym
+
+    class _FixedSeeds(gym.Wrapper):
+        """Reset ``k`` uses ``seeds[k % len(seeds)]``; :meth:`restart_seeds` rewinds to 0."""
+
+        def __init__(self, env, seeds):
+            super().__init__(env)
+            self.seeds, self._k = [int(s) for s in seeds], 0
+
+        def restart_seeds(self):
+            self._k = 0
+
+        def reset(self, *, seed=None, options=None):
+            s = self.seeds[self._k % len(self.seeds)]
+            self._k += 1
+            return self.env.reset(seed=s, options=options)
+
+    return _FixedSeeds
+
+
+def FixedSeeds(env, seeds):  # noqa: N802 - a class factory (gymnasium imported lazily)
+    return _fixed_seeds_cls()(env, seeds)
+
+
+def make_vec_env(n: int, env_kwargs: dict, residual: bool, base: str, scale: float, seed: int):
+    """``n`` envs: ``DummyVecEnv`` for 1, ``SubprocVecEnv`` otherwise, seeded seed..seed+n-1."""
+    from functools import partial
+
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    fns = [partial(make_single_env, env_kwargs, residual, base, scale) for _ in range(n)]
+    venv = DummyVecEnv(fns) if n == 1 else SubprocVecEnv(fns)
+    venv.seed(seed)
+    return venv
+
+
+# ============================================================================ callbacks
+def _callbacks(cfg: PPOConfig, out: Path, num_envs: int, eval_venv, residual_meta: dict | None):
+    from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
+
+    class Checkpoints(CheckpointCallback):
+        """VecNormalize pickle named ``<zip stem>_vecnormalize.pkl`` (what evaluate looks for)."""
+
+        def _checkpoint_path(self, checkpoint_type: str = "", extension: str = "") -> str:
+            stem = Path(self.save_path) / f"{self.name_prefix}_{self.num_timesteps}_steps"
+            return f"{stem}_vecnormalize.pkl" if checkpoint_type == "vecnormalize_" else f"{stem}.{extension}"
+
+    class SaveBestVecNormalize(BaseCallback):
+        def _on_step(self) -> bool:
+            vn = self.model.get_vec_normalize_env()
+            if vn is not None:
+                vn.save(str(out / "best" / "best_model_vecnormalize.pkl"))
+            return True
+
+    class FixedSetEval(EvalCallback):
+        """Every evaluation runs the same seeded episodes (the seed list is rewound)."""
+
+        def _on_step(self) -> bool:
+            if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
+                self.eval_env.env_method("restart_seeds")
+            return super()._on_step()
+
+    for d in ("checkpoints", "best"):
+        (out / d).mkdir(parents=True, exist_ok=True)
+        if residual_meta is not None:
+            (out / d / "residual.json").write_text(json.dumps(residual_meta))
+    ckpt = Checkpoints(save_freq=max(cfg.checkpoint_every // num_envs, 1), save_path=str(out / "checkpoints"),
+                       name_prefix="rl_model", save_vecnormalize=True)
+    ev = FixedSetEval(eval_venv, n_eval_episodes=cfg.eval_episodes, eval_freq=max(cfg.eval_every // num_envs, 1),
+                      best_model_save_path=str(out / "best"), log_path=str(out / "eval"), deterministic=True,
+                      callback_on_new_best=SaveBestVecNormalize(), verbose=0)
+    return [ckpt, ev]
+
+
+# ============================================================================ CLI
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """PPO options (added to ``solostep train``; --seed, --out, --env-kwargs, --quiet are shared)."""
+    g = parser.add_argument_group("ppo / residual-ppo")
+    g.add_argument("--timesteps", type=int, default=None,
+                   help="env steps to train (> 0; with --resume: steps more). Default 100000")
+    g.add_argument("--num-envs", type=int, default=1, help="parallel envs (SubprocVecEnv when > 1; default 1)")
+    g.add_argument("--resume", default=None, metavar="CHECKPOINT",
+                   help="SB3 zip to continue (its VecNormalize pickle is loaded; the step count continues)")
+    g.add_argument("--base", default=None, choices=BASES,
+                   help="residual-ppo base policy (default mpc, or the resumed checkpoint's residual.json)")
+    g.add_argument("--residual-scale", type=float, default=None,
+                   help="residual-ppo scale (default PPOConfig.residual_scale = 0.3)")
+    g.add_argument("--n-steps", type=int, default=None, help="rollout steps per env (default PPOConfig: 256)")
+    g.add_argument("--batch-size", type=int, default=None, help="minibatch size (default PPOConfig: 64)")
+    g.add_argument("--n-epochs", type=int, default=None, help="epochs per update (default PPOConfig: 10)")
+    g.add_argument("--learning-rate", type=float, default=None, help="learning rate (default PPOConfig: 3e-4)")
+    g.add_argument("--checkpoint-every", type=int, default=None, help="env steps between checkpoints (default 10000)")
+    g.add_argument("--eval-every", type=int, default=None, help="env steps between evaluations (default 5000)")
+    g.add_argument("--eval-episodes", type=int, default=None, help="episodes per evaluation (default 3)")
+
+
+def _positive(name: str, value, allow_none: bool = True):
+    if value is None and allow_none:
+        return
+    if value is None or value <= 0:
+        raise ValueError(f"{name} must be > 0, got {value}")
+
+
+def resolve_config(args: argparse.Namespace, resume_meta: dict | None) -> PPOConfig:
+    cfg = PPOConfig()
+    for opt, attr in (("n_steps", "n_steps"), ("batch_size", "batch_size"), ("n_epochs", "n_epochs"),
+                      ("learning_rate", "learning_rate"), ("checkpoint_every", "checkpoint_every"),
+                      ("eval_every", "eval_every"), ("eval_episodes", "eval_episodes")):
+        v = getattr(args, opt, None)
+        _positive("--" + opt.replace("_", "-"), v)
+        if v is not None:
+            setattr(cfg, attr, v)
+    if resume_meta:
+        cfg.residual_base = resume_meta.get("base", cfg.residual_base)
+        cfg.residual_scale = float(resume_meta.get("scale", cfg.residual_scale))
+    if getattr(args, "base", None) is not None:
+        cfg.residual_base = args.base
+    if getattr(args, "residual_scale", None) is not None:
+        if not args.residual_scale >= 0:
+            raise ValueError(f"--residual-scale must be >= 0, got {args.residual_scale}")
+        cfg.residual_scale = float(args.residual_scale)
+    return cfg
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.algorithm not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {args.algorithm!r}; known: {', '.join(ALGORITHMS)}")
+    timesteps = 100_000 if args.timesteps is None else args.timesteps
+    if timesteps <= 0:
+        raise ValueError(f"--timesteps must be > 0, got {timesteps}")
+    if args.num_envs < 1:
+        raise ValueError(f"--num-envs must be >= 1, got {args.num_envs}")
+    residual = args.algorithm == "residual-ppo"
+    resume = Path(args.resume) if args.resume else None
+    resume_meta = None
+    if resume is not None:
+        if not resume.is_file():
+            raise FileNotFoundError(f"checkpoint not found: {resume}")
+        meta = resume.with_name("residual.json")
+        if residual and meta.is_file():
+            try:
+                resume_meta = json.loads(meta.read_text())
+            except (OSError, json.JSONDecodeError) as exc:
+                raise ValueError(f"cannot read {meta}: {exc}") from None
+    cfg = resolve_config(args, resume_meta)
+
+    from .suites import make_env, parse_env_kwargs
+
+    env_kwargs = parse_env_kwargs(args.env_kwargs)
+    make_env(env_kwargs).close()  # bad kwargs → one-line error before any worker starts
+
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from .evaluate import _find_vecnormalize
+
+    torch.set_num_threads(1)
+    out = Path(args.out or f"out/{args.algorithm}")
+    out.mkdir(parents=True, exist_ok=True)
+    base, scale = cfg.residual_base, cfg.residual_scale
+    residual_meta = {"base": base, "scale": scale} if residual else None
+    t0 = time.perf_counter()
+    venv = make_vec_env(args.num_envs, env_kwargs, residual, base, scale, args.seed)
+    eval_seeds = [cfg.eval_seed + j for j in range(cfg.eval_episodes)]
+    eval_venv = None
+    try:
+        from stable_baselines3.common.vec_env import DummyVecEnv
+        eval_venv = DummyVecEnv([lambda: make_single_env(env_kwargs, residual, base, scale, seeds=eval_seeds)])
+        eval_venv = VecNormalize(eval_venv, training=False, norm_obs=cfg.norm_obs, norm_reward=False,
+                                 clip_obs=cfg.clip_obs, gamma=cfg.gamma)
+        if resume is not None:
+            vn_path = _find_vecnormalize(resume)
+            try:
+                if vn_path is not None:
+                    venv = VecNormalize.load(str(vn_path), venv)
+                    venv.training = True
+                else:
+                    print(f"note: no VecNormalize pickle next to {resume}; starting fresh statistics")
+                    venv = VecNormalize(venv, norm_obs=cfg.norm_obs, norm_reward=cfg.norm_reward,
+                                        clip_obs=cfg.clip_obs, gamma=cfg.gamma)
+                model = PPO.load(str(resume), env=venv, device="cpu",
+                                 tensorboard_log=str(out / "tb"))
+            except Exception as exc:
+                raise ValueError(f"cannot load checkpoint {resume}: {exc}") from None
+            start = int(model.num_timesteps)
+        else:
+            venv = VecNormalize(venv, norm_obs=cfg.norm_obs, norm_reward=cfg.norm_reward,
+                                clip_obs=cfg.clip_obs, gamma=cfg.gamma)
+            model = new_model(cfg, venv, residual, str(out / "tb"), args.seed)
+            start = 0
+        if residual_meta is not None:
+            (out / "residual.json").write_text(json.dumps(residual_meta))
+        callbacks = _callbacks(cfg, out, args.num_envs, eval_venv, residual_meta)
+        model.learn(total_timesteps=timesteps, callback=callbacks, reset_num_timesteps=resume is None,
+                    tb_log_name=args.algorithm, progress_bar=not args.quiet)
+        model.save(str(out / "model.zip"))
+        venv.save(str(out / "model_vecnormalize.pkl"))
+    finally:
+        venv.close()
+        if eval_venv is not None:
+            eval_venv.close()
+    config = {"algorithm": args.algorithm, "ppo": asdict(cfg), "env_kwargs": env_kwargs,
+              "num_envs": args.num_envs, "seed": args.seed, "timesteps": timesteps,
+              "resume": str(resume) if resume else None, "start_timesteps": start,
+              "num_timesteps": int(model.num_timesteps), "eval_seeds": eval_seeds,
+              "residual": residual_meta, "model": str(out / "model.zip"),
+              "wall_s": time.perf_counter() - t0}
+    (out / "config.json").write_text(json.dumps(config, indent=2, default=list))
+    kind = "residual" if residual else "ppo"
+    print(f"{args.algorithm}: {start} -> {model.num_timesteps} env steps, model written to {out / 'model.zip'} "
+          f"({config['wall_s']:.1f} s); evaluate with solostep evaluate --policy {kind} "
+          f"--checkpoint {out / 'model.zip'}")
+    return 0
+
+
+def new_model(cfg: PPOConfig, venv, residual: bool, tensorboard_log: str | None = None, seed: int = 0):
+    """A fresh SB3 ``PPO("MlpPolicy")`` on ``venv`` with ``cfg``; for ``residual`` the action
+    mean starts at 0 (:func:`zero_action_mean`) with std ``exp(cfg.residual_log_std_init)``."""
+    import torch
+    from stable_baselines3 import PPO
+
+    act = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}.get(cfg.activation)
+    if act is None:
+        raise ValueError(f"PPOConfig.activation must be tanh or relu, got {cfg.activation!r}")
+    arch = list(cfg.net_arch)
+    policy_kwargs = dict(net_arch=dict(pi=arch, vf=arch), activation_fn=act,
+                         log_std_init=cfg.residual_log_std_init if residual else cfg.log_std_init)
+    model = PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,
+                learning_rate=cfg.learning_rate, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda,
+                clip_range=cfg.clip_range, ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef,
+                max_grad_norm=cfg.max_grad_norm, policy_kwargs=policy_kwargs,
+                tensorboard_log=tensorboard_log, seed=seed, device="cpu", verbose=0)
+    if residual:
+        zero_action_mean(model)
+    return model
+
+
+def zero_action_mean(model) -> None:
+    """Zero the actor's last layer (``policy.action_net``): the Gaussian mean is 0 for every
+    observation, so a residual policy starts from the base policy's behaviour."""
+    import torch
+
+    with torch.no_grad():
+        model.policy.action_net.weight.zero_()
+        model.policy.action_net.bias.zero_()
