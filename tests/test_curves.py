@@ -1,0 +1,23 @@
+"""Training-curve plot of PPO runs (train/curves.py)."""
+
+import numpy as np
+
+from train.curves import load_run, main
+
+
+def test_curves_from_eval_file(tmp_path):
+    run = tmp_path / "run"
+    (run / "eval").mkdir(parents=True)
+    np.savez(run / "eval" / "evaluations.npz", timesteps=np.array([100, 200]),
+             results=np.array([[1.0, 3.0], [5.0, 7.0]]), ep_lengths=np.array([[62, 40], [62, 62]]))
+    r = load_run(run)
+    np.testing.assert_allclose(r["reward"], [2.0, 6.0])
+    np.testing.assert_allclose(r["success"], [0.5, 1.0])
+    out = tmp_path / "c.png"
+    assert main([str(run), "--out", str(out)]) == 0
+    assert out.stat().st_size > 5_000
+
+
+def test_curves_missing_run_is_exit_2(tmp_path, capsys):
+    assert main([str(tmp_path / "nope"), "--out", str(tmp_path / "c.png")]) == 2
+    assert "no evaluations" in capsys.readouterr().err
