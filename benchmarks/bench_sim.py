@@ -51,6 +51,11 @@ def _hold_with_position_motors(sim: Solo12Sim) -> None:
     )
 
 
+def standing_pd_torque(st) -> np.ndarray:
+    """The standing joint PD of ``solo12.md`` (Kp 5, Kd 0.25, clipped at ±3 N·m)."""
+    return np.clip(5.0 * (STANDING_Q - st.q) - 0.25 * st.dq, -3.0, 3.0)
+
+
 def bare_stepping_rtf(collision: str = "mesh", seconds: float = 2.0, repeats: int = 3) -> float:
     """Real-time factor of bare ``stepSimulation`` for Solo-12 standing still at 1 kHz.
 
@@ -99,7 +104,7 @@ def pd_physics_rtf(collision: str = "mesh", seconds: float = 2.0, repeats: int =
             total = 0.0
             for _ in range(n):
                 st = sim.state()
-                tau = np.clip(5.0 * (STANDING_Q - st.q) - 0.25 * st.dq, -3.0, 3.0)
+                tau = standing_pd_torque(st)
                 p.setJointMotorControlArray(
                     robot, ACTUATED_JOINTS, p.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=cid
                 )
@@ -171,7 +176,7 @@ def sim_step_us(collision: str = "lean", seconds: float = 2.0, repeats: int = 3)
             total = 0.0
             for _ in range(n):
                 st = sim.state()
-                tau = np.clip(5.0 * (STANDING_Q - st.q) - 0.25 * st.dq, -3.0, 3.0)
+                tau = standing_pd_torque(st)
                 t0 = time.perf_counter()
                 sim.step(tau)
                 total += time.perf_counter() - t0

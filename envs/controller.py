@@ -31,8 +31,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from mpc.footstep_mpc import FootstepMPC, Plan
-from mpc.gait import GAIT_NAMES, GaitSchedule, landing_feet, make_gait
+from mpc.footstep_mpc import FootstepMPC, Plan, gait_structure
+from mpc.gait import GAIT_NAMES, GaitSchedule, make_gait
 from mpc.heuristic import _footholds as _heuristic_core
 from mpc.heuristic import heuristic_footholds
 from mpc.params import MPCParams
@@ -514,8 +514,8 @@ class LocomotionController:
         key = G.tobytes()
         steps = self._steps_cache.get(key)
         if steps is None:
-            row_start = np.concatenate([[0], np.cumsum(G[:, 0])[:-1]])
-            steps = self._steps_cache[key] = [(int(row_start[r]), mask) for r, mask in landing_feet(G)]
+            _, step_nodes, landing = gait_structure(G)
+            steps = self._steps_cache[key] = [(int(k), mask) for k, mask in zip(step_nodes, landing)]
         return steps
 
     def _record_plan(self, plan: Plan) -> None:

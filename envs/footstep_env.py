@@ -20,7 +20,7 @@ from mpc.references import arc_displacement, rotate_xy
 
 from . import DEFAULT_EPISODE_SECONDS
 from .controller import COMMAND_LIMITS, ControllerConfig, LocomotionController, check_command
-from .kinematics import Kinematics
+from .kinematics import Kinematics, yaw_from_quat
 from .robot_model import STANDING_Q
 from .sim import MAX_PUSH_IMPULSE, Solo12Sim
 from .validation import check_range, check_scalar
@@ -69,14 +69,6 @@ _FOOT_COLOURS = np.array([[230, 30, 30], [30, 200, 30], [30, 90, 240], [240, 200
 
 
 # ------------------------------------------------------------------------- validation
-def _rpy(quat) -> tuple[float, float, float]:
-    x, y, z, w = quat
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
-
-
 class Solo12FootstepEnv(gym.Env):
     r"""
     ## Description
@@ -717,7 +709,7 @@ class Solo12FootstepEnv(gym.Env):
         state = self._state
         self._kin_obs.update(state.base_pos, state.base_quat, state.q, state.base_lin_vel,
                              state.base_ang_vel, state.dq)
-        self._yaw = _rpy(state.base_quat)[2]
+        self._yaw = yaw_from_quat(state.base_quat)
         td = self._td_nodes[k0]
         t_td = np.where(np.isfinite(td), td, 0.0) * self._node_dt
         t_stance = self._stance_nodes[k0] * self._node_dt
@@ -734,7 +726,7 @@ class Solo12FootstepEnv(gym.Env):
             return
         td = self._td_nodes[k]
         t_td = np.where(np.isfinite(td), td, 0.0) * self._node_dt
-        yaw = _rpy(state.base_quat)[2]
+        yaw = yaw_from_quat(state.base_quat)
         nominal = self._nominal_at(state.base_pos[:2], yaw, ctrl.current_command(), t_td,
                                    self._stance_nodes[k] * self._node_dt)
         world = nominal + rotate_xy(yaw, self._offsets)

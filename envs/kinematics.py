@@ -23,17 +23,33 @@ PyBullet's.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 
 from envs.robot_model import FOOT_NAMES, LEG_NAMES, STANDING_Q, stock_urdf_path
 
-__all__ = ["Kinematics", "quat_to_matrix"]
+__all__ = ["Kinematics", "quat_to_matrix", "rpy_from_quat", "yaw_from_quat"]
 
 _LEGS = np.arange(4)
 # Flat indices into the (4, 3, 18) foot Jacobians of each leg's own joint columns
 # 6+3i .. 8+3i (the block diagonal of (4, 3, 4, 3)): one take() instead of fancy indexing.
 _LEG_BLOCKS = np.arange(4 * 3 * 18).reshape(4, 3, 18)[:, :, 6:].reshape(4, 3, 4, 3)[_LEGS, :, _LEGS, :]
+
+
+def yaw_from_quat(quat_xyzw) -> float:
+    """Yaw (ZYX) of a quaternion x, y, z, w, with Python floats (cheap per tick)."""
+    x, y, z, w = quat_xyzw.tolist() if isinstance(quat_xyzw, np.ndarray) else quat_xyzw
+    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def rpy_from_quat(quat_xyzw) -> tuple[float, float, float]:
+    """Roll, pitch, yaw (ZYX) of a quaternion x, y, z, w, with Python floats."""
+    x, y, z, w = quat_xyzw.tolist() if isinstance(quat_xyzw, np.ndarray) else quat_xyzw
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    return roll, pitch, math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
 def quat_to_matrix(quat_xyzw: np.ndarray) -> np.ndarray:

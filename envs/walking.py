@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .controller import ControllerConfig, LocomotionController, check_command
-from .kinematics import Kinematics
+from .kinematics import Kinematics, rpy_from_quat, yaw_from_quat
 from .sim import Solo12Sim
 from .validation import check_scalar
 
@@ -39,9 +39,7 @@ def is_fallen(sim: Solo12Sim, base_pos: np.ndarray, base_quat: np.ndarray) -> bo
     """Base z < 0.12 m, |roll| or |pitch| > 0.6 rad, or a non-foot link on the ground."""
     if base_pos[2] < FALL_HEIGHT:
         return True
-    x, y, z, w = base_quat.tolist() if isinstance(base_quat, np.ndarray) else base_quat
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    roll, pitch, _ = rpy_from_quat(base_quat)
     if abs(roll) > FALL_TILT or abs(pitch) > FALL_TILT:
         return True
     return sim._body_contact()
@@ -145,8 +143,7 @@ def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: floa
             if tick % log_every == 0:
                 # Python floats: unpacking and scalar arithmetic on numpy elements is slower
                 # (same IEEE operations, same values).
-                x, y, z, w = state.base_quat.tolist()
-                yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+                yaw = yaw_from_quat(state.base_quat)
                 c, s = math.cos(yaw), math.sin(yaw)
                 v = state.base_lin_vel.tolist()
                 t_log[j] = now + cfg.dt

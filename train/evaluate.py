@@ -35,6 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
+from envs.kinematics import yaw_from_quat
+
 from .suites import SUITES, make_env, parse_env_kwargs, resolve_suites, suite_kwargs
 
 POLICIES = ("heuristic", "mpc", "bc", "dagger", "ppo", "residual", "random", "zero")
@@ -125,11 +127,6 @@ def build(name: str, env_kwargs: dict, checkpoint: str | None = None, seed: int 
 
 
 # ============================================================================ episodes
-def _yaw(quat) -> float:
-    x, y, z, w = quat
-    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-
-
 def run_episode(env, policy, seed: int, frames: list | None = None) -> dict:
     """One episode; returns its metrics and its scenario."""
     u = env.unwrapped
@@ -141,14 +138,14 @@ def run_episode(env, policy, seed: int, frames: list | None = None) -> dict:
     ret, n, fell = 0.0, 0, False
     v_err2, w_err2, slip, energy, dist = [], [], [], 0.0, 0.0
     s = u.sim.state()
-    pos, yaw, t, cmd = s.base_pos[:2].copy(), _yaw(s.base_quat), info["t"], info["command_in_effect"]
+    pos, yaw, t, cmd = s.base_pos[:2].copy(), yaw_from_quat(s.base_quat), info["t"], info["command_in_effect"]
     while True:
         action, _ = policy.predict(obs, deterministic=True)
         obs, r, term, trunc, info = env.step(action)
         n += 1
         ret += float(r)
         s = u.sim.state()
-        pos1, yaw1, t1, cmd1 = s.base_pos[:2].copy(), _yaw(s.base_quat), info["t"], info["command_in_effect"]
+        pos1, yaw1, t1, cmd1 = s.base_pos[:2].copy(), yaw_from_quat(s.base_quat), info["t"], info["command_in_effect"]
         dt = max(t1 - t, 1e-9)
         d = pos1 - pos
         c, sn = math.cos(yaw), math.sin(yaw)
