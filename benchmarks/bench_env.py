@@ -5,7 +5,9 @@
 * env steps per second and simulated seconds per wall second (real-time factor) for
   ``decision="step"`` and ``decision="cycle"`` (zero actions, default arguments), and their
   ratio to bare ``stepSimulation`` of the standing stock (mesh) URDF held by POSITION_CONTROL
-  motors at 1 kHz (:func:`benchmarks.bench_sim.bare_stepping_rtf`), measured in the same run;
+  motors at 1 kHz on pybullet_data's ``plane.urdf`` (and, a harsher bar, on this package's
+  infinite plane; :func:`benchmarks.bench_sim.bare_stepping_rtf`), measured alternately in
+  the same run (medians of ``--repeats``);
 * ``N`` (default 200) resets, each followed by one step, of one env with default arguments
   and of one with ``added_mass_range=(0, 0.5)`` (the simulator is rebuilt at every reset):
   connected PyBullet clients before/after (``pybullet.getConnectionInfo``) and the growth of
@@ -167,38 +169,24 @@ def zero_action_survival(episodes: int = 50, first_seed: int = 0, progress: bool
             "falls": falls, "wall_s": time.perf_counter() - wall0}
 
 
-def _bare_rtf() -> float:
-    try:
-        from benchmarks.bench_sim import bare_stepping_rtf
-    except ImportError:  # pragma: no cover - bench_sim is part of the repo
-        bare_stepping_rtf = None
-    if bare_stepping_rtf is not None:
-        return bare_stepping_rtf("mesh")
-    # Same measurement: stock mesh URDF standing, held by POSITION_CONTROL motors, 1 kHz.
-    from envs.robot_model import ACTUATED_JOINTS, STANDING_Q
-    from envs.sim import Solo12Sim
+def run(sim_seconds: float = 10.0, resets: int = 200, repeats: int = 3) -> dict:
+    """All figures except survival (see the module docstring); the speeds and both bare
+    baselines are measured alternately, ``repeats`` times, and reported as medians."""
+    from benchmarks.bench_sim import bare_stepping_rtf
 
-    with Solo12Sim(collision="mesh") as sim:
-        cid = sim.client
-        p.setJointMotorControlArray(sim.robot, ACTUATED_JOINTS, p.POSITION_CONTROL,
-                                    targetPositions=list(STANDING_Q), forces=[sim.torque_limit] * 12,
-                                    physicsClientId=cid)
-        for _ in range(200):
-            p.stepSimulation(physicsClientId=cid)
-        n = 2000
-        t0 = time.perf_counter()
-        for _ in range(n):
-            p.stepSimulation(physicsClientId=cid)
-        return n * sim.dt / (time.perf_counter() - t0)
-
-
-def run(sim_seconds: float = 10.0, resets: int = 200) -> dict:
-    """All figures except survival (see the module docstring)."""
-    bare = _bare_rtf()
-    out = {"bare_rtf_mesh": bare}
-    for decision in ("step", "cycle"):
-        speed = env_speed(decision, sim_seconds)
-        speed["rtf_over_bare_mesh"] = speed["rtf"] / bare
+    bare = {"stock": [], "plane": []}
+    speeds = {"step": [], "cycle": []}
+    for _ in range(repeats):
+        for ground, vals in bare.items():
+            vals.append(bare_stepping_rtf("mesh", seconds=2.0, repeats=1, ground=ground))
+        for decision, vals in speeds.items():
+            vals.append(env_speed(decision, sim_seconds))
+    out = {f"bare_rtf_{g}": float(np.median(v)) for g, v in bare.items()}
+    for decision, runs in speeds.items():
+        speed = {k: float(np.median([r[k] for r in runs])) for k in ("steps_per_s", "rtf")}
+        speed.update({k: runs[0][k] for k in ("steps", "sim_s", "falls")})
+        for g in bare:
+            speed[f"rtf_over_bare_{g}"] = speed["rtf"] / out[f"bare_rtf_{g}"]
         out[f"speed_{decision}"] = speed
     out["reset_leak_default"] = reset_leak(resets)
     out["reset_leak_added_mass"] = reset_leak(resets, added_mass_range=(0.0, 0.5))
@@ -206,13 +194,13 @@ def run(sim_seconds: float = 10.0, resets: int = 200) -> dict:
 
 
 def _print(res: dict) -> None:
-    bare = res["bare_rtf_mesh"]
-    print(f"bare stepSimulation, stock mesh URDF standing (motors), 1 kHz: {bare:.2f}x real time")
+    print(f"bare stepSimulation, stock mesh URDF standing (motors), 1 kHz: {res['bare_rtf_stock']:.2f}x "
+          f"real time on plane.urdf, {res['bare_rtf_plane']:.2f}x on the infinite plane (medians)")
     for decision in ("step", "cycle"):
         s = res[f"speed_{decision}"]
         print(f"decision={decision:5s}: {s['steps_per_s']:8.1f} env steps/s, {s['rtf']:.2f} sim-s per wall-s "
-              f"= {s['rtf_over_bare_mesh']:.2f} x bare mesh stepping ({s['steps']} steps, "
-              f"{s['sim_s']:.1f} sim-s, {s['falls']} falls)")
+              f"= {s['rtf_over_bare_stock']:.2f} x bare stock stepping ({s['rtf_over_bare_plane']:.2f} x on "
+              f"the infinite plane; {s['steps']} steps, {s['sim_s']:.1f} sim-s, {s['falls']} falls per repeat)")
     for key, label in (("reset_leak_default", "default"), ("reset_leak_added_mass", "added_mass (0, 0.5): new simulator every reset")):
         r = res[key]
         print(f"{r['resets']} resets [{label}]: clients before {r['clients_before']}, with env "
@@ -229,6 +217,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=10.0, help="simulated s timed per decision mode")
     parser.add_argument("--resets", type=int, default=200, help="resets of the leak check")
+    parser.add_argument("--repeats", type=int, default=3, help="alternated speed/baseline repeats (medians)")
     parser.add_argument("--survival", type=int, default=0, metavar="N",
                         help="instead: zero-action survival over N seeded 10 s episodes")
     parser.add_argument("--policy", choices=("zero", "heuristic"), default="zero",
@@ -241,7 +230,7 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"{args.policy}-policy survival: {res['survived']}/{res['episodes']} = {res['survival_rate']:.0%} "
               f"of 10 s episodes without a fall ({res['wall_s']:.0f} s wall)")
     else:
-        res = run(args.seconds, args.resets)
+        res = run(args.seconds, args.resets, args.repeats)
         _print(res)
     if args.json:
         with open(args.json, "w", encoding="utf-8") as handle:

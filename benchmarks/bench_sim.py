@@ -56,18 +56,25 @@ def standing_pd_torque(st) -> np.ndarray:
     return np.clip(5.0 * (STANDING_Q - st.q) - 0.25 * st.dq, -3.0, 3.0)
 
 
-def bare_stepping_rtf(collision: str = "mesh", seconds: float = 2.0, repeats: int = 3) -> float:
+def bare_stepping_rtf(collision: str = "mesh", seconds: float = 2.0, repeats: int = 3,
+                      ground: str = "stock") -> float:
     """Real-time factor of bare ``stepSimulation`` for Solo-12 standing still at 1 kHz.
+
+    The throughput baseline of the issues is ``collision="mesh", ground="stock"``: the stock
+    URDF on pybullet_data's ``plane.urdf``, as PyBullet loads them (≈ 5–6× real time here,
+    the figure of ``solo12.md``). ``ground="plane"`` (this package's cheaper infinite plane)
+    gives the same robot a faster, harsher baseline (≈ 8×); benchmarks print both.
 
     :param collision: ``"mesh"`` (stock URDF, the usual baseline) or ``"lean"``.
     :param seconds: simulated seconds per repeat.
     :param repeats: number of timed repeats (a fresh settle each time).
+    :param ground: ``"stock"`` (``plane.urdf``) or ``"plane"`` (see :class:`Solo12Sim`).
     :returns: median simulated seconds per wall-clock second.
     """
     if seconds <= 0 or repeats < 1:
         raise ValueError(f"seconds must be > 0 and repeats >= 1, got {seconds}, {repeats}")
     rtfs = []
-    with Solo12Sim(collision=collision) as sim:
+    with Solo12Sim(collision=collision, ground=ground) as sim:
         cid = sim.client
         n = max(1, int(round(seconds / sim.dt)))
         for _ in range(repeats):
@@ -191,13 +198,15 @@ def run(repeats: int = 3, seconds: float = 2.0) -> dict[str, float]:
     :param seconds: simulated seconds per stepping repeat.
     :returns: name → value.
     """
-    mesh = bare_stepping_rtf("mesh", seconds, repeats)
-    lean = bare_stepping_rtf("lean", seconds, repeats)
+    stock = bare_stepping_rtf("mesh", seconds, repeats, ground="stock")
+    mesh = bare_stepping_rtf("mesh", seconds, repeats, ground="plane")
+    lean = bare_stepping_rtf("lean", seconds, repeats, ground="plane")
     pd_mesh = pd_physics_rtf("mesh", seconds, repeats)
     pd_lean = pd_physics_rtf("lean", seconds, repeats)
     step_lean = sim_step_us("lean", seconds, repeats)
     step_mesh = sim_step_us("mesh", seconds, repeats)
     return {
+        "bare_rtf_stock": stock,
         "bare_rtf_mesh": mesh,
         "bare_rtf_lean": lean,
         "bare_rtf_ratio_lean_over_mesh": lean / mesh,
@@ -218,8 +227,9 @@ def _print_table(res: dict[str, float]) -> None:
         return f"{1e3 / rtf:.1f} µs/step"  # 1 ms physics step
 
     rows = [
-        ("bare stepSimulation RTF, mesh (motors hold)", f"{res['bare_rtf_mesh']:.1f}x", us(res["bare_rtf_mesh"])),
-        ("bare stepSimulation RTF, lean (motors hold)", f"{res['bare_rtf_lean']:.1f}x", us(res["bare_rtf_lean"])),
+        ("bare stepSimulation RTF, stock URDF on plane.urdf (motors hold)", f"{res['bare_rtf_stock']:.1f}x", us(res["bare_rtf_stock"])),
+        ("bare stepSimulation RTF, mesh URDF on the infinite plane", f"{res['bare_rtf_mesh']:.1f}x", us(res["bare_rtf_mesh"])),
+        ("bare stepSimulation RTF, lean URDF on the infinite plane", f"{res['bare_rtf_lean']:.1f}x", us(res["bare_rtf_lean"])),
         ("  ratio lean / mesh", f"{res['bare_rtf_ratio_lean_over_mesh']:.2f}", ""),
         ("stepSimulation RTF, mesh (torque PD hold)", f"{res['pd_physics_rtf_mesh']:.1f}x", us(res["pd_physics_rtf_mesh"])),
         ("stepSimulation RTF, lean (torque PD hold)", f"{res['pd_physics_rtf_lean']:.1f}x", us(res["pd_physics_rtf_lean"])),

@@ -3,7 +3,11 @@
 Simulated seconds per wall second of the whole controller (simulator + pinocchio + MPC +
 swing + low-level control, lean collision model by default) against bare
 ``stepSimulation`` of the standing stock URDF (mesh collisions, held by PyBullet's own
-position motors), measured alternately in the same run; medians and their ratio.
+position motors), measured alternately in the same run; medians and their ratios.
+
+Two baselines: the stock URDF on pybullet_data's ``plane.urdf`` (the reference of the
+issues, ≈ 5–6× real time here) and the same URDF on this package's infinite plane (≈ 8×,
+a harsher bar: the controller walks on that plane).
 """
 
 from __future__ import annotations
@@ -15,20 +19,25 @@ import statistics
 from benchmarks.bench_sim import bare_stepping_rtf
 from envs.walking import run_walk
 
+BASELINES = {"stock": "stock URDF on plane.urdf", "plane": "stock URDF on the infinite plane"}
+
 
 def run(repeats: int = 3, seconds: float = 10.0, collision: str = "lean") -> dict:
     res = {}
-    base = []
+    base = {g: [] for g in BASELINES}
     walks = {("heuristic", 0.3): [], ("heuristic", 0.0): [], ("mpc", 0.3): [], ("mpc", 0.0): []}
     for _ in range(repeats):
-        base.append(bare_stepping_rtf("mesh", seconds=2.0, repeats=1))
+        for ground, out in base.items():
+            out.append(bare_stepping_rtf("mesh", seconds=2.0, repeats=1, ground=ground))
         for (planner, vx), out in walks.items():
             out.append(run_walk(planner=planner, command=(vx, 0.0, 0.0), duration=seconds,
                                 collision=collision).summary["realtime_factor"])
-    res["bare_stepping_mesh_rtf"] = statistics.median(base)
+    for ground, out in base.items():
+        res[f"bare_stepping_{ground}_rtf"] = statistics.median(out)
     for (planner, vx), out in walks.items():
         rtf = statistics.median(out)
-        res[f"{planner} vx={vx}"] = {"rtf": rtf, "ratio_vs_bare": rtf / res["bare_stepping_mesh_rtf"]}
+        res[f"{planner} vx={vx}"] = {"rtf": rtf, **{
+            f"ratio_vs_{g}": rtf / res[f"bare_stepping_{g}_rtf"] for g in BASELINES}}
     return res
 
 
@@ -41,11 +50,12 @@ def main(argv=None) -> dict:
     parser.add_argument("--json")
     args = parser.parse_args(argv)
     res = run(args.repeats, args.seconds, args.collision)
-    print(f"bare stepSimulation, stock mesh URDF, standing: {res['bare_stepping_mesh_rtf']:.2f}x real time (median)")
-    print("| controller | real-time factor (median) | ratio vs bare stepping |\n|---|---|---|")
+    for g, label in BASELINES.items():
+        print(f"bare stepSimulation, {label}, standing: {res[f'bare_stepping_{g}_rtf']:.2f}x real time (median)")
+    print("| controller | real-time factor (median) | ratio vs stock | ratio vs infinite plane |\n|---|---|---|---|")
     for name, r in res.items():
         if isinstance(r, dict):
-            print(f"| {name} ({args.collision}) | {r['rtf']:.2f} | {r['ratio_vs_bare']:.2f} |")
+            print(f"| {name} ({args.collision}) | {r['rtf']:.2f} | {r['ratio_vs_stock']:.2f} | {r['ratio_vs_plane']:.2f} |")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(res, fh, indent=2)

@@ -245,11 +245,17 @@ class LocomotionController:
 
     def current_command(self) -> np.ndarray:
         """The ramped command in effect now."""
+        return self.command_at(self.time)
+
+    def command_at(self, t) -> np.ndarray:
+        """The ramped command in effect at time(s) ``t`` (s) since reset, given the last
+        :meth:`set_command`: ``(3,)`` for a scalar ``t``, ``(T, 3)`` for ``(T,)`` times."""
         ramp = self.config.command_ramp
-        if ramp <= 0 or self.time - self._cmd_t0 >= ramp:
-            return self.command.copy()
-        a = (self.time - self._cmd_t0) / ramp
-        return (1 - a) * self._cmd_from + a * self.command
+        t = np.asarray(t, dtype=float)
+        if ramp <= 0:
+            return np.broadcast_to(self.command, t.shape + (3,)).copy()
+        a = ((t - self._cmd_t0) / ramp)[..., None]
+        return np.where(a >= 1.0, self.command, (1 - a) * self._cmd_from + a * self.command)
 
     def set_footholds(self, targets: np.ndarray | None) -> None:
         """Override the world xy landing targets (4, 2) of the next swing of each foot

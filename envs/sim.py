@@ -79,6 +79,10 @@ class Solo12Sim:
         PyBullet multiplies, so this is the effective foot-ground friction.
     :param torque_limit: symmetric joint torque clip (N·m), finite in (0, 100].
     :param added_mass: extra mass (kg) at the base origin, in [0, 5].
+    :param ground: ``"plane"`` (default: an infinite collision plane, the cheapest ground)
+        or ``"stock"`` (pybullet_data's ``plane.urdf``, a 200 m × 200 m × 10 m box, what
+        PyBullet's own examples load; its box-vs-hull contacts cost more: the stock mesh
+        model steps ≈ 5× real time on it against ≈ 8× on ``"plane"`` here).
     """
 
     def __init__(
@@ -89,8 +93,12 @@ class Solo12Sim:
         friction: float = 0.8,
         torque_limit: float = 2.7,
         added_mass: float = 0.0,
+        ground: str = "plane",
     ) -> None:
         self._client = -1  # set first so close()/__del__ work if validation fails
+        if ground not in ("plane", "stock"):
+            raise ValueError(f"ground must be one of {{'plane', 'stock'}}, got {ground!r}")
+        self.ground = ground
         if collision not in ("lean", "mesh"):
             raise ValueError(f"collision must be one of {{'lean', 'mesh'}}, got {collision!r}")
         self._dt = check_scalar("dt", dt, 0.0, 0.01, lo_open=True)
@@ -142,8 +150,14 @@ class Solo12Sim:
     # ------------------------------------------------------------------ setup helpers
     def _create_plane(self) -> int:
         """Infinite collision plane at z = 0 (cheaper than plane.urdf's 200 m box) plus,
-        when pybullet_data ships it, the checkered visual mesh for rendering."""
+        when pybullet_data ships it, the checkered visual mesh for rendering; with
+        ``ground="stock"`` pybullet_data's ``plane.urdf`` itself."""
         cid = self._client
+        if self.ground == "stock":
+            import pybullet_data
+
+            return p.loadURDF(os.path.join(pybullet_data.getDataPath(), "plane.urdf"),
+                              physicsClientId=cid)
         shape = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid)
         visual = -1
         try:

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .controller import ControllerConfig, LocomotionController, check_command
-from .kinematics import Kinematics, rpy_from_quat, yaw_from_quat
+from .kinematics import Kinematics, rpy_from_quat
 from .sim import Solo12Sim
 from .validation import check_scalar
 
@@ -118,11 +118,12 @@ def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: floa
         ctrl.set_command(cmd, ramp=True)
         n_ticks = int(round(duration / cfg.dt))
         n_log = n_ticks // log_every + 1
-        t_log = np.zeros(n_log)
+        # Raw state per logged tick; the yaw-frame velocities and the commands in effect are
+        # computed after the loop, vectorised (the loop itself only copies).
         pos_log = np.zeros((n_log, 3))
-        vel_log = np.zeros((n_log, 2))
+        quat_log = np.zeros((n_log, 4))
+        lin_log = np.zeros((n_log, 3))
         wz_log = np.zeros(n_log)
-        cmd_log = np.zeros((n_log, 3))
         fell, fall_time = False, None
         next_push = 0
         wall0 = time.perf_counter()
@@ -141,16 +142,10 @@ def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: floa
             sim.step(tau)
             state = sim.state()
             if tick % log_every == 0:
-                # Python floats: unpacking and scalar arithmetic on numpy elements is slower
-                # (same IEEE operations, same values).
-                yaw = yaw_from_quat(state.base_quat)
-                c, s = math.cos(yaw), math.sin(yaw)
-                v = state.base_lin_vel.tolist()
-                t_log[j] = now + cfg.dt
                 pos_log[j] = state.base_pos
-                vel_log[j] = (c * v[0] + s * v[1], -s * v[0] + c * v[1])
+                quat_log[j] = state.base_quat
+                lin_log[j] = state.base_lin_vel
                 wz_log[j] = state.base_ang_vel[2]
-                cmd_log[j] = ctrl.current_command()
                 j += 1
             if tick % 10 == 9 and is_fallen(sim, state.base_pos, state.base_quat):
                 fell, fall_time = True, (tick + 1) * cfg.dt
@@ -159,7 +154,14 @@ def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: floa
         sim_time = (tick + 1) * cfg.dt
     finally:
         sim.close()
-    t_log, pos_log, vel_log, wz_log, cmd_log = (a[:j] for a in (t_log, pos_log, vel_log, wz_log, cmd_log))
+    logged = np.arange(j) * log_every                       # tick index of each sample
+    t_log = logged * cfg.dt + cfg.dt                        # time after the logged step
+    cmd_log = ctrl.command_at((logged + 1) * cfg.dt)        # = ctrl.current_command() then
+    pos_log, quat_log, lin_log, wz_log = (a[:j] for a in (pos_log, quat_log, lin_log, wz_log))
+    x, y, z, w = quat_log.T
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    c, s = np.cos(yaw), np.sin(yaw)
+    vel_log = np.column_stack([c * lin_log[:, 0] + s * lin_log[:, 1], -s * lin_log[:, 0] + c * lin_log[:, 1]])
     period = cfg.n_nodes * cfg.mpc_dt
     vx_rmse, vy_rmse, wz_rmse, mean_vel = period_velocity_rmse(
         t_log, vel_log, wz_log, cmd_log, period, t_from=duration / 2)

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from envs.controller import ControllerConfig, check_command
+from envs.controller import ControllerConfig, LocomotionController, check_command
 from envs.walking import check_push, period_velocity_rmse, run_walk
 
 
@@ -142,3 +142,14 @@ def test_walk_cli_bad_input_exit_2(args, message):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert message in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_command_at_matches_the_ramp():
+    ctrl = LocomotionController(ControllerConfig(command_ramp=1.0))
+    ctrl._cmd_from, ctrl._cmd_t0, ctrl.command = np.zeros(3), 0.0, np.array([0.4, -0.2, 0.6])
+    t = np.array([0.0, 0.25, 1.0, 3.0])
+    cmds = ctrl.command_at(t)
+    np.testing.assert_allclose(cmds, np.outer(np.minimum(t, 1.0), [0.4, -0.2, 0.6]), atol=1e-15)
+    for ti, ci in zip(t, cmds):
+        ctrl.time = ti
+        np.testing.assert_array_equal(ctrl.current_command(), ci)

@@ -131,6 +131,7 @@ def test_two_instances_are_independent():
         (dict(added_mass=-0.1), "added_mass"),
         (dict(added_mass=6.0), "added_mass"),
         (dict(collision="convex"), "collision"),
+        (dict(ground="ice"), "ground"),
         (dict(dt=0.0), "dt"),
         (dict(dt=0.1), "dt"),
     ],
@@ -187,9 +188,9 @@ def test_reset_sets_velocities(sim):
     np.testing.assert_allclose(st.dq, np.arange(12.0), atol=1e-9)
 
 
-@pytest.mark.parametrize("collision", ["lean", "mesh"])
-def test_standing_pd_holds_height_with_feet_only(collision):
-    with Solo12Sim(collision=collision) as s:
+@pytest.mark.parametrize("collision, ground", [("lean", "plane"), ("mesh", "plane"), ("mesh", "stock")])
+def test_standing_pd_holds_height_with_feet_only(collision, ground):
+    with Solo12Sim(collision=collision, ground=ground) as s:
         zs = []
         for _ in range(2000):  # 2 s
             s.step(_pd(s.state()))
