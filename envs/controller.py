@@ -245,6 +245,8 @@ class LocomotionController:
 
     def current_command(self) -> np.ndarray:
         """The ramped command in effect now."""
+        if self.config.command_ramp <= 0 or self.time - self._cmd_t0 >= self.config.command_ramp:
+            return self.command.copy()       # the usual case, without command_at's arrays
         return self.command_at(self.time)
 
     def command_at(self, t) -> np.ndarray:

@@ -615,13 +615,18 @@ class Solo12FootstepEnv(gym.Env):
         sim, ctrl = self._sim, self._ctrl
         dt = self._dt
         pushes, changes = self._scenario["pushes"], self._scenario["command_changes"]
+        # Tick of the next push / command change (a sentinel past the episode when none).
+        never = self._tick + n_ticks + 1
+        next_push = int(round(pushes[self._push_idx][0] / dt)) if self._push_idx < len(pushes) else never
+        next_change = int(round(changes[self._change_idx][0] / dt)) if self._change_idx < len(changes) else never
         quat = np.empty((n_ticks, 4))
         lin = np.empty((n_ticks, 3))
         wz = np.empty(n_ticks)
         com_z = np.empty(n_ticks)
         foot_v = np.empty((n_ticks, 4, 2))
         stance = np.empty((n_ticks, 4), dtype=bool)
-        power = np.empty(n_ticks)
+        tau_log = np.empty((n_ticks, 12))
+        dq = np.empty((n_ticks, 12))
         cmd = np.empty((n_ticks, 3))
         applied = []
         state = self._state
@@ -629,15 +634,18 @@ class Solo12FootstepEnv(gym.Env):
         n = 0
         for n in range(1, n_ticks + 1):
             tick = self._tick
-            while self._push_idx < len(pushes) and int(round(pushes[self._push_idx][0] / dt)) <= tick:
+            while next_push <= tick:
                 t_push, ix, iy = pushes[self._push_idx]
                 sim.apply_push((ix, iy, 0.0))
                 applied.append((t_push, ix, iy))
                 self._push_idx += 1
-            while self._change_idx < len(changes) and int(round(changes[self._change_idx][0] / dt)) <= tick:
+                next_push = int(round(pushes[self._push_idx][0] / dt)) if self._push_idx < len(pushes) else never
+            while next_change <= tick:
                 self._command = np.array(changes[self._change_idx][1:], dtype=float)
                 ctrl.set_command(self._command, ramp=True)
                 self._change_idx += 1
+                next_change = (int(round(changes[self._change_idx][0] / dt))
+                               if self._change_idx < len(changes) else never)
             if self.track_nominal and n > 1 and tick % self._tpn == 0:
                 self._retarget(state)
             tau = ctrl.step(state)
@@ -649,7 +657,8 @@ class Solo12FootstepEnv(gym.Env):
             com_z[j] = kin.com[2]
             foot_v[j] = kin.foot_vel[:, :2]
             stance[j] = ctrl.stance
-            power[j] = np.abs(tau * state.dq).sum()
+            tau_log[j] = tau
+            dq[j] = state.dq
             cmd[j] = ctrl.current_command()
             sim.step(tau)
             self._tick = tick + 1
@@ -660,7 +669,8 @@ class Solo12FootstepEnv(gym.Env):
         self._state = state
         sl = slice(0, n)
         return {"quat": quat[sl], "lin": lin[sl], "wz": wz[sl], "com_z": com_z[sl],
-                "foot_v": foot_v[sl], "stance": stance[sl], "power": power[sl], "cmd": cmd[sl],
+                "foot_v": foot_v[sl], "stance": stance[sl], "power": np.abs(tau_log[sl] * dq[sl]).sum(axis=1),
+                "cmd": cmd[sl],
                 "pushes": tuple(applied), "fallen": fallen, "ticks": n}
 
     def _reward_raw(self, rec: dict, a: np.ndarray, fallen: bool) -> dict:
