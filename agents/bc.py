@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
@@ -14,7 +15,7 @@ from torch import nn
 
 from .policies import BasePolicy
 
-__all__ = ["BCConfig", "BCPolicy", "DAggerConfig", "dagger", "rollout_labels"]
+__all__ = ["BCConfig", "BCPolicy", "DAggerConfig", "dagger", "rollout_labels", "save_labels"]
 
 
 @dataclass
@@ -240,8 +241,19 @@ def rollout_labels(env, expert, learner, beta: float, seeds, rng: np.random.Gene
     return np.array(O), np.array(A), np.array(K), eps
 
 
+def save_labels(path, obs: np.ndarray, actions: np.ndarray, masks: np.ndarray) -> None:
+    """Write expert-labelled data to ``path`` (npz: ``obs``, ``actions``, ``masks``)
+    atomically: a temporary file is renamed over the old one, so an interrupted write
+    leaves the previous file intact."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez_compressed(tmp, obs=obs, actions=actions, masks=masks)
+    os.replace(tmp, path)
+
+
 def dagger(env, expert=None, config: DAggerConfig | None = None, initial=None, writer=None,
-           progress: bool = False, log=None):
+           progress: bool = False, log=None, labels_path=None):
     """DAgger (Ross et al. 2011) with the MPC expert as oracle.
 
     :param env: a single footstep env (the expert is built on it if ``expert`` is None).
@@ -249,6 +261,9 @@ def dagger(env, expert=None, config: DAggerConfig | None = None, initial=None, w
     :param config: :class:`DAggerConfig`.
     :param initial: optional ``(obs, actions, masks)`` expert data aggregated before round 0.
     :param writer: optional TensorBoard ``SummaryWriter``.
+    :param labels_path: optional ``.npz`` path; the aggregated labels (expert queries are the
+        costly part) are written there after every round (:func:`save_labels`), so an
+        interrupted run keeps them.
     :returns: ``(learner BCPolicy, history list of per-round dicts)``.
     """
     from .policies import MPCExpert
@@ -272,6 +287,8 @@ def dagger(env, expert=None, config: DAggerConfig | None = None, initial=None, w
                                       desc=f"dagger/iter{i} rollouts (beta {beta:.3g})")
         O.append(o), A.append(a), K.append(k)
         obs_all, act_all, mask_all = np.concatenate(O), np.concatenate(A), np.concatenate(K)
+        if labels_path is not None:
+            save_labels(labels_path, obs_all, act_all, mask_all)
         learner = BCPolicy(obs_dim, 8, cfg.bc)
         losses = learner.fit(obs_all, act_all, mask_all, writer=writer, progress=progress,
                              tag=f"dagger/iter{i}")

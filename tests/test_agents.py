@@ -88,14 +88,18 @@ def test_residual_zero_reproduces_base():
     plain.close(), wrapped.close()
 
 
-def test_dagger_one_iteration():
+def test_dagger_one_iteration(tmp_path):
     env = make(episode_seconds=0.4)
     cfg = DAggerConfig(iterations=1, episodes_per_iteration=1, bc=BCConfig(epochs=2, hidden=(16,)))
     rng = np.random.default_rng(0)
     initial = (rng.normal(size=(8, 67)).astype(np.float32), np.zeros((8, 8), np.float32), np.ones((8, 4), bool))
-    learner, hist = dagger(env, config=cfg, initial=initial)
+    learner, hist = dagger(env, config=cfg, initial=initial, labels_path=tmp_path / "labels.npz")
     assert isinstance(learner, BCPolicy)
     assert hist[0]["labels"] > 8 and hist[0]["beta"] == 1.0
+    saved = np.load(tmp_path / "labels.npz")       # the aggregate, initial data first
+    assert saved["obs"].shape == (hist[0]["labels"], 67) and saved["masks"].shape == (hist[0]["labels"], 4)
+    np.testing.assert_array_equal(saved["obs"][:8], initial[0])
+    assert not list(tmp_path.glob("*.tmp*"))
     assert learner.predict(env.reset(seed=0)[0])[0].shape == (8,)
     env.close()
 

@@ -121,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
         writer = SummaryWriter(str(out / "tb"))
         try:
             policy, rounds = dagger(env, config=dcfg, initial=initial, writer=writer,
-                                    progress=not args.quiet, log=print)
+                                    progress=not args.quiet, log=print, labels_path=out / "labels.npz")
         finally:
             env.close()
         history = {"rounds": rounds, "labels": rounds[-1]["labels"]}
