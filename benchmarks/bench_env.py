@@ -178,7 +178,7 @@ def run(sim_seconds: float = 10.0, resets: int = 200, repeats: int = 3) -> dict:
     speeds = {"step": [], "cycle": []}
     for _ in range(repeats):
         for ground, vals in bare.items():
-            vals.append(bare_stepping_rtf("mesh", seconds=2.0, repeats=1, ground=ground))
+            vals.append(bare_stepping_rtf("mesh", seconds=2.0, repeats=3, ground=ground))
         for decision, vals in speeds.items():
             vals.append(env_speed(decision, sim_seconds))
     out = {f"bare_rtf_{g}": float(np.median(v)) for g, v in bare.items()}

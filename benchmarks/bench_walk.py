@@ -28,7 +28,7 @@ def run(repeats: int = 3, seconds: float = 10.0, collision: str = "lean") -> dic
     walks = {("heuristic", 0.3): [], ("heuristic", 0.0): [], ("mpc", 0.3): [], ("mpc", 0.0): []}
     for _ in range(repeats):
         for ground, out in base.items():
-            out.append(bare_stepping_rtf("mesh", seconds=2.0, repeats=1, ground=ground))
+            out.append(bare_stepping_rtf("mesh", seconds=2.0, repeats=3, ground=ground))
         for (planner, vx), out in walks.items():
             out.append(run_walk(planner=planner, command=(vx, 0.0, 0.0), duration=seconds,
                                 collision=collision).summary["realtime_factor"])
