@@ -13,6 +13,7 @@ def test_curves_from_eval_file(tmp_path):
     r = load_run(run)
     np.testing.assert_allclose(r["reward"], [2.0, 6.0])
     np.testing.assert_allclose(r["success"], [0.5, 1.0])
+    assert r["success_ci"][0, 0] < 0.5 < r["success_ci"][0, 1] and r["train"] is None
     out = tmp_path / "c.png"
     assert main([str(run), "--out", str(out)]) == 0
     assert out.stat().st_size > 5_000
@@ -21,3 +22,20 @@ def test_curves_from_eval_file(tmp_path):
 def test_curves_missing_run_is_exit_2(tmp_path, capsys):
     assert main([str(tmp_path / "nope"), "--out", str(tmp_path / "c.png")]) == 2
     assert "no evaluations" in capsys.readouterr().err
+
+
+def test_training_returns_from_tensorboard(tmp_path):
+    from torch.utils.tensorboard import SummaryWriter
+
+    run = tmp_path / "run"
+    (run / "eval").mkdir(parents=True)
+    np.savez(run / "eval" / "evaluations.npz", timesteps=np.array([100]),
+             results=np.array([[1.0]]), ep_lengths=np.array([[62]]))
+    w = SummaryWriter(str(run / "tb" / "PPO_1"))
+    for step, value in ((256, 10.0), (512, 12.5)):
+        w.add_scalar("rollout/ep_rew_mean", value, step)
+    w.close()
+    steps, ret = load_run(run)["train"]
+    assert steps.tolist() == [256, 512]
+    np.testing.assert_allclose(ret, [10.0, 12.5])
+    assert main([str(run), "--out", str(tmp_path / "c.png")]) == 0

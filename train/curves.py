@@ -3,7 +3,10 @@
 ``python -m train.curves out/residual_ppo out/ppo --out docs/ppo_curves.png`` reads each
 run's ``eval/evaluations.npz`` (SB3 ``EvalCallback``: rewards and lengths of the fixed
 seeded evaluation episodes) and ``config.json``; an episode counts as a success when it
-lasts the env's full number of decisions (no fall).
+lasts the env's full number of decisions (no fall). The success panel shows the 95 %
+Wilson interval of each evaluation (a handful of episodes gives a wide one). When the run
+has TensorBoard logs, a third panel shows the return of the training episodes
+(``rollout/ep_rew_mean``: mean of the last 100, stochastic policy, raw reward).
 """
 
 from __future__ import annotations
@@ -14,6 +17,8 @@ import sys
 from pathlib import Path
 
 import numpy as np
+
+from .evaluate import wilson
 
 
 def load_run(run: Path) -> dict:
@@ -28,8 +33,32 @@ def load_run(run: Path) -> dict:
     if config.exists():
         cfg = json.loads(config.read_text())
         full = int(cfg.get("max_decisions", full)) or full
+    n_eval = lengths.shape[1] if lengths.ndim == 2 else 0
+    wins = (lengths >= full).sum(axis=1)
     return {"name": run.name, "steps": data["timesteps"], "reward": data["results"].mean(axis=1),
-            "reward_std": data["results"].std(axis=1), "success": (lengths >= full).mean(axis=1)}
+            "reward_std": data["results"].std(axis=1), "success": wins / max(n_eval, 1),
+            "success_ci": np.array([wilson(int(k), n_eval) for k in wins]).reshape(-1, 2),
+            "train": training_returns(run)}
+
+
+def training_returns(run: Path):
+    """``(steps, mean return of the last 100 training episodes)`` from the run's TensorBoard
+    events (all event files: a resumed run continues the step count), or ``None``."""
+    files = sorted((run / "tb").rglob("events.out.tfevents.*")) if (run / "tb").is_dir() else []
+    if not files:
+        return None
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    points = {}
+    for f in files:
+        acc = EventAccumulator(str(f), size_guidance={"scalars": 0})
+        acc.Reload()
+        if "rollout/ep_rew_mean" in acc.Tags().get("scalars", []):
+            points.update({s.step: s.value for s in acc.Scalars("rollout/ep_rew_mean")})
+    if not points:
+        return None
+    steps = np.array(sorted(points))
+    return steps, np.array([points[s] for s in steps])
 
 
 def plot(runs: list[dict], path: str) -> None:
@@ -37,14 +66,22 @@ def plot(runs: list[dict], path: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax_r, ax_s) = plt.subplots(1, 2, figsize=(11, 4))
+    with_train = any(r["train"] is not None for r in runs)
+    fig, axes = plt.subplots(1, 3 if with_train else 2, figsize=(16 if with_train else 11, 4))
+    ax_r, ax_s = axes[0], axes[1]
     for r in runs:
-        ax_r.plot(r["steps"], r["reward"], marker="o", label=r["name"])
+        line, = ax_r.plot(r["steps"], r["reward"], marker="o", label=r["name"])
         ax_r.fill_between(r["steps"], r["reward"] - r["reward_std"], r["reward"] + r["reward_std"], alpha=0.2)
-        ax_s.plot(r["steps"], r["success"], marker="o", label=r["name"])
+        ax_s.plot(r["steps"], r["success"], marker="o", label=r["name"], color=line.get_color())
+        ax_s.fill_between(r["steps"], r["success_ci"][:, 0], r["success_ci"][:, 1], alpha=0.15,
+                          color=line.get_color())
+        if with_train and r["train"] is not None:
+            axes[2].plot(*r["train"], label=r["name"], color=line.get_color())
     ax_r.set_xlabel("env steps"); ax_r.set_ylabel("evaluation return (mean ± std)")
-    ax_s.set_xlabel("env steps"); ax_s.set_ylabel("evaluation success rate"); ax_s.set_ylim(-0.05, 1.05)
-    for ax in (ax_r, ax_s):
+    ax_s.set_xlabel("env steps"); ax_s.set_ylabel("evaluation success rate (95 % CI)"); ax_s.set_ylim(-0.05, 1.05)
+    if with_train:
+        axes[2].set_xlabel("env steps"); axes[2].set_ylabel("training return (last 100 episodes)")
+    for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend()
     fig.tight_layout()
