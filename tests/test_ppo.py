@@ -56,6 +56,8 @@ def test_ppo_outputs_and_evaluate(ppo_run, tmp_path):
     cfg = json.loads((ppo_run / "config.json").read_text())
     assert cfg["algorithm"] == "ppo" and cfg["num_timesteps"] == 64 and cfg["ppo"]["n_steps"] == 32
     assert cfg["env_kwargs"] == {"episode_seconds": 1.0}
+    # evaluated at the first step (initial policy), then every 32 steps
+    assert np.load(ppo_run / "eval" / "evaluations.npz")["timesteps"].tolist() == [1, 32, 64]
     _evaluate("ppo", ppo_run / "model.zip", tmp_path / "a")
     _evaluate("ppo", ppo_run / "checkpoints" / "rl_model_32_steps.zip", tmp_path / "b")
 

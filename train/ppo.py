@@ -149,12 +149,25 @@ def _callbacks(cfg: PPOConfig, out: Path, num_envs: int, eval_venv, residual_met
             return True
 
     class FixedSetEval(EvalCallback):
-        """Every evaluation runs the same seeded episodes (the seed list is rewound)."""
+        """Every evaluation runs the same seeded episodes (the seed list is rewound). A fresh
+        run is also evaluated at its first step, before any update, so its curve starts at
+        the initial policy (for residual-ppo: the base policy itself)."""
+
+        def _on_training_start(self) -> None:
+            super()._on_training_start()
+            self._eval_first = self.model.num_timesteps <= self.model.n_envs
 
         def _on_step(self) -> bool:
-            if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
+            first = self.n_calls == 1 and self._eval_first
+            if first or (self.eval_freq > 0 and self.n_calls % self.eval_freq == 0):
                 self.eval_env.env_method("restart_seeds")
-            return super()._on_step()
+            if not first:
+                return super()._on_step()
+            freq, self.eval_freq = self.eval_freq, 1
+            try:
+                return super()._on_step()
+            finally:
+                self.eval_freq = freq
 
     for d in ("checkpoints", "best"):
         (out / d).mkdir(parents=True, exist_ok=True)
