@@ -39,3 +39,19 @@ def test_training_returns_from_tensorboard(tmp_path):
     assert steps.tolist() == [256, 512]
     np.testing.assert_allclose(ret, [10.0, 12.5])
     assert main([str(run), "--out", str(tmp_path / "c.png")]) == 0
+
+
+def test_reference_lines_from_evaluate_output(tmp_path, capsys):
+    import json
+
+    run = tmp_path / "run"
+    (run / "eval").mkdir(parents=True)
+    np.savez(run / "eval" / "evaluations.npz", timesteps=np.array([100]),
+             results=np.array([[1.0]]), ep_lengths=np.array([[62]]))
+    ref = tmp_path / "ref"
+    ref.mkdir()
+    (ref / "results.json").write_text(json.dumps(
+        {"results": {"mpc": {"pushes": {"mean_return": 87.8, "success_rate": 0.9}}}}))
+    assert main([str(run), "--reference", str(ref), "--out", str(tmp_path / "c.png")]) == 0
+    assert main([str(run), "--reference", str(tmp_path / "none"), "--out", str(tmp_path / "d.png")]) == 2
+    assert "no results.json" in capsys.readouterr().err

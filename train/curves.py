@@ -61,7 +61,18 @@ def training_returns(run: Path):
     return steps, np.array([points[s] for s in steps])
 
 
-def plot(runs: list[dict], path: str) -> None:
+def load_reference(folder: Path) -> list[tuple[str, float, float]]:
+    """``(policy, mean return, success rate)`` of every policy/suite in an ``evaluate``
+    output folder: drawn as horizontal lines (e.g. the expert on the runs' evaluation seeds)."""
+    path = folder / "results.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"no results.json in {folder}")
+    res = json.loads(path.read_text())["results"]
+    return [(f"{pol} ({suite})", m["mean_return"], m["success_rate"])
+            for pol, by_suite in res.items() for suite, m in by_suite.items()]
+
+
+def plot(runs: list[dict], path: str, references: list | None = None) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -77,6 +88,10 @@ def plot(runs: list[dict], path: str) -> None:
                           color=line.get_color())
         if with_train and r["train"] is not None:
             axes[2].plot(*r["train"], label=r["name"], color=line.get_color())
+    for k, (name, ret, success) in enumerate(references or []):
+        style = dict(color="k", linestyle=("--", ":", "-.")[k % 3], linewidth=1.2)
+        ax_r.axhline(ret, label=name, **style)
+        ax_s.axhline(success, label=name, **style)
     ax_r.set_xlabel("env steps"); ax_r.set_ylabel("evaluation return (mean ± std)")
     ax_s.set_xlabel("env steps"); ax_s.set_ylabel("evaluation success rate (95 % CI)"); ax_s.set_ylim(-0.05, 1.05)
     if with_train:
@@ -93,13 +108,17 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", help="run folders written by solostep train ppo|residual-ppo")
     parser.add_argument("--out", required=True, help="PNG path")
+    parser.add_argument("--reference", action="append", default=[], metavar="DIR",
+                        help="an evaluate --out folder drawn as horizontal lines (repeatable), e.g. "
+                             "the expert on the runs' evaluation seeds")
     args = parser.parse_args(argv)
     try:
         runs = [load_run(Path(r)) for r in args.runs]
+        refs = [ref for d in args.reference for ref in load_reference(Path(d))]
     except FileNotFoundError as exc:
         print(f"python -m train.curves: error: {exc}", file=sys.stderr)
         return 2
-    plot(runs, args.out)
+    plot(runs, args.out, refs)
     for r in runs:
         print(f"{r['name']}: steps {r['steps'].tolist()} success {np.round(r['success'], 2).tolist()}")
     return 0
