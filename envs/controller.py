@@ -40,19 +40,16 @@ from mpc.references import _reference as _reference_core
 from mpc.references import build_reference
 from mpc.swing import SwingTrajectory
 
-from .kinematics import Kinematics
+from .kinematics import Kinematics, rpy_from_quats
 from .sim import SimState
 
 PLANNERS = ("heuristic", "mpc")
 
 
 def quat_to_rpy(q: np.ndarray) -> np.ndarray:
-    """Roll, pitch, yaw (ZYX) of a quaternion x, y, z, w."""
-    x, y, z, w = q
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.array([roll, pitch, yaw])
+    """Roll, pitch, yaw (ZYX) of a quaternion x, y, z, w, as a (3,) array (numpy's
+    arithmetic, as in the MPC state; :func:`envs.kinematics.rpy_from_quat` uses ``math``)."""
+    return np.concatenate(rpy_from_quats(np.reshape(q, (1, 4))))
 
 
 def check_command(command) -> np.ndarray:

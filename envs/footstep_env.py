@@ -20,7 +20,7 @@ from mpc.references import arc_displacement, rotate_xy
 
 from . import DEFAULT_EPISODE_SECONDS
 from .controller import COMMAND_LIMITS, ControllerConfig, LocomotionController, check_command
-from .kinematics import Kinematics, yaw_from_quat
+from .kinematics import Kinematics, rpy_from_quats, yaw_from_quat
 from .robot_model import STANDING_Q
 from .sim import MAX_PUSH_IMPULSE, Solo12Sim
 from .validation import check_range, check_scalar
@@ -674,10 +674,7 @@ class Solo12FootstepEnv(gym.Env):
                 "pushes": tuple(applied), "fallen": fallen, "ticks": n}
 
     def _reward_raw(self, rec: dict, a: np.ndarray, fallen: bool) -> dict:
-        x, y, z, w = rec["quat"].T
-        yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-        roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-        pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+        roll, pitch, yaw = rpy_from_quats(rec["quat"])
         c, s = np.cos(yaw), np.sin(yaw)
         v = rec["lin"]
         vx = c * v[:, 0] + s * v[:, 1]

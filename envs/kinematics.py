@@ -30,7 +30,7 @@ import pinocchio as pin
 
 from envs.robot_model import FOOT_NAMES, LEG_NAMES, STANDING_Q, stock_urdf_path
 
-__all__ = ["Kinematics", "quat_to_matrix", "rpy_from_quat", "yaw_from_quat"]
+__all__ = ["Kinematics", "quat_to_matrix", "rpy_from_quat", "rpy_from_quats", "yaw_from_quat"]
 
 _LEGS = np.arange(4)
 # Flat indices into the (4, 3, 18) foot Jacobians of each leg's own joint columns
@@ -50,6 +50,15 @@ def rpy_from_quat(quat_xyzw) -> tuple[float, float, float]:
     roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
     return roll, pitch, math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def rpy_from_quats(quats_xyzw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Roll, pitch, yaw (ZYX) arrays of ``(T, 4)`` quaternions x, y, z, w (vectorised, for
+    logs after a loop)."""
+    x, y, z, w = np.asarray(quats_xyzw, dtype=float).T
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    return roll, pitch, np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
 def quat_to_matrix(quat_xyzw: np.ndarray) -> np.ndarray:

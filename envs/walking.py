@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .controller import ControllerConfig, LocomotionController, check_command
-from .kinematics import Kinematics, rpy_from_quat
+from .kinematics import Kinematics, rpy_from_quat, rpy_from_quats
 from .sim import Solo12Sim
 from .validation import check_scalar
 
@@ -158,8 +158,7 @@ def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: floa
     t_log = logged * cfg.dt + cfg.dt                        # time after the logged step
     cmd_log = ctrl.command_at((logged + 1) * cfg.dt)        # = ctrl.current_command() then
     pos_log, quat_log, lin_log, wz_log = (a[:j] for a in (pos_log, quat_log, lin_log, wz_log))
-    x, y, z, w = quat_log.T
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    yaw = rpy_from_quats(quat_log)[2]
     c, s = np.cos(yaw), np.sin(yaw)
     vel_log = np.column_stack([c * lin_log[:, 0] + s * lin_log[:, 1], -s * lin_log[:, 0] + c * lin_log[:, 1]])
     period = cfg.n_nodes * cfg.mpc_dt
