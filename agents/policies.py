@@ -65,13 +65,6 @@ class RandomPolicy(BasePolicy):
         return np.stack([self.action_space.sample() for _ in range(obs.shape[0])])
 
 
-def settable_feet(env, ctx) -> np.ndarray:
-    """``info["settable"]`` of the next decision, recomputed from the context."""
-    if env.decision == "step":
-        return ctx.lifting.copy()
-    return ctx.swinging & ~(np.asarray(env.controller.locked, dtype=bool) & ~ctx.lifting)
-
-
 class PlannerPolicy(BasePolicy):
     """A policy that computes world footholds from the full state of each env.
 
@@ -127,7 +120,7 @@ class HeuristicPolicy(PlannerPolicy):
     def _footholds(self, j, env):
         ctx = decision_context(env, self._kins[j], shift=False)
         world = self._heuristic(env, ctx)
-        return world, settable_feet(env, ctx), {"footholds": world.copy()}
+        return world, env.settable_feet(), {"footholds": world.copy()}
 
 
 class MPCExpert(PlannerPolicy):
@@ -212,4 +205,4 @@ class MPCExpert(PlannerPolicy):
             "cost": float(plan.cost) if math.isfinite(float(plan.cost)) else float("nan"),
             "status": str(plan.status),
         }
-        return world, settable_feet(env, ctx), record
+        return world, env.settable_feet(), record

@@ -128,8 +128,8 @@ class Solo12FootstepEnv(gym.Env):
     infinite entry, or a shape other than ``(8,)``, raises ``ValueError`` (naming
     ``action``). Helpers (valid until the next ``step``/``reset``):
     :meth:`footholds_to_action` (world ``(4, 2)`` → action ``(8,)``, not clipped),
-    :meth:`action_to_footholds` (action → world ``(4, 2)``, clipped) and
-    :meth:`nominal_footholds`.
+    :meth:`action_to_footholds` (action → world ``(4, 2)``, clipped),
+    :meth:`nominal_footholds` and :meth:`settable_feet` (the feet the next action sets).
 
     ## Observation Space
     The observation space is a `Box(low, high, (67,), float32)` (``low``/``high`` are ±1 or
@@ -754,6 +754,12 @@ class Solo12FootstepEnv(gym.Env):
         return base_mid + rotate_xy(yaw + wz * t_mid, self._ctrl.shoulders_base + capture)
 
     # ======================================================================= helpers (API)
+    def settable_feet(self) -> np.ndarray:
+        """(4,) bool: the feet whose action entries the next decision applies (the other
+        entries are ignored), FL FR HL HR; the same as ``info["settable"]``."""
+        self._require_reset()
+        return self._settable.copy()
+
     def nominal_footholds(self) -> np.ndarray:
         """(4, 2) world xy nominal footholds of the next decision (action zero), FL FR HL HR.
 

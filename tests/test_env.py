@@ -397,6 +397,7 @@ def test_cycle_decisions_are_20ms_and_lock_targets():
         rng = np.random.default_rng(0)
         while True:
             settable = info["settable"]
+            assert np.array_equal(e.settable_feet(), settable)
             a = rng.uniform(-0.5, 0.5, 8)
             chosen = e.action_to_footholds(a)
             before = info["targets"].copy()
