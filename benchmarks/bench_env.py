@@ -172,13 +172,13 @@ def zero_action_survival(episodes: int = 50, first_seed: int = 0, progress: bool
 def run(sim_seconds: float = 10.0, resets: int = 200, repeats: int = 3) -> dict:
     """All figures except survival (see the module docstring); the speeds and both bare
     baselines are measured alternately, ``repeats`` times, and reported as medians."""
-    from benchmarks.bench_sim import bare_stepping_rtf
+    from benchmarks.bench_sim import BASELINES, bare_baselines
 
-    bare = {"stock": [], "plane": []}
+    bare = {g: [] for g in BASELINES}
     speeds = {"step": [], "cycle": []}
     for _ in range(repeats):
-        for ground, vals in bare.items():
-            vals.append(bare_stepping_rtf("mesh", seconds=2.0, repeats=3, ground=ground))
+        for ground, rtf in bare_baselines().items():
+            bare[ground].append(rtf)
         for decision, vals in speeds.items():
             vals.append(env_speed(decision, sim_seconds))
     out = {f"bare_rtf_{g}": float(np.median(v)) for g, v in bare.items()}

@@ -30,6 +30,8 @@ from envs.robot_model import ACTUATED_JOINTS, STANDING_Q
 from envs.sim import Solo12Sim
 
 __all__ = [
+    "BASELINES",
+    "bare_baselines",
     "bare_stepping_rtf",
     "kinematics_update_us",
     "pd_physics_rtf",
@@ -87,6 +89,16 @@ def bare_stepping_rtf(collision: str = "mesh", seconds: float = 2.0, repeats: in
                 p.stepSimulation(physicsClientId=cid)
             rtfs.append(n * sim.dt / (time.perf_counter() - t0))
     return float(statistics.median(rtfs))
+
+
+#: The two throughput baselines (``ground`` of :func:`bare_stepping_rtf`) and their labels.
+BASELINES = {"stock": "stock URDF on plane.urdf", "plane": "stock URDF on the infinite plane"}
+
+
+def bare_baselines(seconds: float = 2.0, repeats: int = 3) -> dict[str, float]:
+    """One round of both baselines: :func:`bare_stepping_rtf` of the stock mesh URDF on each
+    ground of :data:`BASELINES` (benchmarks alternate rounds of it with what they time)."""
+    return {g: bare_stepping_rtf("mesh", seconds, repeats, ground=g) for g in BASELINES}
 
 
 def pd_physics_rtf(collision: str = "mesh", seconds: float = 2.0, repeats: int = 3) -> float:

@@ -16,10 +16,8 @@ import argparse
 import json
 import statistics
 
-from benchmarks.bench_sim import bare_stepping_rtf
+from benchmarks.bench_sim import BASELINES, bare_baselines
 from envs.walking import run_walk
-
-BASELINES = {"stock": "stock URDF on plane.urdf", "plane": "stock URDF on the infinite plane"}
 
 
 def run(repeats: int = 3, seconds: float = 10.0, collision: str = "lean") -> dict:
@@ -27,8 +25,8 @@ def run(repeats: int = 3, seconds: float = 10.0, collision: str = "lean") -> dic
     base = {g: [] for g in BASELINES}
     walks = {("heuristic", 0.3): [], ("heuristic", 0.0): [], ("mpc", 0.3): [], ("mpc", 0.0): []}
     for _ in range(repeats):
-        for ground, out in base.items():
-            out.append(bare_stepping_rtf("mesh", seconds=2.0, repeats=3, ground=ground))
+        for ground, rtf in bare_baselines().items():
+            base[ground].append(rtf)
         for (planner, vx), out in walks.items():
             out.append(run_walk(planner=planner, command=(vx, 0.0, 0.0), duration=seconds,
                                 collision=collision).summary["realtime_factor"])

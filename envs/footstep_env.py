@@ -615,10 +615,13 @@ class Solo12FootstepEnv(gym.Env):
         sim, ctrl = self._sim, self._ctrl
         dt = self._dt
         pushes, changes = self._scenario["pushes"], self._scenario["command_changes"]
-        # Tick of the next push / command change (a sentinel past the episode when none).
+        # Tick of the next push / command change (a sentinel past this call when none).
         never = self._tick + n_ticks + 1
-        next_push = int(round(pushes[self._push_idx][0] / dt)) if self._push_idx < len(pushes) else never
-        next_change = int(round(changes[self._change_idx][0] / dt)) if self._change_idx < len(changes) else never
+
+        def tick_of(events, i: int) -> int:
+            return int(round(events[i][0] / dt)) if i < len(events) else never
+
+        next_push, next_change = tick_of(pushes, self._push_idx), tick_of(changes, self._change_idx)
         quat = np.empty((n_ticks, 4))
         lin = np.empty((n_ticks, 3))
         wz = np.empty(n_ticks)
@@ -639,13 +642,12 @@ class Solo12FootstepEnv(gym.Env):
                 sim.apply_push((ix, iy, 0.0))
                 applied.append((t_push, ix, iy))
                 self._push_idx += 1
-                next_push = int(round(pushes[self._push_idx][0] / dt)) if self._push_idx < len(pushes) else never
+                next_push = tick_of(pushes, self._push_idx)
             while next_change <= tick:
                 self._command = np.array(changes[self._change_idx][1:], dtype=float)
                 ctrl.set_command(self._command, ramp=True)
                 self._change_idx += 1
-                next_change = (int(round(changes[self._change_idx][0] / dt))
-                               if self._change_idx < len(changes) else never)
+                next_change = tick_of(changes, self._change_idx)
             if self.track_nominal and n > 1 and tick % self._tpn == 0:
                 self._retarget(state)
             tau = ctrl.step(state)
@@ -675,10 +677,7 @@ class Solo12FootstepEnv(gym.Env):
 
     def _reward_raw(self, rec: dict, a: np.ndarray, fallen: bool) -> dict:
         roll, pitch, yaw = rpy_from_quats(rec["quat"])
-        c, s = np.cos(yaw), np.sin(yaw)
-        v = rec["lin"]
-        vx = c * v[:, 0] + s * v[:, 1]
-        vy = -s * v[:, 0] + c * v[:, 1]
+        vx, vy = rotate_xy(-yaw, rec["lin"][:, :2]).T         # yaw frame
         cmd = rec["cmd"]
         sig_lin, sig_yaw = self.tracking_sigma
         lin_err = (vx - cmd[:, 0]) ** 2 + (vy - cmd[:, 1]) ** 2

@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mpc.references import rotate_xy
+
 from .controller import ControllerConfig, LocomotionController, check_command
 from .kinematics import Kinematics, rpy_from_quat, rpy_from_quats
 from .sim import Solo12Sim
@@ -158,9 +160,7 @@ def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: floa
     t_log = logged * cfg.dt + cfg.dt                        # time after the logged step
     cmd_log = ctrl.command_at((logged + 1) * cfg.dt)        # = ctrl.current_command() then
     pos_log, quat_log, lin_log, wz_log = (a[:j] for a in (pos_log, quat_log, lin_log, wz_log))
-    yaw = rpy_from_quats(quat_log)[2]
-    c, s = np.cos(yaw), np.sin(yaw)
-    vel_log = np.column_stack([c * lin_log[:, 0] + s * lin_log[:, 1], -s * lin_log[:, 0] + c * lin_log[:, 1]])
+    vel_log = rotate_xy(-rpy_from_quats(quat_log)[2], lin_log[:, :2])     # yaw frame
     period = cfg.n_nodes * cfg.mpc_dt
     vx_rmse, vy_rmse, wz_rmse, mean_vel = period_velocity_rmse(
         t_log, vel_log, wz_log, cmd_log, period, t_from=duration / 2)
