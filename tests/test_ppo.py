@@ -71,6 +71,32 @@ def test_residual_outputs_and_evaluate(residual_run, tmp_path):
     _evaluate("residual", residual_run / "model.zip", tmp_path / "a")
 
 
+def _actor_and_critic(path):
+    from stable_baselines3 import PPO
+
+    pol = PPO.load(str(path), device="cpu").policy
+    return (pol.action_net.weight.detach().numpy().copy(), pol.log_std.detach().numpy().copy(),
+            pol.value_net.weight.detach().numpy().copy())
+
+
+def test_critic_warmup_freezes_actor(residual_run, tmp_path):
+    from train.ppo import PPOConfig
+
+    # warm-up longer than the run: two updates train the critic only
+    warm = _train("residual-ppo", tmp_path / "warm", "--critic-warmup", "1000")
+    action_w, log_std, value_w = _actor_and_critic(warm / "model.zip")
+    assert np.all(action_w == 0.0) and np.allclose(log_std, PPOConfig().residual_log_std_init)
+    assert json.loads((warm / "config.json").read_text())["ppo"]["critic_warmup"] == 1000
+    # ... while the critic trained: the 32-step checkpoint is saved before the first update
+    assert not np.allclose(value_w, _actor_and_critic(warm / "checkpoints" / "rl_model_32_steps.zip")[2])
+    # the same seed without warm-up: the actor moved
+    action_w0, log_std0, _ = _actor_and_critic(residual_run / "model.zip")
+    assert np.abs(action_w0).max() > 0 and not np.allclose(log_std0, log_std)
+    # warm-up ending at the first rollout (32 steps): the second update trains the actor too
+    half = _train("residual-ppo", tmp_path / "half", "--critic-warmup", "64")
+    assert np.abs(_actor_and_critic(half / "model.zip")[0]).max() > 0
+
+
 def test_resume_continues_step_count(ppo_run, tmp_path):
     out = tmp_path / "resumed"
     rc = main(["train", "ppo", "--timesteps", "32", "--resume", str(ppo_run / "model.zip"), "--out", str(out), *TINY])
@@ -116,6 +142,7 @@ def test_residual_starts_at_zero():
     (["train", "residual-ppo", "--timesteps", "-5"], "--timesteps must be > 0"),
     (["train", "ppo", "--timesteps", "64", "--resume", "/nonexistent/model.zip"], "checkpoint not found"),
     (["train", "ppo", "--timesteps", "64", "--num-envs", "0"], "--num-envs"),
+    (["train", "residual-ppo", "--timesteps", "64", "--critic-warmup", "-1"], "--critic-warmup must be >= 0"),
 ])
 def test_bad_input_one_line(argv, needle, capsys):
     assert main(argv) == 2

@@ -62,6 +62,9 @@ class PPOConfig:
     residual_log_std_init: float = -2.0   #: residual-ppo: initial log std (std 0.14: stay near the base)
     residual_scale: float = 0.3           #: residual-ppo: action units per residual unit
     residual_base: str = "mpc"            #: residual-ppo: base policy, "mpc" or "heuristic"
+    critic_warmup: int = 0                #: env steps (all envs) in which only the value net trains
+    #: (actor and log std frozen): the critic first learns the base policy's values, so the
+    #: actor's first updates follow real advantages instead of an untrained critic's noise
     norm_obs: bool = True                 #: VecNormalize observations
     norm_reward: bool = True              #: VecNormalize rewards (by the discounted-return std)
     clip_obs: float = 10.0                #: VecNormalize observation clip
@@ -169,6 +172,25 @@ def _callbacks(cfg: PPOConfig, out: Path, num_envs: int, eval_venv, residual_met
             finally:
                 self.eval_freq = freq
 
+    class CriticWarmup(BaseCallback):
+        """Freeze the actor (``mlp_extractor.policy_net``, ``action_net``, ``log_std``) until
+        ``cfg.critic_warmup`` env steps are collected; the update after that trains both."""
+
+        def _actor_trainable(self, trainable: bool) -> None:
+            pol = self.model.policy
+            for p in [*pol.mlp_extractor.policy_net.parameters(), *pol.action_net.parameters(), pol.log_std]:
+                p.requires_grad_(trainable)
+
+        def _on_training_start(self) -> None:
+            self._actor_trainable(self.model.num_timesteps >= cfg.critic_warmup)
+
+        def _on_rollout_end(self) -> None:  # runs before each update
+            if self.model.num_timesteps >= cfg.critic_warmup:
+                self._actor_trainable(True)
+
+        def _on_step(self) -> bool:
+            return True
+
     for d in ("checkpoints", "best"):
         (out / d).mkdir(parents=True, exist_ok=True)
         if residual_meta is not None:
@@ -178,7 +200,7 @@ def _callbacks(cfg: PPOConfig, out: Path, num_envs: int, eval_venv, residual_met
     ev = FixedSetEval(eval_venv, n_eval_episodes=cfg.eval_episodes, eval_freq=max(cfg.eval_every // num_envs, 1),
                       best_model_save_path=str(out / "best"), log_path=str(out / "eval"), deterministic=True,
                       callback_on_new_best=SaveBestVecNormalize(), verbose=0)
-    return [ckpt, ev]
+    return [ckpt, ev, CriticWarmup()]
 
 
 # ============================================================================ CLI
@@ -198,6 +220,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--batch-size", type=int, default=None, help="minibatch size (default PPOConfig: 64)")
     g.add_argument("--n-epochs", type=int, default=None, help="epochs per update (default PPOConfig: 10)")
     g.add_argument("--learning-rate", type=float, default=None, help="learning rate (default PPOConfig: 3e-4)")
+    g.add_argument("--critic-warmup", type=int, default=None, metavar="STEPS",
+                   help="env steps in which only the value net trains, actor frozen (>= 0; default 0)")
     g.add_argument("--checkpoint-every", type=int, default=None, help="env steps between checkpoints (default 10000)")
     g.add_argument("--eval-every", type=int, default=None, help="env steps between evaluations (default 5000)")
     g.add_argument("--eval-episodes", type=int, default=None, help="episodes per evaluation (default 3)")
@@ -219,6 +243,11 @@ def resolve_config(args: argparse.Namespace, resume_meta: dict | None) -> PPOCon
         _positive("--" + opt.replace("_", "-"), v)
         if v is not None:
             setattr(cfg, attr, v)
+    warmup = getattr(args, "critic_warmup", None)
+    if warmup is not None:
+        if warmup < 0:
+            raise ValueError(f"--critic-warmup must be >= 0, got {warmup}")
+        cfg.critic_warmup = int(warmup)
     if resume_meta:
         cfg.residual_base = resume_meta.get("base", cfg.residual_base)
         cfg.residual_scale = float(resume_meta.get("scale", cfg.residual_scale))
