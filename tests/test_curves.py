@@ -55,3 +55,17 @@ def test_reference_lines_from_evaluate_output(tmp_path, capsys):
     assert main([str(run), "--reference", str(ref), "--out", str(tmp_path / "c.png")]) == 0
     assert main([str(run), "--reference", str(tmp_path / "none"), "--out", str(tmp_path / "d.png")]) == 2
     assert "no results.json" in capsys.readouterr().err
+
+
+def test_config_sets_full_length_and_warmup(tmp_path):
+    import json
+
+    run = tmp_path / "run"
+    (run / "eval").mkdir(parents=True)
+    np.savez(run / "eval" / "evaluations.npz", timesteps=np.array([100, 200]),
+             results=np.array([[1.0, 3.0], [5.0, 7.0]]), ep_lengths=np.array([[50, 40], [50, 62]]))
+    (run / "config.json").write_text(json.dumps({"max_decisions": 62, "ppo": {"critic_warmup": 150}}))
+    r = load_run(run)
+    np.testing.assert_allclose(r["success"], [0.0, 0.5])  # 50 decisions is a fall, not the full length
+    assert r["critic_warmup"] == 150
+    assert main([str(run), "--out", str(tmp_path / "c.png")]) == 0

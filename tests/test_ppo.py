@@ -55,7 +55,11 @@ def test_ppo_outputs_and_evaluate(ppo_run, tmp_path):
     assert any((ppo_run / "tb").rglob("events.out.tfevents.*"))
     cfg = json.loads((ppo_run / "config.json").read_text())
     assert cfg["algorithm"] == "ppo" and cfg["num_timesteps"] == 64 and cfg["ppo"]["n_steps"] == 32
-    assert cfg["env_kwargs"] == {"episode_seconds": 1.0}
+    assert cfg["env_kwargs"] == {"episode_seconds": 1.0} and cfg["finished"] is True
+    from envs.footstep_env import Solo12FootstepEnv
+    env = Solo12FootstepEnv(episode_seconds=1.0)
+    assert cfg["max_decisions"] == env.max_decisions
+    env.close()
     # evaluated at the first step (initial policy), then every 32 steps
     assert np.load(ppo_run / "eval" / "evaluations.npz")["timesteps"].tolist() == [1, 32, 64]
     _evaluate("ppo", ppo_run / "model.zip", tmp_path / "a")

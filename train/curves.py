@@ -6,7 +6,8 @@ seeded evaluation episodes) and ``config.json``; an episode counts as a success 
 lasts the env's full number of decisions (no fall). The success panel shows the 95 %
 Wilson interval of each evaluation (a handful of episodes gives a wide one). When the run
 has TensorBoard logs, a third panel shows the return of the training episodes
-(``rollout/ep_rew_mean``: mean of the last 100, stochastic policy, raw reward).
+(``rollout/ep_rew_mean``: mean of the last 100, stochastic policy, raw reward). A run with
+``critic_warmup`` shades the steps in which its actor was frozen (the base policy's level).
 """
 
 from __future__ import annotations
@@ -30,15 +31,17 @@ def load_run(run: Path) -> dict:
     lengths = data["ep_lengths"]
     full = lengths.max() if lengths.size else 0
     config = run / "config.json"
+    warmup = 0
     if config.exists():
         cfg = json.loads(config.read_text())
-        full = int(cfg.get("max_decisions", full)) or full
+        full = int(cfg.get("max_decisions") or full)
+        warmup = int(cfg.get("ppo", {}).get("critic_warmup", 0))
     n_eval = lengths.shape[1] if lengths.ndim == 2 else 0
     wins = (lengths >= full).sum(axis=1)
     return {"name": run.name, "steps": data["timesteps"], "reward": data["results"].mean(axis=1),
             "reward_std": data["results"].std(axis=1), "success": wins / max(n_eval, 1),
             "success_ci": np.array([wilson(int(k), n_eval) for k in wins]).reshape(-1, 2),
-            "train": training_returns(run)}
+            "train": training_returns(run), "critic_warmup": warmup}
 
 
 def training_returns(run: Path):
@@ -88,6 +91,10 @@ def plot(runs: list[dict], path: str, references: list | None = None) -> None:
                           color=line.get_color())
         if with_train and r["train"] is not None:
             axes[2].plot(*r["train"], label=r["name"], color=line.get_color())
+        if r["critic_warmup"] > 0:
+            for ax in axes:
+                ax.axvspan(0, r["critic_warmup"], color=line.get_color(), alpha=0.08,
+                           label=f"{r['name']}: critic warm-up (actor frozen)" if ax is ax_r else None)
     for k, (name, ret, success) in enumerate(references or []):
         style = dict(color="k", linestyle=("--", ":", "-.")[k % 3], linewidth=1.2)
         ax_r.axhline(ret, label=name, **style)

@@ -285,7 +285,9 @@ def run(args: argparse.Namespace) -> int:
     from .suites import make_env, parse_env_kwargs
 
     env_kwargs = parse_env_kwargs(args.env_kwargs)
-    make_env(env_kwargs).close()  # bad kwargs → one-line error before any worker starts
+    probe = make_env(env_kwargs)  # bad kwargs → one-line error before any worker starts
+    max_decisions = int(probe.unwrapped.max_decisions)
+    probe.close()
 
     import torch
     from stable_baselines3 import PPO
@@ -329,6 +331,13 @@ def run(args: argparse.Namespace) -> int:
             start = 0
         if residual_meta is not None:
             (out / "residual.json").write_text(json.dumps(residual_meta))
+        # written now (an interrupted run keeps it) and again with the final step count
+        config = {"algorithm": args.algorithm, "ppo": asdict(cfg), "env_kwargs": env_kwargs,
+                  "max_decisions": max_decisions, "num_envs": args.num_envs, "seed": args.seed,
+                  "timesteps": timesteps, "resume": str(resume) if resume else None, "start_timesteps": start,
+                  "num_timesteps": None, "eval_seeds": eval_seeds, "residual": residual_meta,
+                  "model": str(out / "model.zip"), "wall_s": None, "finished": False}
+        _write_config(out, config)
         callbacks = _callbacks(cfg, out, args.num_envs, eval_venv, residual_meta)
         model.learn(total_timesteps=timesteps, callback=callbacks, reset_num_timesteps=resume is None,
                     tb_log_name=args.algorithm, progress_bar=not args.quiet)
@@ -338,18 +347,19 @@ def run(args: argparse.Namespace) -> int:
         venv.close()
         if eval_venv is not None:
             eval_venv.close()
-    config = {"algorithm": args.algorithm, "ppo": asdict(cfg), "env_kwargs": env_kwargs,
-              "num_envs": args.num_envs, "seed": args.seed, "timesteps": timesteps,
-              "resume": str(resume) if resume else None, "start_timesteps": start,
-              "num_timesteps": int(model.num_timesteps), "eval_seeds": eval_seeds,
-              "residual": residual_meta, "model": str(out / "model.zip"),
-              "wall_s": time.perf_counter() - t0}
-    (out / "config.json").write_text(json.dumps(config, indent=2, default=list))
+    config.update(num_timesteps=int(model.num_timesteps), wall_s=time.perf_counter() - t0, finished=True)
+    _write_config(out, config)
     kind = "residual" if residual else "ppo"
     print(f"{args.algorithm}: {start} -> {model.num_timesteps} env steps, model written to {out / 'model.zip'} "
           f"({config['wall_s']:.1f} s); evaluate with solostep evaluate --policy {kind} "
           f"--checkpoint {out / 'model.zip'}")
     return 0
+
+
+def _write_config(out: Path, config: dict) -> None:
+    tmp = out / "config.json.tmp"
+    tmp.write_text(json.dumps(config, indent=2, default=list))
+    tmp.replace(out / "config.json")
 
 
 def new_model(cfg: PPOConfig, venv, residual: bool, tensorboard_log: str | None = None, seed: int = 0):
