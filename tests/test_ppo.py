@@ -116,6 +116,20 @@ def test_resume_continues_step_count(ppo_run, tmp_path):
         assert pickle.load(fh).obs_rms.count > 64
 
 
+def test_log_std_and_target_kl_options():
+    import argparse
+
+    from train.ppo import resolve_config
+
+    def args(algorithm, **kw):
+        return argparse.Namespace(algorithm=algorithm, **kw)
+
+    res = resolve_config(args("residual-ppo", log_std_init=-1.0, target_kl=0.02), None)
+    assert res.residual_log_std_init == -1.0 and res.log_std_init == -0.5 and res.target_kl == 0.02
+    ppo = resolve_config(args("ppo", log_std_init=-1.0), None)
+    assert ppo.log_std_init == -1.0 and ppo.residual_log_std_init == -2.0 and ppo.target_kl is None
+
+
 def test_residual_starts_at_zero():
     import torch
 
@@ -147,6 +161,8 @@ def test_residual_starts_at_zero():
     (["train", "ppo", "--timesteps", "64", "--resume", "/nonexistent/model.zip"], "checkpoint not found"),
     (["train", "ppo", "--timesteps", "64", "--num-envs", "0"], "--num-envs"),
     (["train", "residual-ppo", "--timesteps", "64", "--critic-warmup", "-1"], "--critic-warmup must be >= 0"),
+    (["train", "ppo", "--timesteps", "64", "--target-kl", "0"], "--target-kl must be > 0"),
+    (["train", "residual-ppo", "--timesteps", "64", "--log-std-init", "3"], "--log-std-init must be in [-5, 1]"),
 ])
 def test_bad_input_one_line(argv, needle, capsys):
     assert main(argv) == 2

@@ -56,6 +56,7 @@ class PPOConfig:
     ent_coef: float = 0.0                 #: entropy bonus
     vf_coef: float = 0.5                  #: value loss weight
     max_grad_norm: float = 0.5            #: gradient clip
+    target_kl: float | None = None        #: stop an update's epochs once approx. KL > 1.5 × this (None: off)
     net_arch: list = field(default_factory=lambda: [256, 256])  #: hidden layers, pi and vf (separate nets)
     activation: str = "tanh"              #: "tanh" or "relu"
     log_std_init: float = -0.5            #: ppo: initial log std of the Gaussian (std 0.61)
@@ -220,6 +221,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--batch-size", type=int, default=None, help="minibatch size (default PPOConfig: 64)")
     g.add_argument("--n-epochs", type=int, default=None, help="epochs per update (default PPOConfig: 10)")
     g.add_argument("--learning-rate", type=float, default=None, help="learning rate (default PPOConfig: 3e-4)")
+    g.add_argument("--target-kl", type=float, default=None,
+                   help="early-stop an update's epochs at approx. KL > 1.5 × this (> 0; default off)")
+    g.add_argument("--log-std-init", type=float, default=None,
+                   help="initial log std of the Gaussian, in [-5, 1] (default PPOConfig: -0.5 for ppo, "
+                        "-2.0 for residual-ppo)")
     g.add_argument("--critic-warmup", type=int, default=None, metavar="STEPS",
                    help="env steps in which only the value net trains, actor frozen (>= 0; default 0)")
     g.add_argument("--checkpoint-every", type=int, default=None, help="env steps between checkpoints (default 10000)")
@@ -243,6 +249,16 @@ def resolve_config(args: argparse.Namespace, resume_meta: dict | None) -> PPOCon
         _positive("--" + opt.replace("_", "-"), v)
         if v is not None:
             setattr(cfg, attr, v)
+    target_kl = getattr(args, "target_kl", None)
+    _positive("--target-kl", target_kl)
+    if target_kl is not None:
+        cfg.target_kl = float(target_kl)
+    log_std = getattr(args, "log_std_init", None)
+    if log_std is not None:
+        if not -5.0 <= log_std <= 1.0:
+            raise ValueError(f"--log-std-init must be in [-5, 1], got {log_std}")
+        field_name = "residual_log_std_init" if getattr(args, "algorithm", None) == "residual-ppo" else "log_std_init"
+        setattr(cfg, field_name, float(log_std))
     warmup = getattr(args, "critic_warmup", None)
     if warmup is not None:
         if warmup < 0:
@@ -377,7 +393,7 @@ def new_model(cfg: PPOConfig, venv, residual: bool, tensorboard_log: str | None 
     model = PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,
                 learning_rate=cfg.learning_rate, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda,
                 clip_range=cfg.clip_range, ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef,
-                max_grad_norm=cfg.max_grad_norm, policy_kwargs=policy_kwargs,
+                max_grad_norm=cfg.max_grad_norm, target_kl=cfg.target_kl, policy_kwargs=policy_kwargs,
                 tensorboard_log=tensorboard_log, seed=seed, device="cpu", verbose=0)
     if residual:
         zero_action_mean(model)
