@@ -29,3 +29,33 @@ def test_pool_errors(tmp_path, capsys):
         pool([a], "flat")
     assert main(["--group", "bc", str(tmp_path / "missing")]) == 2
     assert "no results.json" in capsys.readouterr().err
+
+
+def test_paired_counts_discordant_seeds(tmp_path, capsys):
+    from train.pool import outcomes, paired
+
+    # a wins seeds 0-7 and 9, b wins 0-5 and 8: discordant a-only {6, 7, 9}, b-only {8}
+    a = _results(tmp_path / "a", [True] * 8 + [False, True])
+    b = _results(tmp_path / "b", [True] * 6 + [False, False, True, False])
+    r = paired(outcomes([a], "flat"), outcomes([b], "flat"))
+    assert (r["episodes"], r["a_only"], r["b_only"]) == (10, 3, 1)
+    assert r["diff"] == pytest.approx(0.2)
+    assert r["mcnemar_p"] == pytest.approx(2 * (1 + 4) / 16)  # exact binomial, 4 discordant
+    lo, hi = r["diff_ci95"]
+    assert lo < 0.0 < hi  # 4 discordant pairs cannot separate them
+    assert main(["--group", "a", a, "--group", "b", b, "--paired", "a", "b"]) == 0
+    assert "a only 3, b only 1" in capsys.readouterr().out
+    # identical outcomes: difference 0, p = 1
+    same = paired(outcomes([a], "flat"), outcomes([a], "flat"))
+    assert same["diff"] == 0.0 and same["mcnemar_p"] == 1.0
+
+
+def test_paired_errors(tmp_path, capsys):
+    a = _results(tmp_path / "a", [True, False])
+    b = _results(tmp_path / "b", [True, True], seed0=5)
+    assert main(["--group", "a", a, "--group", "b", b, "--paired", "a", "c"]) == 2
+    assert "unknown group(s) c" in capsys.readouterr().err
+    assert main(["--group", "a", a, "--group", "b", b, "--paired", "a", "b"]) == 2
+    assert "share no seeds" in capsys.readouterr().err
+    assert main(["--group", "a", a, a, "--group", "b", b, "--paired", "a", "b"]) == 2
+    assert "appears twice" in capsys.readouterr().err

@@ -9,18 +9,31 @@ compare methods, train each several times (other data and training seeds) and po
 group's episodes of one suite are counted together, the Wilson interval is computed on
 the pooled count, and the per-run rates are listed beside it. Each ``DIR`` is an
 ``evaluate --out`` folder (its ``results.json``); every policy and run in it is counted.
+
+``--paired A B`` also compares groups ``A`` and ``B`` episode by episode on the seeds they
+share (every policy meets the same scenario for the same seed, so a paired comparison is
+far tighter than two independent intervals): the discordant counts, the difference of
+success rates with its 95 % Agresti–Min interval, and the exact McNemar p-value.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
 from .evaluate import wilson
 
-__all__ = ["pool"]
+__all__ = ["pool", "paired"]
+
+
+def _load(d: str) -> dict:
+    path = Path(d) / "results.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"no results.json in {d}")
+    return json.loads(path.read_text())
 
 
 def pool(dirs: list[str], suite: str) -> dict:
@@ -32,10 +45,7 @@ def pool(dirs: list[str], suite: str) -> dict:
     """
     runs, k, n = [], 0, 0
     for d in dirs:
-        path = Path(d) / "results.json"
-        if not path.is_file():
-            raise FileNotFoundError(f"no results.json in {d}")
-        res = json.loads(path.read_text())
+        res = _load(d)
         found = False
         for policy, by_suite in res["episodes"].items():
             eps = by_suite.get(suite)
@@ -52,11 +62,53 @@ def pool(dirs: list[str], suite: str) -> dict:
             "runs": runs}
 
 
+def outcomes(dirs: list[str], suite: str) -> dict[int, bool]:
+    """``{seed: success}`` of the ``suite`` episodes in ``dirs`` (one episode per seed).
+
+    :raises ValueError: a seed met twice (several runs or policies: pair one run at a time).
+    """
+    seen: dict[int, bool] = {}
+    for d in dirs:
+        for by_suite in _load(d)["episodes"].values():
+            for e in by_suite.get(suite, []):
+                if int(e["seed"]) in seen:
+                    raise ValueError(f"seed {e['seed']} appears twice in {', '.join(dirs)}; "
+                                     "--paired needs one episode per seed in each group")
+                seen[int(e["seed"])] = bool(e["success"])
+    return seen
+
+
+def paired(a: dict[int, bool], b: dict[int, bool]) -> dict:
+    """Paired comparison of two ``{seed: success}`` maps on their shared seeds.
+
+    :returns: ``{"episodes", "a_only", "b_only", "diff", "diff_ci95", "mcnemar_p"}``:
+        ``a_only`` = seeds that ``a`` survived and ``b`` did not; ``diff`` = success rate of
+        ``a`` minus ``b``; its interval is Agresti–Min's (0.5 added to every cell of the
+        2×2 table); ``mcnemar_p`` is the exact two-sided McNemar p-value.
+    :raises ValueError: no shared seeds.
+    """
+    seeds = sorted(set(a) & set(b))
+    n = len(seeds)
+    if n == 0:
+        raise ValueError("--paired: the two groups share no seeds")
+    a_only = sum(a[s] and not b[s] for s in seeds)
+    b_only = sum(b[s] and not a[s] for s in seeds)
+    n_adj, d_adj = n + 2, (a_only - b_only) / (n + 2)
+    se = math.sqrt(max((a_only + b_only + 1) - (a_only - b_only) ** 2 / n_adj, 0.0)) / n_adj
+    m = a_only + b_only
+    tail = sum(math.comb(m, k) for k in range(min(a_only, b_only) + 1)) / 2 ** m if m else 1.0
+    return {"episodes": n, "a_only": a_only, "b_only": b_only, "diff": (a_only - b_only) / n,
+            "diff_ci95": [max(d_adj - 1.96 * se, -1.0), min(d_adj + 1.96 * se, 1.0)],
+            "mcnemar_p": min(1.0, 2 * tail)}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--group", nargs="+", action="append", required=True, metavar=("NAME", "DIR"),
                         help="a method's name, then its evaluate output folders")
     parser.add_argument("--suite", default="flat", help="suite to pool (default flat)")
+    parser.add_argument("--paired", nargs=2, default=None, metavar=("A", "B"),
+                        help="also compare groups A and B episode by episode on their shared seeds")
     parser.add_argument("--json", default=None, metavar="PATH", help="also write the pooled figures")
     args = parser.parse_args(argv)
     out = {}
@@ -73,6 +125,24 @@ def main(argv: list[str] | None = None) -> int:
         lo, hi = r["success_ci95"]
         per = ", ".join(f"{x['successes']}/{x['episodes']}" for x in r["runs"])
         print(f"| {name} | {len(r['runs'])} | {r['episodes']} | {r['success_rate']:.3f} [{lo:.2f}, {hi:.2f}] | {per} |")
+    if args.paired:
+        groups = {name: dirs for name, *dirs in args.group}
+        missing = [g for g in args.paired if g not in groups]
+        if missing:
+            print(f"train.pool: error: --paired names unknown group(s) {', '.join(missing)}; "
+                  f"known: {', '.join(groups)}", file=sys.stderr)
+            return 2
+        name_a, name_b = args.paired
+        try:
+            cmp = paired(outcomes(groups[name_a], args.suite), outcomes(groups[name_b], args.suite))
+        except ValueError as exc:
+            print(f"train.pool: error: {exc}", file=sys.stderr)
+            return 2
+        lo, hi = cmp["diff_ci95"]
+        print(f"\npaired {name_a} − {name_b} on {cmp['episodes']} shared seeds: {name_a} only "
+              f"{cmp['a_only']}, {name_b} only {cmp['b_only']}; success difference {cmp['diff']:+.3f} "
+              f"[{lo:+.2f}, {hi:+.2f}], exact McNemar p = {cmp['mcnemar_p']:.3f}")
+        out["paired"] = {"a": name_a, "b": name_b, **cmp}
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))
     return 0
