@@ -59,3 +59,18 @@ def test_paired_errors(tmp_path, capsys):
     assert "share no seeds" in capsys.readouterr().err
     assert main(["--group", "a", a, a, "--group", "b", b, "--paired", "a", "b"]) == 2
     assert "appears twice" in capsys.readouterr().err
+
+
+def test_paired_picks_a_policy_of_a_folder(tmp_path):
+    from train.pool import outcomes
+
+    d = tmp_path / "both"
+    d.mkdir()
+    eps = {"mpc": {"pushes": [{"seed": 0, "success": True}]}, "heuristic": {"pushes": [{"seed": 0, "success": False}]}}
+    (d / "results.json").write_text(json.dumps({"episodes": eps}))
+    assert outcomes([f"{d}:mpc"], "pushes") == {0: True}
+    assert outcomes([f"{d}:heuristic"], "pushes") == {0: False}
+    with pytest.raises(ValueError, match="appears twice"):
+        outcomes([str(d)], "pushes")
+    with pytest.raises(ValueError, match="no policy 'bc'"):
+        outcomes([f"{d}:bc"], "pushes")

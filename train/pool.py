@@ -13,7 +13,8 @@ the pooled count, and the per-run rates are listed beside it. Each ``DIR`` is an
 ``--paired A B`` also compares groups ``A`` and ``B`` episode by episode on the seeds they
 share (every policy meets the same scenario for the same seed, so a paired comparison is
 far tighter than two independent intervals): the discordant counts, the difference of
-success rates with its 95 % Agresti–Min interval, and the exact McNemar p-value.
+success rates with its 95 % Agresti–Min interval, and the exact McNemar p-value. A folder
+that holds several policies is named ``DIR:POLICY`` to pair one of them.
 """
 
 from __future__ import annotations
@@ -69,11 +70,17 @@ def outcomes(dirs: list[str], suite: str) -> dict[int, bool]:
     """
     seen: dict[int, bool] = {}
     for d in dirs:
-        for by_suite in _load(d)["episodes"].values():
+        folder, _, policy = d.partition(":")
+        episodes = _load(folder)["episodes"]
+        if policy and policy not in episodes:
+            raise ValueError(f"{folder} has no policy {policy!r}; it has {', '.join(episodes)}")
+        for name, by_suite in episodes.items():
+            if policy and name != policy:
+                continue
             for e in by_suite.get(suite, []):
                 if int(e["seed"]) in seen:
                     raise ValueError(f"seed {e['seed']} appears twice in {', '.join(dirs)}; "
-                                     "--paired needs one episode per seed in each group")
+                                     "--paired needs one episode per seed in each group (DIR:POLICY picks one policy)")
                 seen[int(e["seed"])] = bool(e["success"])
     return seen
 
