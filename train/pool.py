@@ -8,13 +8,12 @@ success rate, and a learner's success also varies with its training data and see
 compare methods, train each several times (other data and training seeds) and pool: every
 group's episodes of one suite are counted together, the Wilson interval is computed on
 the pooled count, and the per-run rates are listed beside it. Each ``DIR`` is an
-``evaluate --out`` folder (its ``results.json``); every policy and run in it is counted.
+``evaluate --out`` folder (its ``results.json``); every policy and run in it is counted (``DIR:POLICY``: only that policy).
 
 ``--paired A B`` also compares groups ``A`` and ``B`` episode by episode on the seeds they
 share (every policy meets the same scenario for the same seed, so a paired comparison is
 far tighter than two independent intervals): the discordant counts, the difference of
-success rates with its 95 % Agresti–Min interval, and the exact McNemar p-value. A folder
-that holds several policies is named ``DIR:POLICY`` to pair one of them.
+success rates with its 95 % Agresti–Min interval, and the exact McNemar p-value.
 """
 
 from __future__ import annotations
@@ -30,11 +29,17 @@ from .evaluate import wilson
 __all__ = ["pool", "paired"]
 
 
-def _load(d: str) -> dict:
-    path = Path(d) / "results.json"
+def _episodes(d: str, suite: str) -> dict[str, list]:
+    """``{policy: episodes of suite}`` of an evaluate folder ``DIR`` or one policy ``DIR:POLICY``."""
+    folder, _, only = d.partition(":")
+    path = Path(folder) / "results.json"
     if not path.is_file():
-        raise FileNotFoundError(f"no results.json in {d}")
-    return json.loads(path.read_text())
+        raise FileNotFoundError(f"no results.json in {folder}")
+    episodes = json.loads(path.read_text())["episodes"]
+    if only and only not in episodes:
+        raise ValueError(f"{folder} has no policy {only!r}; it has {', '.join(episodes)}")
+    return {p: by_suite[suite] for p, by_suite in episodes.items()
+            if (not only or p == only) and by_suite.get(suite)}
 
 
 def pool(dirs: list[str], suite: str) -> dict:
@@ -46,12 +51,8 @@ def pool(dirs: list[str], suite: str) -> dict:
     """
     runs, k, n = [], 0, 0
     for d in dirs:
-        res = _load(d)
         found = False
-        for policy, by_suite in res["episodes"].items():
-            eps = by_suite.get(suite)
-            if not eps:
-                continue
+        for policy, eps in _episodes(d, suite).items():
             found = True
             wins = sum(bool(e["success"]) for e in eps)
             runs.append({"dir": str(d), "policy": policy, "episodes": len(eps), "successes": wins,
@@ -70,17 +71,11 @@ def outcomes(dirs: list[str], suite: str) -> dict[int, bool]:
     """
     seen: dict[int, bool] = {}
     for d in dirs:
-        folder, _, policy = d.partition(":")
-        episodes = _load(folder)["episodes"]
-        if policy and policy not in episodes:
-            raise ValueError(f"{folder} has no policy {policy!r}; it has {', '.join(episodes)}")
-        for name, by_suite in episodes.items():
-            if policy and name != policy:
-                continue
-            for e in by_suite.get(suite, []):
+        for eps in _episodes(d, suite).values():
+            for e in eps:
                 if int(e["seed"]) in seen:
-                    raise ValueError(f"seed {e['seed']} appears twice in {', '.join(dirs)}; "
-                                     "--paired needs one episode per seed in each group (DIR:POLICY picks one policy)")
+                    raise ValueError(f"seed {e['seed']} appears twice in {', '.join(dirs)}; --paired needs "
+                                     "one episode per seed in each group (DIR:POLICY picks one policy)")
                 seen[int(e["seed"])] = bool(e["success"])
     return seen
 
