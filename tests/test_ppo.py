@@ -101,10 +101,14 @@ def test_critic_warmup_freezes_actor(residual_run, tmp_path):
     assert np.abs(_actor_and_critic(half / "model.zip")[0]).max() > 0
 
 
-def test_resume_continues_step_count(ppo_run, tmp_path):
+def test_resume_continues_step_count(ppo_run, tmp_path, capsys):
     out = tmp_path / "resumed"
-    rc = main(["train", "ppo", "--timesteps", "32", "--resume", str(ppo_run / "model.zip"), "--out", str(out), *TINY])
+    rc = main(["train", "ppo", "--timesteps", "32", "--resume", str(ppo_run / "model.zip"), "--out", str(out), *TINY,
+               "--learning-rate", "0.001"])
     assert rc == 0
+    # the checkpoint's hyper-parameters are what trained, and the config says so
+    assert "not used: --learning-rate 0.001 (checkpoint: 0.0003)" in capsys.readouterr().out
+    assert json.loads((out / "config.json").read_text())["ppo"]["learning_rate"] == 3e-4
     assert _num_timesteps(ppo_run / "model.zip") == 64
     assert _num_timesteps(out / "model.zip") == 96
     cfg = json.loads((out / "config.json").read_text())

@@ -4,7 +4,8 @@
 run's ``eval/evaluations.npz`` (SB3 ``EvalCallback``: rewards and lengths of the fixed
 seeded evaluation episodes) and ``config.json``; an episode counts as a success when it
 lasts the env's full number of decisions (no fall). The success panel shows the 95 %
-Wilson interval of each evaluation (a handful of episodes gives a wide one). When the run
+Wilson interval of each evaluation (a handful of episodes gives a wide one), the return
+panel the 95 % interval of the mean return. When the run
 has TensorBoard logs, a third panel shows the return of the training episodes
 (``rollout/ep_rew_mean``: mean of the last 100, stochastic policy, raw reward). A run with
 ``critic_warmup`` shades the steps in which its actor was frozen (the base policy's level).
@@ -39,7 +40,9 @@ def load_run(run: Path) -> dict:
     n_eval = lengths.shape[1] if lengths.ndim == 2 else 0
     wins = (lengths >= full).sum(axis=1)
     return {"name": run.name, "steps": data["timesteps"], "reward": data["results"].mean(axis=1),
-            "reward_std": data["results"].std(axis=1), "success": wins / max(n_eval, 1),
+            # 95 % interval of the mean (a few falls make the per-episode spread ±15)
+            "reward_ci": 1.96 * data["results"].std(axis=1, ddof=1) / np.sqrt(max(n_eval, 1))
+            if n_eval > 1 else np.zeros(len(data["timesteps"])), "success": wins / max(n_eval, 1),
             "success_ci": np.array([wilson(int(k), n_eval) for k in wins]).reshape(-1, 2),
             "train": training_returns(run), "critic_warmup": warmup}
 
@@ -85,7 +88,7 @@ def plot(runs: list[dict], path: str, references: list | None = None) -> None:
     ax_r, ax_s = axes[0], axes[1]
     for r in runs:
         line, = ax_r.plot(r["steps"], r["reward"], marker="o", label=r["name"])
-        ax_r.fill_between(r["steps"], r["reward"] - r["reward_std"], r["reward"] + r["reward_std"], alpha=0.2)
+        ax_r.fill_between(r["steps"], r["reward"] - r["reward_ci"], r["reward"] + r["reward_ci"], alpha=0.2)
         ax_s.plot(r["steps"], r["success"], marker="o", label=r["name"], color=line.get_color())
         ax_s.fill_between(r["steps"], r["success_ci"][:, 0], r["success_ci"][:, 1], alpha=0.15,
                           color=line.get_color())
@@ -99,13 +102,13 @@ def plot(runs: list[dict], path: str, references: list | None = None) -> None:
         style = dict(color="k", linestyle=("--", ":", "-.")[k % 3], linewidth=1.2)
         ax_r.axhline(ret, label=name, **style)
         ax_s.axhline(success, label=name, **style)
-    ax_r.set_xlabel("env steps"); ax_r.set_ylabel("evaluation return (mean ± std)")
+    ax_r.set_xlabel("env steps"); ax_r.set_ylabel("evaluation return (mean, 95 % CI)")
     ax_s.set_xlabel("env steps"); ax_s.set_ylabel("evaluation success rate (95 % CI)"); ax_s.set_ylim(-0.05, 1.05)
     if with_train:
         axes[2].set_xlabel("env steps"); axes[2].set_ylabel("training return (last 100 episodes)")
     for ax in axes:
         ax.grid(alpha=0.3)
-        ax.legend()
+        ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

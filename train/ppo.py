@@ -23,7 +23,8 @@ Output folder ``DIR``:
 Every zip loads with ``solostep evaluate --policy ppo|residual --checkpoint PATH``.
 ``--resume CHECKPOINT`` loads the model and its VecNormalize pickle (same lookup as
 evaluate) and trains ``--timesteps`` *more* steps (``reset_num_timesteps=False``: the
-step count, TensorBoard x-axis and checkpoint names continue).
+step count, TensorBoard x-axis and checkpoint names continue) with the checkpoint's
+hyper-parameters (``config.json`` records them; differing flags are reported as not used).
 """
 
 from __future__ import annotations
@@ -340,6 +341,7 @@ def run(args: argparse.Namespace) -> int:
             except Exception as exc:
                 raise ValueError(f"cannot load checkpoint {resume}: {exc}") from None
             start = int(model.num_timesteps)
+            _adopt_checkpoint_hyperparameters(cfg, model, args)
         else:
             venv = VecNormalize(venv, norm_obs=cfg.norm_obs, norm_reward=cfg.norm_reward,
                                 clip_obs=cfg.clip_obs, gamma=cfg.gamma)
@@ -370,6 +372,27 @@ def run(args: argparse.Namespace) -> int:
           f"({config['wall_s']:.1f} s); evaluate with solostep evaluate --policy {kind} "
           f"--checkpoint {out / 'model.zip'}")
     return 0
+
+
+#: PPOConfig fields that a loaded SB3 model carries (and keeps when resumed)
+_MODEL_HYPERPARAMETERS = ("n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "gae_lambda",
+                          "target_kl", "ent_coef", "vf_coef", "max_grad_norm")
+
+
+def _adopt_checkpoint_hyperparameters(cfg: PPOConfig, model, args: argparse.Namespace) -> None:
+    """A resumed run trains with the checkpoint's hyper-parameters: copy them into ``cfg``
+    (so config.json records what ran) and say which command-line values were not used."""
+    ignored = []
+    for name in _MODEL_HYPERPARAMETERS:
+        value = getattr(model, name)
+        if value is not None and not isinstance(value, (int, float)):
+            continue  # a schedule: keep the config's number
+        asked = getattr(args, name, None)
+        if asked is not None and asked != value:
+            ignored.append(f"--{name.replace('_', '-')} {asked} (checkpoint: {value})")
+        setattr(cfg, name, value)
+    if ignored:
+        print("note: --resume trains with the checkpoint's hyper-parameters; not used: " + ", ".join(ignored))
 
 
 def _write_config(out: Path, config: dict) -> None:
