@@ -213,7 +213,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="env steps to train (> 0; with --resume: steps more). Default 100000")
     g.add_argument("--num-envs", type=int, default=1, help="parallel envs (SubprocVecEnv when > 1; default 1)")
     g.add_argument("--resume", default=None, metavar="CHECKPOINT",
-                   help="SB3 zip to continue (its VecNormalize pickle is loaded; the step count continues)")
+                   help="SB3 zip to continue (its VecNormalize pickle is loaded; the step count and the "
+                        "checkpoint's hyper-parameters continue)")
     g.add_argument("--base", default=None, choices=BASES,
                    help="residual-ppo base policy (default mpc, or the resumed checkpoint's residual.json)")
     g.add_argument("--residual-scale", type=float, default=None,
