@@ -244,17 +244,13 @@ def _positive(name: str, value, allow_none: bool = True):
 
 def resolve_config(args: argparse.Namespace, resume_meta: dict | None) -> PPOConfig:
     cfg = PPOConfig()
-    for opt, attr in (("n_steps", "n_steps"), ("batch_size", "batch_size"), ("n_epochs", "n_epochs"),
-                      ("learning_rate", "learning_rate"), ("checkpoint_every", "checkpoint_every"),
-                      ("eval_every", "eval_every"), ("eval_episodes", "eval_episodes")):
-        v = getattr(args, opt, None)
-        _positive("--" + opt.replace("_", "-"), v)
+    # options named as their PPOConfig field, each > 0 when given
+    for name in ("n_steps", "batch_size", "n_epochs", "learning_rate", "target_kl", "checkpoint_every",
+                 "eval_every", "eval_episodes"):
+        v = getattr(args, name, None)
+        _positive("--" + name.replace("_", "-"), v)
         if v is not None:
-            setattr(cfg, attr, v)
-    target_kl = getattr(args, "target_kl", None)
-    _positive("--target-kl", target_kl)
-    if target_kl is not None:
-        cfg.target_kl = float(target_kl)
+            setattr(cfg, name, v)
     log_std = getattr(args, "log_std_init", None)
     if log_std is not None:
         if not -5.0 <= log_std <= 1.0:
