@@ -83,6 +83,7 @@ def test_train_bc_then_evaluate(dataset, tmp_path):
             for key in ("mean_episode_s", "vel_rmse", "yaw_rmse", "cost_of_transport", "foot_slip",
                         "mean_return", "mpc_failures", "wall_s"):
                 assert math.isfinite(m[key]), (pol, suite, key)
+            assert 0 < m["lin_vel_term"] <= 1, (pol, suite)
     assert (ev / "results.csv").read_text().count("\n") == 5 and (ev / "metrics.png").is_file()
 
 

@@ -69,3 +69,25 @@ def test_config_sets_full_length_and_warmup(tmp_path):
     np.testing.assert_allclose(r["success"], [0.0, 0.5])  # 50 decisions is a fall, not the full length
     assert r["critic_warmup"] == 150
     assert main([str(run), "--out", str(tmp_path / "c.png")]) == 0
+
+
+def test_tracking_panel_from_eval_tracking(tmp_path):
+    import json
+
+    run = tmp_path / "run"
+    (run / "eval").mkdir(parents=True)
+    np.savez(run / "eval" / "evaluations.npz", timesteps=np.array([1, 100]),
+             results=np.array([[1.0], [2.0]]), ep_lengths=np.array([[62], [62]]))
+    np.savez(run / "eval" / "tracking.npz", timesteps=np.array([1, 100]), lin_vel=np.array([0.8, 0.9]),
+             yaw_rate=np.array([0.7, 0.75]))
+    steps, lin_vel = load_run(run)["tracking"]
+    assert steps.tolist() == [1, 100]
+    np.testing.assert_allclose(lin_vel, [0.8, 0.9])
+    ref = tmp_path / "ref"
+    ref.mkdir()
+    (ref / "results.json").write_text(json.dumps(
+        {"results": {"mpc": {"flat": {"mean_return": 90.0, "success_rate": 1.0, "lin_vel_term": 0.85}}}}))
+    assert main([str(run), "--reference", str(ref), "--out", str(tmp_path / "c.png")]) == 0
+    # a run without tracking.npz (older runs) has no tracking curve
+    (run / "eval" / "tracking.npz").unlink()
+    assert load_run(run)["tracking"] is None

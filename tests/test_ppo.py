@@ -62,6 +62,11 @@ def test_ppo_outputs_and_evaluate(ppo_run, tmp_path):
     env.close()
     # evaluated at the first step (initial policy), then every 32 steps
     assert np.load(ppo_run / "eval" / "evaluations.npz")["timesteps"].tolist() == [1, 32, 64]
+    # the tracking terms of the same evaluations: means of per-decision averages of exp(-e²/σ)
+    tracking = np.load(ppo_run / "eval" / "tracking.npz")
+    assert tracking["timesteps"].tolist() == [1, 32, 64]
+    for term in ("lin_vel", "yaw_rate"):
+        assert tracking[term].shape == (3,) and np.all((tracking[term] > 0) & (tracking[term] <= 1)), term
     _evaluate("ppo", ppo_run / "model.zip", tmp_path / "a")
     _evaluate("ppo", ppo_run / "checkpoints" / "rl_model_32_steps.zip", tmp_path / "b")
 

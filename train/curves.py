@@ -7,8 +7,11 @@ lasts the env's full number of decisions (no fall). The success panel shows the 
 Wilson interval of each evaluation (a handful of episodes gives a wide one), the return
 panel the 95 % interval of the mean return. When the run
 has TensorBoard logs, a third panel shows the return of the training episodes
-(``rollout/ep_rew_mean``: mean of the last 100, stochastic policy, raw reward). A run with
-``critic_warmup`` shades the steps in which its actor was frozen (the base policy's level).
+(``rollout/ep_rew_mean``: mean of the last 100, stochastic policy, raw reward). When the
+run has ``eval/tracking.npz`` (written by the evaluation callback), a panel shows the
+velocity-tracking term of the same evaluations (mean raw ``lin_vel`` term, 1 = perfect
+tracking): it moves with tracking alone, where the return also jumps with every fall. A run
+with ``critic_warmup`` shades the steps in which its actor was frozen (the base policy's level).
 """
 
 from __future__ import annotations
@@ -44,7 +47,16 @@ def load_run(run: Path) -> dict:
             "reward_ci": 1.96 * data["results"].std(axis=1, ddof=1) / np.sqrt(max(n_eval, 1))
             if n_eval > 1 else np.zeros(len(data["timesteps"])), "success": wins / max(n_eval, 1),
             "success_ci": np.array([wilson(int(k), n_eval) for k in wins]).reshape(-1, 2),
-            "train": training_returns(run), "critic_warmup": warmup}
+            "train": training_returns(run), "tracking": tracking_terms(run), "critic_warmup": warmup}
+
+
+def tracking_terms(run: Path):
+    """``(steps, mean raw lin_vel term)`` of the run's evaluations (``eval/tracking.npz``), or ``None``."""
+    path = run / "eval" / "tracking.npz"
+    if not path.is_file():
+        return None
+    data = np.load(path)
+    return data["timesteps"], data["lin_vel"]
 
 
 def training_returns(run: Path):
@@ -67,14 +79,15 @@ def training_returns(run: Path):
     return steps, np.array([points[s] for s in steps])
 
 
-def load_reference(folder: Path) -> list[tuple[str, float, float]]:
-    """``(policy, mean return, success rate)`` of every policy/suite in an ``evaluate``
-    output folder: drawn as horizontal lines (e.g. the expert on the runs' evaluation seeds)."""
+def load_reference(folder: Path) -> list[tuple[str, float, float, float | None]]:
+    """``(policy, mean return, success rate, lin_vel term or None)`` of every policy/suite in an
+    ``evaluate`` output folder: drawn as horizontal lines (e.g. the expert on the runs'
+    evaluation seeds; the tracking line only where the folder has the metric)."""
     path = folder / "results.json"
     if not path.is_file():
         raise FileNotFoundError(f"no results.json in {folder}")
     res = json.loads(path.read_text())["results"]
-    return [(f"{pol} ({suite})", m["mean_return"], m["success_rate"])
+    return [(f"{pol} ({suite})", m["mean_return"], m["success_rate"], m.get("lin_vel_term"))
             for pol, by_suite in res.items() for suite, m in by_suite.items()]
 
 
@@ -83,29 +96,39 @@ def plot(runs: list[dict], path: str, references: list | None = None) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    with_tracking = any(r["tracking"] is not None for r in runs)
     with_train = any(r["train"] is not None for r in runs)
-    fig, axes = plt.subplots(1, 3 if with_train else 2, figsize=(16 if with_train else 11, 4))
+    n_panels = 2 + with_tracking + with_train
+    fig, axes = plt.subplots(1, n_panels, figsize=(5.4 * n_panels, 4))
     ax_r, ax_s = axes[0], axes[1]
+    ax_v = axes[2] if with_tracking else None
+    ax_t = axes[-1] if with_train else None
     for r in runs:
         line, = ax_r.plot(r["steps"], r["reward"], marker="o", label=r["name"])
         ax_r.fill_between(r["steps"], r["reward"] - r["reward_ci"], r["reward"] + r["reward_ci"], alpha=0.2)
         ax_s.plot(r["steps"], r["success"], marker="o", label=r["name"], color=line.get_color())
         ax_s.fill_between(r["steps"], r["success_ci"][:, 0], r["success_ci"][:, 1], alpha=0.15,
                           color=line.get_color())
-        if with_train and r["train"] is not None:
-            axes[2].plot(*r["train"], label=r["name"], color=line.get_color())
+        if r["tracking"] is not None:
+            ax_v.plot(*r["tracking"], marker="o", label=r["name"], color=line.get_color())
+        if r["train"] is not None:
+            ax_t.plot(*r["train"], label=r["name"], color=line.get_color())
         if r["critic_warmup"] > 0:
             for ax in axes:
                 ax.axvspan(0, r["critic_warmup"], color=line.get_color(), alpha=0.08,
                            label=f"{r['name']}: critic warm-up (actor frozen)" if ax is ax_r else None)
-    for k, (name, ret, success) in enumerate(references or []):
+    for k, (name, ret, success, lin_vel_term) in enumerate(references or []):
         style = dict(color="k", linestyle=("--", ":", "-.")[k % 3], linewidth=1.2)
         ax_r.axhline(ret, label=name, **style)
         ax_s.axhline(success, label=name, **style)
+        if ax_v is not None and lin_vel_term is not None and np.isfinite(lin_vel_term):
+            ax_v.axhline(lin_vel_term, label=name, **style)
     ax_r.set_xlabel("env steps"); ax_r.set_ylabel("evaluation return (mean, 95 % CI)")
     ax_s.set_xlabel("env steps"); ax_s.set_ylabel("evaluation success rate (95 % CI)"); ax_s.set_ylim(-0.05, 1.05)
+    if with_tracking:
+        ax_v.set_xlabel("env steps"); ax_v.set_ylabel("evaluation velocity tracking (mean lin_vel term)")
     if with_train:
-        axes[2].set_xlabel("env steps"); axes[2].set_ylabel("training return (last 100 episodes)")
+        ax_t.set_xlabel("env steps"); ax_t.set_ylabel("training return (last 100 episodes)")
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)

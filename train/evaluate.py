@@ -19,6 +19,9 @@ Metrics per policy and suite (means over episodes unless said otherwise):
 - ``cost_of_transport``: Σ joint energy ``|τ·q̇|`` / Σ (m·g·horizontal distance), pooled
   over the episodes (m includes the added mass);
 - ``foot_slip``: mean over decisions of the foot-slip reward term (m/s summed over feet);
+- ``lin_vel_term``: mean over all decisions (pooled) of the raw velocity-tracking reward
+  term ``info["reward_raw"]["lin_vel"]`` (1 = perfect tracking), the quantity that
+  ``train ppo`` evaluations log in ``eval/tracking.npz``;
 - ``mean_return``; ``mpc_failures``: force-MPC fallbacks of the env's controller plus, for
   ``mpc``, failed expert solves (a sum); ``wall_s``: wall-clock seconds of the evaluation.
 """
@@ -41,7 +44,7 @@ from .suites import SUITES, make_env, parse_env_kwargs, resolve_suites, suite_kw
 
 POLICIES = ("heuristic", "mpc", "bc", "dagger", "ppo", "residual", "random", "zero")
 METRICS = ("success_rate", "mean_episode_s", "vel_rmse", "yaw_rmse", "cost_of_transport",
-           "foot_slip", "mean_return", "mpc_failures", "wall_s")
+           "foot_slip", "lin_vel_term", "mean_return", "mpc_failures", "wall_s")
 
 
 # ============================================================================ policies
@@ -136,7 +139,7 @@ def run_episode(env, policy, seed: int, frames: list | None = None) -> dict:
     if frames is not None:
         frames.append(env.render())
     ret, n, fell = 0.0, 0, False
-    v_err2, w_err2, slip, energy, dist = [], [], [], 0.0, 0.0
+    v_err2, w_err2, slip, lin_vel_term, energy, dist = [], [], [], [], 0.0, 0.0
     s = u.sim.state()
     pos, yaw, t, cmd = s.base_pos[:2].copy(), yaw_from_quat(s.base_quat), info["t"], info["command_in_effect"]
     while True:
@@ -154,6 +157,7 @@ def run_episode(env, policy, seed: int, frames: list | None = None) -> dict:
         v_err2.append(float(np.sum((v - cm[:2]) ** 2)))
         w_err2.append(float((math.remainder(yaw1 - yaw, 2 * math.pi) / dt - cm[2]) ** 2))
         slip.append(info["reward_raw"]["foot_slip"])
+        lin_vel_term.append(info["reward_raw"]["lin_vel"])
         energy += info["reward_raw"]["energy"]
         dist += float(np.hypot(*d))
         pos, yaw, t, cmd = pos1, yaw1, t1, cmd1
@@ -168,7 +172,8 @@ def run_episode(env, policy, seed: int, frames: list | None = None) -> dict:
     return {
         "seed": int(seed), "success": not fell, "episode_s": float(info["t"]), "decisions": n,
         "return": ret, "vel_mse": float(np.mean(v_err2)), "yaw_mse": float(np.mean(w_err2)),
-        "foot_slip": float(np.mean(slip)), "energy": energy, "mgd": mass * 9.81 * dist,
+        "foot_slip": float(np.mean(slip)), "lin_vel_term_sum": float(np.sum(lin_vel_term)), "energy": energy,
+        "mgd": mass * 9.81 * dist,
         "mpc_failures": failures, "wall_s": time.perf_counter() - t0, "scenario": scenario,
     }
 
@@ -248,6 +253,9 @@ def aggregate(eps: list, wall_s: float) -> dict:
         "yaw_rmse": float(math.sqrt(np.mean([e["yaw_mse"] for e in eps]))),
         "cost_of_transport": float(sum(e["energy"] for e in eps) / mgd) if mgd > 0 else float("nan"),
         "foot_slip": float(np.mean([e["foot_slip"] for e in eps])),
+        # episodes recorded before this metric existed (pooled old folders) give nan
+        "lin_vel_term": float(sum(e["lin_vel_term_sum"] for e in eps) / sum(e["decisions"] for e in eps))
+        if all("lin_vel_term_sum" in e for e in eps) else float("nan"),
         "mean_return": float(np.mean([e["return"] for e in eps])),
         "mpc_failures": int(sum(e["mpc_failures"] for e in eps)),
         "wall_s": float(wall_s),

@@ -35,6 +35,8 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 ALGORITHMS = ("ppo", "residual-ppo")
 BASES = ("mpc", "heuristic")
 
@@ -156,21 +158,50 @@ def _callbacks(cfg: PPOConfig, out: Path, num_envs: int, eval_venv, residual_met
     class FixedSetEval(EvalCallback):
         """Every evaluation runs the same seeded episodes (the seed list is rewound). A fresh
         run is also evaluated at its first step, before any update, so its curve starts at
-        the initial policy (for residual-ppo: the base policy itself)."""
+        the initial policy (for residual-ppo: the base policy itself).
+
+        Besides SB3's ``eval/evaluations.npz`` it writes ``eval/tracking.npz``: per
+        evaluation, the mean over all evaluation decisions of the raw tracking terms
+        ``lin_vel`` and ``yaw_rate`` (``info["reward_raw"]``, in (0, 1]). They move with the
+        command tracking alone, where the return also jumps with every fall."""
 
         def _on_training_start(self) -> None:
             super()._on_training_start()
             self._eval_first = self.model.num_timesteps <= self.model.n_envs
+            self._raw_terms: list[tuple[float, float]] = []
+            self._tracking = {"timesteps": [], "lin_vel": [], "yaw_rate": []}
+
+        def _log_success_callback(self, locals_, globals_) -> None:
+            super()._log_success_callback(locals_, globals_)
+            raw = locals_["info"].get("reward_raw")
+            if raw is not None:
+                self._raw_terms.append((raw["lin_vel"], raw["yaw_rate"]))
+
+        def _evaluate(self) -> bool:
+            self._raw_terms = []
+            n_before = len(self.evaluations_timesteps)
+            keep_going = super()._on_step()
+            if len(self.evaluations_timesteps) > n_before and self._raw_terms:
+                lin_vel, yaw_rate = np.mean(self._raw_terms, axis=0)
+                for key, value in (("timesteps", self.num_timesteps), ("lin_vel", lin_vel), ("yaw_rate", yaw_rate)):
+                    self._tracking[key].append(value)
+                self.logger.record("eval/lin_vel_tracking", float(lin_vel))
+                self.logger.record("eval/yaw_rate_tracking", float(yaw_rate))
+                tmp = out / "eval" / "tracking.npz.tmp"
+                with open(tmp, "wb") as f:  # written aside, then renamed: an interruption keeps the last one
+                    np.savez(f, **{k: np.asarray(v) for k, v in self._tracking.items()})
+                tmp.replace(out / "eval" / "tracking.npz")
+            return keep_going
 
         def _on_step(self) -> bool:
             first = self.n_calls == 1 and self._eval_first
             if first or (self.eval_freq > 0 and self.n_calls % self.eval_freq == 0):
                 self.eval_env.env_method("restart_seeds")
             if not first:
-                return super()._on_step()
+                return self._evaluate()
             freq, self.eval_freq = self.eval_freq, 1
             try:
-                return super()._on_step()
+                return self._evaluate()
             finally:
                 self.eval_freq = freq
 
