@@ -114,6 +114,10 @@ def test_resume_continues_step_count(ppo_run, tmp_path, capsys):
     # the checkpoint's hyper-parameters are what trained, and the config says so
     assert "not used: --learning-rate 0.001 (checkpoint: 0.0003)" in capsys.readouterr().out
     assert json.loads((out / "config.json").read_text())["ppo"]["learning_rate"] == 3e-4
+    # the exploration continues from the checkpoint's log std, and the config records it
+    from stable_baselines3 import PPO
+    log_std = float(PPO.load(str(ppo_run / "model.zip"), device="cpu").policy.log_std.detach().mean())
+    assert json.loads((out / "config.json").read_text())["ppo"]["log_std_init"] == pytest.approx(log_std, abs=1e-4)
     assert _num_timesteps(ppo_run / "model.zip") == 64
     assert _num_timesteps(out / "model.zip") == 96
     cfg = json.loads((out / "config.json").read_text())

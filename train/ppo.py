@@ -64,6 +64,7 @@ class PPOConfig:
     activation: str = "tanh"              #: "tanh" or "relu"
     log_std_init: float = -0.5            #: ppo: initial log std of the Gaussian (std 0.61)
     residual_log_std_init: float = -2.0   #: residual-ppo: initial log std (std 0.14: stay near the base)
+    #: (a resumed run records the checkpoint's mean log std, where its exploration continues)
     residual_scale: float = 0.3           #: residual-ppo: action units per residual unit
     residual_base: str = "mpc"            #: residual-ppo: base policy, "mpc" or "heuristic"
     critic_warmup: int = 0                #: env steps (all envs) in which only the value net trains
@@ -419,6 +420,13 @@ def _adopt_checkpoint_hyperparameters(cfg: PPOConfig, model, args: argparse.Name
         if asked is not None and asked != value:
             ignored.append(f"--{name.replace('_', '-')} {asked} (checkpoint: {value})")
         setattr(cfg, name, value)
+    # the exploration std continues from the checkpoint: record the log std this run starts at
+    field_name = "residual_log_std_init" if args.algorithm == "residual-ppo" else "log_std_init"
+    log_std = round(float(model.policy.log_std.detach().mean()), 4)
+    asked = getattr(args, "log_std_init", None)
+    if asked is not None and asked != log_std:
+        ignored.append(f"--log-std-init {asked} (checkpoint: {log_std})")
+    setattr(cfg, field_name, log_std)
     if ignored:
         print("note: --resume trains with the checkpoint's hyper-parameters; not used: " + ", ".join(ignored))
 
