@@ -17,8 +17,10 @@ Output folder ``DIR``:
 - ``residual.json`` (residual-ppo only, also in ``checkpoints/`` and ``best/``):
   ``{"base": "mpc"|"heuristic", "scale": s}`` which ``solostep evaluate --policy residual``
   reads to rebuild the same wrapper;
-- ``config.json`` (resolved :class:`PPOConfig` and arguments), ``eval/evaluations.npz``,
-  TensorBoard logs in ``tb/``.
+- ``config.json`` (resolved :class:`PPOConfig` and arguments), ``eval/evaluations.npz``
+  (SB3: returns and lengths of the fixed evaluation episodes), ``eval/tracking.npz`` (the
+  same evaluations' mean raw ``lin_vel`` / ``yaw_rate`` tracking terms), TensorBoard logs
+  in ``tb/``.
 
 Every zip loads with ``solostep evaluate --policy ppo|residual --checkpoint PATH``.
 ``--resume CHECKPOINT`` loads the model and its VecNormalize pickle (same lookup as
