@@ -192,3 +192,25 @@ def test_unreadable_checkpoint_subprocess(tmp_path):
     assert r.returncode == 2
     lines = [ln for ln in r.stderr.splitlines() if not ln.startswith("pybullet build time")]
     assert len(lines) == 1 and "cannot load checkpoint" in lines[0] and "Traceback" not in r.stderr
+
+
+def test_sigterm_saves_the_model(tmp_path):
+    """A run stopped by SIGTERM keeps what it trained: model.zip at the step reached, exit 130."""
+    import signal
+    import time
+
+    out = tmp_path / "stopped"
+    argv = [sys.executable, "-m", "train.cli", "train", "ppo", "--timesteps", "100000", "--out", str(out), *TINY]
+    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not (out / "checkpoints" / "rl_model_64_steps.zip").is_file():
+        assert proc.poll() is None and time.time() < deadline, proc.stderr.read() if proc.poll() else "timeout"
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted at" in err and "--resume" in err
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["finished"] is False and cfg["num_timesteps"] >= 64
+    assert _num_timesteps(out / "model.zip") == cfg["num_timesteps"]
+    assert (out / "model_vecnormalize.pkl").is_file()

@@ -27,12 +27,19 @@ Every zip loads with ``solostep evaluate --policy ppo|residual --checkpoint PATH
 evaluate) and trains ``--timesteps`` *more* steps (``reset_num_timesteps=False``: the
 step count, TensorBoard x-axis and checkpoint names continue) with the checkpoint's
 hyper-parameters (``config.json`` records them; differing flags are reported as not used).
+An interrupted run (Ctrl-C or SIGTERM) writes ``model.zip`` and its VecNormalize pickle at
+the step it reached, ``config.json`` with ``"finished": false``, and exits with code 130;
+``--resume`` continues it.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import signal
+import sys
+import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -388,16 +395,28 @@ def run(args: argparse.Namespace) -> int:
                   "model": str(out / "model.zip"), "wall_s": None, "finished": False}
         _write_config(out, config)
         callbacks = _callbacks(cfg, out, args.num_envs, eval_venv, residual_meta)
-        model.learn(total_timesteps=timesteps, callback=callbacks, reset_num_timesteps=resume is None,
-                    tb_log_name=args.algorithm, progress_bar=not args.quiet)
+        interrupted = False
+        with _sigterm_as_interrupt():
+            try:
+                model.learn(total_timesteps=timesteps, callback=callbacks, reset_num_timesteps=resume is None,
+                            tb_log_name=args.algorithm, progress_bar=not args.quiet)
+            except KeyboardInterrupt:  # Ctrl-C or SIGTERM: keep what was trained since the last checkpoint
+                interrupted = True
         model.save(str(out / "model.zip"))
         venv.save(str(out / "model_vecnormalize.pkl"))
     finally:
-        venv.close()
+        try:
+            venv.close()
+        except (EOFError, BrokenPipeError, ConnectionResetError):
+            pass  # workers already stopped by the same Ctrl-C
         if eval_venv is not None:
             eval_venv.close()
-    config.update(num_timesteps=int(model.num_timesteps), wall_s=time.perf_counter() - t0, finished=True)
+    config.update(num_timesteps=int(model.num_timesteps), wall_s=time.perf_counter() - t0, finished=not interrupted)
     _write_config(out, config)
+    if interrupted:
+        print(f"{args.algorithm}: interrupted at {model.num_timesteps} env steps; model written to "
+              f"{out / 'model.zip'} (continue with --resume {out / 'model.zip'})", file=sys.stderr)
+        return 130
     kind = "residual" if residual else "ppo"
     print(f"{args.algorithm}: {start} -> {model.num_timesteps} env steps, model written to {out / 'model.zip'} "
           f"({config['wall_s']:.1f} s); evaluate with solostep evaluate --policy {kind} "
@@ -431,6 +450,23 @@ def _adopt_checkpoint_hyperparameters(cfg: PPOConfig, model, args: argparse.Name
     setattr(cfg, field_name, log_std)
     if ignored:
         print("note: --resume trains with the checkpoint's hyper-parameters; not used: " + ", ".join(ignored))
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """Within the block, SIGTERM (``kill``, a batch scheduler) raises ``KeyboardInterrupt``
+    like Ctrl-C, so an interrupted run saves its model (main thread only)."""
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _write_config(out: Path, config: dict) -> None:
