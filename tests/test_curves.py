@@ -71,7 +71,7 @@ def test_config_sets_full_length_and_warmup(tmp_path):
     assert main([str(run), "--out", str(tmp_path / "c.png")]) == 0
 
 
-def test_tracking_panel_from_eval_tracking(tmp_path):
+def test_tracking_panel_from_eval_tracking(tmp_path, capsys):
     import json
 
     run = tmp_path / "run"
@@ -88,6 +88,11 @@ def test_tracking_panel_from_eval_tracking(tmp_path):
     (ref / "results.json").write_text(json.dumps(
         {"results": {"mpc": {"flat": {"mean_return": 90.0, "success_rate": 1.0, "lin_vel_term": 0.85}}}}))
     assert main([str(run), "--reference", str(ref), "--out", str(tmp_path / "c.png")]) == 0
+    from train.curves import load_reference
+    assert [r[0] for r in load_reference(ref, "flat")] == ["mpc (flat)"]
+    assert main([str(run), "--reference", str(ref), "--reference-suite", "pushes",
+                 "--out", str(tmp_path / "d.png")]) == 2
     # a run without tracking.npz (older runs) has no tracking curve
+    assert "--reference-suite 'pushes' is not in" in capsys.readouterr().err
     (run / "eval" / "tracking.npz").unlink()
     assert load_run(run)["tracking"] is None

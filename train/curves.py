@@ -79,14 +79,20 @@ def training_returns(run: Path):
     return steps, np.array([points[s] for s in steps])
 
 
-def load_reference(folder: Path) -> list[tuple[str, float, float, float | None]]:
+def load_reference(folder: Path, suite: str | None = None) -> list[tuple[str, float, float, float | None]]:
     """``(policy, mean return, success rate, lin_vel term or None)`` of every policy/suite in an
     ``evaluate`` output folder: drawn as horizontal lines (e.g. the expert on the runs'
-    evaluation seeds; the tracking line only where the folder has the metric)."""
+    evaluation seeds; the tracking line only where the folder has the metric). ``suite``
+    keeps that suite's lines only (unknown → ``ValueError`` naming the suites there)."""
     path = folder / "results.json"
     if not path.is_file():
         raise FileNotFoundError(f"no results.json in {folder}")
     res = json.loads(path.read_text())["results"]
+    if suite is not None:
+        present = sorted({s for by_suite in res.values() for s in by_suite})
+        if suite not in present:
+            raise ValueError(f"--reference-suite {suite!r} is not in {path} (suites there: {', '.join(present)})")
+        res = {pol: {suite: by_suite[suite]} for pol, by_suite in res.items() if suite in by_suite}
     return [(f"{pol} ({suite})", m["mean_return"], m["success_rate"], m.get("lin_vel_term"))
             for pol, by_suite in res.items() for suite, m in by_suite.items()]
 
@@ -144,11 +150,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--reference", action="append", default=[], metavar="DIR",
                         help="an evaluate --out folder drawn as horizontal lines (repeatable), e.g. "
                              "the expert on the runs' evaluation seeds")
+    parser.add_argument("--reference-suite", default=None, metavar="SUITE",
+                        help="draw only this suite's reference lines (default: every suite in the folders)")
     args = parser.parse_args(argv)
     try:
         runs = [load_run(Path(r)) for r in args.runs]
-        refs = [ref for d in args.reference for ref in load_reference(Path(d))]
-    except FileNotFoundError as exc:
+        refs = [ref for d in args.reference for ref in load_reference(Path(d), args.reference_suite)]
+    except (FileNotFoundError, ValueError) as exc:
         print(f"python -m train.curves: error: {exc}", file=sys.stderr)
         return 2
     plot(runs, args.out, refs)
