@@ -92,7 +92,7 @@ def test_tracking_panel_from_eval_tracking(tmp_path, capsys):
     assert [r[0] for r in load_reference(ref, "flat")] == ["mpc (flat)"]
     assert main([str(run), "--reference", str(ref), "--reference-suite", "pushes",
                  "--out", str(tmp_path / "d.png")]) == 2
-    # a run without tracking.npz (older runs) has no tracking curve
     assert "--reference-suite 'pushes' is not in" in capsys.readouterr().err
+    # a run without tracking.npz (older runs) has no tracking curve
     (run / "eval" / "tracking.npz").unlink()
     assert load_run(run)["tracking"] is None

@@ -283,6 +283,11 @@ def _positive(name: str, value, allow_none: bool = True):
         raise ValueError(f"{name} must be > 0, got {value}")
 
 
+def _log_std_field(algorithm: str | None) -> str:
+    """The PPOConfig field that ``--log-std-init`` sets for ``algorithm``."""
+    return "residual_log_std_init" if algorithm == "residual-ppo" else "log_std_init"
+
+
 def resolve_config(args: argparse.Namespace, resume_meta: dict | None) -> PPOConfig:
     cfg = PPOConfig()
     # options named as their PPOConfig field, each > 0 when given
@@ -296,8 +301,7 @@ def resolve_config(args: argparse.Namespace, resume_meta: dict | None) -> PPOCon
     if log_std is not None:
         if not -5.0 <= log_std <= 1.0:
             raise ValueError(f"--log-std-init must be in [-5, 1], got {log_std}")
-        field_name = "residual_log_std_init" if getattr(args, "algorithm", None) == "residual-ppo" else "log_std_init"
-        setattr(cfg, field_name, float(log_std))
+        setattr(cfg, _log_std_field(getattr(args, "algorithm", None)), float(log_std))
     warmup = getattr(args, "critic_warmup", None)
     if warmup is not None:
         if warmup < 0:
@@ -442,12 +446,11 @@ def _adopt_checkpoint_hyperparameters(cfg: PPOConfig, model, args: argparse.Name
             ignored.append(f"--{name.replace('_', '-')} {asked} (checkpoint: {value})")
         setattr(cfg, name, value)
     # the exploration std continues from the checkpoint: record the log std this run starts at
-    field_name = "residual_log_std_init" if args.algorithm == "residual-ppo" else "log_std_init"
     log_std = round(float(model.policy.log_std.detach().mean()), 4)
     asked = getattr(args, "log_std_init", None)
     if asked is not None and asked != log_std:
         ignored.append(f"--log-std-init {asked} (checkpoint: {log_std})")
-    setattr(cfg, field_name, log_std)
+    setattr(cfg, _log_std_field(args.algorithm), log_std)
     if ignored:
         print("note: --resume trains with the checkpoint's hyper-parameters; not used: " + ", ".join(ignored))
 
