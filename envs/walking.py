@@ -109,6 +109,10 @@ def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: floa
     push_list = sorted(check_push(p) for p in pushes)
     from dataclasses import replace
     cfg = replace(config or ControllerConfig(), planner=planner, gait=gait)
+    t_last = (int(round(duration / cfg.dt)) - 1) * cfg.dt   # the last tick a push can act on
+    late = [p for p in push_list if p[0] > t_last + 1e-12]
+    if late:
+        raise ValueError(f"push time must be before the end of the run (duration {duration:g} s), got {late[0][0]:g}")
     rng = np.random.default_rng(seed)
     sim = Solo12Sim(gui=gui, collision=collision, friction=friction)
     try:

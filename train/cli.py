@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 
 #: subcommand -> (module, one-line help)
@@ -19,8 +20,52 @@ SUBCOMMANDS = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="solostep", description=__doc__.splitlines()[0])
+#: a value argparse would take for an option: ``-0.3,0,0``, ``-1e-3``, ``-.5``, ``-inf``
+_NEGATIVE_VALUE = re.compile(r"^-(\d|\.\d|inf|nan)", re.IGNORECASE)
+
+
+def join_negative_values(parser: argparse.ArgumentParser, argv: list[str]) -> list[str]:
+    """``--opt -0.3,0,0`` → ``--opt=-0.3,0,0`` for the options of ``parser`` taking one value.
+
+    argparse reads a token starting with ``-`` as an option unless it is a plain negative
+    number (``-1``, ``-0.5``), so ``--command -0.3,0,0`` fails with "expected one argument";
+    the ``=`` form is unambiguous. Unique prefixes of long options (argparse's abbreviations)
+    count too; nothing after ``--`` is touched.
+    """
+    one_value = {}
+    for action in parser._actions:  # read only: argparse has no public list of its options
+        for opt in action.option_strings:
+            one_value[opt] = action.nargs in (None, 1, "?")
+    out, i = [], 0
+    while i < len(argv):
+        tok = argv[i]
+        if tok == "--":
+            out.extend(argv[i:])
+            break
+        opt = tok
+        if opt not in one_value and opt.startswith("--") and "=" not in opt and parser.allow_abbrev:
+            matches = [o for o in one_value if o.startswith(opt)]
+            opt = matches[0] if len(matches) == 1 else tok
+        if one_value.get(opt) and i + 1 < len(argv) and _NEGATIVE_VALUE.match(argv[i + 1]):
+            out.append(f"{tok}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(tok)
+        i += 1
+    return out
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse's parser that also accepts negative numbers and lists as option values
+    (``--command -0.3,0,0``), see :func:`join_negative_values`; its subparsers are of this class too."""
+
+    def parse_known_args(self, args=None, namespace=None):
+        args = sys.argv[1:] if args is None else list(args)
+        return super().parse_known_args(join_negative_values(self, args), namespace)
+
+
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="solostep", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="_subcommand", required=True, metavar="{" + ",".join(SUBCOMMANDS) + "}")
     for name, (module, help_text) in SUBCOMMANDS.items():
         sub_parser = sub.add_parser(name, help=help_text, description=help_text)
@@ -29,12 +74,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def module_parser(module: str) -> ArgumentParser:
+    """The parser of ``python -m train.<name>``."""
+    mod = importlib.import_module(module)
+    parser = ArgumentParser(prog=f"python -m {module}", description=mod.__doc__.splitlines()[0])
+    mod.add_arguments(parser)
+    return parser
+
+
 def run_module(module: str, argv: list[str] | None = None) -> int:
     """Entry point of ``python -m train.<name>``."""
-    mod = importlib.import_module(module)
-    parser = argparse.ArgumentParser(prog=f"python -m {module}", description=mod.__doc__.splitlines()[0])
-    mod.add_arguments(parser)
-    return _run(parser.prog, mod, parser.parse_args(argv))
+    parser = module_parser(module)
+    return _run(parser.prog, importlib.import_module(module), parser.parse_args(argv))
 
 
 def _run(prog: str, mod, args: argparse.Namespace) -> int:

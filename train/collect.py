@@ -59,6 +59,7 @@ INFO_KEYS = {  # key -> (shape, dtype, fill of the final entry)
 def expert_episode(env, expert, seed: int) -> dict:
     """One MPC-expert episode as arrays (see the module docstring)."""
     obs, info = env.reset(seed=int(seed))
+    scenario = dict(info.get("scenario") or {})
     O, A, R, TE, TR = [obs], [], [], [], []
     infos = {k: [] for k in INFO_KEYS}
     while True:
@@ -82,7 +83,7 @@ def expert_episode(env, expert, seed: int) -> dict:
     out = {k: np.concatenate([np.asarray(v, dtype=dt).reshape((-1,) + shape),
                               np.full((1,) + shape, fill, dtype=dt)])
            for k, v in infos.items() for shape, dt, fill in [INFO_KEYS[k]]}
-    return {"seed": int(seed), "observations": np.asarray(O, dtype=np.float32),
+    return {"seed": int(seed), "scenario": scenario, "observations": np.asarray(O, dtype=np.float32),
             "actions": np.asarray(A, dtype=np.float32), "rewards": np.asarray(R, dtype=np.float64),
             "terminations": np.asarray(TE), "truncations": np.asarray(TR), "infos": out}
 
@@ -98,10 +99,14 @@ def to_buffer(ep: dict):
 _WORKER: dict = {}
 
 
-def _init(env_kwargs: dict) -> None:
+def _init(env_kwargs: dict, worker: bool = True) -> None:
     import signal
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)   # the parent handles Ctrl-C
+    if worker:
+        # the parent handles Ctrl-C and SIGTERM; pool.terminate() ends a worker with SIGTERM,
+        # so a worker must not inherit the parent's SIGTERM → KeyboardInterrupt (a traceback)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
     from agents import MPCExpert
 
     _WORKER["env"] = env = make_env(env_kwargs)
@@ -124,22 +129,288 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dataset-id", required=True, help="Minari dataset id, e.g. solostep/flat-mpc-v0")
     parser.add_argument("--episodes", type=int, default=10, help="episodes to collect (default 10)")
     parser.add_argument("--seed", type=int, default=0, help="lowest episode seed (default 0)")
-    parser.add_argument("--env-kwargs", default=None, metavar="JSON", help="env kwargs (default: the env defaults)")
+    parser.add_argument("--suite", default="flat", metavar="SUITE",
+                        help="scenario suite of train/suites.py: flat, pushes, low-friction, heavy (default flat)")
+    parser.add_argument("--env-kwargs", default=None, metavar="JSON", help="env kwargs overriding the suite's")
     parser.add_argument("--num-workers", type=int, default=1, help="worker processes (default 1)")
-    parser.add_argument("--resume", action="store_true", help="add episodes to an existing dataset")
+    parser.add_argument("--resume", action="store_true",
+                        help="add episodes to an existing dataset (an episode cut by a kill is dropped first)")
     parser.add_argument("--root", default=None, metavar="DIR",
                         help="datasets folder (default: MINARI_DATASETS_PATH or ~/.minari/datasets)")
+    parser.add_argument("--author", default=None,
+                        help="dataset author (default: git config user.name, else the login name)")
+    parser.add_argument("--author-email", default=None, help="author email (default: git config user.email)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+# ------------------------------------------------------------------------------ provenance
+#: packages needed to rebuild the env and rerun the expert (pinned to the installed versions)
+REQUIREMENT_NAMES = ("solostep", "numpy", "scipy", "pybullet", "example-robot-data", "pin", "osqp",
+                     "gymnasium", "minari")
+ALGORITHM_NAME = "MPCExpert (footstep-optimising MPC)"
+
+
+def _git(*argv: str) -> str | None:
+    import subprocess
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    try:
+        out = subprocess.run(["git", "-C", str(root), *argv], capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() if out.returncode == 0 else None
+
+
+def package_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("solostep")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def code_permalink() -> str:
+    """The code that collects: ``<repo URL>/tree/<commit>`` or ``solostep==<version> git <commit>``
+    (``+ uncommitted changes`` when the checkout differs from it); ``solostep==<version>``
+    outside a git checkout."""
+    from pathlib import Path
+
+    plain = f"solostep=={package_version()}"
+    top = _git("rev-parse", "--show-toplevel")
+    sha = _git("rev-parse", "HEAD")
+    if not top or not sha or Path(top).resolve() != Path(__file__).resolve().parents[1]:
+        return plain
+    url = (_git("remote", "get-url", "origin") or "").removesuffix(".git")
+    if url.startswith("git@github.com:"):
+        url = "https://github.com/" + url[len("git@github.com:"):]
+    link = f"{url}/tree/{sha}" if url.startswith("https://") else f"{plain} git {sha}"
+    return link + (" + uncommitted changes" if _git("status", "--porcelain", "--untracked-files=no") else "")
+
+
+def requirements() -> list[str]:
+    """``name==version`` of :data:`REQUIREMENT_NAMES` as installed."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = []
+    for name in REQUIREMENT_NAMES:
+        try:
+            out.append(f"{name}=={version(name)}")
+        except PackageNotFoundError:
+            pass
+    return out
+
+
+def _jsonable(obj):
+    import json
+
+    def default(o):
+        if isinstance(o, np.ndarray):
+            return o.tolist()
+        if isinstance(o, np.generic):
+            return o.item()
+        if isinstance(o, (tuple, set)):
+            return list(o)
+        return str(o)
+
+    return json.loads(json.dumps(obj, default=default))
+
+
+def expert_parameters(expert) -> dict:
+    from dataclasses import asdict
+
+    return _jsonable({"class": f"{type(expert).__module__}.{type(expert).__name__}",
+                      "max_iterations": expert.max_iterations,
+                      "sqp_iterations_per_decision": "3 (decision='step', cold) or 1 (decision='cycle', RTI)"
+                      if expert.max_iterations is None else expert.max_iterations,
+                      "mpc_params": asdict(expert._params),
+                      "mpc_params_per_episode": "dt = the controller's mpc_dt, mass = the robot model's total mass"})
+
+
+def dataset_metadata(args, env, expert) -> tuple[dict, dict]:
+    """Minari's standard metadata fields and this package's own ``solostep`` entry."""
+    import getpass
+    import json
+
+    version = package_version()
+    kwargs = _norm(env.spec.kwargs)
+    author = args.author or _git("config", "user.name") or getpass.getuser()
+    email = args.author_email or _git("config", "user.email")
+    standard = {
+        "algorithm_name": ALGORITHM_NAME,
+        "author": {author},
+        "code_permalink": code_permalink(),
+        "requirements": requirements(),
+        "description": (
+            f"Solo-12 footstep env ({ENV_ID}): rollouts of the MPC expert ({type(expert).__name__}: the "
+            f"footstep-optimising MPC picks each decision's footholds; its parameters are in metadata "
+            f"'solostep'.expert), suite {args.suite!r}, env kwargs {json.dumps(kwargs, sort_keys=True)}. "
+            f"Each episode's metadata holds its seed and its scenario (command, command changes, friction, "
+            f"added mass, pushes, joint noise). Collected by solostep collect, solostep {version}."),
+    }
+    if email:
+        standard["author_email"] = {email}
+    own = {"version": version, "env_id": ENV_ID, "suite": args.suite, "env_kwargs": kwargs,
+           "expert": expert_parameters(expert), "collections": []}
+    return standard, own
+
+
+def collection_entry(args, seeds) -> dict:
+    from datetime import datetime, timezone
+
+    return {"started": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "solostep": package_version(), "code_permalink": code_permalink(),
+            "requirements": requirements(), "first_seed": int(args.seed), "episodes_asked": len(seeds)}
+
+
+def scenario_metadata(scenario: dict) -> dict:
+    """An episode's scenario as HDF5 attributes (``scenario/<key>``; Minari's
+    ``get_episode_metadata`` gives them back as ``meta["scenario"][key]``)."""
+    width = {"pushes": 3, "command_changes": 4}
+    out = {}
+    for key, value in scenario.items():
+        arr = np.asarray(value, dtype=np.float64)
+        if key in width and arr.size == 0:
+            arr = arr.reshape(0, width[key])
+        out[f"scenario/{key}"] = arr
+    return out
+
+
+# ------------------------------------------------------------------------------ repair
+EPISODE_KEYS = ("observations", "actions", "rewards", "terminations", "truncations", "infos")
+
+
+def _episode_complete(group) -> bool:
+    """Every array of :func:`expert_episode` written, with consistent lengths."""
+    import h5py
+
+    if not all(k in group for k in EPISODE_KEYS) or "total_steps" not in group.attrs:
+        return False
+    n = int(group.attrs["total_steps"])
+    infos = group["infos"]
+    if not isinstance(infos, h5py.Group) or set(infos.keys()) != set(INFO_KEYS):
+        return False
+    lengths = [len(group[k]) for k in EPISODE_KEYS[1:5]]
+    return (lengths == [n] * 4 and len(group["observations"]) == n + 1
+            and all(len(infos[k]) == n + 1 for k in INFO_KEYS))
+
+
+def repair_dataset(dataset_id: str, path: str) -> list[str]:
+    """Make a dataset cut inside an episode write whole again, in place.
+
+    A kill (SIGKILL, a crash, a power cut) inside an episode write leaves an
+    ``episode_<n>`` group without all its arrays, and the counts of ``metadata.json``
+    may lag the HDF5 file. Incomplete groups are dropped (their seeds are then collected
+    again), the rest renumbered ``0..n-1`` and the counts set from the groups. Returns
+    one note per change; a dataset that cannot be read at all → ``ValueError``.
+    """
+    import json
+    import re
+
+    import h5py
+
+    data = os.path.join(path, "data")
+    meta_path, h5_path = os.path.join(data, "metadata.json"), os.path.join(data, "main_data.hdf5")
+    delete = f"delete {path} and collect again"
+    for f in (meta_path, h5_path):
+        if not os.path.isfile(f):
+            raise ValueError(f"--resume: dataset {dataset_id!r} has no {os.path.basename(f)} "
+                             f"(its creation was interrupted): {delete}")
+    try:
+        with open(meta_path) as fh:
+            meta = json.load(fh)
+        total_episodes, total_steps = int(meta["total_episodes"]), int(meta["total_steps"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"--resume: dataset {dataset_id!r}: metadata.json unreadable ({exc}): {delete}") from None
+    notes = []
+    try:
+        with h5py.File(h5_path, "a", track_order=True) as fh:
+            names = sorted((n for n in fh.keys() if re.fullmatch(r"episode_\d+", n)), key=lambda n: int(n[8:]))
+            bad = [n for n in names if not _episode_complete(fh[n])]
+            for n in bad:
+                del fh[n]
+            keep = [n for n in names if n not in bad]
+            for i, n in enumerate(keep):
+                if n != f"episode_{i}":
+                    fh.move(n, f"episode_{i}")
+                    fh[f"episode_{i}"].attrs["id"] = i
+            steps = sum(int(fh[f"episode_{i}"].attrs["total_steps"]) for i in range(len(keep)))
+    except OSError as exc:
+        raise ValueError(f"--resume: dataset {dataset_id!r}: main_data.hdf5 unreadable ({exc}): {delete}") from None
+    if bad:
+        notes.append(f"dropped {len(bad)} incomplete episode group(s) ({', '.join(bad)}), cut by an interruption")
+    if (len(keep), steps) != (total_episodes, total_steps):
+        notes.append(f"counts set to {len(keep)} episodes, {steps} steps "
+                     f"(metadata said {total_episodes}, {total_steps})")
+        meta.update(total_episodes=len(keep), total_steps=steps)
+        tmp = meta_path + ".tmp"
+        with open(tmp, "w") as fh:
+            json.dump(meta, fh)
+        os.replace(tmp, meta_path)
+    return notes
+
+
+class _HoldSignals:
+    """Ctrl-C / SIGTERM inside the block wait for its end (then ``KeyboardInterrupt``), so an
+    episode is written whole or not at all (a SIGKILL is left to :func:`repair_dataset`)."""
+
+    SIGNALS = ("SIGINT", "SIGTERM")
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        self.got, self.old = None, {}
+        if threading.current_thread() is threading.main_thread():
+            for name in self.SIGNALS:
+                sig = getattr(signal, name)
+                self.old[sig] = signal.signal(sig, self._hold)
+        return self
+
+    def _hold(self, signum, frame):
+        self.got = signum
+
+    def __exit__(self, exc_type, exc, tb):
+        import signal
+
+        for sig, handler in self.old.items():
+            signal.signal(sig, handler)
+        if self.got is not None and exc_type is None:
+            raise KeyboardInterrupt(signal.Signals(self.got).name)
+        return False
+
+
+def _sigterm_to_interrupt(signum, frame):
+    raise KeyboardInterrupt("SIGTERM")
+
+
+# ------------------------------------------------------------------------------ run
 def run(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    main_thread = threading.current_thread() is threading.main_thread()
+    old_term = signal.signal(signal.SIGTERM, _sigterm_to_interrupt) if main_thread else None
+    try:
+        return _collect(args)
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, old_term)
+
+
+def _collect(args: argparse.Namespace) -> int:
     if args.root:
         os.environ["MINARI_DATASETS_PATH"] = os.path.abspath(args.root)
     import minari
     from minari.storage.datasets_root_dir import get_dataset_path
     from tqdm import tqdm
 
-    env_kwargs = parse_env_kwargs(args.env_kwargs)
+    from agents import MPCExpert
+
+    from .suites import suite_kwargs
+
+    env_kwargs = suite_kwargs(args.suite, parse_env_kwargs(args.env_kwargs))
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     if args.num_workers < 1:
@@ -149,11 +420,15 @@ def run(args: argparse.Namespace) -> int:
     except Exception as exc:
         raise ValueError(f"--dataset-id {args.dataset_id!r}: {exc}") from None
     env = make_env(env_kwargs)   # validates the kwargs (no simulator until reset)
+    standard, own = dataset_metadata(args, env, MPCExpert(env))
     path = get_dataset_path(args.dataset_id)
     dataset = None
     if os.path.exists(path):
         if not args.resume:
             raise ValueError(f"dataset {args.dataset_id!r} exists at {path}: pass --resume to add episodes")
+        with _HoldSignals():
+            for note in repair_dataset(args.dataset_id, path):
+                print(f"dataset {args.dataset_id}: {note}", flush=True)
         dataset = minari.load_dataset(args.dataset_id)
         stored = dataset.spec.env_spec.kwargs if dataset.spec.env_spec is not None else {}
         want = env.spec.kwargs
@@ -166,29 +441,37 @@ def run(args: argparse.Namespace) -> int:
         if s not in used:
             seeds.append(s)
         s += 1
+    collection = collection_entry(args, seeds)
+    if dataset is not None:
+        with _HoldSignals():
+            _fill_metadata(dataset, standard, own, collection, env)
 
     def write(ep: dict):
         nonlocal dataset
         import warnings
 
         buf = [to_buffer(ep)]
-        if dataset is None:
-            warnings.filterwarnings("ignore", module="minari")
-            dataset = minari.create_dataset_from_buffers(
-                args.dataset_id, buf, env=env, algorithm_name="MPCExpert (footstep-optimising MPC)",
-                description="Solo-12 footstep env, MPC-expert rollouts (solostep collect)",
-                ref_min_score=None, ref_max_score=None)
-        else:
-            dataset.update_dataset_from_buffer(buf)
+        with _HoldSignals():
+            if dataset is None:
+                with warnings.catch_warnings():
+                    warnings.filterwarnings("ignore", module="minari")
+                    dataset = minari.create_dataset_from_buffers(
+                        args.dataset_id, buf, env=env, ref_min_score=None, ref_max_score=None,
+                        algorithm_name=standard["algorithm_name"], author=standard["author"],
+                        author_email=standard.get("author_email"), code_permalink=standard["code_permalink"],
+                        description=standard["description"], requirements=standard["requirements"])
+                dataset.storage.update_metadata({"solostep": {**own, "collections": [collection]}})
+            else:
+                dataset.update_dataset_from_buffer(buf)
+            n = dataset.storage.total_episodes
+            dataset.storage.update_episode_metadata([scenario_metadata(ep["scenario"])], [n - 1])
 
     written, falls = 0, 0
     bar = tqdm(total=len(seeds), desc=f"collect {args.dataset_id}", unit="ep", disable=args.quiet, file=sys.stderr)
     t0 = time.perf_counter()
     try:
         if args.num_workers <= 1:
-            _init(env_kwargs)
-            import signal
-            signal.signal(signal.SIGINT, signal.default_int_handler)
+            _init(env_kwargs, worker=False)
             results = (_episode(s) for s in seeds)
             pool = None
         else:
@@ -208,15 +491,38 @@ def run(args: argparse.Namespace) -> int:
             if pool is not None:
                 pool.terminate()
                 pool.join()
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         bar.close()
         total = dataset.total_episodes if dataset is not None else 0
-        print(f"interrupted: kept {written} new episode(s); dataset {args.dataset_id} has {total}", flush=True)
+        why = f" by {exc.args[0]}" if exc.args and str(exc.args[0]).startswith("SIG") else ""
+        print(f"interrupted{why}: kept {written} new episode(s); dataset {args.dataset_id} has {total}"
+              + (" (continue with --resume)" if total else ""), flush=True)
         return 130
     bar.close()
     print(f"dataset {args.dataset_id}: {dataset.total_episodes} episodes, {dataset.total_steps} steps "
           f"({written} new, {falls} fell) in {time.perf_counter() - t0:.1f} s at {path}")
     return 0
+
+
+def _fill_metadata(dataset, standard: dict, own: dict, collection: dict, env) -> None:
+    """On ``--resume``: fill the provenance a dataset lacks (one collected before it was
+    recorded), log this collection, and give episodes without a scenario theirs (a function
+    of the seed and env kwargs only: one ``reset``)."""
+    meta = dataset.storage.metadata
+    update = {k: v for k, v in standard.items() if meta.get(k) in (None, "", [], set())}
+    mine = dict(meta.get("solostep") or {})
+    for k, v in own.items():
+        mine.setdefault(k, v)
+    mine["collections"] = list(mine.get("collections") or []) + [collection]
+    update["solostep"] = mine
+    dataset.storage.update_metadata(update)
+    n = dataset.storage.total_episodes
+    missing = [(i, m.get("seed")) for i, m in enumerate(dataset.storage.get_episode_metadata(range(n)))
+               if "scenario" not in m and m.get("seed") is not None]
+    if missing:
+        metas = [scenario_metadata(env.reset(seed=int(seed))[1]["scenario"]) for _, seed in missing]
+        dataset.storage.update_episode_metadata(metas, [i for i, _ in missing])
+        env.close()
 
 
 def _norm(kwargs: dict) -> dict:

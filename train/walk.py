@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 from envs.controller import PLANNERS
@@ -43,9 +44,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def check_output_path(option: str, path: str) -> None:
+    """Refuse before a run an output path it could not write at the end."""
+    folder = os.path.dirname(os.path.abspath(path))
+    if os.path.isdir(path):
+        raise ValueError(f"{option} {path!r} is a folder, expected a file path")
+    if not os.path.isdir(folder):
+        raise ValueError(f"{option} {path!r}: folder {folder} does not exist")
+    if not os.access(folder, os.W_OK) or (os.path.exists(path) and not os.access(path, os.W_OK)):
+        raise ValueError(f"{option} {path!r}: not writable")
+
+
+def check_display() -> None:
+    """``--gui`` on Linux needs an X display (PyBullet's GUI is an X window)."""
+    if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+        raise ValueError("--gui needs a display: DISPLAY is not set (run headless without --gui)")
+
+
 def run(args: argparse.Namespace) -> int:
     from envs.walking import run_walk
 
+    for option, path in (("--json", args.json), ("--plot", args.plot)):
+        if path:
+            check_output_path(option, path)
+    if args.gui:
+        check_display()
+    # run_walk checks the command, duration, friction and pushes before it simulates
     result = run_walk(planner=args.planner, command=args.command, duration=args.duration,
                       seed=args.seed, friction=args.friction, pushes=args.push, gui=args.gui,
                       collision=args.collision, gait=args.gait, progress=not args.quiet)
