@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import pickle
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
@@ -14,6 +15,9 @@ import torch
 from torch import nn
 
 from .policies import BasePolicy
+
+#: ``format`` entry of a :meth:`BCPolicy.save` file
+BC_FORMAT = "solostep-bc-v1"
 
 __all__ = ["BCConfig", "BCPolicy", "DAggerConfig", "dagger", "rollout_labels", "save_labels"]
 
@@ -77,8 +81,9 @@ class BCPolicy(BasePolicy):
     """MLP policy ``obs → action`` with the observation normalisation stored in the model.
 
     ``predict`` is SB3-compatible (single ``(67,)`` or batched ``(n, 67)``; actions clipped
-    to ``[-1, 1]``). ``save(path)`` writes one ``torch.save`` file with the weights, the
-    normalisation and the config; ``BCPolicy.load(path)`` restores it exactly.
+    to ``[-1, 1]``). ``save(path)`` writes one data-only ``torch.save`` file with the weights,
+    the normalisation and the config; ``BCPolicy.load(path)`` restores it exactly with
+    ``torch.load(weights_only=True)`` (no code from the file runs).
     """
 
     def __init__(self, obs_dim: int, act_dim: int = 8, config: BCConfig | None = None):
@@ -154,26 +159,59 @@ class BCPolicy(BasePolicy):
 
     # ------------------------------------------------------------------ persistence
     def save(self, path) -> None:
+        """Write the weights, the normalisation and the config to ``path`` as data only
+        (tensors, ints, strings, lists, dicts): it loads with ``torch.load(weights_only=True)``."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        torch.save({"format": "solostep-bc-v1", "obs_dim": self.obs_dim, "act_dim": self.act_dim,
-                    "config": asdict(self.config), "state_dict": self.model.state_dict()}, path)
+        config = json.loads(json.dumps(asdict(self.config)))  # plain lists/numbers/strings
+        torch.save({"format": BC_FORMAT, "obs_dim": self.obs_dim, "act_dim": self.act_dim,
+                    "config": config, "state_dict": self.model.state_dict()}, path)
 
     @classmethod
-    def load(cls, path) -> "BCPolicy":
+    def load(cls, path, trust: bool = False) -> "BCPolicy":
+        """Restore a :meth:`save` file with ``torch.load(weights_only=True)``: loading never
+        runs code from the file.
+
+        :param path: the ``model.pt``.
+        :param trust: allow a checkpoint that needs full unpickling (an old or foreign file;
+            unpickling can run arbitrary code, so only for files you trust).
+        :raises FileNotFoundError: no such file.
+        :raises ValueError: unreadable, needs pickle (without ``trust``), or a missing or
+            malformed entry (the message names the file and the entry).
+        """
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"BC checkpoint not found: {path}")
         try:
-            blob = torch.load(path, map_location="cpu", weights_only=False)
+            blob = torch.load(path, map_location="cpu", weights_only=not trust)
+        except pickle.UnpicklingError as exc:
+            if trust:
+                raise ValueError(f"cannot read BC checkpoint {path}: {_first_line(exc)}") from None
+            raise ValueError(f"BC checkpoint {path} is not data-only (loading it would unpickle objects, "
+                             f"which can run code); re-save it with BCPolicy.save, or pass "
+                             f"--trust-checkpoint (trust=True) if you trust the file") from None
         except Exception as exc:
-            raise ValueError(f"cannot read BC checkpoint {path}: {exc}") from None
-        if not isinstance(blob, dict) or blob.get("format") != "solostep-bc-v1":
-            raise ValueError(f"{path} is not a solostep BC checkpoint")
-        pol = cls(blob["obs_dim"], blob["act_dim"], BCConfig.from_dict(blob["config"]))
-        pol.model.load_state_dict(blob["state_dict"])
+            raise ValueError(f"cannot read BC checkpoint {path}: {_first_line(exc)}") from None
+        if not isinstance(blob, dict) or blob.get("format") != BC_FORMAT:
+            raise ValueError(f"{path} is not a solostep BC checkpoint (no format {BC_FORMAT!r})")
+        for key, kind in (("obs_dim", int), ("act_dim", int), ("config", dict), ("state_dict", dict)):
+            if key not in blob:
+                raise ValueError(f"BC checkpoint {path} lacks the key {key!r}")
+            if not isinstance(blob[key], kind) or (kind is int and (isinstance(blob[key], bool) or blob[key] < 1)):
+                raise ValueError(f"BC checkpoint {path}: {key!r} must be a{'' if kind is dict else ' positive'} "
+                                 f"{kind.__name__}, got {blob[key]!r:.60}")
+        try:
+            pol = cls(blob["obs_dim"], blob["act_dim"], BCConfig.from_dict(blob["config"]))
+            pol.model.load_state_dict(blob["state_dict"])
+        except (TypeError, ValueError, RuntimeError) as exc:
+            raise ValueError(f"BC checkpoint {path}: bad config or weights: {_first_line(exc)}") from None
         pol.model.eval()
         return pol
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
 
 
 # ============================================================================== DAgger

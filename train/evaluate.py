@@ -42,49 +42,69 @@ from envs.kinematics import yaw_from_quat
 
 from .suites import SUITES, make_env, parse_env_kwargs, resolve_suites, suite_kwargs
 
-POLICIES = ("heuristic", "mpc", "bc", "dagger", "ppo", "residual", "random", "zero")
+POLICIES = ("heuristic", "mpc", "bc", "dagger", "ppo", "residual", "random", "zero", "nominal")
 METRICS = ("success_rate", "mean_episode_s", "vel_rmse", "yaw_rmse", "cost_of_transport",
            "foot_slip", "lin_vel_term", "mean_return", "mpc_failures", "wall_s")
 
 
 # ============================================================================ policies
 def _find_vecnormalize(zip_path: Path) -> Path | None:
-    for cand in (zip_path.with_name(zip_path.stem + "_vecnormalize.pkl"),
-                 zip_path.with_name("vecnormalize.pkl"), zip_path.with_suffix(".pkl")):
-        if cand.is_file():
-            return cand
-    return None
+    """The statistics file of a model zip (:func:`train.checkpoints.find_vecnormalize`)."""
+    from .checkpoints import find_vecnormalize
+    return find_vecnormalize(zip_path)
 
 
 class SB3Policy:
-    """An SB3 PPO model zip behind ``predict``, with the observation normalisation of a
-    ``VecNormalize`` pickle next to it if present (``<stem>_vecnormalize.pkl``,
-    ``vecnormalize.pkl`` or ``<stem>.pkl``, first found)."""
+    """An SB3 PPO model zip behind ``predict``, loaded without running code from the files.
 
-    def __init__(self, path: Path):
-        from stable_baselines3 import PPO
+    Only the zip's ``policy.pth`` state dict is read (``torch.load(weights_only=True)``;
+    never the cloudpickled ``data`` entries): the SB3 ``ActorCriticPolicy`` is rebuilt from
+    its layer sizes, the activation in the run's ``config.json`` (default tanh) and the
+    given spaces. The observation normalisation is the ``.npz`` of VecNormalize statistics
+    next to it if present (:func:`train.checkpoints.find_vecnormalize`).
 
+    :param path: the model zip.
+    :param observation_space: the env's observation space (default: sized from the zip).
+    :param action_space: the env's action space (default: ``Box(-1, 1)`` sized from the zip).
+    :param trust: allow an old pickled VecNormalize (``.pkl``) and, should the safe rebuild
+        fail, SB3's ``PPO.load`` (both unpickle: only for files you trust).
+    """
+
+    def __init__(self, path: Path, observation_space=None, action_space=None, trust: bool = False):
+        from .checkpoints import build_actor_critic, find_run_config, load_vecnormalize, read_sb3_zip
+
+        path = Path(path)
+        _, run_cfg = find_run_config(path)
+        activation = str((run_cfg or {}).get("ppo", {}).get("activation", "tanh"))
+        self.model = None  # SB3 PPO, only when loaded with trust after the safe rebuild failed
         try:
-            self.model = PPO.load(str(path), device="cpu")
-        except Exception as exc:
-            raise ValueError(f"cannot load SB3 checkpoint {path}: {exc}") from None
-        self.vecnorm = None
-        vn = _find_vecnormalize(path)
-        if vn is not None:
-            import pickle
-            with open(vn, "rb") as fh:
-                self.vecnorm = pickle.load(fh)
+            self.policy = build_actor_critic(read_sb3_zip(path).policy, observation_space, action_space,
+                                             activation, path)
+        except ValueError:
+            if not trust:
+                raise
+            from stable_baselines3 import PPO
+            try:
+                self.model = PPO.load(str(path), device="cpu")
+            except Exception as exc:
+                raise ValueError(f"cannot load SB3 checkpoint {path}: {exc}") from None
+            self.policy = self.model.policy
+        self.vecnorm, self.vecnorm_path = load_vecnormalize(path, trust=trust)
 
     def predict(self, obs, state=None, episode_start=None, deterministic=True):
         o = np.asarray(obs, dtype=np.float32)
-        if self.vecnorm is not None and getattr(self.vecnorm, "norm_obs", True):
-            o = self.vecnorm.normalize_obs(o).astype(np.float32)
-        return self.model.predict(o, state=state, episode_start=episode_start, deterministic=deterministic)
+        if self.vecnorm is not None:
+            o = self.vecnorm.normalize_obs(o)
+        return self.policy.predict(o, state=state, episode_start=episode_start, deterministic=deterministic)
 
 
 def infer_policy(checkpoint: str) -> str:
-    """Policy kind of a checkpoint path: ``.zip`` → ``ppo``, else ``bc``."""
-    return "ppo" if str(checkpoint).endswith(".zip") else "bc"
+    """Policy kind of a checkpoint path (:func:`train.checkpoints.infer_kind`): a ``.pt`` is
+    ``bc`` (``dagger`` per its ``config.json``); a ``.zip`` is ``residual`` when its run's
+    ``config.json`` says ``residual-ppo`` or a ``residual.json`` is beside it or in the
+    parent folder (``checkpoints/``, ``best/``), else ``ppo``."""
+    from .checkpoints import infer_kind
+    return infer_kind(checkpoint)
 
 
 def check_policy(name: str, checkpoint: str | None) -> None:
@@ -99,45 +119,70 @@ def check_policy(name: str, checkpoint: str | None) -> None:
             raise FileNotFoundError(f"checkpoint not found: {checkpoint}")
 
 
+def resolve_residual(checkpoint: str | None, base: str = "heuristic", scale: float = 0.3) -> dict:
+    """Base and scale of ``--policy residual``: the checkpoint's ``residual.json`` (beside it,
+    else in the parent folder) wins over ``base`` / ``scale``.
+
+    :returns: ``{"base", "scale", "source"}``, ``source`` the ``residual.json`` path or
+        ``"command line"``.
+    :raises ValueError: a bad ``residual.json`` (naming it and the allowed bases) or ``base``.
+    """
+    from .checkpoints import RESIDUAL_BASES, find_residual_meta, read_residual_meta
+
+    meta = find_residual_meta(checkpoint) if checkpoint else None
+    if meta is not None:
+        return {**read_residual_meta(meta), "source": str(meta)}
+    if base not in RESIDUAL_BASES:
+        raise ValueError(f"--residual-base must be one of {', '.join(RESIDUAL_BASES)}, got {base!r}")
+    return {"base": base, "scale": float(scale), "source": "command line"}
+
+
 def build(name: str, env_kwargs: dict, checkpoint: str | None = None, seed: int = 0,
-          render_mode: str | None = None, residual_base: str = "heuristic", residual_scale: float = 0.3):
-    """``(env, policy)`` for policy ``name`` (the env is wrapped for ``residual``)."""
+          render_mode: str | None = None, residual_base: str = "heuristic", residual_scale: float = 0.3,
+          trust: bool = False):
+    """``(env, policy)`` for policy ``name`` (the env is wrapped for ``residual``; its base
+    and scale: :func:`resolve_residual`). ``trust`` allows checkpoints that need unpickling."""
     from agents import BCPolicy, HeuristicPolicy, MPCExpert, RandomPolicy, ResidualWrapper, ZeroPolicy
 
     env = make_env(env_kwargs, render_mode=render_mode)
-    if name == "heuristic":
-        return env, HeuristicPolicy(env)
-    if name == "mpc":
-        return env, MPCExpert(env)
-    if name == "zero":
-        return env, ZeroPolicy()
-    if name == "random":
-        return env, RandomPolicy(env.action_space, seed=seed)
-    if name in ("bc", "dagger"):
-        return env, BCPolicy.load(checkpoint)
-    if name == "ppo":
-        return env, SB3Policy(Path(checkpoint))
-    if name == "residual":
-        meta = Path(checkpoint).with_name("residual.json")
-        if meta.is_file():
-            info = json.loads(meta.read_text())
-            residual_base = info.get("base", residual_base)
-            residual_scale = float(info.get("scale", residual_scale))
-        base = {"heuristic": HeuristicPolicy, "mpc": MPCExpert}.get(residual_base)
-        base = base(env) if base is not None else ZeroPolicy()
-        return ResidualWrapper(env, base, residual_scale), SB3Policy(Path(checkpoint))
+    try:
+        if name == "heuristic":
+            return env, HeuristicPolicy(env)
+        if name == "nominal":
+            from agents import NominalPolicy
+            return env, NominalPolicy(env)
+        if name == "mpc":
+            return env, MPCExpert(env)
+        if name == "zero":
+            return env, ZeroPolicy()
+        if name == "random":
+            return env, RandomPolicy(env.action_space, seed=seed)
+        if name in ("bc", "dagger"):
+            return env, BCPolicy.load(checkpoint, trust=trust)
+        if name == "ppo":
+            return env, SB3Policy(Path(checkpoint), env.observation_space, env.action_space, trust=trust)
+        if name == "residual":
+            res = resolve_residual(checkpoint, residual_base, residual_scale)
+            base = {"heuristic": HeuristicPolicy, "mpc": MPCExpert, "zero": lambda _env: ZeroPolicy()}[res["base"]]
+            wrapped = ResidualWrapper(env, base(env), res["scale"])
+            return wrapped, SB3Policy(Path(checkpoint), wrapped.observation_space, wrapped.action_space, trust=trust)
+    except BaseException:
+        env.close()
+        raise
+    env.close()
     raise ValueError(f"unknown policy {name!r}")
 
 
 # ============================================================================ episodes
-def run_episode(env, policy, seed: int, frames: list | None = None) -> dict:
-    """One episode; returns its metrics and its scenario."""
+def run_episode(env, policy, seed: int, recorder: "VideoRecorder | None" = None) -> dict:
+    """One episode; returns its metrics and its scenario. ``recorder`` (a
+    :class:`VideoRecorder` on ``env``) records its frames."""
     u = env.unwrapped
     t0 = time.perf_counter()
     obs, info = env.reset(seed=int(seed))
     scenario = info["scenario"]
-    if frames is not None:
-        frames.append(env.render())
+    if recorder is not None:
+        recorder.start()
     ret, n, fell = 0.0, 0, False
     v_err2, w_err2, slip, lin_vel_term, energy, dist = [], [], [], [], 0.0, 0.0
     s = u.sim.state()
@@ -161,11 +206,11 @@ def run_episode(env, policy, seed: int, frames: list | None = None) -> dict:
         energy += info["reward_raw"]["energy"]
         dist += float(np.hypot(*d))
         pos, yaw, t, cmd = pos1, yaw1, t1, cmd1
-        if frames is not None:
-            frames.append(env.render())
         if term or trunc:
             fell = bool(term)
             break
+    if recorder is not None:
+        recorder.stop()
     ctrl = u.controller
     failures = int(ctrl.stats.mpc_failures) if ctrl is not None else 0
     mass = float(ctrl.kin.total_mass) + float(scenario["added_mass"])
@@ -312,8 +357,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"policies to evaluate: {', '.join(POLICIES)} (default heuristic, or "
                              f"the kind of --checkpoint)")
     parser.add_argument("--checkpoint", default=None, metavar="PATH",
-                        help="model for bc/dagger (model.pt) or ppo/residual (SB3 zip, VecNormalize "
-                             "pickle next to it if present); alone, its kind is inferred")
+                        help="model for bc/dagger (model.pt) or ppo/residual (SB3 zip, with the VecNormalize "
+                             "statistics <stem>_vecnormalize.npz next to it if present); alone, its kind is "
+                             "inferred (residual when the run's config.json or a residual.json says so)")
+    parser.add_argument("--trust-checkpoint", action="store_true",
+                        help="allow checkpoints that need unpickling (an old VecNormalize .pkl, a BC .pt with "
+                             "pickled objects): unpickling can run code, so only for files you trust")
     parser.add_argument("--suite", nargs="+", default=["flat"], metavar="SUITE",
                         help=f"suites: {', '.join(list(SUITES) + ['all'])} (default flat)")
     parser.add_argument("--env-kwargs", default=None, metavar="JSON", help="env kwargs overriding the suite's")
@@ -322,16 +371,41 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--num-workers", type=int, default=1, help="worker processes (default 1)")
     parser.add_argument("--out", default="out/eval", metavar="DIR", help="output folder (default out/eval)")
     parser.add_argument("--video", action="store_true", help="mp4 of the first episode per policy and suite")
+    parser.add_argument("--video-size", default="640x480", metavar="WxH", help="video frame size (default 640x480)")
+    parser.add_argument("--video-fps", type=int, default=30,
+                        help="video frames per simulated second, 1..1000 (default 30; real-time playback)")
     parser.add_argument("--residual-base", default="heuristic", choices=("heuristic", "mpc", "zero"),
                         help="base policy of --policy residual (residual.json next to the checkpoint wins)")
     parser.add_argument("--residual-scale", type=float, default=0.3, help="residual scale (default 0.3)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
+def parse_video_size(text: str) -> tuple[int, int]:
+    """``"WxH"`` → ``(W, H)``, each in 16..4096; else ValueError naming ``--video-size``."""
+    try:
+        w, h = (int(v) for v in str(text).lower().split("x"))
+    except ValueError:
+        raise ValueError(f"--video-size must be WxH (e.g. 640x480), got {text!r}") from None
+    if not (16 <= w <= 4096 and 16 <= h <= 4096):
+        raise ValueError(f"--video-size must be within 16x16..4096x4096, got {text!r}")
+    return w, h
+
+
 def run(args: argparse.Namespace) -> int:
+    trust = bool(getattr(args, "trust_checkpoint", False))
+    if args.checkpoint and not args.policy and not Path(args.checkpoint).is_file():
+        raise FileNotFoundError(f"checkpoint not found: {args.checkpoint}")
     policies = args.policy or ([infer_policy(args.checkpoint)] if args.checkpoint else ["heuristic"])
     for name in policies:
         check_policy(name, args.checkpoint)
+    video_size = parse_video_size(getattr(args, "video_size", "640x480"))
+    video_fps = int(getattr(args, "video_fps", 30))
+    if not 1 <= video_fps <= 1000:
+        raise ValueError(f"--video-fps must be in 1..1000, got {video_fps}")
+    residual = None
+    if "residual" in policies:
+        residual = resolve_residual(args.checkpoint, args.residual_base, args.residual_scale)
+        print(f"residual: base {residual['base']}, scale {residual['scale']:g} (from {residual['source']})")
     suites = resolve_suites(args.suite)
     overrides = parse_env_kwargs(args.env_kwargs)
     if args.episodes < 1:
@@ -342,7 +416,7 @@ def run(args: argparse.Namespace) -> int:
         make_env(suite_kwargs(suite, overrides)).close()
     for name in policies:  # load every checkpoint here: a failure inside a worker would hang the pool
         env, _ = build(name, suite_kwargs(suites[0], overrides), args.checkpoint, args.seed,
-                       residual_base=args.residual_base, residual_scale=args.residual_scale)
+                       residual_base=args.residual_base, residual_scale=args.residual_scale, trust=trust)
         env.close()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -352,15 +426,18 @@ def run(args: argparse.Namespace) -> int:
         results[name], episodes[name] = {}, {}
         for suite in suites:
             spec = {"name": name, "env_kwargs": suite_kwargs(suite, overrides), "checkpoint": args.checkpoint,
-                    "seed": args.seed, "residual_base": args.residual_base, "residual_scale": args.residual_scale}
+                    "seed": args.seed, "residual_base": args.residual_base, "residual_scale": args.residual_scale,
+                    "trust": trust}
             t0 = time.perf_counter()
             eps = run_episodes(spec, seeds, args.num_workers, progress=not args.quiet, desc=f"{name}/{suite}")
             results[name][suite] = aggregate(eps, time.perf_counter() - t0)
             episodes[name][suite] = [{k: v for k, v in e.items() if k != "scenario"} for e in eps]
             if args.video:
-                _video(spec, seeds[0], out / "videos" / f"{name}_{suite}.mp4")
+                _video(spec, seeds[0], out / "videos" / f"{name}_{suite}.mp4", size=video_size, fps=video_fps)
     doc = {"seeds": seeds, "suites": {s: suite_kwargs(s, overrides) for s in suites},
            "results": results, "episodes": episodes}
+    if residual is not None:
+        doc["residual"] = residual
     (out / "results.json").write_text(json.dumps(doc, indent=2, default=_json_default))
     with open(out / "results.csv", "w", newline="") as fh:
         w = csv.writer(fh)
@@ -387,19 +464,92 @@ def _json_default(o):
     raise TypeError(type(o).__name__)
 
 
-def _video(spec: dict, seed: int, path: Path) -> None:
+class VideoRecorder:
+    """Video of an episode at ``fps`` frames per simulated second, written as it runs.
+
+    Frames come from the env's public ``frame_callback`` hook (run after every physics
+    tick), so the video shows the motion between decisions (a decision is 0.16 s). Each
+    frame is ``sim.render`` from a camera following the base (the env's ``render()``
+    camera, at ``size``), with the controller's landing targets drawn as squares (FL red,
+    FR green, HL blue, HR yellow).
+
+    :param env: the footstep env (or a wrapper of it).
+    :param writer: anything with ``append_data(frame)`` (an imageio writer).
+    :param size: ``(width, height)`` in pixels (default 640×480).
+    :param fps: frames per simulated second (default 30).
+    """
+
+    #: camera of the env's ``render()``: distance (m), yaw / pitch / vertical fov (deg)
+    CAMERA = {"distance": 1.0, "yaw": 45.0, "pitch": -25.0, "fov": 60.0}
+    FOOT_COLOURS = np.array([[230, 30, 30], [30, 200, 30], [30, 90, 240], [240, 200, 20]], dtype=np.uint8)
+
+    def __init__(self, env, writer, size: tuple[int, int] = (640, 480), fps: int = 30):
+        self.env = env.unwrapped
+        self.writer = writer
+        self.width, self.height = int(size[0]), int(size[1])
+        self.fps = int(fps)
+        self.frames = 0
+        self._last = -1
+
+    def start(self) -> None:
+        """Record the frame of the state after ``reset`` and hook into the ticks."""
+        sim = self.env.sim
+        self._last = int(math.floor(sim.t * self.fps + 1e-6))
+        self._capture(sim.state())
+        self.env.frame_callback = self
+
+    def stop(self) -> None:
+        self.env.frame_callback = None
+
+    def __call__(self, tick: int, state) -> None:
+        k = int(math.floor(tick * self.env.sim.dt * self.fps + 1e-6))
+        if k > self._last:
+            self._last = k
+            self._capture(state)
+
+    def _capture(self, state) -> None:
+        import pybullet as p
+
+        cam, W, H = self.CAMERA, self.width, self.height
+        target = np.asarray(state.base_pos, dtype=float)
+        img = self.env.sim.render(width=W, height=H, target=target, **cam)
+        ctrl = self.env.controller
+        if ctrl is not None:
+            view = np.array(p.computeViewMatrixFromYawPitchRoll(
+                cameraTargetPosition=target.tolist(), distance=cam["distance"], yaw=cam["yaw"],
+                pitch=cam["pitch"], roll=0.0, upAxisIndex=2)).reshape(4, 4).T
+            proj = np.array(p.computeProjectionMatrixFOV(fov=cam["fov"], aspect=W / H, nearVal=0.01,
+                                                         farVal=20.0)).reshape(4, 4).T
+            xy = np.asarray(ctrl.targets, dtype=float).reshape(4, 2)
+            clip = np.column_stack([xy, np.zeros(4), np.ones(4)]) @ (proj @ view).T
+            r = max(3, W // 160)
+            for i in range(4):
+                if clip[i, 3] <= 1e-6:
+                    continue
+                u = int(round((clip[i, 0] / clip[i, 3] + 1.0) * 0.5 * W))
+                v = int(round((1.0 - clip[i, 1] / clip[i, 3]) * 0.5 * H))
+                u0, u1, v0, v1 = max(u - r, 0), min(u + r + 1, W), max(v - r, 0), min(v + r + 1, H)
+                if u0 < u1 and v0 < v1:
+                    img[v0:v1, u0:u1] = self.FOOT_COLOURS[i]
+        self.writer.append_data(img)
+        self.frames += 1
+
+
+def _video(spec: dict, seed: int, path: Path, size: tuple[int, int] = (640, 480), fps: int = 30) -> int:
+    """Write the mp4 of episode ``seed`` of ``spec`` (:class:`VideoRecorder`); returns the
+    number of frames."""
     import imageio.v2 as imageio
 
-    env, policy = build(**spec, render_mode="rgb_array")
-    frames: list = []
+    env, policy = build(**spec)
+    path.parent.mkdir(parents=True, exist_ok=True)
     try:
-        run_episode(env, policy, seed, frames=frames)
+        with imageio.get_writer(str(path), fps=fps, macro_block_size=1) as writer:
+            rec = VideoRecorder(env, writer, size, fps)
+            run_episode(env, policy, seed, recorder=rec)
     finally:
         env.close()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fps = float(env.unwrapped.metadata.get("render_fps", 6.25))
-    imageio.mimsave(str(path), frames, fps=fps, macro_block_size=1)
-    print(f"video written to {path}")
+    print(f"video written to {path} ({rec.frames} frames, {size[0]}x{size[1]}, {fps} fps)")
+    return rec.frames
 
 
 def main(argv: list[str] | None = None) -> int:

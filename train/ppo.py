@@ -10,10 +10,11 @@ Examples::
 
 Output folder ``DIR``:
 
-- ``model.zip`` (SB3 PPO) + ``model_vecnormalize.pkl`` (VecNormalize obs + reward stats);
-- ``checkpoints/rl_model_<N>_steps.zip`` + ``checkpoints/rl_model_<N>_steps_vecnormalize.pkl``
+- ``model.zip`` (SB3 PPO, written by SB3's ``save``) + ``model_vecnormalize.npz``
+  (VecNormalize obs + reward statistics as plain arrays: :class:`train.checkpoints.VecNormStats`);
+- ``checkpoints/rl_model_<N>_steps.zip`` + ``checkpoints/rl_model_<N>_steps_vecnormalize.npz``
   every ``PPOConfig.checkpoint_every`` env steps;
-- ``best/best_model.zip`` + ``best/best_model_vecnormalize.pkl``: best evaluation so far;
+- ``best/best_model.zip`` + ``best/best_model_vecnormalize.npz``: best evaluation so far;
 - ``residual.json`` (residual-ppo only, also in ``checkpoints/`` and ``best/``):
   ``{"base": "mpc"|"heuristic", "scale": s}`` which ``solostep evaluate --policy residual``
   reads to rebuild the same wrapper;
@@ -22,12 +23,20 @@ Output folder ``DIR``:
   same evaluations' mean raw ``lin_vel`` / ``yaw_rate`` tracking terms), TensorBoard logs
   in ``tb/``.
 
-Every zip loads with ``solostep evaluate --policy ppo|residual --checkpoint PATH``.
-``--resume CHECKPOINT`` loads the model and its VecNormalize pickle (same lookup as
-evaluate) and trains ``--timesteps`` *more* steps (``reset_num_timesteps=False``: the
-step count, TensorBoard x-axis and checkpoint names continue) with the checkpoint's
-hyper-parameters (``config.json`` records them; differing flags are reported as not used).
-An interrupted run (Ctrl-C or SIGTERM) writes ``model.zip`` and its VecNormalize pickle at
+Every zip loads with ``solostep evaluate --checkpoint PATH`` (the kind, ppo or residual, is
+read from the run's ``config.json``). ``--resume CHECKPOINT`` trains ``--timesteps`` *more*
+steps (``reset_num_timesteps=False``: the step count, TensorBoard x-axis and checkpoint
+names continue) with the checkpoint's hyper-parameters (``config.json`` records them;
+differing flags are reported as not used). Nothing is unpickled (:mod:`train.checkpoints`):
+PPO is rebuilt from the run's ``config.json`` (hyper-parameters, activation; without one,
+the zip's plain JSON values and the flags), the layer sizes of the zip's ``policy.pth``
+state dict, which is loaded with ``torch.load(weights_only=True)``, and the env's spaces;
+the VecNormalize statistics come from the ``.npz`` beside the zip; the step count from the
+zip's plain ``num_timesteps`` (else the ``_<N>_steps`` name or ``config.json``). The Adam
+state (``policy.optimizer.pth``) is restored when it loads with ``weights_only=True``;
+otherwise the optimizer starts afresh and a printed note says so. An old checkpoint with
+only a pickled ``*_vecnormalize.pkl`` needs ``--trust-checkpoint`` (unpickling can run code).
+An interrupted run (Ctrl-C or SIGTERM) writes ``model.zip`` and its ``.npz`` statistics at
 the step it reached, ``config.json`` with ``"finished": false``, and exits with code 130;
 ``--resume`` continues it.
 """
@@ -151,18 +160,25 @@ def make_vec_env(n: int, env_kwargs: dict, residual: bool, base: str, scale: flo
 def _callbacks(cfg: PPOConfig, out: Path, num_envs: int, eval_venv, residual_meta: dict | None):
     from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
 
-    class Checkpoints(CheckpointCallback):
-        """VecNormalize pickle named ``<zip stem>_vecnormalize.pkl`` (what evaluate looks for)."""
+    from .checkpoints import VecNormStats, stats_path
 
-        def _checkpoint_path(self, checkpoint_type: str = "", extension: str = "") -> str:
-            stem = Path(self.save_path) / f"{self.name_prefix}_{self.num_timesteps}_steps"
-            return f"{stem}_vecnormalize.pkl" if checkpoint_type == "vecnormalize_" else f"{stem}.{extension}"
+    class Checkpoints(CheckpointCallback):
+        """SB3's model zip, and the VecNormalize statistics beside it as
+        ``<zip stem>_vecnormalize.npz`` (:class:`train.checkpoints.VecNormStats`; what
+        evaluate and --resume read)."""
+
+        def _on_step(self) -> bool:
+            keep_going = super()._on_step()  # save_vecnormalize=False: SB3 writes no pickle
+            vn = self.model.get_vec_normalize_env()
+            if self.n_calls % self.save_freq == 0 and vn is not None:
+                VecNormStats.from_vecnormalize(vn).save(stats_path(self._checkpoint_path(extension="zip")))
+            return keep_going
 
     class SaveBestVecNormalize(BaseCallback):
         def _on_step(self) -> bool:
             vn = self.model.get_vec_normalize_env()
             if vn is not None:
-                vn.save(str(out / "best" / "best_model_vecnormalize.pkl"))
+                VecNormStats.from_vecnormalize(vn).save(out / "best" / "best_model_vecnormalize.npz")
             return True
 
     class FixedSetEval(EvalCallback):
@@ -239,7 +255,7 @@ def _callbacks(cfg: PPOConfig, out: Path, num_envs: int, eval_venv, residual_met
         if residual_meta is not None:
             (out / d / "residual.json").write_text(json.dumps(residual_meta))
     ckpt = Checkpoints(save_freq=max(cfg.checkpoint_every // num_envs, 1), save_path=str(out / "checkpoints"),
-                       name_prefix="rl_model", save_vecnormalize=True)
+                       name_prefix="rl_model", save_vecnormalize=False)
     ev = FixedSetEval(eval_venv, n_eval_episodes=cfg.eval_episodes, eval_freq=max(cfg.eval_every // num_envs, 1),
                       best_model_save_path=str(out / "best"), log_path=str(out / "eval"), deterministic=True,
                       callback_on_new_best=SaveBestVecNormalize(), verbose=0)
@@ -254,8 +270,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="env steps to train (> 0; with --resume: steps more). Default 100000")
     g.add_argument("--num-envs", type=int, default=1, help="parallel envs (SubprocVecEnv when > 1; default 1)")
     g.add_argument("--resume", default=None, metavar="CHECKPOINT",
-                   help="SB3 zip to continue (its VecNormalize pickle is loaded; the step count and the "
-                        "checkpoint's hyper-parameters continue)")
+                   help="SB3 zip to continue (its <stem>_vecnormalize.npz statistics are loaded; the step "
+                        "count and the checkpoint's hyper-parameters continue; nothing is unpickled)")
+    g.add_argument("--trust-checkpoint", action="store_true",
+                   help="--resume: allow an old pickled <stem>_vecnormalize.pkl (unpickling can run code: "
+                        "only for files you trust)")
     g.add_argument("--base", default=None, choices=BASES,
                    help="residual-ppo base policy (default mpc, or the resumed checkpoint's residual.json)")
     g.add_argument("--residual-scale", type=float, default=None,
@@ -329,16 +348,16 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--num-envs must be >= 1, got {args.num_envs}")
     residual = args.algorithm == "residual-ppo"
     resume = Path(args.resume) if args.resume else None
-    resume_meta = None
+    resume_meta = ckpt = None
     if resume is not None:
         if not resume.is_file():
             raise FileNotFoundError(f"checkpoint not found: {resume}")
-        meta = resume.with_name("residual.json")
-        if residual and meta.is_file():
-            try:
-                resume_meta = json.loads(meta.read_text())
-            except (OSError, json.JSONDecodeError) as exc:
-                raise ValueError(f"cannot read {meta}: {exc}") from None
+        from .checkpoints import find_residual_meta, read_residual_meta
+        meta = find_residual_meta(resume)
+        if residual and meta is not None:
+            resume_meta = read_residual_meta(meta, bases=BASES)
+        # every checkpoint file is read (and checked) before any env starts
+        ckpt = read_resume_checkpoint(resume, trust=bool(getattr(args, "trust_checkpoint", False)))
     cfg = resolve_config(args, resume_meta)
 
     from .suites import make_env, parse_env_kwargs
@@ -349,10 +368,9 @@ def run(args: argparse.Namespace) -> int:
     probe.close()
 
     import torch
-    from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from .evaluate import _find_vecnormalize
+    from .checkpoints import VecNormStats
 
     torch.set_num_threads(1)
     out = Path(args.out or f"out/{args.algorithm}")
@@ -369,21 +387,10 @@ def run(args: argparse.Namespace) -> int:
         eval_venv = VecNormalize(eval_venv, training=False, norm_obs=cfg.norm_obs, norm_reward=False,
                                  clip_obs=cfg.clip_obs, gamma=cfg.gamma)
         if resume is not None:
-            vn_path = _find_vecnormalize(resume)
-            try:
-                if vn_path is not None:
-                    venv = VecNormalize.load(str(vn_path), venv)
-                    venv.training = True
-                else:
-                    print(f"note: no VecNormalize pickle next to {resume}; starting fresh statistics")
-                    venv = VecNormalize(venv, norm_obs=cfg.norm_obs, norm_reward=cfg.norm_reward,
-                                        clip_obs=cfg.clip_obs, gamma=cfg.gamma)
-                model = PPO.load(str(resume), env=venv, device="cpu",
-                                 tensorboard_log=str(out / "tb"))
-            except Exception as exc:
-                raise ValueError(f"cannot load checkpoint {resume}: {exc}") from None
+            venv = VecNormalize(venv, norm_obs=cfg.norm_obs, norm_reward=cfg.norm_reward,
+                                clip_obs=cfg.clip_obs, gamma=cfg.gamma)
+            model = resume_model(ckpt, cfg, venv, residual, args, str(out / "tb"))
             start = int(model.num_timesteps)
-            _adopt_checkpoint_hyperparameters(cfg, model, args)
         else:
             venv = VecNormalize(venv, norm_obs=cfg.norm_obs, norm_reward=cfg.norm_reward,
                                 clip_obs=cfg.clip_obs, gamma=cfg.gamma)
@@ -407,7 +414,7 @@ def run(args: argparse.Namespace) -> int:
             except KeyboardInterrupt:  # Ctrl-C or SIGTERM: keep what was trained since the last checkpoint
                 interrupted = True
         model.save(str(out / "model.zip"))
-        venv.save(str(out / "model_vecnormalize.pkl"))
+        VecNormStats.from_vecnormalize(venv).save(out / "model_vecnormalize.npz")
     finally:
         try:
             venv.close()
@@ -431,6 +438,142 @@ def run(args: argparse.Namespace) -> int:
 #: PPOConfig fields that a loaded SB3 model carries (and keeps when resumed)
 _MODEL_HYPERPARAMETERS = ("n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "gae_lambda",
                           "target_kl", "ent_coef", "vf_coef", "max_grad_norm")
+_INT_HYPERPARAMETERS = ("n_steps", "batch_size", "n_epochs")
+
+
+@dataclass
+class ResumeCheckpoint:
+    """What ``--resume`` reads of a checkpoint, without unpickling anything.
+
+    :param path: the model zip.
+    :param archive: its ``policy.pth`` / ``policy.optimizer.pth`` state dicts and plain
+        ``data`` values (:func:`train.checkpoints.read_sb3_zip`).
+    :param stats: the VecNormalize statistics beside it, or None (fresh statistics).
+    :param stats_path: their file, or None.
+    :param run_config: the run's ``config.json`` (its folder or the parent), or None.
+    :param run_config_path: that file, or None.
+    """
+
+    path: Path
+    archive: object
+    stats: object
+    stats_path: Path | None
+    run_config: dict | None
+    run_config_path: Path | None
+
+
+def read_resume_checkpoint(path: Path, trust: bool = False) -> ResumeCheckpoint:
+    """Read the model zip, its statistics and its run's ``config.json`` safely.
+
+    :param trust: allow an old pickled ``*_vecnormalize.pkl`` (``--trust-checkpoint``).
+    :raises ValueError: an unreadable or unsafe file (one line naming it).
+    """
+    from .checkpoints import find_run_config, load_vecnormalize, read_sb3_zip
+
+    archive = read_sb3_zip(path)
+    stats, stats_file = load_vecnormalize(path, trust=trust)
+    cfg_path, run_cfg = find_run_config(path)
+    if run_cfg is not None and not isinstance(run_cfg.get("ppo", {}), dict):
+        raise ValueError(f"{cfg_path}: 'ppo' must be an object of PPOConfig fields")
+    return ResumeCheckpoint(path, archive, stats, stats_file, run_cfg, cfg_path)
+
+
+def _checkpoint_value(name: str, value, where):
+    """A hyper-parameter read from a checkpoint, checked (ValueError naming ``where``)."""
+    if name == "target_kl" and value is None:
+        return None
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value) and value >= 0
+    if name in _INT_HYPERPARAMETERS:
+        ok = ok and float(value).is_integer() and value >= 1
+    if not ok:
+        raise ValueError(f"{where}: {name} must be a {'positive integer' if name in _INT_HYPERPARAMETERS else 'number >= 0'}, "
+                         f"got {value!r}")
+    return int(value) if name in _INT_HYPERPARAMETERS else float(value)
+
+
+def resume_model(ckpt: ResumeCheckpoint, cfg: PPOConfig, venv, residual: bool, args: argparse.Namespace,
+                 tensorboard_log: str | None = None):
+    """PPO rebuilt for ``--resume`` on ``venv`` (a fresh ``VecNormalize``, given the
+    checkpoint's statistics here), without unpickling anything.
+
+    The model is :func:`new_model` with the checkpoint's hyper-parameters (the run's
+    ``config.json``, else the zip's plain ``data`` values, else ``cfg``), activation and
+    clip range, and the layer sizes of its ``policy.pth``, whose state dict is then loaded.
+    The Adam state is restored from ``policy.optimizer.pth`` when it loads with
+    ``weights_only=True``; otherwise the optimizer starts afresh (a printed note says so).
+    ``num_timesteps`` comes from the zip's plain ``num_timesteps``, else the
+    ``_<N>_steps`` name, else ``config.json`` when it names this zip. ``cfg`` is updated
+    to what trains (:func:`_adopt_checkpoint_hyperparameters`).
+
+    :raises ValueError: the checkpoint does not fit the env (one line naming it).
+    """
+    import copy
+
+    from .checkpoints import net_arch_from_state_dict, steps_from_name
+
+    path = ckpt.path
+    where = f"checkpoint {path}"
+    archive, data = ckpt.archive, ckpt.archive.data
+    arch, obs_dim, act_dim = net_arch_from_state_dict(archive.policy, path)
+    env_obs = int(np.prod(venv.observation_space.shape))
+    if obs_dim != env_obs:
+        kind = "residual-ppo" if obs_dim == env_obs + 8 else "ppo" if obs_dim + 8 == env_obs else "another env"
+        raise ValueError(f"cannot load checkpoint {path}: it takes observations of size {obs_dim}, "
+                         f"train {args.algorithm} gives {env_obs} (a {kind} checkpoint?)")
+    if arch["pi"] != arch["vf"]:
+        raise ValueError(f"cannot load checkpoint {path}: separate actor {arch['pi']} and critic {arch['vf']} "
+                         f"layer sizes are not supported (PPOConfig.net_arch is one list)")
+    model_cfg = copy.deepcopy(cfg)
+    src = (ckpt.run_config or {}).get("ppo") or {}
+    for name in (*_MODEL_HYPERPARAMETERS, "clip_range"):
+        if name in src:
+            setattr(model_cfg, name, _checkpoint_value(name, src[name], ckpt.run_config_path))
+        elif name in data:
+            setattr(model_cfg, name, _checkpoint_value(name, data[name], where))
+    if "activation" in src:
+        if src["activation"] not in ("tanh", "relu"):
+            raise ValueError(f"{ckpt.run_config_path}: ppo.activation must be tanh or relu, got {src['activation']!r}")
+        model_cfg.activation = src["activation"]
+    elif ckpt.run_config is None:
+        print(f"note: no config.json for {path}; assuming activation {model_cfg.activation}")
+    model_cfg.net_arch = list(arch["pi"])
+    model = new_model(model_cfg, venv, residual, tensorboard_log, getattr(args, "seed", 0))
+    try:
+        model.policy.load_state_dict(archive.policy)
+    except RuntimeError as exc:
+        raise ValueError(f"cannot load checkpoint {path}: {str(exc).splitlines()[0]}") from None
+    if ckpt.stats is not None:
+        try:
+            ckpt.stats.apply(venv)
+        except ValueError as exc:
+            raise ValueError(f"{ckpt.stats_path}: {exc}") from None
+        venv.training = True
+    else:
+        print(f"note: no VecNormalize statistics next to {path}; starting fresh statistics")
+    restored = False
+    if archive.optimizer is not None:
+        try:
+            model.policy.optimizer.load_state_dict(archive.optimizer)
+            restored = True
+        except (ValueError, KeyError, TypeError, RuntimeError):
+            pass
+    if not restored:
+        print(f"note: the optimizer state of {path} could not be read safely; Adam starts afresh")
+    steps = data.get("num_timesteps")
+    if not (isinstance(steps, int) and not isinstance(steps, bool) and steps >= 0):
+        steps = steps_from_name(path)
+    if steps is None and ckpt.run_config is not None and isinstance(ckpt.run_config.get("num_timesteps"), int):
+        if Path(str(ckpt.run_config.get("model", ""))).resolve() == path.resolve():
+            steps = ckpt.run_config["num_timesteps"]
+    if steps is None:
+        print(f"note: the step count of {path} is unknown; counting from 0")
+        steps = 0
+    model.num_timesteps = int(steps)
+    if isinstance(data.get("_n_updates"), int):
+        model._n_updates = data["_n_updates"]
+    _adopt_checkpoint_hyperparameters(cfg, model, args)
+    cfg.net_arch, cfg.activation, cfg.clip_range = model_cfg.net_arch, model_cfg.activation, model_cfg.clip_range
+    return model
 
 
 def _adopt_checkpoint_hyperparameters(cfg: PPOConfig, model, args: argparse.Namespace) -> None:
