@@ -451,20 +451,19 @@ def _collect(args: argparse.Namespace) -> int:
         import warnings
 
         buf = [to_buffer(ep)]
-        with _HoldSignals():
-            if dataset is None:
-                with warnings.catch_warnings():
-                    warnings.filterwarnings("ignore", module="minari")
-                    dataset = minari.create_dataset_from_buffers(
-                        args.dataset_id, buf, env=env, ref_min_score=None, ref_max_score=None,
-                        algorithm_name=standard["algorithm_name"], author=standard["author"],
-                        author_email=standard.get("author_email"), code_permalink=standard["code_permalink"],
-                        description=standard["description"], requirements=standard["requirements"])
-                dataset.storage.update_metadata({"solostep": {**own, "collections": [collection]}})
-            else:
-                dataset.update_dataset_from_buffer(buf)
-            n = dataset.storage.total_episodes
-            dataset.storage.update_episode_metadata([scenario_metadata(ep["scenario"])], [n - 1])
+        if dataset is None:
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", module="minari")
+                dataset = minari.create_dataset_from_buffers(
+                    args.dataset_id, buf, env=env, ref_min_score=None, ref_max_score=None,
+                    algorithm_name=standard["algorithm_name"], author=standard["author"],
+                    author_email=standard.get("author_email"), code_permalink=standard["code_permalink"],
+                    description=standard["description"], requirements=standard["requirements"])
+            dataset.storage.update_metadata({"solostep": {**own, "collections": [collection]}})
+        else:
+            dataset.update_dataset_from_buffer(buf)
+        n = dataset.storage.total_episodes
+        dataset.storage.update_episode_metadata([scenario_metadata(ep["scenario"])], [n - 1])
 
     written, falls = 0, 0
     bar = tqdm(total=len(seeds), desc=f"collect {args.dataset_id}", unit="ep", disable=args.quiet, file=sys.stderr)
@@ -481,12 +480,13 @@ def _collect(args: argparse.Namespace) -> int:
             results = pool.imap_unordered(_episode, seeds)
         try:
             for ep in results:
-                write(ep)
-                written += 1
-                falls += int(ep["terminations"][-1])
-                bar.update(1)
-                print(f"episode {written} written (seed {ep['seed']}, {len(ep['actions'])} decisions"
-                      f"{', fell' if ep['terminations'][-1] else ''})", flush=True)
+                with _HoldSignals():   # an episode is written whole, and counted, or not at all
+                    write(ep)
+                    written += 1
+                    falls += int(ep["terminations"][-1])
+                    bar.update(1)
+                    print(f"episode {written} written (seed {ep['seed']}, {len(ep['actions'])} decisions"
+                          f"{', fell' if ep['terminations'][-1] else ''})", flush=True)
         finally:
             if pool is not None:
                 pool.terminate()

@@ -1,0 +1,124 @@
+"""CLI input handling: negative numbers as option values, and walk's checks before it simulates."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from tests.test_cli_learning import ROOT
+from train.cli import SUBCOMMANDS, build_parser, join_negative_values, main, module_parser
+
+
+def _one_value_number_options(parser):
+    """(option, type) of every option of ``parser`` taking one number or comma list."""
+    from train.walk import _triple
+
+    return [(a.option_strings[-1], a.type) for a in parser._actions
+            if a.option_strings and a.nargs is None and a.type in (int, float, _triple)]
+
+
+def _subparsers():
+    parser = build_parser()
+    action = next(a for a in parser._actions if a.choices and set(SUBCOMMANDS) <= set(a.choices))
+    return {name: action.choices[name] for name in SUBCOMMANDS}
+
+
+def test_every_number_option_takes_a_negative_value():
+    seen = 0
+    for name, sub in _subparsers().items():
+        prefix = [name] + (["bc"] if name == "train" else []) + (["--dataset-id", "a/b-v0"]
+                                                                 if name == "collect" else [])
+        for option, typ in _one_value_number_options(sub):
+            value, want = ("-0.3,0,-1e-3", (-0.3, 0.0, -1e-3)) if typ not in (int, float) else ("-2", typ(-2))
+            key = option.lstrip("-").replace("-", "_")
+            solostep = build_parser().parse_args(prefix + [option, value])
+            python_m = module_parser(SUBCOMMANDS[name][0]).parse_args(prefix[1:] + [option, value])
+            for args in (solostep, python_m):
+                assert getattr(args, key) in (want, [want]), (name, option)
+            seen += 1
+    # walk --command/--push/--duration/--seed/--friction, evaluate, collect, train ppo/dagger numbers
+    assert seen >= 20
+
+
+@pytest.mark.parametrize("argv, field, want", [
+    (["walk", "--command", "-0.3,0,0"], "command", (-0.3, 0.0, 0.0)),
+    (["walk", "--command", "-.3,-0.1,-1"], "command", (-0.3, -0.1, -1.0)),
+    (["walk", "--comm", "-0.3,0,0"], "command", (-0.3, 0.0, 0.0)),          # an abbreviation
+    (["walk", "--command=-0.3,0,0"], "command", (-0.3, 0.0, 0.0)),
+    (["walk", "--push", "-1,0,0", "--push", "2,-1,-2"], "push", [(-1.0, 0.0, 0.0), (2.0, -1.0, -2.0)]),
+    (["walk", "--friction", "-inf"], "friction", float("-inf")),
+    (["train", "ppo", "--log-std-init", "-0.5"], "log_std_init", -0.5),
+    (["train", "dagger", "--beta-decay", "-1e-2"], "beta_decay", -0.01),
+    (["evaluate", "--residual-scale", "-0.3"], "residual_scale", -0.3),
+    (["collect", "--dataset-id", "a/b-v0", "--seed", "-3"], "seed", -3),
+])
+def test_negative_values_parse(argv, field, want):
+    assert getattr(build_parser().parse_args(argv), field) == want
+
+
+def test_join_leaves_other_tokens_alone():
+    parser = module_parser("train.walk")
+    argv = ["--command", "-0.3,0,0", "--quiet", "--planner", "mpc", "--", "--seed", "-1"]
+    assert join_negative_values(parser, argv) == ["--command=-0.3,0,0", "--quiet", "--planner", "mpc",
+                                                  "--", "--seed", "-1"]
+    # a flag is not given the next token; an unknown option stays an error
+    assert join_negative_values(parser, ["--quiet", "-1"]) == ["--quiet", "-1"]
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--nope", "-1"])
+
+
+def test_walk_negative_command_runs(tmp_path, capsys):
+    out = tmp_path / "w.json"
+    assert main(["walk", "--command", "-0.2,0,-0.1", "--duration", "0.2", "--push", "0.1,-0.5,0",
+                 "--json", str(out), "--quiet"]) == 0
+    s = json.loads(out.read_text())
+    assert s["command"] == [-0.2, 0.0, -0.1] and s["pushes"] == [[0.1, -0.5, 0.0]]
+
+
+def test_python_m_walk_negative_command(tmp_path):
+    out = tmp_path / "w.json"
+    proc = subprocess.run([sys.executable, "-m", "train.walk", "--command", "-0.3,0,0", "--duration", "0.1",
+                           "--json", str(out), "--quiet"], cwd=ROOT, capture_output=True, text=True,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(out.read_text())["command"] == [-0.3, 0.0, 0.0]
+
+
+@pytest.fixture
+def no_simulation(monkeypatch):
+    """Fail a test that builds a simulator: the checks must come first."""
+    import envs.walking
+
+    def refuse(*a, **k):
+        raise AssertionError("walk simulated before refusing its input")
+
+    monkeypatch.setattr(envs.walking, "Solo12Sim", refuse)
+
+
+@pytest.mark.parametrize("extra, needle", [
+    (["--json", "/nonexistent/x.json"], "--json '/nonexistent/x.json': folder /nonexistent does not exist"),
+    (["--plot", "/nonexistent/p.png"], "--plot '/nonexistent/p.png': folder /nonexistent does not exist"),
+    (["--json", "{tmp}"], "is a folder"),
+    (["--push", "30,1,0", "--duration", "10"], "push time must be before the end of the run (duration 10 s), got 30"),
+    (["--push", "10,1,0", "--duration", "10"], "push time must be before the end of the run"),
+    (["--push", "-1,0,0"], "push time must be >= 0 s, got -1"),
+    (["--command", "-9,0,0"], "got (-9.0, 0.0, 0.0)"),
+    (["--gui"], "--gui needs a display: DISPLAY is not set"),
+])
+def test_walk_refuses_before_simulating(extra, needle, tmp_path, capsys, monkeypatch, no_simulation):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    rc = main(["walk", "--quiet"] + [e.replace("{tmp}", str(tmp_path)) for e in extra])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2
+    assert len(err) == 1 and err[0].startswith("solostep walk: error: ") and needle in err[0], err
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes anywhere")
+def test_walk_refuses_unwritable_folder(tmp_path, capsys, no_simulation):
+    ro = tmp_path / "ro"
+    ro.mkdir(mode=0o500)
+    rc = main(["walk", "--quiet", "--plot", str(ro / "p.png")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "not writable" in err[0], err
