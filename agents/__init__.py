@@ -2,8 +2,8 @@
 actions and imitation (behaviour cloning, DAgger). All offer SB3's ``predict``."""
 
 from .bc import BCConfig, BCPolicy, DAggerConfig, dagger
-from .policies import HeuristicPolicy, MPCExpert, PlannerPolicy, RandomPolicy, ZeroPolicy
+from .policies import HeuristicPolicy, MPCExpert, NominalPolicy, PlannerPolicy, RandomPolicy, ZeroPolicy
 from .residual import ResidualWrapper
 
-__all__ = ["BCConfig", "BCPolicy", "DAggerConfig", "HeuristicPolicy", "MPCExpert", "PlannerPolicy",
+__all__ = ["BCConfig", "BCPolicy", "DAggerConfig", "HeuristicPolicy", "MPCExpert", "NominalPolicy", "PlannerPolicy",
            "RandomPolicy", "ResidualWrapper", "ZeroPolicy", "dagger"]

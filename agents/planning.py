@@ -12,37 +12,15 @@ controller does, see ``LocomotionController.shifted_shoulders``).
 
 from __future__ import annotations
 
-import copy
-from dataclasses import dataclass
+from dataclasses import replace
 
-import numpy as np
-
-from envs.controller import quat_to_rpy
+from envs.controller import CyclePreview
 from envs.kinematics import Kinematics
-from mpc.references import build_reference
 
 __all__ = ["DecisionContext", "decision_context", "unwrap_envs"]
 
-
-@dataclass
-class DecisionContext:
-    """Inputs of the next MPC cycle (see the module docstring)."""
-
-    x0: np.ndarray            #: (12,) com, rpy, v (world), ω (world)
-    schedule: object          #: GaitSchedule at the next cycle (a copy)
-    gait: np.ndarray          #: gait matrix of the horizon at the next cycle
-    contacts: np.ndarray      #: (4,) contacts of the next node
-    swinging: np.ndarray      #: (4,) ~contacts
-    lifting: np.ndarray       #: (4,) feet lifting off at the next cycle
-    locked: np.ndarray        #: (4,) targets already locked
-    feet: np.ndarray          #: (4, 2) MPC feet input (locked targets kept)
-    targets: np.ndarray       #: (4, 2) landing targets held by the controller now
-    ttd: np.ndarray           #: (4,) time to touchdown of the swinging feet (s)
-    stance_duration: np.ndarray
-    command: np.ndarray       #: (3,) anchor-corrected command of the reference
-    raw_command: np.ndarray   #: (3,) ramped command in effect
-    x_ref: np.ndarray         #: (N+1, 12)
-    shoulders: np.ndarray     #: (N+1, 4, 2), shifted (when ``shift=True``)
+#: The inputs of the next MPC cycle (the controller's own preview).
+DecisionContext = CyclePreview
 
 
 def unwrap_envs(env) -> list:
@@ -64,36 +42,16 @@ def unwrap_envs(env) -> list:
     return [env.unwrapped]
 
 
-def decision_context(env, kin: Kinematics, anchor_gain: float | None = None, shift: bool = True,
-                     g: float = 9.81) -> DecisionContext:
-    """What the next MPC cycle of ``env`` (unwrapped) will see; ``kin`` is the caller's own
-    :class:`Kinematics` (updated here). ``anchor_gain``: ``None`` = the env controller's."""
+def decision_context(env, kin: Kinematics, shift: bool = True) -> DecisionContext:
+    """What the next MPC cycle of ``env`` (unwrapped) will see
+    (:meth:`envs.controller.LocomotionController.preview`); ``kin`` is the caller's own
+    :class:`Kinematics`. ``shift``: shoulders shifted by the velocity heuristic, as the
+    ``planner="mpc"`` controller does (``LocomotionController.shifted_shoulders``)."""
     ctrl = env.controller
     if ctrl is None:
         raise RuntimeError("call reset() first")
-    cfg = ctrl.config
-    state = env.sim.state()
-    kin.update(state.base_pos, state.base_quat, state.q, state.base_lin_vel, state.base_ang_vel, state.dq)
-    sched = copy.deepcopy(ctrl.schedule)
-    if ctrl.tick > 0:
-        sched.advance()
-    rpy = quat_to_rpy(state.base_quat)
-    x0 = np.concatenate([kin.com, rpy, state.base_lin_vel, state.base_ang_vel])
-    contacts = sched.contacts_now()
-    lifting = sched.liftoff_now() & ~contacts
-    targets = np.array(ctrl.targets, dtype=float)
-    feet = np.where(contacts[:, None], kin.foot_pos[:, :2], targets)
-    locked = np.array(ctrl.locked, dtype=bool) & ~contacts & ~lifting
-    feet_in = np.where(locked[:, None], targets, feet)
-    raw = ctrl.current_command()
-    gain = cfg.anchor_feedback if anchor_gain is None else float(anchor_gain)
-    cmd = ctrl.anchor_correction(x0, raw, gain)[0]
-    x_ref, shoulders = build_reference(x0[:3], x0[5], cmd, n_nodes=cfg.n_nodes, dt=cfg.mpc_dt,
-                                       height=cfg.height, shoulders_base=ctrl.shoulders_base)
-    if shift:
-        shoulders = ctrl.shifted_shoulders(x0, cmd, x_ref, shoulders, sched.stance_duration())
-    return DecisionContext(x0=x0, schedule=sched, gait=sched.matrix, contacts=contacts,
-                           swinging=~contacts, lifting=lifting, locked=locked, feet=feet_in,
-                           targets=targets, ttd=sched.time_to_touchdown(),
-                           stance_duration=sched.stance_duration(), command=cmd, raw_command=raw,
-                           x_ref=x_ref, shoulders=shoulders)
+    ctx = ctrl.preview(env.sim.state(), kin)
+    if not shift:
+        return ctx
+    shoulders = ctrl.shifted_shoulders(ctx.x0, ctx.command, ctx.x_ref, ctx.shoulders, ctx.stance_duration)
+    return replace(ctx, shoulders=shoulders)

@@ -22,11 +22,11 @@ import numpy as np
 from envs.controller import ControllerConfig
 from envs.kinematics import Kinematics
 from mpc.footstep_mpc import FootstepMPC
-from mpc.heuristic import heuristic_footholds
 
 from .planning import decision_context, unwrap_envs
 
-__all__ = ["BasePolicy", "HeuristicPolicy", "MPCExpert", "PlannerPolicy", "RandomPolicy", "ZeroPolicy"]
+__all__ = ["BasePolicy", "HeuristicPolicy", "MPCExpert", "NominalPolicy", "PlannerPolicy", "RandomPolicy",
+           "ZeroPolicy"]
 
 
 class BasePolicy:
@@ -104,13 +104,20 @@ class PlannerPolicy(BasePolicy):
     def _heuristic(self, env, ctx) -> np.ndarray:
         """Raibert + capture-point footholds of the swinging feet at their touchdown (the
         ``planner="heuristic"`` first step), nominal for the others."""
-        cfg = env.controller.config
-        x0 = ctx.x0
         t_rem = np.where(ctx.swinging & (ctx.ttd > 0) & np.isfinite(ctx.ttd), ctx.ttd, 0.0)
-        holds = heuristic_footholds(x0[:2], x0[5], x0[6:9], x0[11], ctx.command,
-                                    env.controller.shoulders_base, ctx.stance_duration, t_rem,
-                                    height=cfg.height, k=cfg.k_heuristic, max_offset=cfg.max_offset)
+        holds = env.controller.heuristic_footholds(ctx.x0, ctx.command, ctx.stance_duration, t_rem)
         return np.where(ctx.swinging[:, None], holds, env.nominal_footholds())
+
+
+class NominalPolicy(PlannerPolicy):
+    """The open-loop footholds of the commanded velocity (:meth:`Solo12FootstepEnv.command_footholds`:
+    each shoulder's projection at mid-stance under the command, no velocity feedback), the
+    zero action of earlier env versions; during the swing the chosen offset rides on the
+    env's feedback reference like any action."""
+
+    def _footholds(self, j, env):
+        world = env.command_footholds()
+        return world, env.settable_feet(), {"footholds": world.copy()}
 
 
 class HeuristicPolicy(PlannerPolicy):
@@ -175,7 +182,7 @@ class MPCExpert(PlannerPolicy):
         iters = self.max_iterations or (3 if step_mode else 1)
         if step_mode:
             mpc.reset()
-        ctx = decision_context(env, self._kins[j], anchor_gain=None, shift=True, g=mpc.params.g)
+        ctx = decision_context(env, self._kins[j], shift=True)
         t_freeze = mpc.params.t_freeze
         freeze = bool(np.any(ctx.swinging) and np.min(np.where(ctx.swinging, ctx.ttd, np.inf)) <= t_freeze + 1e-9)
         plan = mpc.solve(ctx.x0, ctx.feet, ctx.gait, ctx.x_ref, ctx.shoulders,

@@ -26,6 +26,7 @@ IK and its stiffness is the same in every leg configuration; with ``Kp = 300 N/m
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field, replace
 
@@ -37,7 +38,7 @@ from mpc.heuristic import _footholds as _heuristic_core
 from mpc.heuristic import heuristic_footholds
 from mpc.params import MPCParams
 from mpc.references import _reference as _reference_core
-from mpc.references import build_reference
+from mpc.references import build_reference, rotate_xy
 from mpc.swing import SwingTrajectory
 
 from .kinematics import Kinematics, rpy_from_quats
@@ -180,6 +181,29 @@ class ControllerConfig:
 
 
 @dataclass
+class CyclePreview:
+    """What the next MPC cycle of a controller will see (:meth:`LocomotionController.preview`),
+    computed without changing the controller: planner policies and the env read it at a
+    decision point, which lies between two cycles."""
+
+    x0: np.ndarray            #: (12,) com, rpy, v (world), ω (world)
+    schedule: GaitSchedule    #: gait schedule at the next cycle (a copy)
+    gait: np.ndarray          #: gait matrix of the horizon at the next cycle
+    contacts: np.ndarray      #: (4,) contacts of the next node
+    swinging: np.ndarray      #: (4,) ~contacts
+    lifting: np.ndarray       #: (4,) feet lifting off at the next cycle
+    locked: np.ndarray        #: (4,) targets already locked
+    feet: np.ndarray          #: (4, 2) MPC feet input (locked targets kept)
+    targets: np.ndarray       #: (4, 2) landing targets held by the controller now
+    ttd: np.ndarray           #: (4,) time to touchdown of the swinging feet (s)
+    stance_duration: np.ndarray
+    command: np.ndarray       #: (3,) anchor-corrected command of the reference
+    raw_command: np.ndarray   #: (3,) ramped command in effect
+    x_ref: np.ndarray         #: (N+1, 12)
+    shoulders: np.ndarray     #: (N+1, 4, 2) unshifted shoulder references
+
+
+@dataclass
 class ControllerStats:
     """Counters and timings of a run (reset by :meth:`LocomotionController.reset`)."""
 
@@ -211,6 +235,7 @@ class LocomotionController:
         self.command = np.zeros(3)
         self.stats = ControllerStats()
         self._external_targets: np.ndarray | None = None
+        self._external_offsets: np.ndarray | None = None
         self._steps_cache: dict = {}
         self._footholds_checked = self._reference_checked = False
         # build_reference's own copy of the shoulders: a contiguous float (4, 2) array.
@@ -267,6 +292,58 @@ class LocomotionController:
         if t.shape != (4, 2) or not np.all(np.isfinite(t)):
             raise ValueError(f"targets must be a finite (4, 2) array, got shape {t.shape}")
         self._external_targets = t.copy()
+
+    def set_foothold_offsets(self, offsets: np.ndarray | None) -> None:
+        """Landing targets *relative to the planner's own footholds*: ``(4, 2)`` offsets in
+        the horizontal frame, added at every MPC cycle (until the target locks) to the
+        heuristic foothold of each swinging foot, re-computed from the measured state. The
+        velocity feedback of the heuristic stays in the loop while an offset is held (the
+        Gymnasium env's action reference). ``None`` returns the choice to the planner;
+        :meth:`set_footholds` (absolute targets) takes precedence."""
+        if offsets is None:
+            self._external_offsets = None
+            return
+        o = np.asarray(offsets, dtype=float)
+        if o.shape != (4, 2) or not np.all(np.isfinite(o)):
+            raise ValueError(f"offsets must be a finite (4, 2) array, got shape {o.shape}")
+        self._external_offsets = o.copy()
+
+    def preview(self, state: SimState, kin: Kinematics) -> CyclePreview:
+        """What the next MPC cycle will see from ``state``, without changing the controller.
+
+        :param state: the simulator state the next cycle will read.
+        :param kin: the caller's own :class:`Kinematics` (updated on ``state``), so that the
+            controller's stays as the 1 kHz loop left it.
+        """
+        cfg = self.config
+        kin.update(state.base_pos, state.base_quat, state.q, state.base_lin_vel, state.base_ang_vel, state.dq)
+        sched = copy.deepcopy(self.schedule)
+        if self.tick > 0:
+            sched.advance()
+        x0 = np.concatenate([kin.com, quat_to_rpy(state.base_quat), state.base_lin_vel, state.base_ang_vel])
+        contacts = sched.contacts_now()
+        lifting = sched.liftoff_now() & ~contacts
+        targets = np.array(self.targets, dtype=float)
+        locked = np.array(self.locked, dtype=bool) & ~contacts & ~lifting
+        feet = np.where(contacts[:, None], kin.foot_pos[:, :2], targets)
+        feet = np.where(locked[:, None], targets, feet)
+        raw = self.current_command()
+        cmd = self.anchor_correction(x0, raw)[0]
+        x_ref, shoulders = build_reference(x0[:3], x0[5], cmd, n_nodes=cfg.n_nodes, dt=cfg.mpc_dt,
+                                           height=cfg.height, shoulders_base=self.shoulders_base)
+        return CyclePreview(x0=x0, schedule=sched, gait=sched.matrix, contacts=contacts,
+                            swinging=~contacts, lifting=lifting, locked=locked, feet=feet,
+                            targets=targets, ttd=sched.time_to_touchdown(),
+                            stance_duration=sched.stance_duration(), command=cmd, raw_command=raw,
+                            x_ref=x_ref, shoulders=shoulders)
+
+    def heuristic_footholds(self, x0: np.ndarray, cmd: np.ndarray, t_stance: np.ndarray,
+                            t_remaining: np.ndarray) -> np.ndarray:
+        """The heuristic planner's world footholds (4, 2) from the centroidal state ``x0``
+        under the (anchor-corrected) command ``cmd``, landing after ``t_remaining`` (4,) s and
+        standing ``t_stance`` (4,) s: what ``planner="heuristic"`` targets, and the reference of
+        :meth:`set_foothold_offsets`."""
+        return self._footholds(x0, cmd, t_stance, t_remaining)
 
     def step(self, state: SimState) -> np.ndarray:
         """One low-level tick: returns the 12 joint torques for the next ``dt``."""
@@ -502,6 +579,9 @@ class LocomotionController:
             first = steps[0][1] & swinging
             if self._external_targets is not None:      # footholds chosen outside (the env)
                 holds[0] = np.where(first[:, None], self._external_targets, holds[0])
+            elif self._external_offsets is not None:    # offsets on the heuristic (the env)
+                moved = holds[0] + rotate_xy(x0[5], self._external_offsets)
+                holds[0] = np.where(first[:, None], moved, holds[0])
             new_targets[first] = holds[0, first]
             # A locked target is where the foot lands, whatever the planner says now; the force
             # MPC plans with the footholds that will really be used.

@@ -24,7 +24,7 @@ from .kinematics import Kinematics, rpy_from_quats, yaw_from_quat
 from .robot_model import STANDING_Q
 from .sim import MAX_PUSH_IMPULSE, Solo12Sim
 from .validation import check_range, check_scalar
-from .walking import is_fallen
+from .walking import fall_cause, is_fallen
 
 __all__ = ["DECISIONS", "DEFAULT_REWARD_WEIGHTS", "OBS_LAYOUT", "Solo12FootstepEnv"]
 
@@ -100,18 +100,19 @@ class Solo12FootstepEnv(gym.Env):
 
     ``world_target_i = nominal_i + R_z(yaw) · action_scale · (a[2i], a[2i+1])``
 
-    The nominal foothold of foot ``i`` is the ground projection of its shoulder (the standing
-    foot position in the base frame, ≈ (±0.1946, ±0.147) m) at the foot's next touchdown,
-    predicted from the measured base position and yaw by integrating the command in effect
-    (the ramped command ``controller.current_command()``) over the time to touchdown, plus
-    ``t_stance/2 · v_cmd``, where ``v_cmd`` is the shoulder's commanded velocity (the yaw
-    rate included: exactly, the shoulder's projection at mid-stance under the constant
-    command), plus the heuristic's capture-point term at the commanded velocity
-    ``½·√(h/g)·(v_cmd × ω_cmd)`` (the centripetal support of a turning walk; zero unless
-    both translating and turning) — i.e. the heuristic foothold at ``v = v_cmd``;
-    ``info["nominal_footholds"]`` and :meth:`nominal_footholds` give
-    it in world xy. A zero action therefore steps on the command-driven Raibert point,
-    without velocity feedback.
+    The nominal foothold of foot ``i`` is the foundation controller's own heuristic
+    foothold (:func:`mpc.heuristic.heuristic_footholds`, the ``planner="heuristic"`` choice):
+    Raibert + capture point from the **measured** base velocity,
+    ``shoulder + (t_stance/2)·v + k·(v − v_cmd) + ½·√(h/g)·(v × ω_cmd)`` (clamped), carried
+    along the base motion predicted to the foot's touchdown. The controller re-computes it at
+    every MPC cycle of the swing and adds the chosen offset (rotated by the current yaw) until
+    the target locks, so the heuristic's velocity feedback stays in the loop and an offset is
+    a *correction* of it (``track_nominal=False`` fixes the world target at the decision
+    instead). A zero action therefore walks exactly like ``solostep walk --planner
+    heuristic``. ``info["nominal_footholds"]`` and :meth:`nominal_footholds` give it in world
+    xy at the decision; :meth:`command_footholds` gives the open-loop footholds of the
+    commanded velocity (no velocity feedback: the reference of earlier versions, which
+    :class:`agents.NominalPolicy` places).
 
     | Num | Action | Min | Max | Unit |
     |-----|--------|-----|-----|------|
@@ -229,7 +230,7 @@ class Solo12FootstepEnv(gym.Env):
     | ``tracking_sigma`` | (float, float) | ``(0.05, 0.1)`` | ``σ_lin`` ((m/s)²), ``σ_yaw`` ((rad/s)²) of the tracking terms, > 0 |
     | ``render_mode`` | str or None | ``None`` | ``"rgb_array"`` (320×240 headless camera following the robot, footholds drawn) or ``"human"`` (PyBullet GUI) |
     | ``controller_config`` | ControllerConfig or None | ``None`` | controller parameters (default :class:`envs.controller.ControllerConfig`); ``planner`` must be ``"heuristic"`` and the gait must lift feet off |
-    | ``track_nominal`` | bool | ``True`` | the chosen offset of a foot in the air is re-applied, at every MPC cycle until its target locks, to the nominal foothold re-predicted from the measured state (the action stays *relative to the nominal* while the swing unfolds); ``False``: the world target is fixed at the decision |
+    | ``track_nominal`` | bool | ``True`` | the chosen offset of a foot in the air is re-applied, at every MPC cycle until its target locks, to the heuristic foothold re-computed from the measured state (the action stays *relative to the feedback reference* while the swing unfolds); ``False``: the world target is fixed at the decision |
 
     Invalid values raise ``ValueError`` naming the argument (``min > max`` included).
 
@@ -259,7 +260,10 @@ class Solo12FootstepEnv(gym.Env):
       touchdown; ``"stance_duration"`` (4,) s of the stance after it; ``"base_yaw"``;
       ``"t"`` simulated time; ``"scenario"``. ``step`` adds ``"reward_terms"``,
       ``"reward_raw"``, ``"action_clipped"``, ``"pushes_applied"`` (``(t, ix, iy)`` applied
-      during the step), ``"fallen"``, ``"decision_ticks"``.
+      during the step), ``"fallen"``, ``"fall_cause"`` (:func:`envs.walking.fall_cause`:
+      ``"height"``, ``"roll"``, ``"pitch"``, ``"contact:<link>"``; ``None`` without a fall),
+      ``"torque_saturation"`` (fraction of joint-ticks of the step at the torque limit),
+      ``"decision_ticks"``.
 
     A planner policy computes world footholds and converts them::
 
@@ -565,9 +569,12 @@ class Solo12FootstepEnv(gym.Env):
         a, clipped_mask = self._check_action(action)
         world = self._action_world(a)
         settable = self._settable
-        self._chosen[settable] = world[settable]
-        self._offsets[settable] = self.action_scale * a.reshape(4, 2)[settable]
-        self._ctrl.set_footholds(self._chosen)
+        if self.track_nominal:
+            self._offsets[settable] = self.action_scale * a.reshape(4, 2)[settable]
+            self._ctrl.set_foothold_offsets(self._offsets)
+        else:
+            self._chosen[settable] = world[settable]
+            self._ctrl.set_footholds(self._chosen)
         n_clipped = int(np.count_nonzero(clipped_mask.reshape(4, 2)[settable]))
         self._clipped_total += n_clipped
 
@@ -591,6 +598,8 @@ class Solo12FootstepEnv(gym.Env):
             action_clipped_total=self._clipped_total,
             pushes_applied=rec["pushes"],
             fallen=fallen,
+            fall_cause=rec["fall_cause"],
+            torque_saturation=rec["torque_saturation"],
             decision_ticks=rec["ticks"],
         )
         if self.render_mode == "human":
@@ -651,8 +660,6 @@ class Solo12FootstepEnv(gym.Env):
                 ctrl.set_command(self._command, ramp=True)
                 self._change_idx += 1
                 next_change = tick_of(changes, self._change_idx)
-            if self.track_nominal and n > 1 and tick % self._tpn == 0:
-                self._retarget(state)
             tau = ctrl.step(state)
             j = n - 1
             kin = ctrl.kin
@@ -675,7 +682,10 @@ class Solo12FootstepEnv(gym.Env):
                 break
         self._state = state
         sl = slice(0, n)
-        return {"quat": quat[sl], "lin": lin[sl], "wz": wz[sl], "com_z": com_z[sl],
+        saturated = np.abs(tau_log[sl]) >= self.controller_config.torque_limit - 1e-9
+        return {"fall_cause": fall_cause(sim, state.base_pos, state.base_quat) if fallen else None,
+                "torque_saturation": float(saturated.mean()) if n else 0.0,
+                "quat": quat[sl], "lin": lin[sl], "wz": wz[sl], "com_z": com_z[sl],
                 "foot_v": foot_v[sl], "stance": stance[sl], "power": np.abs(tau_log[sl] * dq[sl]).sum(axis=1),
                 "cmd": cmd[sl],
                 "pushes": tuple(applied), "fallen": fallen, "ticks": n}
@@ -718,31 +728,17 @@ class Solo12FootstepEnv(gym.Env):
             self._settable = swinging & ~(ctrl.locked & ~lifting)
             self._next_ticks = self._tpn
         state = self._state
-        self._kin_obs.update(state.base_pos, state.base_quat, state.q, state.base_lin_vel,
-                             state.base_ang_vel, state.dq)
+        preview = ctrl.preview(state, self._kin_obs)   # also updates the observation's kinematics
         self._yaw = yaw_from_quat(state.base_quat)
         td = self._td_nodes[k0]
         t_td = np.where(np.isfinite(td), td, 0.0) * self._node_dt
         t_stance = self._stance_nodes[k0] * self._node_dt
         self._t_td, self._t_stance = t_td, t_stance
-        self._nominal = self._nominal_at(state.base_pos[:2], self._yaw, ctrl.current_command(), t_td, t_stance)
-
-    def _retarget(self, state) -> None:
-        """Before an MPC cycle inside a decision: chosen offset + re-predicted nominal for
-        the feet in the air whose target is not locked (``track_nominal``)."""
-        ctrl = self._ctrl
-        k = self._upcoming_node()
-        free = ~self._C[k] & ~(ctrl.locked & ~self._liftoff[k])
-        if not free.any():
-            return
-        td = self._td_nodes[k]
-        t_td = np.where(np.isfinite(td), td, 0.0) * self._node_dt
-        yaw = yaw_from_quat(state.base_quat)
-        nominal = self._nominal_at(state.base_pos[:2], yaw, ctrl.current_command(), t_td,
-                                   self._stance_nodes[k] * self._node_dt)
-        world = nominal + rotate_xy(yaw, self._offsets)
-        self._chosen[free] = world[free]
-        ctrl.set_footholds(self._chosen)
+        # The action's reference: the heuristic foothold the next cycle computes (velocity
+        # feedback from the measured state), which the controller re-computes every cycle.
+        self._nominal = ctrl.heuristic_footholds(preview.x0, preview.command, t_stance, t_td)
+        self._command_nominal = self._nominal_at(state.base_pos[:2], self._yaw, preview.raw_command,
+                                                 t_td, t_stance)
 
     def _nominal_at(self, base_xy, yaw, cmd, t_td, t_stance) -> np.ndarray:
         """The heuristic foothold at the commanded velocity: each shoulder's ground projection
@@ -765,14 +761,20 @@ class Solo12FootstepEnv(gym.Env):
         return self._settable.copy()
 
     def nominal_footholds(self) -> np.ndarray:
-        """(4, 2) world xy nominal footholds of the next decision (action zero), FL FR HL HR.
-
-        For each foot: the ground projection of its shoulder at its next touchdown, predicted
-        from the measured base pose under the command in effect, plus ``t_stance/2·v_cmd``
-        (the shoulder's commanded velocity, yaw rate included).
-        """
+        """(4, 2) world xy nominal footholds of the next decision (action zero), FL FR HL HR:
+        the heuristic footholds (velocity feedback from the measured state) that the next MPC
+        cycle computes, at each foot's next touchdown."""
         self._require_reset()
         return self._nominal.copy()
+
+    def command_footholds(self) -> np.ndarray:
+        """(4, 2) world xy *open-loop* footholds of the next decision: each shoulder's ground
+        projection at mid-stance under the command in effect, from the measured base pose,
+        plus the capture-point term at the commanded velocity, without velocity feedback
+        (the action reference of earlier versions; :class:`agents.NominalPolicy` steps on
+        them)."""
+        self._require_reset()
+        return self._command_nominal.copy()
 
     def action_to_footholds(self, action) -> np.ndarray:
         """World xy footholds ``(4, 2)`` an action selects at the next decision.

@@ -409,11 +409,21 @@ class Solo12Sim:
             body = bool(np.any(normal[~is_foot] > 0.0))
         return Contacts(foot_contact=force > 0.0, foot_force=force, body_contact=body)
 
-    def _body_contact(self) -> bool:
+    def body_contact(self) -> bool:
         """``contacts().body_contact`` without the per-foot forces (the fall check's need)."""
         cid = self._check_open()
         points = p.getContactPoints(bodyA=self._robot, bodyB=self._plane, physicsClientId=cid)
         return any(c[9] > 0.0 and _FOOT_SLOT[c[3] + 1] < 0 for c in points)
+
+    def touching_links(self) -> list[str]:
+        """Names of the non-foot links touching the ground after the last step (``"base_link"``
+        for the base), sorted; empty when only feet touch (fall analysis)."""
+        cid = self._check_open()
+        points = p.getContactPoints(bodyA=self._robot, bodyB=self._plane, physicsClientId=cid)
+        links = {c[3] for c in points if c[9] > 0.0 and _FOOT_SLOT[c[3] + 1] < 0}
+        names = [p.getJointInfo(self._robot, i, physicsClientId=cid)[12].decode() if i >= 0 else "base_link"
+                 for i in links]
+        return sorted(names)
 
     def render(
         self,

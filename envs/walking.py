@@ -37,6 +37,23 @@ def check_push(push) -> tuple[float, float, float]:
     return float(t), float(ix), float(iy)
 
 
+def fall_cause(sim: Solo12Sim, base_pos: np.ndarray, base_quat: np.ndarray) -> str | None:
+    """Why the robot counts as fallen, or ``None``: ``"height"`` (base z < 0.12 m),
+    ``"roll"`` / ``"pitch"`` (beyond 0.6 rad), else ``"contact:<link>"`` (a non-foot link on
+    the ground), checked in that order."""
+    if base_pos[2] < FALL_HEIGHT:
+        return "height"
+    roll, pitch, _ = rpy_from_quat(base_quat)
+    if abs(roll) > FALL_TILT:
+        return "roll"
+    if abs(pitch) > FALL_TILT:
+        return "pitch"
+    if sim.body_contact():
+        links = sim.touching_links()
+        return "contact:" + (links[0] if links else "body")
+    return None
+
+
 def is_fallen(sim: Solo12Sim, base_pos: np.ndarray, base_quat: np.ndarray) -> bool:
     """Base z < 0.12 m, |roll| or |pitch| > 0.6 rad, or a non-foot link on the ground."""
     if base_pos[2] < FALL_HEIGHT:
@@ -44,7 +61,7 @@ def is_fallen(sim: Solo12Sim, base_pos: np.ndarray, base_quat: np.ndarray) -> bo
     roll, pitch, _ = rpy_from_quat(base_quat)
     if abs(roll) > FALL_TILT or abs(pitch) > FALL_TILT:
         return True
-    return sim._body_contact()
+    return sim.body_contact()
 
 
 def period_velocity_rmse(t, vel_h, wz, command, period, t_from):

@@ -153,3 +153,37 @@ def test_command_at_matches_the_ramp():
     for ti, ci in zip(t, cmds):
         ctrl.time = ti
         np.testing.assert_array_equal(ctrl.current_command(), ci)
+
+
+def test_foothold_offsets_ride_on_the_heuristic_every_cycle():
+    """set_foothold_offsets: at every cycle until the lock, a swinging foot's target is the
+    heuristic foothold of that cycle's measured state plus the offset (rotated by the yaw)."""
+    from envs.kinematics import Kinematics
+    from envs.sim import Solo12Sim
+    from mpc.references import rotate_xy
+
+    offsets = np.array([[0.03, -0.02], [0.05, 0.01], [-0.04, 0.02], [0.0, -0.03]])
+    with Solo12Sim() as sim:
+        state = sim.reset()
+        ctrl = LocomotionController(ControllerConfig(), Kinematics())
+        ctrl.reset(state)
+        ctrl.set_command((0.3, 0.0, 0.2), ramp=False)
+        ctrl.set_foothold_offsets(offsets)
+        checked = 0
+        for tick in range(1200):
+            if tick % ctrl.ticks_per_node == 0 and tick > 0:
+                pre = ctrl.preview(state, Kinematics())
+                free = pre.swinging & ~pre.locked & (pre.ttd > ctrl.config.lock_time + 1e-9)
+                t_rem = np.where(pre.swinging, pre.ttd, 0.0)
+                expect = ctrl.heuristic_footholds(pre.x0, pre.command, pre.stance_duration, t_rem)
+                expect = expect + rotate_xy(pre.x0[5], offsets)
+                sim.step(ctrl.step(state))
+                state = sim.state()
+                np.testing.assert_allclose(ctrl.targets[free], expect[free], atol=1e-12)
+                checked += int(free.sum())
+                continue
+            sim.step(ctrl.step(state))
+            state = sim.state()
+    assert checked > 50
+    with pytest.raises(ValueError, match="offsets"):
+        ctrl.set_foothold_offsets(np.zeros((4, 3)))

@@ -277,9 +277,21 @@ def test_foothold_helpers_round_trip_and_nominal(env):
     assert env.footholds_to_action(inside).dtype == np.float32
     with pytest.raises(ValueError, match="world_xy"):
         env.footholds_to_action(np.zeros((4, 3)))
-    # The nominal is each shoulder's ground projection at mid-stance under the constant
-    # command (integrate the twist numerically from the measured base pose), plus the
-    # capture-point term at the commanded velocity.
+    # The nominal is the controller's heuristic foothold from the measured state (velocity
+    # feedback, anchor-corrected command), landing at each foot's next touchdown.
+    from envs.kinematics import Kinematics
+    from mpc.heuristic import heuristic_footholds
+    ctrl = env.controller
+    pre = ctrl.preview(env.sim.state(), Kinematics())
+    x0 = pre.x0
+    cfg = ctrl.config
+    heur = heuristic_footholds(x0[:2], x0[5], x0[6:9], x0[11], pre.command, ctrl.shoulders_base,
+                               info["stance_duration"], info["time_to_touchdown"], height=cfg.height,
+                               k=cfg.k_heuristic, max_offset=cfg.max_offset)
+    np.testing.assert_allclose(info["nominal_footholds"], heur, atol=1e-12)
+    # The command footholds are each shoulder's ground projection at mid-stance under the
+    # constant command (integrate the twist numerically from the measured base pose), plus
+    # the capture-point term at the commanded velocity.
     st = env.sim.state()
     cmd = info["command_in_effect"]
     t_mid = info["time_to_touchdown"] + 0.5 * info["stance_duration"]
@@ -295,7 +307,7 @@ def test_foothold_helpers_round_trip_and_nominal(env):
         h = env.controller.config.height
         sh = env.controller.shoulders_base[i] + 0.5 * math.sqrt(h / 9.81) * np.array([cmd[1] * cmd[2], -cmd[0] * cmd[2]])
         expected[i] = xy + [math.cos(yaw) * sh[0] - math.sin(yaw) * sh[1], math.sin(yaw) * sh[0] + math.cos(yaw) * sh[1]]
-    np.testing.assert_allclose(info["nominal_footholds"], expected, atol=1e-8)
+    np.testing.assert_allclose(env.command_footholds(), expected, atol=1e-8)
     assert np.allclose(info["time_to_touchdown"][info["liftoff"]], 0.16)
     assert np.allclose(info["stance_duration"], 0.16)
 
@@ -314,8 +326,9 @@ def test_chosen_footholds_are_where_the_feet_land(track_nominal):
         _, _, term, _, info = env.step(a)
         assert not term
         # After the step the feet that lifted off have landed on their targets: exactly the
-        # decision's when the target is fixed, the re-predicted nominal + offset otherwise.
-        tol = 0.01 if track_nominal else 1e-12
+        # decision's when the target is fixed; otherwise the offset rides on the heuristic
+        # re-computed every cycle, which moves with the velocity feedback by a few cm.
+        tol = 0.03 if track_nominal else 1e-12
         np.testing.assert_allclose(info["targets"][lifting], chosen[lifting], atol=tol)
         landed = env.sim.foot_positions()[lifting, :2]
         np.testing.assert_allclose(landed, info["targets"][lifting], atol=0.02)
