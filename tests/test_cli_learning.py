@@ -97,7 +97,9 @@ def test_evaluate_ppo_checkpoint(tmp_path):
     PPO("MlpPolicy", env, n_steps=8, batch_size=8, device="cpu").save(tmp_path / "ppo.zip")
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    VecNormalize(DummyVecEnv([lambda: env])).save(str(tmp_path / "ppo_vecnormalize.pkl"))
+    from train.checkpoints import VecNormStats
+
+    VecNormStats.from_vecnormalize(VecNormalize(DummyVecEnv([lambda: env]))).save(tmp_path / "ppo_vecnormalize.npz")
     env.close()
     from train.evaluate import SB3Policy
 

@@ -48,10 +48,11 @@ def _evaluate(policy, checkpoint, out):
 
 
 def test_ppo_outputs_and_evaluate(ppo_run, tmp_path):
-    for name in ("model.zip", "model_vecnormalize.pkl", "config.json", "checkpoints/rl_model_64_steps.zip",
-                 "checkpoints/rl_model_64_steps_vecnormalize.pkl", "best/best_model.zip",
-                 "best/best_model_vecnormalize.pkl", "eval/evaluations.npz"):
+    for name in ("model.zip", "model_vecnormalize.npz", "config.json", "checkpoints/rl_model_64_steps.zip",
+                 "checkpoints/rl_model_64_steps_vecnormalize.npz", "best/best_model.zip",
+                 "best/best_model_vecnormalize.npz", "eval/evaluations.npz"):
         assert (ppo_run / name).is_file(), name
+    assert not list(ppo_run.rglob("*.pkl"))  # no pickles written
     assert any((ppo_run / "tb").rglob("events.out.tfevents.*"))
     cfg = json.loads((ppo_run / "config.json").read_text())
     assert cfg["algorithm"] == "ppo" and cfg["num_timesteps"] == 64 and cfg["ppo"]["n_steps"] == 32
@@ -78,6 +79,13 @@ def test_residual_outputs_and_evaluate(residual_run, tmp_path):
     cfg = json.loads((residual_run / "config.json").read_text())
     assert cfg["residual"] == meta and cfg["ppo"]["residual_base"] == "mpc"
     _evaluate("residual", residual_run / "model.zip", tmp_path / "a")
+    # alone, --checkpoint is recognised as residual (config.json / residual.json of the run)
+    for i, ckpt in enumerate(("model.zip", "best/best_model.zip", "checkpoints/rl_model_32_steps.zip")):
+        out = tmp_path / f"inferred{i}"
+        assert main(["evaluate", "--checkpoint", str(residual_run / ckpt), "--episodes", "1", "--env-kwargs", ENV,
+                     "--out", str(out), "--quiet"]) == 0, ckpt
+        doc = json.loads((out / "results.json").read_text())
+        assert list(doc["results"]) == ["residual"] and doc["residual"]["base"] == "mpc", ckpt
 
 
 def _actor_and_critic(path):
@@ -122,11 +130,10 @@ def test_resume_continues_step_count(ppo_run, tmp_path, capsys):
     assert _num_timesteps(out / "model.zip") == 96
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["start_timesteps"] == 64 and cfg["num_timesteps"] == 96
-    assert (out / "checkpoints" / "rl_model_96_steps_vecnormalize.pkl").is_file()
+    assert (out / "checkpoints" / "rl_model_96_steps_vecnormalize.npz").is_file()
     # the VecNormalize statistics carried over: more observations counted than 32 new steps
-    import pickle
-    with open(out / "model_vecnormalize.pkl", "rb") as fh:
-        assert pickle.load(fh).obs_rms.count > 64
+    from train.checkpoints import VecNormStats
+    assert VecNormStats.load(out / "model_vecnormalize.npz").obs_count > 64
 
 
 def test_log_std_and_target_kl_options():
@@ -213,4 +220,4 @@ def test_sigterm_saves_the_model(tmp_path):
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["finished"] is False and cfg["num_timesteps"] >= 64
     assert _num_timesteps(out / "model.zip") == cfg["num_timesteps"]
-    assert (out / "model_vecnormalize.pkl").is_file()
+    assert (out / "model_vecnormalize.npz").is_file()
