@@ -16,6 +16,7 @@ from mpc.references import rotate_xy
 
 from .controller import ControllerConfig, LocomotionController, check_command
 from .kinematics import Kinematics, rpy_from_quat, rpy_from_quats
+from .robot_model import STANDING_Q
 from .sim import Solo12Sim
 from .validation import check_scalar
 
@@ -105,10 +106,21 @@ class WalkResult:
     planned: list = field(default_factory=list)
 
 
+def scenario_walk_kwargs(scenario: dict) -> dict:
+    """:func:`run_walk` keyword arguments that replay an env scenario
+    (``info["scenario"]`` of ``Solo12Footstep-v0``): command, command changes, friction,
+    added mass, pushes and joint noise."""
+    return {"command": tuple(scenario["command"]), "command_changes": tuple(scenario["command_changes"]),
+            "friction": float(scenario["friction"]), "added_mass": float(scenario["added_mass"]),
+            "pushes": tuple(tuple(p) for p in scenario["pushes"]),
+            "joint_noise": tuple(scenario["joint_noise"])}
+
+
 def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: float = 10.0,
              seed: int = 0, friction: float = 0.8, pushes=(), gui: bool = False,
              collision: str = "lean", gait: str = "trot", config: ControllerConfig | None = None,
-             log_every: int = 1, progress: bool = False) -> WalkResult:
+             log_every: int = 1, progress: bool = False, command_changes=(), added_mass: float = 0.0,
+             joint_noise=None) -> WalkResult:
     """Simulate the controller for ``duration`` s and measure it.
 
     :param planner: ``"heuristic"`` or ``"mpc"``.
@@ -119,6 +131,10 @@ def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: floa
     :param pushes: ``(t, ix, iy)`` impulses (N·s) applied to the base at time t.
     :param collision: ``"lean"`` (primitive shapes, default) or ``"mesh"`` (stock URDF).
     :param config: controller configuration (``planner`` and ``gait`` override its fields).
+    :param command_changes: ``(t, vx, vy, wz)`` new commands (ramped in) at time t.
+    :param added_mass: mass added at the base origin (kg, in [0, 5]); the controller is not told.
+    :param joint_noise: 12 initial joint offsets (rad) from the standing pose; ``None``:
+        ``U(±0.01)`` drawn from ``seed``.
     """
     cmd = check_command(command)
     check_scalar("duration", duration, 0.0, 600.0, lo_open=True)
@@ -130,12 +146,22 @@ def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: floa
     late = [p for p in push_list if p[0] > t_last + 1e-12]
     if late:
         raise ValueError(f"push time must be before the end of the run (duration {duration:g} s), got {late[0][0]:g}")
+    changes = sorted((float(c[0]), *check_command(c[1:])) for c in command_changes)
+    check_scalar("added_mass", added_mass, 0.0, 5.0)
+    if joint_noise is not None:
+        noise = np.asarray(joint_noise, dtype=float)
+        if noise.shape != (12,) or not np.all(np.isfinite(noise)):
+            raise ValueError(f"joint_noise must be 12 finite numbers, got shape {noise.shape}")
     rng = np.random.default_rng(seed)
-    sim = Solo12Sim(gui=gui, collision=collision, friction=friction)
+    sim = Solo12Sim(gui=gui, collision=collision, friction=friction, torque_limit=cfg.torque_limit,
+                    added_mass=added_mass)
     try:
         kin = Kinematics()
         ctrl = LocomotionController(cfg, kin)
-        q0 = sim.reset().q + rng.uniform(-0.01, 0.01, 12)
+        if joint_noise is None:
+            q0 = sim.reset().q + rng.uniform(-0.01, 0.01, 12)
+        else:
+            q0 = np.asarray(STANDING_Q) + noise
         state = sim.reset(q=q0)
         ctrl.reset(state)
         ctrl.set_command(cmd, ramp=True)
@@ -147,8 +173,8 @@ def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: floa
         quat_log = np.zeros((n_log, 4))
         lin_log = np.zeros((n_log, 3))
         wz_log = np.zeros(n_log)
-        fell, fall_time = False, None
-        next_push = 0
+        fell, fall_time, cause = False, None, None
+        next_push = next_change = 0
         wall0 = time.perf_counter()
         iterator = range(n_ticks)
         if progress:
@@ -161,6 +187,9 @@ def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: floa
                 _, ix, iy = push_list[next_push]
                 sim.apply_push((ix, iy, 0.0))
                 next_push += 1
+            while next_change < len(changes) and int(round(changes[next_change][0] / cfg.dt)) <= tick:
+                ctrl.set_command(changes[next_change][1:], ramp=True)
+                next_change += 1
             tau = ctrl.step(state)
             sim.step(tau)
             state = sim.state()
@@ -172,6 +201,7 @@ def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: floa
                 j += 1
             if tick % 10 == 9 and is_fallen(sim, state.base_pos, state.base_quat):
                 fell, fall_time = True, (tick + 1) * cfg.dt
+                cause = fall_cause(sim, state.base_pos, state.base_quat)
                 break
         wall = time.perf_counter() - wall0
         sim_time = (tick + 1) * cfg.dt
@@ -197,6 +227,9 @@ def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: floa
         "pushes": [list(p) for p in push_list],
         "fell": fell,
         "fall_time": fall_time,
+        "fall_cause": cause,
+        "command_changes": [list(c) for c in changes],
+        "added_mass": float(added_mass),
         "vx_rmse": vx_rmse if not fell else None,
         "vy_rmse": vy_rmse if not fell else None,
         "wz_rmse": wz_rmse if not fell else None,

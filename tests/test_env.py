@@ -524,3 +524,41 @@ def test_old_controllers_are_freed_without_the_cyclic_gc(env):
         assert old() is None  # no reference cycle keeps the last episode's solver alive
     finally:
         gc.enable()
+
+
+def test_zero_action_is_walk_heuristic_on_the_replayed_scenario():
+    """The action reference is the heuristic planner's own foothold: a zero-action episode and
+    ``run_walk(planner="heuristic")`` on its scenario (pushes, friction, joint noise) are the
+    same simulation, to the bit (the env never loses to walk through its action semantics)."""
+    from envs.walking import run_walk, scenario_walk_kwargs
+    from train.suites import make_env, suite_kwargs
+
+    env = make_env(suite_kwargs("pushes", {"episode_seconds": 1.6, "push_interval_range": (0.4, 0.6),
+                                           "friction_range": (0.6, 0.9)}))
+    try:
+        _, info = env.reset(seed=5)
+        scenario = info["scenario"]
+        assert scenario["pushes"]
+        while True:
+            _, _, term, trunc, info = env.step(ZERO)
+            if term or trunc:
+                break
+        pos = env.unwrapped.sim.state().base_pos
+    finally:
+        env.close()
+    walk = run_walk("heuristic", duration=info["t"], **scenario_walk_kwargs(scenario))
+    np.testing.assert_array_equal(walk.base_pos[-1], pos)
+
+
+def test_suite_scenario_and_its_errors():
+    from train.suites import suite_scenario
+
+    scenario, seconds = suite_scenario("pushes:3")
+    assert seconds == 10.0 and scenario["pushes"]
+    env = Solo12FootstepEnv(push_impulse_range=(0.5, 1.5), push_interval_range=(2.0, 4.0))
+    _, info = env.reset(seed=3)
+    env.close()
+    assert info["scenario"] == scenario
+    for bad, msg in (("pushes", "SUITE:SEED"), ("pushes:x", "SUITE:SEED"), ("nope:1", "unknown suite 'nope'")):
+        with pytest.raises(ValueError, match=msg):
+            suite_scenario(bad)

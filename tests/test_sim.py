@@ -212,6 +212,11 @@ def test_body_contact_when_lying_on_back(sim):
     c = sim.contacts()
     assert c.body_contact
     assert not c.foot_contact.any()
+    assert sim.body_contact()
+    assert "base_link" in sim.touching_links()
+    from envs.walking import fall_cause
+    st = sim.state()
+    assert fall_cause(sim, np.array([0.0, 0.0, 0.2]), np.array([0.0, 0.0, 0.0, 1.0])).startswith("contact:")
 
 
 @pytest.mark.parametrize("impulse", [(1.5, 0.0), (0.0, -2.5), (2.0, 1.0, 0.0)])
@@ -294,3 +299,15 @@ def test_reset_is_deterministic():
             s.apply_push([1.0, 0.5])
             runs.append(_run_pd(s, 300).base_pos)
         np.testing.assert_allclose(runs[0], runs[1], atol=1e-12)
+
+
+def test_fall_cause_names_the_reason(sim):
+    from envs.walking import fall_cause
+
+    st = sim.reset()
+    assert fall_cause(sim, st.base_pos, st.base_quat) is None
+    assert fall_cause(sim, np.array([0.0, 0.0, 0.1]), st.base_quat) == "height"
+    roll = np.array([np.sin(0.35), 0.0, 0.0, np.cos(0.35)])     # 0.7 rad about x
+    pitch = np.array([0.0, np.sin(0.35), 0.0, np.cos(0.35)])
+    assert fall_cause(sim, st.base_pos, roll) == "roll"
+    assert fall_cause(sim, st.base_pos, pitch) == "pitch"

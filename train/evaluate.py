@@ -75,7 +75,8 @@ class SB3Policy:
 
         path = Path(path)
         _, run_cfg = find_run_config(path)
-        activation = str((run_cfg or {}).get("ppo", {}).get("activation", "tanh"))
+        ppo_cfg = (run_cfg or {}).get("ppo")
+        activation = str(ppo_cfg.get("activation", "tanh")) if isinstance(ppo_cfg, dict) else "tanh"
         self.model = None  # SB3 PPO, only when loaded with trust after the safe rebuild failed
         try:
             self.policy = build_actor_critic(read_sb3_zip(path).policy, observation_space, action_space,
@@ -226,7 +227,7 @@ def run_episode(env, policy, seed: int, recorder: "VideoRecorder | None" = None)
 _WORKER: dict = {}
 
 
-def _worker_init(spec: dict) -> None:
+def _worker_init(spec: dict, episode=None) -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -237,25 +238,32 @@ def _worker_init(spec: dict) -> None:
         pass
     _WORKER["env"], _WORKER["policy"] = build(**spec)
     _WORKER["expert_failures"] = 0
+    _WORKER["episode"] = episode or run_episode
 
 
 def _worker_episode(seed: int) -> dict:
     pol = _WORKER["policy"]
     before = getattr(pol, "failures", 0)
-    res = run_episode(_WORKER["env"], pol, seed)
+    res = _WORKER["episode"](_WORKER["env"], pol, seed)
     res["mpc_failures"] += getattr(pol, "failures", 0) - before
     return res
 
 
-def run_episodes(spec: dict, seeds: list, num_workers: int = 1, progress: bool = True, desc: str = "") -> list:
-    """Episodes of ``spec`` (kwargs of :func:`build`) for ``seeds``, in order."""
+def run_episodes(spec: dict, seeds: list, num_workers: int = 1, progress: bool = True, desc: str = "",
+                 episode=None) -> list:
+    """Episodes of ``spec`` (kwargs of :func:`build`) for ``seeds``, in order.
+
+    :param episode: ``episode(env, policy, seed) -> dict`` run per seed (a module-level
+        function, so that worker processes can import it); default :func:`run_episode`. Its
+        dict must have ``mpc_failures`` (expert failures are added to it).
+    """
     from tqdm import tqdm
 
     bar = tqdm(total=len(seeds), desc=desc, unit="ep", disable=not progress, file=sys.stderr)
     out = []
     try:
         if num_workers <= 1:
-            _worker_init(spec)
+            _worker_init(spec, episode)
             import signal
             signal.signal(signal.SIGINT, signal.default_int_handler)
             for s in seeds:
@@ -264,7 +272,7 @@ def run_episodes(spec: dict, seeds: list, num_workers: int = 1, progress: bool =
         else:
             import multiprocessing as mp
             ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-            with ctx.Pool(min(num_workers, len(seeds)), initializer=_worker_init, initargs=(spec,)) as pool:
+            with ctx.Pool(min(num_workers, len(seeds)), initializer=_worker_init, initargs=(spec, episode)) as pool:
                 for res in pool.imap(_worker_episode, seeds):
                     out.append(res)
                     bar.update(1)

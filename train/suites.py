@@ -21,7 +21,7 @@ SUITES: dict[str, dict] = {
     "heavy": {"added_mass_range": (0.3, 0.8)},
 }
 
-__all__ = ["SUITES", "parse_env_kwargs", "suite_kwargs", "resolve_suites"]
+__all__ = ["SUITES", "parse_env_kwargs", "resolve_suites", "suite_kwargs", "suite_scenario"]
 
 
 def resolve_suites(names) -> list[str]:
@@ -72,3 +72,25 @@ def make_env(env_kwargs: dict, render_mode: str | None = None):
         raise ValueError(f"--env-kwargs: {exc}") from None
     except ValueError as exc:
         raise ValueError(f"--env-kwargs: {exc}") from None
+
+
+def suite_scenario(spec: str, overrides: dict | None = None) -> tuple[dict, float]:
+    """The scenario of one env episode, ``"SUITE:SEED"`` → ``(info["scenario"], episode_seconds)``
+    (what ``solostep evaluate`` meets with that seed; ``solostep walk --scenario`` replays it).
+    Malformed → ``ValueError`` naming ``--scenario``."""
+    suite, sep, seed_text = str(spec).partition(":")
+    try:
+        seed = int(seed_text)
+    except ValueError:
+        seed = None
+    if not sep or seed is None or seed < 0:
+        raise ValueError(f"--scenario must be SUITE:SEED (a suite of {', '.join(SUITES)} and a seed >= 0), "
+                         f"got {spec!r}")
+    if suite not in SUITES:
+        raise ValueError(f"--scenario: unknown suite {suite!r}; known: {', '.join(SUITES)}")
+    env = make_env(suite_kwargs(suite, overrides))
+    try:
+        _, info = env.reset(seed=seed)
+        return info["scenario"], float(env.unwrapped.episode_seconds)
+    finally:
+        env.close()

@@ -30,7 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="footstep planner: heuristic (Raibert + force MPC) or mpc (footstep-optimising MPC)")
     parser.add_argument("--command", type=_triple, default=(0.3, 0.0, 0.0), metavar="VX,VY,WZ",
                         help="velocity command in the yaw frame (m/s, m/s, rad/s); default 0.3,0,0")
-    parser.add_argument("--duration", type=float, default=10.0, metavar="S", help="simulated seconds (default 10)")
+    parser.add_argument("--duration", type=float, default=None, metavar="S",
+                        help="simulated seconds (default 10, or the scenario's episode length)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the initial perturbation (default 0)")
     parser.add_argument("--friction", type=float, default=0.8, metavar="MU", help="ground friction (default 0.8)")
     parser.add_argument("--push", type=_triple, action="append", default=[], metavar="T,IX,IY",
@@ -42,6 +43,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plot", metavar="PNG", help="write velocities and a top view of footholds")
     parser.add_argument("--json", metavar="PATH", help="write the summary as JSON")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--scenario", metavar="SUITE:SEED", default=None,
+                        help="replay the env scenario of that evaluation episode (command, command changes, "
+                             "friction, added mass, pushes, joint noise; duration = the episode's unless "
+                             "--duration is given); overrides --command/--friction/--push")
 
 
 def check_output_path(option: str, path: str) -> None:
@@ -69,10 +74,21 @@ def run(args: argparse.Namespace) -> int:
             check_output_path(option, path)
     if args.gui:
         check_display()
+    kwargs = {"command": args.command, "friction": args.friction, "pushes": args.push}
+    duration = args.duration
+    if args.scenario:
+        from envs.walking import scenario_walk_kwargs
+        from .suites import suite_scenario
+        scenario, seconds = suite_scenario(args.scenario)
+        kwargs = scenario_walk_kwargs(scenario)
+        duration = seconds if duration is None else duration
+        print(f"scenario {args.scenario}: command {tuple(round(c, 3) for c in scenario['command'])}, "
+              f"{len(scenario['command_changes'])} command changes, {len(scenario['pushes'])} pushes, "
+              f"friction {scenario['friction']:.3f}, added mass {scenario['added_mass']:.3f} kg")
     # run_walk checks the command, duration, friction and pushes before it simulates
-    result = run_walk(planner=args.planner, command=args.command, duration=args.duration,
-                      seed=args.seed, friction=args.friction, pushes=args.push, gui=args.gui,
-                      collision=args.collision, gait=args.gait, progress=not args.quiet)
+    result = run_walk(planner=args.planner, duration=10.0 if duration is None else duration,
+                      seed=args.seed, gui=args.gui, collision=args.collision, gait=args.gait,
+                      progress=not args.quiet, **kwargs)
     summary = result.summary
     _print_summary(summary)
     if args.json:

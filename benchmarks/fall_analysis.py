@@ -1,0 +1,162 @@
+"""Why policies fall in ``Solo12Footstep-v0``: run a policy over seeded episodes and record
+every fall, then print a table by cause.
+
+``python -m benchmarks.fall_analysis --policy mpc --suite flat --episodes 100 --seed 0``
+
+For every fall it records:
+
+| field | meaning |
+|-------|---------|
+| ``t`` | simulated time of the fall (s) |
+| ``cause`` | :func:`envs.walking.fall_cause`: ``height``, ``roll``, ``pitch`` or ``contact:<link>`` |
+| ``phase`` | gait phase of the last decision, in [0, 1) of the period (from the observation) |
+| ``since_push`` | seconds since the last push before the fall (``None``: no push yet) |
+| ``push`` | magnitude (N·s) of that push |
+| ``vs_nominal`` | largest distance (m) of a chosen foothold of the last two decisions from the nominal (the heuristic foothold, what ``solostep walk --planner heuristic`` chooses) |
+| ``vs_command`` | the same against the open-loop command footholds (``env.command_footholds()``) |
+| ``clipped`` | action entries clipped in the episode |
+| ``expert`` | for planner policies: failed expert solves in the episode and the last status |
+| ``force_mpc_failures`` | fallbacks of the env controller's force MPC in the episode |
+| ``saturation`` | fraction of joint-ticks at the torque limit over the last two decisions |
+| ``command`` | the command in effect at the fall |
+
+``--json PATH`` writes every fall and the summary. Episodes run in ``--num-workers``
+processes (:func:`train.evaluate.run_episodes`), so the figures are those of
+``solostep evaluate`` on the same seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from collections import defaultdict
+
+import numpy as np
+
+from envs.footstep_env import OBS_LAYOUT
+
+__all__ = ["fall_episode", "main", "summarize"]
+
+
+def _push_before(pushes, t: float):
+    before = [p for p in pushes if p[0] <= t + 1e-9]
+    if not before:
+        return None, None
+    tp, ix, iy = before[-1]
+    return float(t - tp), float(math.hypot(ix, iy))
+
+
+def fall_episode(env, policy, seed: int) -> dict:
+    """One episode of ``policy``; returns ``{"seed", "success", "mpc_failures", "fall"}`` where
+    ``fall`` is ``None`` or the record of the module docstring."""
+    u = env.unwrapped
+    obs, info = env.reset(seed=int(seed))
+    scenario = info["scenario"]
+    before_fail = getattr(policy, "failures", 0)
+    recent = []          # (phase, vs_nominal, vs_command, saturation) of the last decisions
+    total_clipped = 0
+    while True:
+        nominal, command_holds = u.nominal_footholds(), u.command_footholds()
+        settable = u.settable_feet()
+        sin, cos = obs[OBS_LAYOUT["phase"]]
+        phase = (math.atan2(sin, cos) / (2 * math.pi)) % 1.0
+        action, _ = policy.predict(obs, deterministic=True)
+        chosen = u.action_to_footholds(action)
+        vs_nom = float(np.max(np.linalg.norm((chosen - nominal)[settable], axis=1), initial=0.0))
+        vs_cmd = float(np.max(np.linalg.norm((chosen - command_holds)[settable], axis=1), initial=0.0))
+        obs, _, term, trunc, info = env.step(action)
+        total_clipped = int(info["action_clipped_total"])
+        recent = (recent + [(phase, vs_nom, vs_cmd, info["torque_saturation"])])[-2:]
+        if term or trunc:
+            break
+    failures = getattr(policy, "failures", 0) - before_fail
+    out = {"seed": int(seed), "success": not term, "mpc_failures": 0, "fall": None}
+    if term:
+        record = getattr(policy, "last_record", None) or {}
+        since, mag = _push_before(scenario["pushes"], info["t"])
+        out["fall"] = {
+            "seed": int(seed), "t": float(info["t"]), "cause": info["fall_cause"] or "unknown",
+            "phase": round(recent[-1][0], 3), "since_push": since, "push": mag,
+            "vs_nominal": max(r[1] for r in recent), "vs_command": max(r[2] for r in recent),
+            "clipped": total_clipped,
+            "expert": {"failures": int(failures), "status": record.get("status"),
+                       "fallback": record.get("fallback")} if record else None,
+            "force_mpc_failures": int(u.controller.stats.mpc_failures),
+            "saturation": float(np.mean([r[3] for r in recent])),
+            "command": [round(float(c), 3) for c in info["command_in_effect"]],
+        }
+    return out
+
+
+def summarize(falls: list[dict]) -> list[dict]:
+    """One row per cause: count, mean time, share after a push, mean saturation and offsets."""
+    groups = defaultdict(list)
+    for f in falls:
+        groups[f["cause"]].append(f)
+    rows = []
+    for cause, fs in sorted(groups.items(), key=lambda kv: -len(kv[1])):
+        pushed = [f for f in fs if f["since_push"] is not None and f["since_push"] < 1.0]
+        rows.append({"cause": cause, "falls": len(fs), "mean_t": float(np.mean([f["t"] for f in fs])),
+                     "within_1s_of_push": len(pushed), "saturation": float(np.mean([f["saturation"] for f in fs])),
+                     "vs_nominal": float(np.mean([f["vs_nominal"] for f in fs])),
+                     "vs_command": float(np.mean([f["vs_command"] for f in fs])),
+                     "clipped": float(np.mean([f["clipped"] for f in fs]))})
+    return rows
+
+
+def _table(rows: list[dict], columns: list[str]) -> str:
+    def fmt(v):
+        if isinstance(v, float):
+            return f"{v:.3f}"
+        return "-" if v is None else str(v)
+    head = "| " + " | ".join(columns) + " |\n|" + "---|" * len(columns) + "\n"
+    return head + "\n".join("| " + " | ".join(fmt(r.get(c)) for c in columns) + " |" for r in rows)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    """Command-line entry point (see the module docstring)."""
+    from train.evaluate import POLICIES, run_episodes
+    from train.suites import parse_env_kwargs, suite_kwargs
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--policy", default="mpc", choices=POLICIES)
+    parser.add_argument("--checkpoint", default=None, help="for learned policies")
+    parser.add_argument("--suite", default="flat")
+    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--seed", type=int, default=0, help="first seed (episode j uses seed + j)")
+    parser.add_argument("--env-kwargs", default=None, help="JSON object of env kwargs over the suite's")
+    parser.add_argument("--num-workers", type=int, default=2)
+    parser.add_argument("--json", default=None, help="write the falls and the summary here")
+    args = parser.parse_args(argv)
+    try:
+        if args.episodes < 1:
+            raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+        env_kwargs = suite_kwargs(args.suite, parse_env_kwargs(args.env_kwargs))
+    except ValueError as exc:
+        parser.exit(2, f"fall_analysis: error: {exc}\n")
+    spec = {"name": args.policy, "env_kwargs": env_kwargs, "checkpoint": args.checkpoint, "seed": args.seed}
+    seeds = list(range(args.seed, args.seed + args.episodes))
+    eps = run_episodes(spec, seeds, num_workers=args.num_workers, desc=f"falls {args.policy}/{args.suite}",
+                       episode=fall_episode)
+    falls = [e["fall"] for e in eps if e["fall"] is not None]
+    rows = summarize(falls)
+    n = len(eps)
+    print(f"{args.policy} on {args.suite}: {n - len(falls)}/{n} episodes without a fall "
+          f"(seeds {seeds[0]}–{seeds[-1]})")
+    if falls:
+        print(_table(rows, ["cause", "falls", "mean_t", "within_1s_of_push", "saturation", "vs_nominal",
+                            "vs_command", "clipped"]))
+        print()
+        print(_table(falls, ["seed", "t", "cause", "phase", "since_push", "push", "vs_nominal", "vs_command",
+                             "clipped", "force_mpc_failures", "saturation", "command"]))
+    result = {"policy": args.policy, "suite": args.suite, "seeds": seeds, "episodes": n,
+              "falls": falls, "by_cause": rows}
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(result, fh, indent=2)
+    return result
+
+
+if __name__ == "__main__":
+    main()
