@@ -4,6 +4,18 @@ Example::
 
     solostep evaluate --policy mpc heuristic --suite flat --episodes 50 --out out/eval
     solostep evaluate --policy bc --checkpoint out/bc/model.pt --suite all --episodes 20
+    solostep evaluate --checkpoint out/residual/best/best_model.zip --video --video-size 640x480
+
+Checkpoints load without running code from them (:mod:`train.checkpoints`): a BC ``.pt``
+with ``torch.load(weights_only=True)``, an SB3 zip's ``policy.pth`` state dict only (the
+policy rebuilt from its layer sizes and the run's ``config.json``), the VecNormalize
+statistics from ``<stem>_vecnormalize.npz``. Old pickled files (``*_vecnormalize.pkl``, a
+BC ``.pt`` with pickled objects) need ``--trust-checkpoint``. ``--checkpoint`` alone infers
+the kind from the run folder (``config.json``'s algorithm, or a ``residual.json``), so
+``R/model.zip``, ``R/best/best_model.zip`` and ``R/checkpoints/*.zip`` of a residual run
+evaluate as ``residual``; the residual base and scale used are printed and recorded in
+``results.json`` (``"residual"``). ``--video`` records ``--video-fps`` (30) frames per
+simulated second, between decisions too.
 
 Episode ``j`` of every policy uses seed ``--seed + j``, so all policies meet identical
 scenarios (commands, pushes, friction, mass: ``info["scenario"]``). Success = the episode
