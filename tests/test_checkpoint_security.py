@@ -347,3 +347,35 @@ def test_video_cli_size_and_fps(tmp_path, capsys):
     assert fps == pytest.approx(30) and frames[0].shape == (240, 320, 3) and len(frames) >= 14
     assert main(["evaluate", "--video", "--video-size", "big"]) == 2
     assert "--video-size" in _one_error_line(capsys.readouterr().err)
+
+
+
+def test_legacy_pkl_with_trust_and_conversion(ppo_zip, tmp_path, capsys):
+    """An old run's pickled statistics: used with --trust-checkpoint, converted once to .npz."""
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    import envs  # noqa: F401
+    from train.checkpoints import VecNormStats
+    from train.checkpoints import main as convert
+    from train.evaluate import SB3Policy
+
+    model = _copy_model(ppo_zip, tmp_path / "run", stats=False)
+    stats = VecNormStats.load(ppo_zip.with_name("model_vecnormalize.npz"))
+    venv = DummyVecEnv([lambda: gym.make("Solo12Footstep-v0", max_episode_steps=-1, episode_seconds=0.5)])
+    vn = VecNormalize(venv)
+    stats.apply(vn)
+    vn.norm_reward = False
+    pkl = model.with_name("model_vecnormalize.pkl")
+    vn.save(str(pkl))  # what solostep train wrote before
+    venv.close()
+    with pytest.raises(ValueError, match="--trust-checkpoint"):
+        SB3Policy(model)
+    np.testing.assert_array_equal(SB3Policy(model, trust=True).vecnorm.obs_mean, stats.obs_mean)
+    rc, cap = _evaluate(capsys, model, tmp_path / "ev", "--trust-checkpoint")
+    assert rc == 0, cap.err
+    assert convert([str(pkl)]) == 0
+    converted = VecNormStats.load(pkl.with_suffix(".npz"))
+    np.testing.assert_array_equal(converted.obs_var, stats.obs_var)
+    assert converted.norm_reward is False
+    assert SB3Policy(model).vecnorm_path == pkl.with_suffix(".npz")  # the .npz is used from now on
