@@ -103,6 +103,10 @@ class SB3Policy:
                 raise ValueError(f"cannot load SB3 checkpoint {path}: {exc}") from None
             self.policy = self.model.policy
         self.vecnorm, self.vecnorm_path = load_vecnormalize(path, trust=trust)
+        n_obs = int(np.prod(self.policy.observation_space.shape))
+        if self.vecnorm is not None and self.vecnorm.obs_mean.shape != (n_obs,):
+            raise ValueError(f"VecNormalize statistics {self.vecnorm_path} are for observations of size "
+                             f"{self.vecnorm.obs_mean.size}, the model {path} takes {n_obs}")
 
     def predict(self, obs, state=None, episode_start=None, deterministic=True):
         o = np.asarray(obs, dtype=np.float32)
