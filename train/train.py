@@ -7,8 +7,8 @@ Examples::
     solostep train bc --dataset-id solostep/flat-mpc-v0 --epochs 100 --out out/bc
     solostep train dagger --iterations 5 --episodes-per-iteration 10 --out out/dagger
 
-Writes ``DIR/model.pt`` (:meth:`agents.BCPolicy.save`; evaluate it with
-``solostep evaluate --policy bc --checkpoint DIR/model.pt``), ``DIR/config.json`` (the
+Writes ``DIR/model.pt`` (:meth:`agents.BCPolicy.save`: data only, it loads with
+``torch.load(weights_only=True)``; evaluate it with ``solostep evaluate --checkpoint DIR/model.pt``), ``DIR/config.json`` (the
 resolved hyper-parameters and arguments), ``DIR/history.json`` and TensorBoard logs in
 ``DIR/tb``. Hyper-parameters: :class:`agents.bc.BCConfig` (BC, and every DAgger
 retraining) and :class:`agents.bc.DAggerConfig`, with their documented defaults.
