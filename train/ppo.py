@@ -386,14 +386,12 @@ def run(args: argparse.Namespace) -> int:
         eval_venv = DummyVecEnv([lambda: make_single_env(env_kwargs, residual, base, scale, seeds=eval_seeds)])
         eval_venv = VecNormalize(eval_venv, training=False, norm_obs=cfg.norm_obs, norm_reward=False,
                                  clip_obs=cfg.clip_obs, gamma=cfg.gamma)
-        if resume is not None:
-            venv = VecNormalize(venv, norm_obs=cfg.norm_obs, norm_reward=cfg.norm_reward,
-                                clip_obs=cfg.clip_obs, gamma=cfg.gamma)
+        venv = VecNormalize(venv, norm_obs=cfg.norm_obs, norm_reward=cfg.norm_reward,
+                            clip_obs=cfg.clip_obs, gamma=cfg.gamma)
+        if resume is not None:  # the checkpoint's statistics are copied into venv
             model = resume_model(ckpt, cfg, venv, residual, args, str(out / "tb"))
             start = int(model.num_timesteps)
         else:
-            venv = VecNormalize(venv, norm_obs=cfg.norm_obs, norm_reward=cfg.norm_reward,
-                                clip_obs=cfg.clip_obs, gamma=cfg.gamma)
             model = new_model(cfg, venv, residual, str(out / "tb"), args.seed)
             start = 0
         if residual_meta is not None:
