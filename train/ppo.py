@@ -168,17 +168,22 @@ def _callbacks(cfg: PPOConfig, out: Path, num_envs: int, eval_venv, residual_met
         evaluate and --resume read)."""
 
         def _on_step(self) -> bool:
-            keep_going = super()._on_step()  # save_vecnormalize=False: SB3 writes no pickle
-            vn = self.model.get_vec_normalize_env()
-            if self.n_calls % self.save_freq == 0 and vn is not None:
-                VecNormStats.from_vecnormalize(vn).save(stats_path(self._checkpoint_path(extension="zip")))
+            with _signals_held():  # an interrupt waits until both files are written
+                keep_going = super()._on_step()  # save_vecnormalize=False: SB3 writes no pickle
+                vn = self.model.get_vec_normalize_env()
+                if self.n_calls % self.save_freq == 0 and vn is not None:
+                    VecNormStats.from_vecnormalize(vn).save(stats_path(self._checkpoint_path(extension="zip")))
             return keep_going
 
-    class SaveBestVecNormalize(BaseCallback):
+    class SaveBest(BaseCallback):
+        """On a new best evaluation: ``best/best_model.zip`` and its ``.npz`` statistics."""
+
         def _on_step(self) -> bool:
-            vn = self.model.get_vec_normalize_env()
-            if vn is not None:
-                VecNormStats.from_vecnormalize(vn).save(out / "best" / "best_model_vecnormalize.npz")
+            with _signals_held():
+                self.model.save(str(out / "best" / "best_model.zip"))
+                vn = self.model.get_vec_normalize_env()
+                if vn is not None:
+                    VecNormStats.from_vecnormalize(vn).save(out / "best" / "best_model_vecnormalize.npz")
             return True
 
     class FixedSetEval(EvalCallback):
@@ -257,8 +262,8 @@ def _callbacks(cfg: PPOConfig, out: Path, num_envs: int, eval_venv, residual_met
     ckpt = Checkpoints(save_freq=max(cfg.checkpoint_every // num_envs, 1), save_path=str(out / "checkpoints"),
                        name_prefix="rl_model", save_vecnormalize=False)
     ev = FixedSetEval(eval_venv, n_eval_episodes=cfg.eval_episodes, eval_freq=max(cfg.eval_every // num_envs, 1),
-                      best_model_save_path=str(out / "best"), log_path=str(out / "eval"), deterministic=True,
-                      callback_on_new_best=SaveBestVecNormalize(), verbose=0)
+                      best_model_save_path=None, log_path=str(out / "eval"), deterministic=True,
+                      callback_on_new_best=SaveBest(), verbose=0)
     return [ckpt, ev, CriticWarmup()]
 
 
@@ -411,8 +416,10 @@ def run(args: argparse.Namespace) -> int:
                             tb_log_name=args.algorithm, progress_bar=not args.quiet)
             except KeyboardInterrupt:  # Ctrl-C or SIGTERM: keep what was trained since the last checkpoint
                 interrupted = True
-        model.save(str(out / "model.zip"))
-        VecNormStats.from_vecnormalize(venv).save(out / "model_vecnormalize.npz")
+            with _signals_held(deliver=False) as held:  # a second signal does not cut the save
+                model.save(str(out / "model.zip"))
+                VecNormStats.from_vecnormalize(venv).save(out / "model_vecnormalize.npz")
+            interrupted = interrupted or held["pending"]
     finally:
         try:
             venv.close()
@@ -599,18 +606,44 @@ def _adopt_checkpoint_hyperparameters(cfg: PPOConfig, model, args: argparse.Name
 @contextlib.contextmanager
 def _sigterm_as_interrupt():
     """Within the block, SIGTERM (``kill``, a batch scheduler) raises ``KeyboardInterrupt``
-    like Ctrl-C, so an interrupted run saves its model (main thread only)."""
+    like Ctrl-C, so an interrupted run saves its model (main thread only). Inside
+    :func:`_signals_held` both wait until the block ends, so no file is cut in half."""
     def handler(signum, frame):
+        if _HELD["depth"]:
+            _HELD["pending"] = True
+            return
         raise KeyboardInterrupt
 
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.signal(signal.SIGTERM, handler)
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGTERM, signal.SIGINT)}
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+#: interrupts held back by :func:`_signals_held` (nesting depth, and whether one came)
+_HELD = {"depth": 0, "pending": False}
+
+
+@contextlib.contextmanager
+def _signals_held(deliver: bool = True):
+    """Hold Ctrl-C / SIGTERM (under :func:`_sigterm_as_interrupt`) while the block writes
+    files; one that came meanwhile is raised as ``KeyboardInterrupt`` when the block ends
+    (``deliver=False``: only recorded in the yielded ``{"pending": bool}``)."""
+    _HELD["depth"] += 1
+    state = {"pending": False}
+    try:
+        yield state
+    finally:
+        _HELD["depth"] -= 1
+        if _HELD["depth"] == 0:
+            state["pending"], _HELD["pending"] = _HELD["pending"], False
+    if state["pending"] and deliver:
+        raise KeyboardInterrupt
 
 
 def _write_config(out: Path, config: dict) -> None:
