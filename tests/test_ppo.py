@@ -221,3 +221,26 @@ def test_sigterm_saves_the_model(tmp_path):
     assert cfg["finished"] is False and cfg["num_timesteps"] >= 64
     assert _num_timesteps(out / "model.zip") == cfg["num_timesteps"]
     assert (out / "model_vecnormalize.npz").is_file()
+
+
+def test_signal_waits_for_a_save():
+    """SIGTERM while files are written (under _signals_held) is raised when the write ends."""
+    import os
+    import signal
+
+    from train.ppo import _sigterm_as_interrupt, _signals_held
+
+    steps = []
+    with _sigterm_as_interrupt():
+        with pytest.raises(KeyboardInterrupt):
+            with _signals_held():
+                os.kill(os.getpid(), signal.SIGTERM)
+                steps.append("written")
+        assert steps == ["written"]
+        with _signals_held(deliver=False) as held:
+            os.kill(os.getpid(), signal.SIGTERM)
+        assert held["pending"]
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGTERM)
+            import time
+            time.sleep(1)
