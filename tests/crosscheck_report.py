@@ -1,5 +1,6 @@
-"""Agreement of the SQP/OSQP footstep MPC with the crocoddyl formulation (spec §9):
-``python -m benchmarks.crosscheck_report`` prints the worst case over the test problems."""
+"""Agreement of the SQP/OSQP footstep MPC with the crocoddyl oracle (docs/formulation.md §9):
+``python -m tests.crosscheck_report`` prints the worst case over the problems of
+``tests/test_mpc_crosscheck.py`` as a Markdown table (needs the ``test`` extra: crocoddyl)."""
 
 import numpy as np
 

@@ -1,4 +1,4 @@
-"""Tests of the crocoddyl cross-check of the footstep MPC (``mpc/crocoddyl_reference.py``)."""
+"""Tests of the crocoddyl cross-check of the footstep MPC (``tests/oracles/crocoddyl_reference.py``)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 crocoddyl = pytest.importorskip("crocoddyl")
 
-from mpc.crocoddyl_reference import (  # noqa: E402
+from tests.oracles.crocoddyl_reference import (  # noqa: E402
     DynamicNodeModel,
     StepNodeModel,
     TerminalNodeModel,

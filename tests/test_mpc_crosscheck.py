@@ -2,7 +2,7 @@
 (spec ``footstep-mpc.md`` §9, first check).
 
 Both solvers are written from the spec independently (``mpc/footstep_mpc.py`` and
-``mpc/crocoddyl_reference.py``). In ``penalty`` mode the problem is a smooth-ish NLP
+``tests/oracles/crocoddyl_reference.py``). In ``penalty`` mode the problem is a smooth-ish NLP
 (piecewise quadratic friction penalty, bilinear torque), so the converged SQP and the
 crocoddyl DDP/FDDP solution must be the same stationary point: same total cost (1e-4
 relative), same cost term by term, same footholds (1 mm), same first forces (0.1 N).
@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 crocoddyl = pytest.importorskip("crocoddyl")
 
-from mpc.crocoddyl_reference import TERM_NAMES, build_problem, solve_reference, total_cost  # noqa: E402
+from tests.oracles.crocoddyl_reference import TERM_NAMES, build_problem, solve_reference, total_cost  # noqa: E402
 from mpc.footstep_mpc import FootstepMPC  # noqa: E402
 from mpc.gait import make_gait, roll_gait  # noqa: E402
 from mpc.params import MPCParams  # noqa: E402
