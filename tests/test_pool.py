@@ -74,3 +74,31 @@ def test_paired_picks_a_policy_of_a_folder(tmp_path):
         outcomes([str(d)], "pushes")
     with pytest.raises(ValueError, match="no policy 'bc'"):
         outcomes([f"{d}:bc"], "pushes")
+
+
+def test_wilson_matches_scipy():
+    """The hand-written Wilson interval against scipy's (the oracle)."""
+    from scipy.stats import binomtest
+
+    for n in (1, 2, 3, 5, 10, 20, 49, 50, 51, 100, 384):
+        for k in range(n + 1):
+            ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+            assert wilson(k, n) == pytest.approx((ci.low, ci.high), rel=0, abs=1e-12), (k, n)
+    assert wilson(0, 0) == (0.0, 1.0)
+
+
+def test_mcnemar_p_is_the_exact_binomial_test():
+    import math
+
+    from train.pool import paired
+
+    for a_only in range(8):
+        for b_only in range(8):
+            seeds = range(a_only + b_only + 3)  # 3 concordant seeds
+            a = {s: s < a_only or s >= a_only + b_only for s in seeds}
+            b = {s: not (s < a_only) for s in seeds}
+            r = paired(a, b)
+            assert (r["a_only"], r["b_only"]) == (a_only, b_only)
+            m = a_only + b_only
+            tail = sum(math.comb(m, k) for k in range(min(a_only, b_only) + 1)) / 2 ** m if m else 0.5
+            assert r["mcnemar_p"] == pytest.approx(min(1.0, 2 * tail), rel=1e-12)

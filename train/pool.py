@@ -24,6 +24,8 @@ import math
 import sys
 from pathlib import Path
 
+from scipy.stats import binomtest
+
 from .evaluate import wilson
 
 __all__ = ["pool", "paired"]
@@ -97,11 +99,11 @@ def paired(a: dict[int, bool], b: dict[int, bool]) -> dict:
     b_only = sum(b[s] and not a[s] for s in seeds)
     n_adj, d_adj = n + 2, (a_only - b_only) / (n + 2)
     se = math.sqrt(max((a_only + b_only + 1) - (a_only - b_only) ** 2 / n_adj, 0.0)) / n_adj
-    m = a_only + b_only
-    tail = sum(math.comb(m, k) for k in range(min(a_only, b_only) + 1)) / 2 ** m if m else 1.0
+    m = a_only + b_only  # exact McNemar: the discordant pairs are Binomial(m, 1/2) under H0
+    p_value = float(binomtest(a_only, m, 0.5).pvalue) if m else 1.0
     return {"episodes": n, "a_only": a_only, "b_only": b_only, "diff": (a_only - b_only) / n,
             "diff_ci95": [max(d_adj - 1.96 * se, -1.0), min(d_adj + 1.96 * se, 1.0)],
-            "mcnemar_p": min(1.0, 2 * tail)}
+            "mcnemar_p": min(1.0, p_value)}
 
 
 def main(argv: list[str] | None = None) -> int:
