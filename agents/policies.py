@@ -146,6 +146,11 @@ class MPCExpert(PlannerPolicy):
         stale, so each decision starts cold), 1 (RTI, warm-started) with ``"cycle"``.
     :param params: MPC parameters (default ``ControllerConfig().mpc_params``; its
         ``sqp_fallback`` is turned off: the SQP budget per decision is fixed).
+    :param refinements: with ``decision="step"``, re-plans after the first solve, each one
+        RTI iteration with the feet input moved to the previous plan's landings (what the
+        ``planner="mpc"`` controller does at each cycle of a swing until the target locks);
+        ``None``: that controller's count, the cycles from lift-off to the lock (5 for the
+        trot: 0.16 s swing, ``t_freeze`` 0.08 s, 20 ms cycles).
 
     ``records[j]`` / ``last_record`` after each ``predict``: ``footholds`` (4, 2) world
     first landings planned by the MPC (NaN for a foot that does not land in the horizon),
@@ -153,7 +158,7 @@ class MPCExpert(PlannerPolicy):
     ``iterations``, ``fallback``, ``converged``, ``cost``, ``status``, ``settable``.
     """
 
-    def __init__(self, env, max_iterations: int | None = None, params=None):
+    def __init__(self, env, max_iterations: int | None = None, params=None, refinements: int | None = None):
         super().__init__(env)
         base = params if params is not None else ControllerConfig().mpc_params
         # A fixed SQP budget per decision (3 cold iterations in step mode), not a convergence
@@ -162,8 +167,28 @@ class MPCExpert(PlannerPolicy):
         self._mpcs: list = [None] * len(self._envs)
         self._ctrls: list = [None] * len(self._envs)
         self.max_iterations = max_iterations
+        self.refinements = refinements
         self.failures = 0
         self.solves = 0
+
+    def _refinements(self, ctx, t_freeze: float) -> int:
+        """Re-plans the controller makes after lift-off until the swing target locks."""
+        if self.refinements is not None:
+            return int(self.refinements)
+        ttd = np.where(ctx.swinging & ~ctx.locked, ctx.ttd, 0.0).max()
+        dt = ctx.schedule.dt
+        return max(0, int(math.floor((ttd - t_freeze) / dt + 1e-9)))
+
+    @staticmethod
+    def _first_landings(plan) -> np.ndarray:
+        """(4, 2) world xy of each foot's first planned landing (NaN: none in the horizon)."""
+        first = np.full((4, 2), np.nan)
+        landing = np.asarray(plan.landing, dtype=bool).reshape(-1, 4)
+        hit = landing.any(axis=0)
+        if hit.any():
+            idx = landing.argmax(axis=0)
+            first[hit] = plan.footholds[idx[hit], np.flatnonzero(hit)]
+        return first
 
     def _mpc_for(self, j, env):
         ctrl = env.controller
@@ -185,15 +210,24 @@ class MPCExpert(PlannerPolicy):
         ctx = decision_context(env, self._kins[j], shift=True)
         t_freeze = mpc.params.t_freeze
         freeze = bool(np.any(ctx.swinging) and np.min(np.where(ctx.swinging, ctx.ttd, np.inf)) <= t_freeze + 1e-9)
-        plan = mpc.solve(ctx.x0, ctx.feet, ctx.gait, ctx.x_ref, ctx.shoulders,
-                         feet_last=ctx.targets if freeze else None, max_iterations=iters)
+        feet_last = ctx.targets if freeze else None
+        plan = mpc.solve(ctx.x0, ctx.feet, ctx.gait, ctx.x_ref, ctx.shoulders, feet_last=feet_last,
+                         max_iterations=iters)
+        first = self._first_landings(plan)
+        # The planner="mpc" controller re-plans at every cycle of a swing with the feet input
+        # set to its previous target, so the step cost ‖ΔP‖² only damps changes between cycles
+        # and the target converges to the optimum of the landing itself. One solve from the
+        # lift-off position instead pulls every step back toward it (short steps that
+        # destabilise turning walks): repeat those re-plans here, at the decision's state.
+        free = ctx.swinging & ~ctx.locked
+        for _ in range(self._refinements(ctx, t_freeze) if step_mode and free.any() else 0):
+            if plan.fallback:
+                break
+            feet = np.where((free & np.isfinite(first[:, 0]))[:, None], first, ctx.feet)
+            plan = mpc.solve(ctx.x0, feet, ctx.gait, ctx.x_ref, ctx.shoulders, feet_last=feet_last,
+                             max_iterations=1)
+            first = self._first_landings(plan)
         self.solves += 1
-        first = np.full((4, 2), np.nan)
-        landing = np.asarray(plan.landing, dtype=bool).reshape(-1, 4)
-        for i in range(4):
-            hit = np.flatnonzero(landing[:, i])
-            if hit.size:
-                first[i] = plan.footholds[hit[0], i]
         fallback = bool(plan.fallback)
         heur = self._heuristic(env, ctx)
         if fallback:

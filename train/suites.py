@@ -6,6 +6,7 @@
 | ``pushes`` | ``push_impulse_range=(0.5, 1.5)`` N·s, ``push_interval_range=(2.0, 4.0)`` s (2–4 pushes per 10 s episode, random horizontal direction) |
 | ``low-friction`` | ``friction_range=(0.4, 0.6)`` |
 | ``heavy`` | ``added_mass_range=(0.3, 0.8)`` kg (the controller is not told) |
+| ``wide`` | the Solo-12 command range of CaT (Constraints as Terminations): ``command_range=((-0.3, 1.0), (-0.5, 0.5), (-0.78, 0.78))``, re-drawn each second with probability 0.3 (``command_change_prob=0.3``) |
 
 ``all`` means every suite above. ``--env-kwargs`` entries override a suite's.
 """
@@ -19,6 +20,7 @@ SUITES: dict[str, dict] = {
     "pushes": {"push_impulse_range": (0.5, 1.5), "push_interval_range": (2.0, 4.0)},
     "low-friction": {"friction_range": (0.4, 0.6)},
     "heavy": {"added_mass_range": (0.3, 0.8)},
+    "wide": {"command_range": ((-0.3, 1.0), (-0.5, 0.5), (-0.78, 0.78)), "command_change_prob": 0.3},
 }
 
 __all__ = ["SUITES", "parse_env_kwargs", "resolve_suites", "suite_kwargs", "suite_scenario"]
