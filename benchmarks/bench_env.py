@@ -21,13 +21,12 @@ expert of :func:`heuristic_policy` instead (a planner policy using the documente
 
 from __future__ import annotations
 
-import argparse
-import json
 import time
 
 import numpy as np
 import pybullet as p
 
+from benchmarks.common import bench_parser, write_json
 from envs.footstep_env import Solo12FootstepEnv
 
 __all__ = ["connected_clients", "env_speed", "heuristic_policy", "reset_leak", "rss_mb", "run",
@@ -214,7 +213,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     :param argv: arguments (default ``sys.argv[1:]``).
     """
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = bench_parser(__doc__)
     parser.add_argument("--seconds", type=float, default=10.0, help="simulated s timed per decision mode")
     parser.add_argument("--resets", type=int, default=200, help="resets of the leak check")
     parser.add_argument("--repeats", type=int, default=3, help="alternated speed/baseline repeats (medians)")
@@ -223,7 +222,6 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--policy", choices=("zero", "heuristic"), default="zero",
                         help="policy of the survival run (heuristic: Raibert expert via the env API)")
     parser.add_argument("--first-seed", type=int, default=0, help="first seed of the survival run")
-    parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
     args = parser.parse_args(argv)
     if args.survival:
         res = zero_action_survival(args.survival, first_seed=args.first_seed, policy=args.policy)
@@ -232,10 +230,7 @@ def main(argv: list[str] | None = None) -> dict:
     else:
         res = run(args.seconds, args.resets, args.repeats)
         _print(res)
-    if args.json:
-        with open(args.json, "w", encoding="utf-8") as handle:
-            json.dump(res, handle, indent=2)
-    return res
+    return write_json(res, args.json)
 
 
 if __name__ == "__main__":

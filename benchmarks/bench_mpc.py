@@ -14,11 +14,9 @@ replayed through a fresh planner (so changes are compared on the same problems):
 
 from __future__ import annotations
 
-import argparse
-import json
-
 import numpy as np
 
+from benchmarks.common import bench_parser, write_json
 from benchmarks.mpc_replay import record_problems, replay
 from mpc.footstep_mpc import FootstepMPC
 
@@ -57,9 +55,8 @@ def run(duration: float = 3.0) -> dict:
 
 
 def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = bench_parser(__doc__)
     parser.add_argument("--duration", type=float, default=3.0, help="simulated seconds recorded per walk")
-    parser.add_argument("--json", help="write the results as JSON")
     args = parser.parse_args(argv)
     res = run(args.duration)
     print("| problem | whole call (ms, median) | OSQP (ms, median) | whole / OSQP (median) | ADMM iters | failures |")
@@ -72,10 +69,7 @@ def main(argv=None) -> dict:
         if "sqp_iterations_median" in r:
             print(f"\n{name}: median {r['sqp_iterations_median']:.0f} SQP iterations, "
                   f"{r['sqp_wall_ms_median']:.2f} ms, converged {100 * r['sqp_converged_fraction']:.0f}%")
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(res, fh, indent=2)
-    return res
+    return write_json(res, args.json)
 
 
 if __name__ == "__main__":

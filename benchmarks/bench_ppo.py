@@ -12,10 +12,10 @@ wall time is included. Env: ``episode_seconds=1.0`` (frequent resets, as in trai
 
 from __future__ import annotations
 
-import argparse
-import json
 import statistics
 import time
+
+from benchmarks.common import bench_parser, write_json
 
 
 def measure(num_envs: int, algorithm: str = "ppo", steps: int = 128, repeats: int = 3,
@@ -47,11 +47,10 @@ def measure(num_envs: int, algorithm: str = "ppo", steps: int = 128, repeats: in
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = bench_parser(__doc__)
     parser.add_argument("--algorithm", default="ppo", choices=("ppo", "residual-ppo"))
     parser.add_argument("--steps", type=int, default=128, help="env steps per timed learn call (default 128)")
     parser.add_argument("--repeats", type=int, default=3, help="timed learn calls per worker count (default 3)")
-    parser.add_argument("--json", default=None, metavar="PATH", help="also write the figures as JSON")
     args = parser.parse_args(argv)
     doc = {"algorithm": args.algorithm, "steps": args.steps, "repeats": args.repeats, "workers": {}}
     for n in (1, 2):
@@ -62,9 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     ratio = doc["workers"]["2"]["median_steps_per_s"] / doc["workers"]["1"]["median_steps_per_s"]
     doc["ratio_2_over_1"] = ratio
     print(f"ratio 2 workers / 1 worker: {ratio:.2f}x")
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(doc, fh, indent=2)
+    write_json(doc, args.json)
     return 0
 
 

@@ -17,14 +17,13 @@ Every figure is the median over ``repeats`` runs. Other benchmarks import
 
 from __future__ import annotations
 
-import argparse
-import json
 import statistics
 import time
 
 import numpy as np
 import pybullet as p
 
+from benchmarks.common import bench_parser, write_json
 from envs.kinematics import Kinematics
 from envs.robot_model import ACTUATED_JOINTS, STANDING_Q
 from envs.sim import Solo12Sim
@@ -153,13 +152,7 @@ def kinematics_update_us(calls: int = 20000, repeats: int = 3) -> float:
     )
     for _ in range(1000):  # warm-up
         kin.update(*args)
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for _ in range(calls):
-            kin.update(*args)
-        times.append((time.perf_counter() - t0) / calls * 1e6)
-    return float(statistics.median(times))
+    return median_us_per_call(lambda: kin.update(*args), calls, repeats)
 
 
 def sim_state_us(calls: int = 20000, repeats: int = 3) -> float:
@@ -168,13 +161,18 @@ def sim_state_us(calls: int = 20000, repeats: int = 3) -> float:
     :param calls: calls per repeat.
     :param repeats: timed repeats.
     """
-    times = []
     with Solo12Sim() as sim:
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            for _ in range(calls):
-                sim.state()
-            times.append((time.perf_counter() - t0) / calls * 1e6)
+        return median_us_per_call(sim.state, calls, repeats)
+
+
+def median_us_per_call(fn, calls: int, repeats: int) -> float:
+    """Median over ``repeats`` of the µs per call of ``calls`` back-to-back ``fn()`` calls."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            fn()
+        times.append((time.perf_counter() - t0) / calls * 1e6)
     return float(statistics.median(times))
 
 
@@ -263,17 +261,13 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
 
     :param argv: arguments (default ``sys.argv[1:]``).
     """
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = bench_parser(__doc__)
     parser.add_argument("--repeats", type=int, default=3, help="repeats per figure (median)")
     parser.add_argument("--seconds", type=float, default=2.0, help="simulated s per stepping repeat")
-    parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
     args = parser.parse_args(argv)
     res = run(repeats=args.repeats, seconds=args.seconds)
     _print_table(res)
-    if args.json:
-        with open(args.json, "w", encoding="utf-8") as handle:
-            json.dump(res, handle, indent=2)
-    return res
+    return write_json(res, args.json)
 
 
 if __name__ == "__main__":

@@ -12,11 +12,10 @@ a harsher bar: the controller walks on that plane).
 
 from __future__ import annotations
 
-import argparse
-import json
 import statistics
 
 from benchmarks.bench_sim import BASELINES, bare_baselines
+from benchmarks.common import bench_parser, write_json
 from envs.walking import run_walk
 
 
@@ -40,12 +39,11 @@ def run(repeats: int = 3, seconds: float = 10.0, collision: str = "lean") -> dic
 
 
 def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = bench_parser(__doc__)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--seconds", type=float, default=10.0,
                         help="simulated seconds per walk (long enough to amortise the 16 OSQP setups)")
     parser.add_argument("--collision", default="lean", choices=["lean", "mesh"])
-    parser.add_argument("--json")
     args = parser.parse_args(argv)
     res = run(args.repeats, args.seconds, args.collision)
     for g, label in BASELINES.items():
@@ -54,10 +52,7 @@ def main(argv=None) -> dict:
     for name, r in res.items():
         if isinstance(r, dict):
             print(f"| {name} ({args.collision}) | {r['rtf']:.2f} | {r['ratio_vs_stock']:.2f} | {r['ratio_vs_plane']:.2f} |")
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(res, fh, indent=2)
-    return res
+    return write_json(res, args.json)
 
 
 if __name__ == "__main__":

@@ -150,6 +150,96 @@ def test_log_std_and_target_kl_options():
     assert ppo.log_std_init == -1.0 and ppo.residual_log_std_init == -2.0 and ppo.target_kl is None
 
 
+def _ppo_parser():
+    import argparse
+
+    from train.ppo import add_arguments
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    return parser
+
+
+def _option_argv(flag, value):
+    if isinstance(value, bool):
+        return [flag if value else "--no-" + flag[2:]]
+    if isinstance(value, list):
+        return [flag, *map(str, value)]
+    return [flag, value if isinstance(value, str) else repr(value)]
+
+
+def test_every_ppo_config_field_has_an_option_with_its_default():
+    """Each PPOConfig field is set by an option (derived from the field: defaults and help
+    cannot drift); left out, the option gives the field default, and the help says it."""
+    from dataclasses import asdict, fields
+
+    from train.ppo import PPOConfig, config_options, resolve_config
+
+    parser = _ppo_parser()
+    by_flag = {s: a for a in parser._actions for s in a.option_strings}
+    covered = {f.name for group in config_options().values() for f in group}
+    assert covered == {f.name for f in fields(PPOConfig)}
+    default = PPOConfig()
+    for algorithm in ("ppo", "residual-ppo"):
+        args = parser.parse_args([])
+        args.algorithm = algorithm
+        assert resolve_config(args, None) == default
+    for flag, group in config_options().items():
+        action = by_flag[flag]
+        for f in group:
+            value = getattr(default, f.name)
+            algorithm = "residual-ppo" if f.name.startswith("residual_") else "ppo"
+            if value is not None:  # the default given explicitly is the default
+                args = parser.parse_args(_option_argv(flag, value))
+                args.algorithm = algorithm
+                assert resolve_config(args, None) == default, flag
+            shown = "off" if value is None else (" ".join(map(str, value)) if isinstance(value, list) else
+                                                 ("on" if value is True else "off" if value is False else
+                                                  f"{value:g}" if isinstance(value, float) else str(value)))
+            assert f"PPOConfig.{f.name} = {shown}" in action.help, (flag, action.help)
+    # a value other than the default sets exactly its field
+    other = {"n_steps": 128, "learning_rate": 1e-3, "gamma": 0.9, "target_kl": 0.05, "net_arch": [64, 32],
+             "activation": "relu", "norm_reward": False, "clip_obs": 5.0, "eval_seed": 7, "residual_base": "heuristic"}
+    for name, value in other.items():
+        flag = next(fl for fl, group in config_options().items() if name in [f.name for f in group])
+        args = parser.parse_args(_option_argv(flag, value))
+        args.algorithm = "residual-ppo"
+        changed = {k: v for k, v in asdict(resolve_config(args, None)).items() if v != asdict(default)[k]}
+        assert changed == {name: value}, flag
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--gamma", "0"], "--gamma must be in (0, 1], got 0.0"),
+    (["--gae-lambda", "1.5"], "--gae-lambda must be in [0, 1]"),
+    (["--net-arch", "64", "0"], "--net-arch must be >= 1, got 0"),
+    (["--learning-rate", "nan"], "--learning-rate must be > 0"),
+    (["--ent-coef", "-0.1"], "--ent-coef must be >= 0"),
+    (["--eval-seed", "-1"], "--eval-seed must be >= 0"),
+])
+def test_config_options_are_checked(argv, needle):
+    from train.ppo import resolve_config
+
+    args = _ppo_parser().parse_args(argv)
+    args.algorithm = "ppo"
+    with pytest.raises(ValueError) as exc:
+        resolve_config(args, None)
+    assert needle in str(exc.value)
+
+
+def test_residual_options_override_resume_meta():
+    from train.ppo import resolve_config
+
+    parser = _ppo_parser()
+    args = parser.parse_args([])
+    args.algorithm = "residual-ppo"
+    cfg = resolve_config(args, {"base": "heuristic", "scale": 0.5})
+    assert (cfg.residual_base, cfg.residual_scale) == ("heuristic", 0.5)
+    args = parser.parse_args(["--base", "mpc", "--residual-scale", "0.2"])
+    args.algorithm = "residual-ppo"
+    cfg = resolve_config(args, {"base": "heuristic", "scale": 0.5})
+    assert (cfg.residual_base, cfg.residual_scale) == ("mpc", 0.2)
+
+
 def test_residual_starts_at_zero():
     import torch
 

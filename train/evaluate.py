@@ -52,6 +52,8 @@ import numpy as np
 
 from envs.kinematics import yaw_from_quat
 
+from .checks import check_choice, check_number
+from .jsonio import json_default
 from .suites import SUITES, make_env, parse_env_kwargs, resolve_suites, suite_kwargs
 
 POLICIES = ("heuristic", "mpc", "bc", "dagger", "ppo", "residual", "random", "zero", "nominal")
@@ -149,8 +151,7 @@ def resolve_residual(checkpoint: str | None, base: str = "heuristic", scale: flo
     meta = find_residual_meta(checkpoint) if checkpoint else None
     if meta is not None:
         return {**read_residual_meta(meta), "source": str(meta)}
-    if base not in RESIDUAL_BASES:
-        raise ValueError(f"--residual-base must be one of {', '.join(RESIDUAL_BASES)}, got {base!r}")
+    check_choice("--residual-base", base, RESIDUAL_BASES)
     return {"base": base, "scale": float(scale), "source": "command line"}
 
 
@@ -423,19 +424,15 @@ def run(args: argparse.Namespace) -> int:
     for name in policies:
         check_policy(name, args.checkpoint)
     video_size = parse_video_size(getattr(args, "video_size", "640x480"))
-    video_fps = int(getattr(args, "video_fps", 30))
-    if not 1 <= video_fps <= 1000:
-        raise ValueError(f"--video-fps must be in 1..1000, got {video_fps}")
+    video_fps = int(check_number("--video-fps", getattr(args, "video_fps", 30), 1, 1000))
     residual = None
     if "residual" in policies:
         residual = resolve_residual(args.checkpoint, args.residual_base, args.residual_scale)
         print(f"residual: base {residual['base']}, scale {residual['scale']:g} (from {residual['source']})")
     suites = resolve_suites(args.suite)
     overrides = parse_env_kwargs(args.env_kwargs)
-    if args.episodes < 1:
-        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
-    if args.num_workers < 1:
-        raise ValueError(f"--num-workers must be >= 1, got {args.num_workers}")
+    check_number("--episodes", args.episodes, 1)
+    check_number("--num-workers", args.num_workers, 1)
     for suite in suites:   # validate the env kwargs before any rollout
         make_env(suite_kwargs(suite, overrides)).close()
     for name in policies:  # load every checkpoint here: a failure inside a worker would hang the pool
@@ -462,7 +459,7 @@ def run(args: argparse.Namespace) -> int:
            "results": results, "episodes": episodes}
     if residual is not None:
         doc["residual"] = residual
-    (out / "results.json").write_text(json.dumps(doc, indent=2, default=_json_default))
+    (out / "results.json").write_text(json.dumps(doc, indent=2, default=json_default))
     with open(out / "results.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["policy", "suite", "episodes", "success_rate", "success_ci95_lo", "success_ci95_hi"] + list(METRICS[1:]))
@@ -474,18 +471,6 @@ def run(args: argparse.Namespace) -> int:
     print(table)
     print(f"results written to {out / 'results.json'}, {out / 'results.csv'}, {out / 'metrics.png'}")
     return 0
-
-
-def _json_default(o):
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.floating,)):
-        return float(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, tuple):
-        return list(o)
-    raise TypeError(type(o).__name__)
 
 
 class VideoRecorder:

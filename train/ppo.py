@@ -50,51 +50,80 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
+
+from .checks import check_choice, check_number
+from .jsonio import json_default
 
 ALGORITHMS = ("ppo", "residual-ppo")
 BASES = ("mpc", "heuristic")
 
 
+def _option(default=None, help: str = "", *, factory=None, **cli):
+    """A :class:`PPOConfig` field and its ``solostep train`` option, in one place.
+
+    :param help: the option's help (the field's documentation); the default is appended
+        from the field itself, so the two cannot drift.
+    :param cli: ``flag`` (default ``--<field-name>``), ``default_text`` (how the help shows
+        the default), the option's argparse ``type`` / ``choices`` / ``nargs`` / ``metavar``
+        / ``action``, and its range check ``lo`` / ``hi`` / ``lo_open``
+        (:func:`train.checks.check_number`).
+    """
+    meta = {"help": help, **cli}
+    if factory is not None:
+        return field(default_factory=factory, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
 @dataclass
 class PPOConfig:
-    """Hyper-parameters of ``solostep train ppo|residual-ppo`` (defaults documented inline).
+    """Hyper-parameters of ``solostep train ppo|residual-ppo``; every field has a command-line
+    option (``--n-steps`` for ``n_steps``, ...: :func:`add_arguments`) whose help is the
+    field's ``metadata["help"]``.
 
     One env step is one footstep decision (0.16 s simulated with ``decision="step"``, 62
     per 10 s episode); the env runs at ~19 steps/s per CPU core (MPC base: about the same).
     """
 
-    n_steps: int = 256                    #: rollout steps per env per update
-    batch_size: int = 64                  #: minibatch size (n_steps * num_envs should be a multiple)
-    n_epochs: int = 10                    #: optimisation epochs per update
-    learning_rate: float = 3e-4           #: Adam step size (constant)
-    gamma: float = 0.99                   #: discount per decision (horizon ~100 decisions = 16 s)
-    gae_lambda: float = 0.95              #: GAE lambda
-    clip_range: float = 0.2               #: PPO ratio clip
-    ent_coef: float = 0.0                 #: entropy bonus
-    vf_coef: float = 0.5                  #: value loss weight
-    max_grad_norm: float = 0.5            #: gradient clip
-    target_kl: float | None = None        #: stop an update's epochs once approx. KL > 1.5 × this (None: off)
-    net_arch: list = field(default_factory=lambda: [256, 256])  #: hidden layers, pi and vf (separate nets)
-    activation: str = "tanh"              #: "tanh" or "relu"
-    log_std_init: float = -0.5            #: ppo: initial log std of the Gaussian (std 0.61)
-    residual_log_std_init: float = -2.0   #: residual-ppo: initial log std (std 0.14: stay near the base)
-    #: (a resumed run records the checkpoint's mean log std, where its exploration continues)
-    residual_scale: float = 0.3           #: residual-ppo: action units per residual unit
-    residual_base: str = "mpc"            #: residual-ppo: base policy, "mpc" or "heuristic"
-    critic_warmup: int = 0                #: env steps (all envs) in which only the value net trains
-    #: (actor and log std frozen): the critic first learns the base policy's values, so the
-    #: actor's first updates follow real advantages instead of an untrained critic's noise
-    norm_obs: bool = True                 #: VecNormalize observations
-    norm_reward: bool = True              #: VecNormalize rewards (by the discounted-return std)
-    clip_obs: float = 10.0                #: VecNormalize observation clip
-    checkpoint_every: int = 10_000        #: env steps (all envs) between checkpoints
-    eval_every: int = 5_000               #: env steps (all envs) between evaluations
-    eval_episodes: int = 3                #: evaluation episodes, seeds eval_seed + 0..eval_episodes-1
-    eval_seed: int = 10_000               #: first evaluation seed (a fixed set, every evaluation)
+    n_steps: int = _option(256, "rollout steps per env per update", lo=0, lo_open=True)
+    batch_size: int = _option(64, "minibatch size (n_steps * num_envs should be a multiple)", lo=0, lo_open=True)
+    n_epochs: int = _option(10, "optimisation epochs per update", lo=0, lo_open=True)
+    learning_rate: float = _option(3e-4, "Adam step size (constant)", lo=0, lo_open=True)
+    gamma: float = _option(0.99, "discount per decision (0.99: horizon ~100 decisions = 16 s)",
+                           lo=0, hi=1, lo_open=True)
+    gae_lambda: float = _option(0.95, "GAE lambda", lo=0, hi=1)
+    clip_range: float = _option(0.2, "PPO ratio clip", lo=0, lo_open=True)
+    ent_coef: float = _option(0.0, "entropy bonus", lo=0)
+    vf_coef: float = _option(0.5, "value loss weight", lo=0)
+    max_grad_norm: float = _option(0.5, "gradient clip", lo=0, lo_open=True)
+    target_kl: float | None = _option(None, "early-stop an update's epochs at approx. KL > 1.5 × this (> 0)",
+                                      type=float, default_text="off", lo=0, lo_open=True)
+    net_arch: list = _option(help="hidden layer sizes, the same for the actor and the (separate) critic",
+                             factory=lambda: [256, 256], type=int, nargs="+", metavar="SIZE", lo=1)
+    activation: str = _option("tanh", "hidden-layer activation", choices=("tanh", "relu"))
+    log_std_init: float = _option(-0.5, "initial log std of the Gaussian, in [-5, 1] (ppo: std 0.61; "
+                                  "residual-ppo sets residual_log_std_init)", lo=-5, hi=1)
+    residual_log_std_init: float = _option(
+        -2.0, "residual-ppo: initial log std (std 0.14: stay near the base); a resumed run records the "
+        "checkpoint's mean log std, where its exploration continues", flag="--log-std-init", lo=-5, hi=1)
+    residual_scale: float = _option(0.3, "residual-ppo: action units per residual unit", lo=0)
+    residual_base: str = _option("mpc", "residual-ppo base policy (a resumed run: its checkpoint's residual.json)",
+                                 flag="--base", choices=BASES)
+    critic_warmup: int = _option(
+        0, "env steps (all envs) in which only the value net trains, actor and log std frozen: the "
+        "critic first learns the base policy's values, so the actor's first updates follow real "
+        "advantages instead of an untrained critic's noise", metavar="STEPS", lo=0)
+    norm_obs: bool = _option(True, "VecNormalize observations", action=argparse.BooleanOptionalAction)
+    norm_reward: bool = _option(True, "VecNormalize rewards (by the discounted-return std)",
+                                action=argparse.BooleanOptionalAction)
+    clip_obs: float = _option(10.0, "VecNormalize observation clip", lo=0, lo_open=True)
+    checkpoint_every: int = _option(10_000, "env steps (all envs) between checkpoints", lo=0, lo_open=True)
+    eval_every: int = _option(5_000, "env steps (all envs) between evaluations", lo=0, lo_open=True)
+    eval_episodes: int = _option(3, "evaluation episodes, seeds eval_seed + 0..eval_episodes-1", lo=0, lo_open=True)
+    eval_seed: int = _option(10_000, "first evaluation seed (a fixed set, every evaluation)", lo=0)
 
 
 # ============================================================================ envs
@@ -123,19 +152,33 @@ def _fixed_seeds_cls():
     import gymnasium as gym
 
     class _FixedSeeds(gym.Wrapper):
-        """Reset ``k`` uses ``seeds[k % len(seeds)]``; :meth:`restart_seeds` rewinds to 0."""
+        """Reset ``k`` uses ``seeds[k % len(seeds)]``; :meth:`restart_seeds` rewinds to 0.
+        It also keeps the raw tracking terms ``(lin_vel, yaw_rate)`` of every step's
+        ``info["reward_raw"]`` until :meth:`take_raw_terms` (read through the VecEnv's
+        public ``env_method``)."""
 
         def __init__(self, env, seeds):
             super().__init__(env)
-            self.seeds, self._k = [int(s) for s in seeds], 0
+            self.seeds, self.next_seed_index, self.raw_terms = [int(s) for s in seeds], 0, []
 
         def restart_seeds(self):
-            self._k = 0
+            self.next_seed_index, self.raw_terms = 0, []
+
+        def take_raw_terms(self) -> list:
+            terms, self.raw_terms = self.raw_terms, []
+            return terms
 
         def reset(self, *, seed=None, options=None):
-            s = self.seeds[self._k % len(self.seeds)]
-            self._k += 1
+            s = self.seeds[self.next_seed_index % len(self.seeds)]
+            self.next_seed_index += 1
             return self.env.reset(seed=s, options=options)
+
+        def step(self, action):
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            raw = info.get("reward_raw")
+            if raw is not None:
+                self.raw_terms.append((raw["lin_vel"], raw["yaw_rate"]))
+            return obs, reward, terminated, truncated, info
 
     return _FixedSeeds
 
@@ -158,22 +201,31 @@ def make_vec_env(n: int, env_kwargs: dict, residual: bool, base: str, scale: flo
 
 # ============================================================================ callbacks
 def _callbacks(cfg: PPOConfig, out: Path, num_envs: int, eval_venv, residual_meta: dict | None):
-    from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
     from .checkpoints import VecNormStats, stats_path
 
-    class Checkpoints(CheckpointCallback):
-        """SB3's model zip, and the VecNormalize statistics beside it as
-        ``<zip stem>_vecnormalize.npz`` (:class:`train.checkpoints.VecNormStats`; what
-        evaluate and --resume read)."""
+    # Only SB3's documented callback hooks are overridden (_on_step, _on_training_start,
+    # _on_rollout_end: the methods its custom-callback guide asks a subclass to write).
+
+    class Checkpoints(BaseCallback):
+        """Every ``save_freq`` calls: ``<save_path>/rl_model_<N>_steps.zip`` (SB3's ``save``) and
+        the VecNormalize statistics beside it as ``rl_model_<N>_steps_vecnormalize.npz``
+        (:class:`train.checkpoints.VecNormStats`; what evaluate and --resume read)."""
+
+        def __init__(self, save_freq: int, save_path: Path):
+            super().__init__()
+            self.save_freq, self.save_path = save_freq, save_path
 
         def _on_step(self) -> bool:
-            with _signals_held():  # an interrupt waits until both files are written
-                keep_going = super()._on_step()  # save_vecnormalize=False: SB3 writes no pickle
-                vn = self.model.get_vec_normalize_env()
-                if self.n_calls % self.save_freq == 0 and vn is not None:
-                    VecNormStats.from_vecnormalize(vn).save(stats_path(self._checkpoint_path(extension="zip")))
-            return keep_going
+            if self.n_calls % self.save_freq == 0:
+                path = self.save_path / f"rl_model_{self.num_timesteps}_steps.zip"
+                with _signals_held():  # an interrupt waits until both files are written
+                    self.model.save(str(path))
+                    vn = self.model.get_vec_normalize_env()
+                    if vn is not None:
+                        VecNormStats.from_vecnormalize(vn).save(stats_path(path))
+            return True
 
     class SaveBest(BaseCallback):
         """On a new best evaluation: ``best/best_model.zip`` and its ``.npz`` statistics."""
@@ -193,46 +245,40 @@ def _callbacks(cfg: PPOConfig, out: Path, num_envs: int, eval_venv, residual_met
 
         Besides SB3's ``eval/evaluations.npz`` it writes ``eval/tracking.npz``: per
         evaluation, the mean over all evaluation decisions of the raw tracking terms
-        ``lin_vel`` and ``yaw_rate`` (``info["reward_raw"]``, in (0, 1]). They move with the
-        command tracking alone, where the return also jumps with every fall."""
+        ``lin_vel`` and ``yaw_rate`` (``info["reward_raw"]``, in (0, 1], kept by the
+        evaluation env's :class:`FixedSeeds` wrapper). They move with the command tracking
+        alone, where the return also jumps with every fall."""
 
         def _on_training_start(self) -> None:
             super()._on_training_start()
-            self._eval_first = self.model.num_timesteps <= self.model.n_envs
-            self._raw_terms: list[tuple[float, float]] = []
-            self._tracking = {"timesteps": [], "lin_vel": [], "yaw_rate": []}
+            self.eval_first = self.model.num_timesteps <= self.model.n_envs
+            self.tracking = {"timesteps": [], "lin_vel": [], "yaw_rate": []}
 
-        def _log_success_callback(self, locals_, globals_) -> None:
-            super()._log_success_callback(locals_, globals_)
-            raw = locals_["info"].get("reward_raw")
-            if raw is not None:
-                self._raw_terms.append((raw["lin_vel"], raw["yaw_rate"]))
-
-        def _evaluate(self) -> bool:
-            self._raw_terms = []
+        def evaluate_and_track(self) -> bool:
             n_before = len(self.evaluations_timesteps)
             keep_going = super()._on_step()
-            if len(self.evaluations_timesteps) > n_before and self._raw_terms:
-                lin_vel, yaw_rate = np.mean(self._raw_terms, axis=0)
+            raw_terms = self.eval_env.env_method("take_raw_terms")[0] if len(self.evaluations_timesteps) > n_before else []
+            if raw_terms:
+                lin_vel, yaw_rate = np.mean(raw_terms, axis=0)
                 for key, value in (("timesteps", self.num_timesteps), ("lin_vel", lin_vel), ("yaw_rate", yaw_rate)):
-                    self._tracking[key].append(value)
+                    self.tracking[key].append(value)
                 self.logger.record("eval/lin_vel_tracking", float(lin_vel))
                 self.logger.record("eval/yaw_rate_tracking", float(yaw_rate))
                 tmp = out / "eval" / "tracking.npz.tmp"
                 with open(tmp, "wb") as f:  # written aside, then renamed: an interruption keeps the last one
-                    np.savez(f, **{k: np.asarray(v) for k, v in self._tracking.items()})
+                    np.savez(f, **{k: np.asarray(v) for k, v in self.tracking.items()})
                 tmp.replace(out / "eval" / "tracking.npz")
             return keep_going
 
         def _on_step(self) -> bool:
-            first = self.n_calls == 1 and self._eval_first
+            first = self.n_calls == 1 and self.eval_first
             if first or (self.eval_freq > 0 and self.n_calls % self.eval_freq == 0):
                 self.eval_env.env_method("restart_seeds")
             if not first:
-                return self._evaluate()
+                return self.evaluate_and_track()
             freq, self.eval_freq = self.eval_freq, 1
             try:
-                return self._evaluate()
+                return self.evaluate_and_track()
             finally:
                 self.eval_freq = freq
 
@@ -240,17 +286,17 @@ def _callbacks(cfg: PPOConfig, out: Path, num_envs: int, eval_venv, residual_met
         """Freeze the actor (``mlp_extractor.policy_net``, ``action_net``, ``log_std``) until
         ``cfg.critic_warmup`` env steps are collected; the update after that trains both."""
 
-        def _actor_trainable(self, trainable: bool) -> None:
+        def set_actor_trainable(self, trainable: bool) -> None:
             pol = self.model.policy
             for p in [*pol.mlp_extractor.policy_net.parameters(), *pol.action_net.parameters(), pol.log_std]:
                 p.requires_grad_(trainable)
 
         def _on_training_start(self) -> None:
-            self._actor_trainable(self.model.num_timesteps >= cfg.critic_warmup)
+            self.set_actor_trainable(self.model.num_timesteps >= cfg.critic_warmup)
 
         def _on_rollout_end(self) -> None:  # runs before each update
             if self.model.num_timesteps >= cfg.critic_warmup:
-                self._actor_trainable(True)
+                self.set_actor_trainable(True)
 
         def _on_step(self) -> bool:
             return True
@@ -259,8 +305,7 @@ def _callbacks(cfg: PPOConfig, out: Path, num_envs: int, eval_venv, residual_met
         (out / d).mkdir(parents=True, exist_ok=True)
         if residual_meta is not None:
             (out / d / "residual.json").write_text(json.dumps(residual_meta))
-    ckpt = Checkpoints(save_freq=max(cfg.checkpoint_every // num_envs, 1), save_path=str(out / "checkpoints"),
-                       name_prefix="rl_model", save_vecnormalize=False)
+    ckpt = Checkpoints(save_freq=max(cfg.checkpoint_every // num_envs, 1), save_path=out / "checkpoints")
     ev = FixedSetEval(eval_venv, n_eval_episodes=cfg.eval_episodes, eval_freq=max(cfg.eval_every // num_envs, 1),
                       best_model_save_path=None, log_path=str(out / "eval"), deterministic=True,
                       callback_on_new_best=SaveBest(), verbose=0)
@@ -280,31 +325,58 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--trust-checkpoint", action="store_true",
                    help="--resume: allow an old pickled <stem>_vecnormalize.pkl (unpickling can run code: "
                         "only for files you trust)")
-    g.add_argument("--base", default=None, choices=BASES,
-                   help="residual-ppo base policy (default mpc, or the resumed checkpoint's residual.json)")
-    g.add_argument("--residual-scale", type=float, default=None,
-                   help="residual-ppo scale (default PPOConfig.residual_scale = 0.3)")
-    g.add_argument("--n-steps", type=int, default=None, help="rollout steps per env (default PPOConfig: 256)")
-    g.add_argument("--batch-size", type=int, default=None, help="minibatch size (default PPOConfig: 64)")
-    g.add_argument("--n-epochs", type=int, default=None, help="epochs per update (default PPOConfig: 10)")
-    g.add_argument("--learning-rate", type=float, default=None, help="learning rate (default PPOConfig: 3e-4)")
-    g.add_argument("--target-kl", type=float, default=None,
-                   help="early-stop an update's epochs at approx. KL > 1.5 × this (> 0; default off)")
-    g.add_argument("--log-std-init", type=float, default=None,
-                   help="initial log std of the Gaussian, in [-5, 1] (default PPOConfig: -0.5 for ppo, "
-                        "-2.0 for residual-ppo)")
-    g.add_argument("--critic-warmup", type=int, default=None, metavar="STEPS",
-                   help="env steps in which only the value net trains, actor frozen (>= 0; default 0)")
-    g.add_argument("--checkpoint-every", type=int, default=None, help="env steps between checkpoints (default 10000)")
-    g.add_argument("--eval-every", type=int, default=None, help="env steps between evaluations (default 5000)")
-    g.add_argument("--eval-episodes", type=int, default=None, help="episodes per evaluation (default 3)")
+    for flag, group in config_options().items():
+        f = group[0]
+        meta = f.metadata
+        kw = {k: meta[k] for k in ("type", "choices", "nargs", "metavar", "action") if k in meta}
+        if "type" not in kw and "action" not in kw:
+            kw["type"] = type(_field_default(f))
+        defaults = [f"PPOConfig.{x.name} = {_default_text(x)}" for x in group]
+        if len(group) > 1:  # --log-std-init: one option, the field depends on the algorithm
+            defaults = [f"{d} for {_LOG_STD_ALGORITHM[x.name]}" for d, x in zip(defaults, group)]
+        g.add_argument(flag, default=None, help=f"{meta['help']} (default {', '.join(defaults)})", **kw)
 
 
-def _positive(name: str, value, allow_none: bool = True):
-    if value is None and allow_none:
-        return
-    if value is None or value <= 0:
-        raise ValueError(f"{name} must be > 0, got {value}")
+#: which algorithm reads each log-std field of the shared ``--log-std-init`` option
+_LOG_STD_ALGORITHM = {"log_std_init": "ppo", "residual_log_std_init": "residual-ppo"}
+
+
+def config_options() -> dict[str, list]:
+    """``{option flag: [PPOConfig fields it sets]}`` in field order (one field each, except
+    ``--log-std-init``: ``log_std_init`` for ppo, ``residual_log_std_init`` for residual-ppo)."""
+    out: dict[str, list] = {}
+    for f in fields(PPOConfig):
+        out.setdefault(f.metadata.get("flag", "--" + f.name.replace("_", "-")), []).append(f)
+    return out
+
+
+def _field_default(f):
+    return f.default_factory() if f.default_factory is not MISSING else f.default
+
+
+def _default_text(f) -> str:
+    if "default_text" in f.metadata:
+        return f.metadata["default_text"]
+    value = _field_default(f)
+    if isinstance(value, bool):
+        return "on" if value else "off"
+    if isinstance(value, list):
+        return " ".join(map(str, value))
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _checked(flag: str, f, value):
+    """An option's value, range-checked (ValueError naming ``flag``) and typed as its field."""
+    meta = f.metadata
+    if "choices" in meta:
+        return check_choice(flag, value, meta["choices"])
+    bounds = {k: meta[k] for k in ("lo", "hi", "lo_open") if k in meta}
+    if isinstance(value, (list, tuple)):
+        return [check_number(flag, v, **bounds) for v in value]
+    if isinstance(value, bool) or not bounds:
+        return value
+    check_number(flag, value, **bounds)
+    return int(value) if isinstance(_field_default(f), int) else float(value)
 
 
 def _log_std_field(algorithm: str | None) -> str:
@@ -313,44 +385,31 @@ def _log_std_field(algorithm: str | None) -> str:
 
 
 def resolve_config(args: argparse.Namespace, resume_meta: dict | None) -> PPOConfig:
+    """:class:`PPOConfig` with the options given in ``args`` (an option left at ``None`` keeps
+    the field default, or for ``--base`` / ``--residual-scale`` the resumed run's
+    ``residual.json`` values in ``resume_meta``).
+
+    :raises ValueError: an option out of its range (one line naming it).
+    """
     cfg = PPOConfig()
-    # options named as their PPOConfig field, each > 0 when given
-    for name in ("n_steps", "batch_size", "n_epochs", "learning_rate", "target_kl", "checkpoint_every",
-                 "eval_every", "eval_episodes"):
-        v = getattr(args, name, None)
-        _positive("--" + name.replace("_", "-"), v)
-        if v is not None:
-            setattr(cfg, name, v)
-    log_std = getattr(args, "log_std_init", None)
-    if log_std is not None:
-        if not -5.0 <= log_std <= 1.0:
-            raise ValueError(f"--log-std-init must be in [-5, 1], got {log_std}")
-        setattr(cfg, _log_std_field(getattr(args, "algorithm", None)), float(log_std))
-    warmup = getattr(args, "critic_warmup", None)
-    if warmup is not None:
-        if warmup < 0:
-            raise ValueError(f"--critic-warmup must be >= 0, got {warmup}")
-        cfg.critic_warmup = int(warmup)
     if resume_meta:
         cfg.residual_base = resume_meta.get("base", cfg.residual_base)
         cfg.residual_scale = float(resume_meta.get("scale", cfg.residual_scale))
-    if getattr(args, "base", None) is not None:
-        cfg.residual_base = args.base
-    if getattr(args, "residual_scale", None) is not None:
-        if not args.residual_scale >= 0:
-            raise ValueError(f"--residual-scale must be >= 0, got {args.residual_scale}")
-        cfg.residual_scale = float(args.residual_scale)
+    log_std_field = _log_std_field(getattr(args, "algorithm", None))
+    for flag, group in config_options().items():
+        value = getattr(args, flag[2:].replace("-", "_"), None)
+        if value is None:
+            continue
+        f = group[0] if len(group) == 1 else next(x for x in group if x.name == log_std_field)
+        setattr(cfg, f.name, _checked(flag, f, value))
     return cfg
 
 
 def run(args: argparse.Namespace) -> int:
     if args.algorithm not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {args.algorithm!r}; known: {', '.join(ALGORITHMS)}")
-    timesteps = 100_000 if args.timesteps is None else args.timesteps
-    if timesteps <= 0:
-        raise ValueError(f"--timesteps must be > 0, got {timesteps}")
-    if args.num_envs < 1:
-        raise ValueError(f"--num-envs must be >= 1, got {args.num_envs}")
+    timesteps = check_number("--timesteps", 100_000 if args.timesteps is None else args.timesteps, 0, lo_open=True)
+    check_number("--num-envs", args.num_envs, 1)
     residual = args.algorithm == "residual-ppo"
     resume = Path(args.resume) if args.resume else None
     resume_meta = ckpt = None
@@ -576,15 +635,21 @@ def resume_model(ckpt: ResumeCheckpoint, cfg: PPOConfig, venv, residual: bool, a
     model.num_timesteps = int(steps)
     if isinstance(data.get("_n_updates"), int):
         model._n_updates = data["_n_updates"]
-    _adopt_checkpoint_hyperparameters(cfg, model, args)
-    cfg.net_arch, cfg.activation, cfg.clip_range = model_cfg.net_arch, model_cfg.activation, model_cfg.clip_range
+    _adopt_checkpoint_hyperparameters(cfg, model, args, model_cfg)
     return model
 
 
-def _adopt_checkpoint_hyperparameters(cfg: PPOConfig, model, args: argparse.Namespace) -> None:
+def _adopt_checkpoint_hyperparameters(cfg: PPOConfig, model, args: argparse.Namespace,
+                                      model_cfg: PPOConfig | None = None) -> None:
     """A resumed run trains with the checkpoint's hyper-parameters: copy them into ``cfg``
-    (so config.json records what ran) and say which command-line values were not used."""
+    (so config.json records what ran; ``model_cfg``: the network's layer sizes, activation
+    and clip range it was rebuilt with) and say which command-line values were not used."""
     ignored = []
+    for name in ("net_arch", "activation", "clip_range") if model_cfg is not None else ():
+        value, asked = getattr(model_cfg, name), getattr(args, name, None)
+        if asked is not None and asked != value:
+            ignored.append(f"--{name.replace('_', '-')} {asked} (checkpoint: {value})")
+        setattr(cfg, name, value)
     for name in _MODEL_HYPERPARAMETERS:
         value = getattr(model, name)
         if value is not None and not isinstance(value, (int, float)):
@@ -648,7 +713,7 @@ def _signals_held(deliver: bool = True):
 
 def _write_config(out: Path, config: dict) -> None:
     tmp = out / "config.json.tmp"
-    tmp.write_text(json.dumps(config, indent=2, default=list))
+    tmp.write_text(json.dumps(config, indent=2, default=json_default))
     tmp.replace(out / "config.json")
 
 

@@ -26,6 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .checks import check_number
+from .jsonio import json_default
+
 ALGORITHMS = ("bc", "dagger", "ppo", "residual-ppo")
 
 
@@ -91,8 +94,8 @@ def run(args: argparse.Namespace) -> int:
     from .suites import make_env, parse_env_kwargs
 
     torch.set_num_threads(1)
-    if args.epochs is not None and args.epochs < 0:
-        raise ValueError(f"--epochs must be >= 0, got {args.epochs}")
+    if args.epochs is not None:
+        check_number("--epochs", args.epochs, 0)
     bc_cfg = BCConfig(seed=args.seed, **({"epochs": args.epochs} if args.epochs is not None else {}))
     out = Path(args.out or f"out/{args.algorithm}")
     t0 = time.perf_counter()
@@ -130,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
     writer.close()
     policy.save(out / "model.pt")
     config["wall_s"] = time.perf_counter() - t0
-    (out / "config.json").write_text(json.dumps(config, indent=2, default=list))
+    (out / "config.json").write_text(json.dumps(config, indent=2, default=json_default))
     (out / "history.json").write_text(json.dumps(history, indent=2))
     print(f"{args.algorithm}: {history['labels']} expert labels, model written to {out / 'model.pt'} "
           f"({config['wall_s']:.1f} s)")

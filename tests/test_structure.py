@@ -1,0 +1,92 @@
+"""The layout rules of the repository and its small shared helpers: the product packages
+never import the tests or crocoddyl (a test oracle), the argument checks, the numpy → JSON
+encoder and the benchmarks' shared ending."""
+
+import ast
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PRODUCT = ("envs", "mpc", "agents", "train", "benchmarks")
+
+
+def _imports(path: Path):
+    """Every module name imported by ``path`` (absolute names; relative ones as ``.name``)."""
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                yield alias.name, [alias.name]
+        elif isinstance(node, ast.ImportFrom):
+            yield "." * node.level + (node.module or ""), [a.name for a in node.names]
+
+
+def test_product_code_imports_neither_tests_nor_crocoddyl():
+    bad = []
+    for package in PRODUCT:
+        for path in (ROOT / package).rglob("*.py"):
+            for module, _ in _imports(path):
+                if module.split(".")[0] in ("tests", "crocoddyl"):
+                    bad.append(f"{path.relative_to(ROOT)}: {module}")
+    assert not bad, bad
+    assert not (ROOT / "mpc" / "crocoddyl_reference.py").exists()
+    assert (ROOT / "tests" / "oracles" / "crocoddyl_reference.py").is_file()
+
+
+@pytest.mark.parametrize("package", ["train", "benchmarks"])
+def test_no_private_names_imported_across_modules(package):
+    bad = []
+    for path in (ROOT / package).rglob("*.py"):
+        for module, names in _imports(path):
+            private = [n for n in names if n.startswith("_") and not n.startswith("__")]
+            if private:
+                bad.append(f"{path.relative_to(ROOT)}: from {module} import {', '.join(private)}")
+    assert not bad, bad
+
+
+def test_check_number_messages():
+    from train.checks import check_choice, check_number
+
+    assert check_number("--n", 3, 0, lo_open=True) == 3
+    for args, kw, message in [
+        ((0, 0), {"lo_open": True}, "--n must be > 0, got 0"),
+        ((-1, 0), {}, "--n must be >= 0, got -1"),
+        ((2, -5, 1), {}, "--n must be in [-5, 1], got 2"),
+        ((0.0, 0, 1), {"lo_open": True}, "--n must be in (0, 1], got 0.0"),
+        ((float("nan"), 0), {}, "--n must be >= 0, got nan"),
+        ((float("inf"),), {}, "--n must be a finite number, got inf"),
+        (("3", 0), {}, "--n must be >= 0, got 3"),
+        ((True, 0), {}, "--n must be >= 0, got True"),
+    ]:
+        with pytest.raises(ValueError) as exc:
+            check_number("--n", *args, **kw)
+        assert str(exc.value) == message
+    assert check_choice("--base", "mpc", ("mpc", "heuristic")) == "mpc"
+    with pytest.raises(ValueError, match="--base must be one of mpc, heuristic, got 'x'"):
+        check_choice("--base", "x", ("mpc", "heuristic"))
+
+
+def test_json_default_and_to_jsonable():
+    from train.jsonio import json_default, to_jsonable
+
+    doc = {"a": np.arange(3), "b": np.float32(0.5), "c": np.int64(7), "d": (1, 2), "e": np.bool_(True)}
+    assert json.loads(json.dumps(doc, default=json_default)) == {"a": [0, 1, 2], "b": 0.5, "c": 7, "d": [1, 2],
+                                                                 "e": True}
+    with pytest.raises(TypeError, match="Path"):
+        json.dumps({"p": Path("x")}, default=json_default)
+    assert to_jsonable({"p": Path("x"), "s": {3}}, fallback=str) == {"p": "x", "s": [3]}
+
+
+def test_benchmark_parser_and_json_ending(tmp_path):
+    from benchmarks.common import bench_parser, write_json
+
+    parser = bench_parser("Speed of something.\n\nMore text.")
+    assert parser.description == "Speed of something."
+    assert parser.parse_args([]).json is None
+    out = tmp_path / "r.json"
+    res = {"median": np.float64(1.5), "runs": np.array([1.0, 2.0])}
+    assert write_json(res, str(out)) is res
+    assert json.loads(out.read_text()) == {"median": 1.5, "runs": [1.0, 2.0]}
+    assert write_json(res, None) is res
