@@ -181,7 +181,7 @@ def test_terminal_node_derivatives(params):
 
 
 # ---------------------------------------------------------------------------------------
-# hand computation of the spec formulas
+# hand computation of the formulas of docs/formulation.md §3
 # ---------------------------------------------------------------------------------------
 def test_dynamic_node_matches_spec_formulas(params):
     rng = np.random.default_rng(11)

@@ -1,4 +1,4 @@
-"""Gait matrices and the gait clock (spec footstep-mpc.md §1)."""
+"""Gait matrices and the gait clock (docs/formulation.md §1)."""
 
 import numpy as np
 import pytest

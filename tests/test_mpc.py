@@ -1,4 +1,4 @@
-"""Behaviour of :class:`mpc.footstep_mpc.FootstepMPC` (spec ``footstep-mpc.md`` §5, §7, §9, §10).
+"""Behaviour of :class:`mpc.footstep_mpc.FootstepMPC` (``docs/formulation.md`` §5, §7, §9, §10).
 
 The agreement with an independent solver (first check of §9) is in
 ``test_mpc_crosscheck.py``; this file holds the physical checks of §9 in both friction
@@ -63,10 +63,10 @@ def pyramid_violation(params, plan) -> float:
 
 
 # ---------------------------------------------------------------------------------------
-# spec §10 interface
+# docs/formulation.md §10 interface
 # ---------------------------------------------------------------------------------------
 def test_spec_interface_import():
-    """Spec §10: ``from mpc import FootstepMPC, MPCParams``."""
+    """docs/formulation.md §10: ``from mpc import FootstepMPC, MPCParams``."""
     from mpc import FootstepMPC as F, MPCParams as M  # noqa: F401
     assert F is FootstepMPC and M is MPCParams
 
@@ -91,7 +91,7 @@ def test_plan_shapes_and_fields(mode):
 
 
 # ---------------------------------------------------------------------------------------
-# spec §9: standing, commands, catching the motion
+# docs/formulation.md §9: standing, commands, catching the motion
 # ---------------------------------------------------------------------------------------
 @pytest.mark.parametrize("mode", MODES)
 @pytest.mark.parametrize("max_iterations", [1, 10])
@@ -110,7 +110,7 @@ def test_standing_still(mode, max_iterations):
 @pytest.mark.parametrize("mode", MODES)
 def test_standing_still_double_support_footholds(mode):
     """With double-support nodes the footholds still stay under the shoulders (the first
-    forces are not m·g then, spec §9)."""
+    forces are not m·g then, docs/formulation.md §9)."""
     prob = rest_problem(gait=make_gait("trot", double_support=True))
     plan = solve(MPCParams(friction=mode), prob, max_iterations=10)
     for hold in plan.footholds:
@@ -140,7 +140,7 @@ CASES = {
 @pytest.mark.parametrize("mode", MODES)
 @pytest.mark.parametrize("case", list(CASES))
 def test_landing_feet_follow_command(mode, case):
-    """Spec §9: from rest a lateral (forward) command moves the landing feet toward +y
+    """docs/formulation.md §9: from rest a lateral (forward) command moves the landing feet toward +y
     (+x) compared with the standing solution; moving at vy > 0 with a zero command they
     move toward +y (they catch the motion). Canonical trot phase: every landing foot."""
     c = dict(CASES[case])
@@ -267,7 +267,7 @@ def test_swing_feet_get_zero_forces(mode, gait):
 
 
 # ---------------------------------------------------------------------------------------
-# warm start (spec §5, §10)
+# warm start (docs/formulation.md §5, §10)
 # ---------------------------------------------------------------------------------------
 def _nudged(prob, scale=1e-3):
     out = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in prob.items()}
@@ -350,7 +350,7 @@ def test_workspaces_cached_per_gait_pattern():
 
 
 # ---------------------------------------------------------------------------------------
-# fallback on a failed QP (spec §5)
+# fallback on a failed QP (docs/formulation.md §5)
 # ---------------------------------------------------------------------------------------
 @pytest.mark.parametrize("mode", MODES)
 def test_forced_failure_cold_fallback(mode):

@@ -1,7 +1,7 @@
 """Cross-check of the SQP/OSQP footstep MPC against the independent crocoddyl solver
-(spec ``footstep-mpc.md`` §9, first check).
+(``docs/formulation.md`` §9, first check).
 
-Both solvers are written from the spec independently (``mpc/footstep_mpc.py`` and
+Both solvers are written from docs/formulation.md independently (``mpc/footstep_mpc.py`` and
 ``tests/oracles/crocoddyl_reference.py``). In ``penalty`` mode the problem is a smooth-ish NLP
 (piecewise quadratic friction penalty, bilinear torque), so the converged SQP and the
 crocoddyl DDP/FDDP solution must be the same stationary point: same total cost (1e-4
@@ -37,7 +37,7 @@ from mpc.references import build_reference  # noqa: E402
 PARAMS = MPCParams(friction="penalty", eps_abs=1e-8, eps_rel=1e-8, polishing=True,
                    max_osqp_iter=200_000, sqp_tol=1e-7)
 
-COST_RTOL = 1e-4        # total cost, relative (spec §9)
+COST_RTOL = 1e-4        # total cost, relative (docs/formulation.md §9)
 TERM_RTOL = 1e-4        # each cost term, relative to itself ...
 TERM_ATOL_REL = 1e-6    # ... or absolute, relative to the total cost (terms that are ~0)
 FOOTHOLD_ATOL = 1e-3    # m
@@ -134,7 +134,7 @@ def compare(prob, max_iterations: int = 50, params: MPCParams = PARAMS) -> dict:
                                                            plan.footholds),
                                rtol=0, atol=ROLLOUT_ATOL)
 
-    # 3. agreement with crocoddyl (spec §9)
+    # 3. agreement with crocoddyl (docs/formulation.md §9)
     rel_cost = abs(plan.cost - ref.cost) / abs(ref.cost)
     assert rel_cost <= COST_RTOL
     for name in TERM_NAMES:

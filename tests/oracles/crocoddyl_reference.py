@@ -1,8 +1,8 @@
-"""Independent cross-check of the footstep MPC: the problem of ``footstep-mpc.md`` written
+"""Independent cross-check of the footstep MPC: the problem of ``docs/formulation.md`` written
 as crocoddyl action models and solved with crocoddyl's FDDP / DDP.
 
 This module is deliberately self-contained (it imports only :mod:`mpc.params`): it parses
-the gait matrix itself and writes every model from the spec, so that it can be compared
+the gait matrix itself and writes every model from docs/formulation.md, so that it can be compared
 with the SQP/OSQP solver of :mod:`mpc.footstep_mpc` term by term.
 
 Augmented state (20): ``Y = [p (3), θ (3), v (3), ω (3), P (8)]`` with
@@ -11,17 +11,17 @@ Augmented state (20): ``Y = [p (3), θ (3), v (3), ω (3), P (8)]`` with
 Models (all derivatives analytical; Hessians Gauss–Newton, i.e. the dynamics' second
 derivatives are ignored as usual in DDP/FDDP):
 
-* :class:`DynamicNodeModel` — spec §3 dynamic node + §4 dynamic-node costs;
+* :class:`DynamicNodeModel` — docs/formulation.md §3 dynamic node + §4 dynamic-node costs;
   ``u`` = forces of the stance feet only (``3·#contacts``), in FL, FR, HL, HR order.
-* :class:`StepNodeModel` — spec §3 step node + §4 step-node costs;
+* :class:`StepNodeModel` — docs/formulation.md §3 step node + §4 step-node costs;
   ``u`` = ΔP of the landing feet only (``2·#landing``), in FL, FR, HL, HR order.
 * :class:`TerminalNodeModel` — terminal state cost (``nu = 0``).
 
 Only ``friction="penalty"`` is modelled (the hard-constraint variant is not a
-crocoddyl-friendly problem; the cross-check of spec §9 is in penalty mode).
+crocoddyl-friendly problem; the cross-check of docs/formulation.md §9 is in penalty mode).
 
 Cost convention: every term is ``½·w·r²``; the cost of dynamic node 0 (which depends only
-on ``x0`` and ``feet``) IS included in the totals, exactly as the sums of spec §4 read.
+on ``x0`` and ``feet``) IS included in the totals, exactly as the sums of docs/formulation.md §4 read.
 """
 
 from __future__ import annotations
@@ -66,8 +66,8 @@ def _zero_terms() -> dict:
 def _check_params(params: MPCParams) -> None:
     if params.friction == "constraint":
         raise NotImplementedError(
-            "crocoddyl_reference models the friction cone as the penalty of spec §4 only "
-            "(params.friction='penalty'); the cross-check of spec §9 is in penalty mode")
+            "crocoddyl_reference models the friction cone as the penalty of docs/formulation.md §4 only "
+            "(params.friction='penalty'); the cross-check of docs/formulation.md §9 is in penalty mode")
     if params.friction != "penalty":
         raise ValueError(f"unknown friction mode {params.friction!r}")
 
@@ -108,7 +108,7 @@ class _StateCostMixin:
 # dynamic node
 # ---------------------------------------------------------------------------------------
 class DynamicNodeModel(_StateCostMixin, crocoddyl.ActionModelAbstract):
-    """Dynamic node of spec §3 with the dynamic-node costs of spec §4.
+    """Dynamic node of docs/formulation.md §3 with the dynamic-node costs of docs/formulation.md §4.
 
     :param params: :class:`MPCParams` (``friction`` must be ``"penalty"``).
     :param contacts: (4,) bool, feet on the ground (FL, FR, HL, HR).
@@ -274,7 +274,7 @@ class DynamicNodeModel(_StateCostMixin, crocoddyl.ActionModelAbstract):
 # step node
 # ---------------------------------------------------------------------------------------
 class StepNodeModel(_StateCostMixin, crocoddyl.ActionModelAbstract):
-    """Step node of spec §3 with the step-node costs of spec §4.
+    """Step node of docs/formulation.md §3 with the step-node costs of docs/formulation.md §4.
 
     :param params: :class:`MPCParams`.
     :param landing: (4,) bool, landing feet ``L`` of this step.
@@ -482,7 +482,7 @@ def _build_models(params, gait, x_ref, shoulders, feet_last=None):
 
 
 def build_problem(params: MPCParams, x0, feet, gait, x_ref, shoulders, feet_last=None):
-    """Build the crocoddyl problem of spec §3–§4.
+    """Build the crocoddyl problem of docs/formulation.md §3–§4.
 
     :param x0: (12,) initial centroidal state.
     :param feet: (4, 2) initial foot positions ``P_0`` (stance feet where they stand,
@@ -542,7 +542,7 @@ def _augmented(x0, feet) -> np.ndarray:
 class ReferenceSolution:
     """Result of :func:`solve_reference`.
 
-    :ivar cost: total cost of spec §4 (all nodes, including the constant node-0 terms).
+    :ivar cost: total cost of docs/formulation.md §4 (all nodes, including the constant node-0 terms).
     :ivar cost_terms: per-term totals: state, force, friction, shoulder, step, last.
     :ivar states: (N+1, 12) X at the dynamic-node boundaries.
     :ivar forces: (N, 4, 3) world forces; zero rows for swing feet.
@@ -650,7 +650,7 @@ def _costs(problem, xs, us):
 def solve_reference(params: MPCParams, x0, feet, gait, x_ref, shoulders, feet_last=None,
                     init=None, max_iter: int = 500, th_stop: float = 1e-20,
                     solver: str = "fddp", grad_tol: float = 1e-8) -> ReferenceSolution:
-    """Solve the spec problem with crocoddyl.
+    """Solve the problem of docs/formulation.md with crocoddyl.
 
     :param init: warm start — a :class:`ReferenceSolution` of the same gait pattern, or a
         pair ``(xs, us)`` in crocoddyl format; default: rollout of vertical forces
