@@ -113,24 +113,35 @@ def pd_physics_rtf(collision: str = "mesh", seconds: float = 2.0, repeats: int =
     :param repeats: timed repeats.
     :returns: median simulated seconds per wall second of ``stepSimulation`` time only.
     """
-    rtfs = []
     with Solo12Sim(collision=collision) as sim:
         cid, robot = sim.client, sim.robot
-        n = max(1, int(round(seconds / sim.dt)))
-        for _ in range(repeats):
-            sim.reset()
-            total = 0.0
-            for _ in range(n):
-                st = sim.state()
-                tau = standing_pd_torque(st)
-                p.setJointMotorControlArray(
-                    robot, ACTUATED_JOINTS, p.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=cid
-                )
-                t0 = time.perf_counter()
-                p.stepSimulation(physicsClientId=cid)
-                total += time.perf_counter() - t0
-            rtfs.append(n * sim.dt / total)
-    return float(statistics.median(rtfs))
+
+        def apply(tau):
+            p.setJointMotorControlArray(robot, ACTUATED_JOINTS, p.TORQUE_CONTROL, forces=tau.tolist(),
+                                        physicsClientId=cid)
+
+        n, totals = standing_step_seconds(sim, seconds, repeats, apply,
+                                          lambda tau: p.stepSimulation(physicsClientId=cid))
+        return float(statistics.median([n * sim.dt / total for total in totals]))
+
+
+def standing_step_seconds(sim: Solo12Sim, seconds: float, repeats: int, apply, timed) -> tuple[int, list]:
+    """``repeats`` runs of ``n = seconds / sim.dt`` ticks from ``sim.reset()`` under the standing
+    joint PD: each tick ``apply(tau)`` untimed, then ``timed(tau)`` timed. Returns ``n`` and the
+    timed seconds of each run."""
+    n = max(1, int(round(seconds / sim.dt)))
+    totals = []
+    for _ in range(repeats):
+        sim.reset()
+        total = 0.0
+        for _ in range(n):
+            tau = standing_pd_torque(sim.state())
+            apply(tau)
+            t0 = time.perf_counter()
+            timed(tau)
+            total += time.perf_counter() - t0
+        totals.append(total)
+    return n, totals
 
 
 def kinematics_update_us(calls: int = 20000, repeats: int = 3) -> float:
@@ -185,20 +196,9 @@ def sim_step_us(collision: str = "lean", seconds: float = 2.0, repeats: int = 3)
     :param seconds: simulated seconds per repeat.
     :param repeats: timed repeats.
     """
-    times = []
     with Solo12Sim(collision=collision) as sim:
-        n = max(1, int(round(seconds / sim.dt)))
-        for _ in range(repeats):
-            sim.reset()
-            total = 0.0
-            for _ in range(n):
-                st = sim.state()
-                tau = standing_pd_torque(st)
-                t0 = time.perf_counter()
-                sim.step(tau)
-                total += time.perf_counter() - t0
-            times.append(total / n * 1e6)
-    return float(statistics.median(times))
+        n, totals = standing_step_seconds(sim, seconds, repeats, lambda tau: None, sim.step)
+    return float(statistics.median([total / n * 1e6 for total in totals]))
 
 
 def run(repeats: int = 3, seconds: float = 2.0) -> dict[str, float]:
