@@ -99,14 +99,20 @@ def to_buffer(ep: dict):
 _WORKER: dict = {}
 
 
+_STOP_SIGNALS = ("SIGINT", "SIGTERM")
+
+
 def _init(env_kwargs: dict, worker: bool = True) -> None:
     import signal
 
     if worker:
-        # the parent handles Ctrl-C and SIGTERM; pool.terminate() ends a worker with SIGTERM,
-        # so a worker must not inherit the parent's SIGTERM → KeyboardInterrupt (a traceback)
+        # The parent handles Ctrl-C (the terminal sends it to the whole group) and SIGTERM;
+        # a worker dies quietly of a SIGTERM sent to it. Both were blocked across the fork
+        # (see _worker_results) so that neither reaches the parent's handlers here.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        if hasattr(signal, "pthread_sigmask"):
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {getattr(signal, n) for n in _STOP_SIGNALS})
     from agents import MPCExpert
 
     _WORKER["env"] = env = make_env(env_kwargs)
@@ -115,6 +121,86 @@ def _init(env_kwargs: dict, worker: bool = True) -> None:
 
 def _episode(seed: int) -> dict:
     return expert_episode(_WORKER["env"], _WORKER["expert"], seed)
+
+
+def _worker_main(env_kwargs: dict, tasks, results, parent: int) -> None:
+    """A worker process: episodes for the seeds of ``tasks`` until ``None`` (or an orphan)."""
+    import traceback
+
+    seed = None
+    try:
+        _init(env_kwargs)
+        while True:
+            seed = tasks.get()
+            if seed is None:
+                return                      # at exit the queue's thread sends what is left
+            if os.getppid() != parent:      # an orphan: nobody reads the results
+                results.cancel_join_thread()
+                return
+            results.put(("episode", _episode(seed)))
+    except Exception:
+        results.put(("error", seed, traceback.format_exc()))
+
+
+class WorkerDied(RuntimeError):
+    pass
+
+
+def _worker_results(env_kwargs: dict, seeds: list, n: int):
+    """Episodes of ``seeds`` from ``n`` worker processes, as they finish.
+
+    Its own small pool rather than ``multiprocessing.Pool``: a worker killed while it held
+    one of the Pool's queue locks (a SIGTERM sent to the process group) makes
+    ``Pool.terminate`` wait forever. Here the parent never waits on a worker's lock: closing
+    the generator (an interrupt, the end) kills the workers that are left.
+    """
+    import multiprocessing as mp
+    import queue
+    import signal
+
+    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+    tasks, results = ctx.Queue(), ctx.Queue()
+    for s in seeds:
+        tasks.put(int(s))
+    for _ in range(n):
+        tasks.put(None)
+    tasks.cancel_join_thread()
+    stop = {getattr(signal, name) for name in _STOP_SIGNALS}
+    masked = hasattr(signal, "pthread_sigmask")
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, stop) if masked else None
+    procs = []
+    try:
+        for _ in range(n):
+            procs.append(ctx.Process(target=_worker_main, args=(env_kwargs, tasks, results, os.getpid()),
+                                     daemon=True))
+            procs[-1].start()
+    finally:
+        if masked:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+    try:
+        for _ in seeds:
+            while True:
+                try:
+                    msg = results.get(timeout=0.5)
+                    break
+                except queue.Empty:
+                    codes = [p.exitcode for p in procs]
+                    dead = [c for c in codes if c not in (None, 0)]
+                    if dead:
+                        how = f"signal {-dead[0]}" if dead[0] < 0 else f"exit code {dead[0]}"
+                        raise WorkerDied(f"a worker process ended ({how})") from None
+                    if None not in codes:
+                        raise WorkerDied("the worker processes ended before every episode came back") from None
+            if msg[0] == "error":
+                raise RuntimeError(f"worker failed on seed {msg[1]}:\n{msg[2]}")
+            yield msg[1]
+    finally:
+        for p in procs:
+            if p.exitcode is None:
+                p.kill()
+        for p in procs:
+            p.join()
+        results.cancel_join_thread()
 
 
 def existing_seeds(dataset) -> set:
@@ -468,16 +554,13 @@ def _collect(args: argparse.Namespace) -> int:
     written, falls = 0, 0
     bar = tqdm(total=len(seeds), desc=f"collect {args.dataset_id}", unit="ep", disable=args.quiet, file=sys.stderr)
     t0 = time.perf_counter()
+    results = None
     try:
         if args.num_workers <= 1:
             _init(env_kwargs, worker=False)
             results = (_episode(s) for s in seeds)
-            pool = None
         else:
-            import multiprocessing as mp
-            ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-            pool = ctx.Pool(min(args.num_workers, len(seeds)), initializer=_init, initargs=(env_kwargs,))
-            results = pool.imap_unordered(_episode, seeds)
+            results = _worker_results(env_kwargs, seeds, min(args.num_workers, len(seeds)))
         try:
             for ep in results:
                 with _HoldSignals():   # an episode is written whole, and counted, or not at all
@@ -488,15 +571,17 @@ def _collect(args: argparse.Namespace) -> int:
                     print(f"episode {written} written (seed {ep['seed']}, {len(ep['actions'])} decisions"
                           f"{', fell' if ep['terminations'][-1] else ''})", flush=True)
         finally:
-            if pool is not None:
-                pool.terminate()
-                pool.join()
-    except KeyboardInterrupt as exc:
+            results.close()   # ends the worker processes
+    except (KeyboardInterrupt, WorkerDied) as exc:
         bar.close()
         total = dataset.total_episodes if dataset is not None else 0
+        kept = (f"kept {written} new episode(s); dataset {args.dataset_id} has {total}"
+                + (" (continue with --resume)" if total else ""))
+        if isinstance(exc, WorkerDied):
+            print(f"error: {exc}: {kept}", file=sys.stderr, flush=True)
+            return 1
         why = f" by {exc.args[0]}" if exc.args and str(exc.args[0]).startswith("SIG") else ""
-        print(f"interrupted{why}: kept {written} new episode(s); dataset {args.dataset_id} has {total}"
-              + (" (continue with --resume)" if total else ""), flush=True)
+        print(f"interrupted{why}: {kept}", flush=True)
         return 130
     bar.close()
     print(f"dataset {args.dataset_id}: {dataset.total_episodes} episodes, {dataset.total_steps} steps "
