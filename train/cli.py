@@ -1,7 +1,9 @@
 """The ``solostep`` console script: one subcommand per tool.
 
 Each subcommand module exposes ``add_arguments(parser)`` and ``run(args) -> int``; bad
-input ends with a one-line ``error: ...`` and exit code 2, never a traceback.
+input ends with a one-line ``error: ...`` and exit code 2, never a traceback. Option
+values may be negative numbers or lists (``solostep walk --command -0.2,0,0``), here and
+in ``python -m train.<name>``.
 """
 
 from __future__ import annotations

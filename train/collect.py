@@ -6,10 +6,22 @@ Example::
     solostep collect --dataset-id solostep/flat-mpc-v0 --episodes 20 --resume   # 20 more
 
 Episodes are written one by one as they finish (the first creates the dataset, the
-others are appended with ``update_dataset_from_buffer``), so Ctrl-C or a crash keeps
-every finished episode. Episode seeds: the lowest seeds ``>= --seed`` not yet in the
-dataset (``--resume`` continues a dataset with new seeds; without it an existing dataset
-is an error). Each episode's seed is stored in its Minari metadata.
+others are appended with ``update_dataset_from_buffer``), so Ctrl-C, SIGTERM (both: a
+message, exit code 130) or a crash keeps every finished episode. A Ctrl-C or SIGTERM
+during a write waits for its end; a kill inside a write (SIGKILL, power cut) can leave a
+half-written episode, which ``--resume`` drops first (its seed is collected again), also
+setting the counts from the episodes on disk. Episode seeds: the lowest seeds ``>= --seed``
+not yet in the dataset (``--resume`` continues a dataset with new seeds; without it an
+existing dataset is an error).
+
+The dataset explains itself: Minari's ``algorithm_name``, ``description``, ``author``,
+``code_permalink`` (git commit of this checkout, or ``solostep==<version>``) and
+``requirements`` (``name==version`` of the packages the env and the expert need) in
+``dataset.storage.metadata``, and under its ``"solostep"`` key the suite, env kwargs,
+expert parameters and one entry per collection run (date, code, requirements). Each
+episode's metadata (``dataset.storage.get_episode_metadata``) holds its ``seed`` and
+``scenario`` (``info["scenario"]`` at reset: command, command changes, friction, added
+mass, pushes, joint noise).
 
 Recorded: observations, actions (the expert's, clipped; entries of feet the decision
 ignores are 0), rewards, terminations, truncations, and ``infos`` indexed like the
@@ -32,6 +44,7 @@ after the last step, is NaN / 0 / False):
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import sys
 import time
@@ -248,6 +261,7 @@ def _git(*argv: str) -> str | None:
     return out.stdout.strip() if out.returncode == 0 else None
 
 
+@functools.lru_cache(maxsize=None)
 def package_version() -> str:
     from importlib.metadata import PackageNotFoundError, version
 
@@ -257,6 +271,7 @@ def package_version() -> str:
         return "unknown"
 
 
+@functools.lru_cache(maxsize=None)
 def code_permalink() -> str:
     """The code that collects: ``<repo URL>/tree/<commit>`` or ``solostep==<version> git <commit>``
     (``+ uncommitted changes`` when the checkout differs from it); ``solostep==<version>``
@@ -451,7 +466,8 @@ class _HoldSignals:
         if threading.current_thread() is threading.main_thread():
             for name in self.SIGNALS:
                 sig = getattr(signal, name)
-                self.old[sig] = signal.signal(sig, self._hold)
+                if signal.getsignal(sig) not in (signal.SIG_IGN, None):   # an ignored signal stays so
+                    self.old[sig] = signal.signal(sig, self._hold)
         return self
 
     def _hold(self, signum, frame):
@@ -580,7 +596,7 @@ def _collect(args: argparse.Namespace) -> int:
         if isinstance(exc, WorkerDied):
             print(f"error: {exc}: {kept}", file=sys.stderr, flush=True)
             return 1
-        why = f" by {exc.args[0]}" if exc.args and str(exc.args[0]).startswith("SIG") else ""
+        why = " by SIGTERM" if exc.args and exc.args[0] == "SIGTERM" else ""
         print(f"interrupted{why}: {kept}", flush=True)
         return 130
     bar.close()
