@@ -303,30 +303,20 @@ def requirements() -> list[str]:
     return out
 
 
-def _jsonable(obj):
-    import json
-
-    def default(o):
-        if isinstance(o, np.ndarray):
-            return o.tolist()
-        if isinstance(o, np.generic):
-            return o.item()
-        if isinstance(o, (tuple, set)):
-            return list(o)
-        return str(o)
-
-    return json.loads(json.dumps(obj, default=default))
-
-
 def expert_parameters(expert) -> dict:
     from dataclasses import asdict
 
-    return _jsonable({"class": f"{type(expert).__module__}.{type(expert).__name__}",
-                      "max_iterations": expert.max_iterations,
-                      "sqp_iterations_per_decision": "3 (decision='step', cold) or 1 (decision='cycle', RTI)"
-                      if expert.max_iterations is None else expert.max_iterations,
-                      "mpc_params": asdict(expert._params),
-                      "mpc_params_per_episode": "dt = the controller's mpc_dt, mass = the robot model's total mass"})
+    from .jsonio import to_jsonable
+
+    iterations = expert.max_iterations
+    return to_jsonable({
+        "class": f"{type(expert).__module__}.{type(expert).__name__}",
+        "max_iterations": iterations,
+        "sqp_iterations_per_decision": iterations if iterations is not None
+        else "3 (decision='step', cold) or 1 (decision='cycle', RTI)",
+        "mpc_params": asdict(expert._params),
+        "mpc_params_per_episode": "dt = the controller's mpc_dt, mass = the robot model's total mass",
+    }, fallback=str)
 
 
 def dataset_metadata(args, env, expert) -> tuple[dict, dict]:
