@@ -65,6 +65,22 @@ def check_command(command) -> np.ndarray:
     return cmd
 
 
+def scale_to_limit(tau: np.ndarray, gravity: np.ndarray, lim: float) -> np.ndarray:
+    """Joint torques ``(12,)`` within ``±lim``: each leg's task-space part ``tau − gravity``
+    (``Jᵀf``) is shrunk by the largest factor in [0, 1] that brings its three joints within
+    the limit, gravity compensation kept. The foot force keeps its direction (friction cone,
+    moment balance), where per-joint clipping bends it (a 2 N·s push then topples the trot).
+    A leg whose gravity torque alone exceeds the limit is left to the caller's clip."""
+    g = gravity.reshape(4, 3)
+    a = tau.reshape(4, 3) - g
+    mag = np.abs(a)
+    room = lim - np.sign(a) * g                       # |s·a + g| <= lim  <=>  s·|a| <= room
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(mag > 1e-12, room / mag, np.inf).min(axis=1)
+    s = np.clip(s, 0.0, 1.0)[:, None]
+    return (s * a + g).reshape(12)
+
+
 #: State weights of the footstep MPC in the loop: the QRW weights of spec §8 with the xy
 #: position weight raised from 0.09 to 20, the yaw weight from 0.16 to 4 and the yaw-rate
 #: weight from 0.001 to 0.1 (velocity lag and turning drift otherwise exceed 0.02 m/s). The
@@ -151,6 +167,7 @@ class ControllerConfig:
         sqp_fallback=True))
     mpc_iterations: int = 1
     shoulder_shift: bool = True
+    saturation: str = "clip"
 
     def __post_init__(self) -> None:
         if self.planner not in PLANNERS:
@@ -367,8 +384,10 @@ class LocomotionController:
         # Stance rows take the MPC force (negated and masked once per cycle, see _mpc_cycle).
         np.copyto(force, self._stance_force_cmd, where=self._stance_rows)
         tau = np.einsum("iaj,ia->ij", kin.leg_jacobians, force).reshape(12) + kin.gravity
-        # maximum/minimum in place: same values as np.clip, a fraction of its call overhead.
         lim = cfg.torque_limit
+        if cfg.saturation == "scale" and np.abs(tau).max() > lim:
+            tau = scale_to_limit(tau, kin.gravity, lim)
+        # maximum/minimum in place: same values as np.clip, a fraction of its call overhead.
         return np.minimum(np.maximum(tau, -lim, out=tau), lim, out=tau)
 
     # ------------------------------------------------------------------ internals

@@ -187,3 +187,28 @@ def test_foothold_offsets_ride_on_the_heuristic_every_cycle():
     assert checked > 50
     with pytest.raises(ValueError, match="offsets"):
         ctrl.set_foothold_offsets(np.zeros((4, 3)))
+
+
+def test_saturating_legs_keep_their_force_direction():
+    """A leg whose Jᵀf + g(q) exceeds the torque limit is scaled as a whole (gravity kept),
+    not clipped joint by joint: its task-space torque keeps its direction, and every joint is
+    within the limit with the most saturated one at it."""
+    from envs.controller import scale_to_limit
+
+    rng = np.random.default_rng(3)
+    lim = 2.7
+    for _ in range(50):
+        g = rng.uniform(-0.5, 0.5, 12)
+        a = rng.uniform(-6.0, 6.0, 12)
+        tau = scale_to_limit(a + g, g, lim)
+        assert np.all(np.abs(tau) <= lim + 1e-12)
+        for leg in range(4):
+            sl = slice(3 * leg, 3 * leg + 3)
+            scaled = tau[sl] - g[sl]
+            s = np.dot(scaled, a[sl]) / np.dot(a[sl], a[sl])
+            np.testing.assert_allclose(scaled, s * a[sl], atol=1e-12)    # same direction
+            assert 0.0 <= s <= 1.0
+            if np.abs(a[sl] + g[sl]).max() > lim:
+                assert np.abs(tau[sl]).max() == pytest.approx(lim)
+            else:
+                assert s == pytest.approx(1.0)

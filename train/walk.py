@@ -82,6 +82,9 @@ def run(args: argparse.Namespace) -> int:
         scenario, seconds = suite_scenario(args.scenario)
         kwargs = scenario_walk_kwargs(scenario)
         duration = seconds if duration is None else duration
+        # A shorter --duration replays the scenario's beginning: drop its later events.
+        kwargs["pushes"] = tuple(p for p in kwargs["pushes"] if p[0] < duration)
+        kwargs["command_changes"] = tuple(c for c in kwargs["command_changes"] if c[0] < duration)
         print(f"scenario {args.scenario}: command {tuple(round(c, 3) for c in scenario['command'])}, "
               f"{len(scenario['command_changes'])} command changes, {len(scenario['pushes'])} pushes, "
               f"friction {scenario['friction']:.3f}, added mass {scenario['added_mass']:.3f} kg")
