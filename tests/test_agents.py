@@ -53,6 +53,7 @@ def test_predict_vecenv():
     venv.close()
 
 
+@pytest.mark.slow
 def test_bc_save_load_round_trip(tmp_path):
     rng = np.random.default_rng(0)
     obs = rng.normal(size=(64, 67)).astype(np.float32)
@@ -69,6 +70,7 @@ def test_bc_save_load_round_trip(tmp_path):
         BCPolicy.load(tmp_path / "missing.pt")
 
 
+@pytest.mark.slow
 def test_residual_zero_reproduces_base():
     plain = make()
     base_plain = HeuristicPolicy(plain)
@@ -88,6 +90,7 @@ def test_residual_zero_reproduces_base():
     plain.close(), wrapped.close()
 
 
+@pytest.mark.slow
 def test_dagger_one_iteration(tmp_path):
     env = make(episode_seconds=0.4)
     cfg = DAggerConfig(iterations=1, episodes_per_iteration=1, bc=BCConfig(epochs=2, hidden=(16,)))
@@ -104,6 +107,7 @@ def test_dagger_one_iteration(tmp_path):
     env.close()
 
 
+@pytest.mark.slow
 def test_seeded_scenarios_identical_across_policies():
     kw = {"push_impulse_range": (1.0, 2.0), "friction_range": (0.5, 0.9), "added_mass_range": (0.0, 0.5)}
     scen = {}
@@ -122,6 +126,7 @@ def test_seeded_scenarios_identical_across_policies():
     assert scen["mpc"][0] != scen["mpc"][1]
 
 
+@pytest.mark.slow
 def test_mpc_expert_episodes_do_not_depend_on_history():
     def actions(env, pol, seed):
         obs, _ = env.reset(seed=seed)

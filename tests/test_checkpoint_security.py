@@ -78,6 +78,7 @@ def _copy_model(ppo_zip, d: Path, stats=True) -> Path:
 
 
 # ============================================================================ crafted payloads
+@pytest.mark.slow
 def test_bc_pt_with_pickle_payload_is_refused(tmp_path):
     import torch
 
@@ -97,6 +98,7 @@ def test_bc_pt_with_pickle_payload_is_refused(tmp_path):
     assert marker.exists()
 
 
+@pytest.mark.slow
 def test_vecnormalize_pkl_payload_is_refused(ppo_zip, tmp_path, capsys):
     marker = tmp_path / "marker"
     model = _copy_model(ppo_zip, tmp_path / "run", stats=False)
@@ -137,6 +139,7 @@ def _inject_serialized(zip_path: Path, marker: Path) -> None:
             zf.writestr(name, raw)
 
 
+@pytest.mark.slow
 def test_sb3_zip_serialized_payload_is_never_decoded(ppo_zip, tmp_path, capsys):
     marker = tmp_path / "marker"
     model = _copy_model(ppo_zip, tmp_path / "run")
@@ -180,6 +183,7 @@ def test_safe_policy_matches_sb3_load(ppo_zip):
                                atol=1e-6)
 
 
+@pytest.mark.slow
 def test_trust_checkpoint_allows_an_old_bc_file(tmp_path, capsys):
     """A BC file that needs pickle (here a numpy scalar in its config) is refused unless trusted."""
     import torch
@@ -272,6 +276,7 @@ def test_bad_residual_json(residual_zip, tmp_path, capsys, content, needle):
     assert rc == 2 and str(d / "residual.json") in line and needle in line
 
 
+@pytest.mark.slow
 def test_residual_without_residual_json_says_its_base(residual_zip, tmp_path, capsys):
     d = tmp_path / "run"
     d.mkdir()
@@ -283,6 +288,7 @@ def test_residual_without_residual_json_says_its_base(residual_zip, tmp_path, ca
     assert doc["residual"] == {"base": "heuristic", "scale": 0.3, "source": "command line"}
 
 
+@pytest.mark.slow
 def test_residual_kind_inferred_from_the_run_folder(residual_zip, tmp_path, capsys):
     from train.checkpoints import infer_kind
 
@@ -312,6 +318,7 @@ def test_residual_kind_inferred_from_the_run_folder(residual_zip, tmp_path, caps
 
 
 # ============================================================================ video
+@pytest.mark.slow
 def test_video_frames_between_decisions(tmp_path):
     from train.evaluate import VideoRecorder, build, run_episode
 
@@ -332,6 +339,7 @@ def test_video_frames_between_decisions(tmp_path):
     assert any(np.abs(f.astype(int) - frames[0]).max() > 0 for f in frames[1:])  # the robot moves
 
 
+@pytest.mark.slow
 def test_video_cli_size_and_fps(tmp_path, capsys):
     import imageio.v2 as imageio
 
@@ -350,6 +358,7 @@ def test_video_cli_size_and_fps(tmp_path, capsys):
 
 
 
+@pytest.mark.slow
 def test_legacy_pkl_with_trust_and_conversion(ppo_zip, tmp_path, capsys):
     """An old run's pickled statistics: used with --trust-checkpoint, converted once to .npz."""
     import gymnasium as gym

@@ -48,6 +48,7 @@ def dataset(tmp_path_factory):
     return root
 
 
+@pytest.mark.slow
 def test_collect_dataset_fields(dataset):
     ds = _load(dataset, "solostep/tiny-v0")
     assert ds.total_episodes == 2
@@ -64,6 +65,7 @@ def test_collect_dataset_fields(dataset):
     assert (ep.infos["mpc_wall_time"][:n] > 0).all()
 
 
+@pytest.mark.slow
 def test_train_bc_then_evaluate(dataset, tmp_path):
     out = tmp_path / "bc"
     assert main(["train", "bc", "--dataset-id", "solostep/tiny-v0", "--root", str(dataset), "--epochs", "2",
@@ -87,6 +89,7 @@ def test_train_bc_then_evaluate(dataset, tmp_path):
     assert (ev / "results.csv").read_text().count("\n") == 5 and (ev / "metrics.png").is_file()
 
 
+@pytest.mark.slow
 def test_evaluate_ppo_checkpoint(tmp_path):
     import gymnasium as gym
     from stable_baselines3 import PPO
@@ -110,6 +113,7 @@ def test_evaluate_ppo_checkpoint(tmp_path):
     assert "ppo" in json.loads((tmp_path / "ev" / "results.json").read_text())["results"]
 
 
+@pytest.mark.slow
 def test_evaluate_residual_checkpoint_and_video(tmp_path):
     import gymnasium as gym
     from stable_baselines3 import PPO
@@ -127,6 +131,7 @@ def test_evaluate_residual_checkpoint_and_video(tmp_path):
     assert (tmp_path / "ev" / "videos" / "residual_flat.mp4").stat().st_size > 0
 
 
+@pytest.mark.slow
 def test_interrupted_collect_keeps_episodes(tmp_path):
     cmd = [sys.executable, "-m", "train.collect", "--dataset-id", "solostep/int-v0", "--episodes", "30",
            "--env-kwargs", TINY, "--root", str(tmp_path), "--quiet"]

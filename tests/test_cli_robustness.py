@@ -77,6 +77,7 @@ def test_walk_negative_command_runs(tmp_path, capsys):
     assert s["command"] == [-0.2, 0.0, -0.1] and s["pushes"] == [[0.1, -0.5, 0.0]]
 
 
+@pytest.mark.slow
 def test_python_m_walk_negative_command(tmp_path):
     out = tmp_path / "w.json"
     proc = subprocess.run([sys.executable, "-m", "train.walk", "--command", "-0.3,0,0", "--duration", "0.1",

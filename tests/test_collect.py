@@ -68,6 +68,7 @@ def _check_whole(root, n):
     return sorted(seeds)
 
 
+@pytest.mark.slow
 def test_metadata_filled(dataset):  # noqa: F811
     from importlib.metadata import version
 
@@ -101,6 +102,7 @@ def test_metadata_filled(dataset):  # noqa: F811
         env.close()
 
 
+@pytest.mark.slow
 def test_sigkill_inside_write_then_resume(tmp_path, capsys):
     proc = _collect_cut(tmp_path, "SIGKILL", 1, "--episodes", "3")
     assert proc.returncode == -signal.SIGKILL, proc.stderr
@@ -114,6 +116,7 @@ def test_sigkill_inside_write_then_resume(tmp_path, capsys):
     assert _check_whole(tmp_path, 3) == [0, 1, 2]    # seed 1 collected again, once
 
 
+@pytest.mark.slow
 def test_sigterm_inside_write_finishes_the_episode(tmp_path):
     proc = _collect_cut(tmp_path, "SIGTERM", 1, "--episodes", "3")
     assert proc.returncode == 130, proc.stderr
@@ -139,6 +142,7 @@ def _start_workers(tmp_path):
     return proc
 
 
+@pytest.mark.slow
 def test_sigterm_with_workers(tmp_path):
     proc = _start_workers(tmp_path)
     os.killpg(proc.pid, signal.SIGTERM)              # parent and workers, as a service manager does
@@ -151,6 +155,7 @@ def test_sigterm_with_workers(tmp_path):
     _check_whole(tmp_path, n)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not os.path.exists("/proc/self/task"), reason="reads /proc/<pid>/task/<pid>/children")
 def test_worker_killed(tmp_path):
     proc = _start_workers(tmp_path)
@@ -172,6 +177,7 @@ def _copy(dataset, tmp_path):  # noqa: F811
     return os.path.join(tmp_path, ID, "data", "metadata.json")
 
 
+@pytest.mark.slow
 def test_resume_repairs_dataset_broken_before_the_fix(dataset, tmp_path, capsys):  # noqa: F811
     """The state the old collect left after a kill and a --resume: a half episode_1 (seed 1)
     followed by a whole episode_2 of the same seed, and counts of 3."""
@@ -194,6 +200,7 @@ def test_resume_repairs_dataset_broken_before_the_fix(dataset, tmp_path, capsys)
     assert _check_whole(tmp_path, 3) == [0, 1, 2]
 
 
+@pytest.mark.slow
 def test_resume_fixes_lagging_counts_and_fills_old_metadata(dataset, tmp_path, capsys):  # noqa: F811
     """Killed between the HDF5 write and metadata.json (counts lag), and collected before
     the provenance was recorded (no author, requirements, scenario)."""
@@ -218,6 +225,7 @@ def test_resume_fixes_lagging_counts_and_fills_old_metadata(dataset, tmp_path, c
     assert all("friction" in m["scenario"] for m in ds.storage.get_episode_metadata(range(3)))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("damage, needle", [
     (lambda data: open(os.path.join(data, "metadata.json"), "w").write('{"total_epi'), "metadata.json unreadable"),
     (lambda data: open(os.path.join(data, "main_data.hdf5"), "wb").write(b"\0" * 64), "main_data.hdf5 unreadable"),

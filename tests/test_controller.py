@@ -16,6 +16,7 @@ def trot_heuristic():
     return run_walk(planner="heuristic", command=(0.3, 0.0, 0.0), duration=5.0, seed=0)
 
 
+@pytest.mark.slow
 def test_trot_forward_heuristic(trot_heuristic):
     s = trot_heuristic.summary
     assert not s["fell"]
@@ -25,6 +26,7 @@ def test_trot_forward_heuristic(trot_heuristic):
     assert s["mpc_solves"] == 250          # one MPC cycle per 20 ms
 
 
+@pytest.mark.slow
 def test_trot_forward_mpc():
     s = run_walk(planner="mpc", command=(0.3, 0.0, 0.0), duration=5.0, seed=0).summary
     assert not s["fell"]
@@ -32,6 +34,7 @@ def test_trot_forward_mpc():
     assert s["mpc_failures"] == 0
 
 
+@pytest.mark.slow
 def test_same_seed_same_run():
     a = run_walk(planner="heuristic", command=(0.2, 0.0, 0.2), duration=1.5, seed=3)
     b = run_walk(planner="heuristic", command=(0.2, 0.0, 0.2), duration=1.5, seed=3)
@@ -39,6 +42,7 @@ def test_same_seed_same_run():
     assert a.landed[-1][0] == b.landed[-1][0]
 
 
+@pytest.mark.slow
 def test_footholds_land_where_planned(trot_heuristic):
     """Swing feet reach their locked targets within the swing tracking error."""
     landed = {(round(t, 3), f): xy for t, f, xy in trot_heuristic.landed}
@@ -52,6 +56,7 @@ def test_footholds_land_where_planned(trot_heuristic):
             assert err < 0.02, (t, f, err)
 
 
+@pytest.mark.slow
 def test_push_is_recovered_and_large_push_falls():
     ok = run_walk(planner="heuristic", command=(0, 0, 0), duration=4.0, pushes=[(2.0, 0.0, 1.0)])
     assert not ok.summary["fell"]
@@ -59,12 +64,14 @@ def test_push_is_recovered_and_large_push_falls():
     assert bad.summary["fell"] and bad.summary["fall_time"] > 2.0
 
 
+@pytest.mark.slow
 def test_stand_static_gait_drift():
     s = run_walk(planner="heuristic", command=(0, 0, 0), duration=3.0, gait="static").summary
     assert not s["fell"]
     assert s["base_drift"] < 0.02
 
 
+@pytest.mark.slow
 def test_osqp_failure_uses_fallback_and_is_counted(monkeypatch):
     import mpc.footstep_mpc as fm
 
@@ -120,6 +127,7 @@ def test_period_velocity_rmse_of_known_signal():
     assert vx == pytest.approx(0.05, abs=1e-3)
 
 
+@pytest.mark.slow
 def test_walk_cli_writes_json_and_plot(tmp_path):
     out_json, out_png = tmp_path / "w.json", tmp_path / "w.png"
     proc = subprocess.run([sys.executable, "-m", "train.walk", "--planner", "mpc", "--command", "0.2,0,0",
@@ -134,6 +142,7 @@ def test_walk_cli_writes_json_and_plot(tmp_path):
     assert out_png.stat().st_size > 10_000
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args, message", [(["--command", "nan,0,0"], "command"),
                                            (["--friction", "-2"], "friction"),
                                            (["--push", "1,50,0"], "push")])
@@ -155,6 +164,7 @@ def test_command_at_matches_the_ramp():
         np.testing.assert_array_equal(ctrl.current_command(), ci)
 
 
+@pytest.mark.slow
 def test_foothold_offsets_ride_on_the_heuristic_every_cycle():
     """set_foothold_offsets: at every cycle until the lock, a swinging foot's target is the
     heuristic foothold of that cycle's measured state plus the offset (rotated by the yaw)."""

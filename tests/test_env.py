@@ -60,6 +60,7 @@ def test_registration_and_light_import():
 
 
 # --------------------------------------------------------------------------- Gymnasium API
+@pytest.mark.slow
 def test_check_env_rgb_array():
     from gymnasium.utils.env_checker import check_env
 
@@ -68,6 +69,7 @@ def test_check_env_rgb_array():
     e.close()
 
 
+@pytest.mark.slow
 def test_check_env_registered():
     from gymnasium.utils.env_checker import check_env
 
@@ -100,6 +102,7 @@ def test_spaces_and_truncation_through_time_limit():
 
 
 # --------------------------------------------------------------------------- determinism
+@pytest.mark.slow
 def test_determinism_same_seed_same_actions():
     actions = np.random.default_rng(0).uniform(-1, 1, (5, 8)).astype(np.float32)
     a = Solo12FootstepEnv()
@@ -160,6 +163,7 @@ def test_added_mass_rebuilds_sim_without_leaking_clients():
 
 
 # --------------------------------------------------------------------------- vector envs
+@pytest.mark.slow
 def test_async_vector_env_matches_single_env():
     venv = gym.vector.AsyncVectorEnv([lambda: gym.make("Solo12Footstep-v0")] * 2)
     try:
@@ -176,6 +180,7 @@ def test_async_vector_env_matches_single_env():
     np.testing.assert_array_equal(np.array(vec_obs), single)
 
 
+@pytest.mark.slow
 def test_sb3_subproc_vec_env_ppo():
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import SubprocVecEnv
@@ -312,6 +317,7 @@ def test_foothold_helpers_round_trip_and_nominal(env):
     assert np.allclose(info["stance_duration"], 0.16)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("track_nominal", [False, True])
 def test_chosen_footholds_are_where_the_feet_land(track_nominal):
     env = Solo12FootstepEnv(track_nominal=track_nominal)
@@ -336,6 +342,7 @@ def test_chosen_footholds_are_where_the_feet_land(track_nominal):
 
 
 # --------------------------------------------------------------------------- episodes
+@pytest.mark.slow
 def test_zero_action_walks_without_falling():
     e = Solo12FootstepEnv(episode_seconds=3.0)
     obs, info = e.reset(seed=1)
@@ -353,6 +360,7 @@ def test_zero_action_walks_without_falling():
     e.close()
 
 
+@pytest.mark.slow
 def test_pushes_applied_at_scheduled_times():
     e = Solo12FootstepEnv(push_impulse_range=(1.0, 1.0), push_interval_range=(0.3, 0.5), episode_seconds=1.5)
     q = Solo12FootstepEnv(episode_seconds=1.5)  # same seed, no pushes: the reference motion
@@ -398,6 +406,7 @@ def test_pushes_applied_at_scheduled_times():
         q.close()
 
 
+@pytest.mark.slow
 def test_cycle_decisions_are_20ms_and_lock_targets():
     e = Solo12FootstepEnv(decision="cycle", episode_seconds=1.0)
     try:
@@ -432,6 +441,7 @@ def test_cycle_decisions_are_20ms_and_lock_targets():
         e.close()
 
 
+@pytest.mark.slow
 def test_command_changes_once_per_second():
     e = Solo12FootstepEnv(command_change_prob=1.0, episode_seconds=2.5)
     try:
@@ -476,6 +486,7 @@ def _heuristic_expert(env, info):
                                max_offset=cfg.max_offset)
 
 
+@pytest.mark.slow
 def test_planner_expert_through_the_documented_state():
     e = gym.make("Solo12Footstep-v0", episode_seconds=5.0, max_episode_steps=-1)
     try:
@@ -526,6 +537,7 @@ def test_old_controllers_are_freed_without_the_cyclic_gc(env):
         gc.enable()
 
 
+@pytest.mark.slow
 def test_zero_action_is_walk_heuristic_on_the_replayed_scenario():
     """The action reference is the heuristic planner's own foothold: a zero-action episode and
     ``run_walk(planner="heuristic")`` on its scenario (pushes, friction, joint noise) are the

@@ -8,6 +8,7 @@ from benchmarks.fall_analysis import fall_episode, main, summarize
 from envs.footstep_env import Solo12FootstepEnv
 
 
+@pytest.mark.slow
 def test_a_hard_push_is_recorded_as_a_fall_with_its_cause():
     env = Solo12FootstepEnv(episode_seconds=2.0, push_impulse_range=(8.0, 8.0), push_interval_range=(0.5, 0.5))
     try:
@@ -27,6 +28,7 @@ def test_a_hard_push_is_recorded_as_a_fall_with_its_cause():
     assert rows[0]["falls"] == 2 and rows[0]["mean_t"] == pytest.approx(fall["t"] + 0.5)
 
 
+@pytest.mark.slow
 def test_a_walk_without_falls_and_bad_input(capsys):
     env = Solo12FootstepEnv(episode_seconds=1.0)
     try:

@@ -150,6 +150,7 @@ def test_landing_feet_follow_command(mode, case):
         assert np.all(d[:, axis] > 2e-3), (case, d)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", MODES)
 @pytest.mark.parametrize("case", list(CASES))
 def test_landing_feet_follow_command_all_phases(mode, case):

@@ -156,7 +156,12 @@ def compare(prob, max_iterations: int = 50, params: MPCParams = PARAMS) -> dict:
                 freeze=prob["feet_last"] is not None, gait=prob["gait"][:, 0].tolist())
 
 
-@pytest.mark.parametrize("seed", range(N_TROT))
+#: seeds of the random trot problems in the fast subset (``-m "not slow"``); the others are slow
+N_TROT_FAST = 8
+
+
+@pytest.mark.parametrize("seed", [s if s < N_TROT_FAST else pytest.param(s, marks=pytest.mark.slow)
+                                  for s in range(N_TROT)])
 def test_trot_agrees_with_crocoddyl(seed):
     compare(random_problem(seed, "trot"))
 
@@ -180,11 +185,13 @@ def test_trot_double_support_agrees_with_crocoddyl(seed):
 PARAMS_TIGHT = PARAMS.replace(eps_abs=1e-10, eps_rel=1e-10)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed,freeze", [(0, True), (4, True)])
 def test_walk_agrees_with_crocoddyl(seed, freeze):
     compare(random_problem(seed, "walk", freeze=freeze), max_iterations=100, params=PARAMS_TIGHT)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed,freeze", [(3, True), (0, False)])
 def test_bound_agrees_with_crocoddyl(seed, freeze):
     # Bounding excites pitch: the full-step Gauss–Newton SQP (no curvature of the bilinear
@@ -193,5 +200,6 @@ def test_bound_agrees_with_crocoddyl(seed, freeze):
     compare(random_problem(seed, "bound", freeze=freeze), max_iterations=500, params=PARAMS_TIGHT)
 
 
+@pytest.mark.slow
 def test_pace_agrees_with_crocoddyl():
     compare(random_problem(1, "pace", freeze=True), max_iterations=200, params=PARAMS_TIGHT)

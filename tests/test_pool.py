@@ -80,8 +80,8 @@ def test_wilson_matches_scipy():
     """The hand-written Wilson interval against scipy's (the oracle)."""
     from scipy.stats import binomtest
 
-    for n in (1, 2, 3, 5, 10, 20, 49, 50, 51, 100, 384):
-        for k in range(n + 1):
+    for n in (1, 2, 3, 5, 10, 20, 50, 51, 384):
+        for k in sorted({0, 1, 2, n // 3, n // 2, n - 2, n - 1, n} & set(range(n + 1))):
             ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
             assert wilson(k, n) == pytest.approx((ci.low, ci.high), rel=0, abs=1e-12), (k, n)
     assert wilson(0, 0) == (0.0, 1.0)

@@ -47,6 +47,7 @@ def _evaluate(policy, checkpoint, out):
     assert res["episodes"] == 1
 
 
+@pytest.mark.slow
 def test_ppo_outputs_and_evaluate(ppo_run, tmp_path):
     for name in ("model.zip", "model_vecnormalize.npz", "config.json", "checkpoints/rl_model_64_steps.zip",
                  "checkpoints/rl_model_64_steps_vecnormalize.npz", "best/best_model.zip",
@@ -72,6 +73,7 @@ def test_ppo_outputs_and_evaluate(ppo_run, tmp_path):
     _evaluate("ppo", ppo_run / "checkpoints" / "rl_model_32_steps.zip", tmp_path / "b")
 
 
+@pytest.mark.slow
 def test_residual_outputs_and_evaluate(residual_run, tmp_path):
     meta = json.loads((residual_run / "residual.json").read_text())
     assert meta == {"base": "mpc", "scale": 0.3}
@@ -96,6 +98,7 @@ def _actor_and_critic(path):
             pol.value_net.weight.detach().numpy().copy())
 
 
+@pytest.mark.slow
 def test_critic_warmup_freezes_actor(residual_run, tmp_path):
     from train.ppo import PPOConfig
 
@@ -114,6 +117,7 @@ def test_critic_warmup_freezes_actor(residual_run, tmp_path):
     assert np.abs(_actor_and_critic(half / "model.zip")[0]).max() > 0
 
 
+@pytest.mark.slow
 def test_resume_continues_step_count(ppo_run, tmp_path, capsys):
     out = tmp_path / "resumed"
     rc = main(["train", "ppo", "--timesteps", "32", "--resume", str(ppo_run / "model.zip"), "--out", str(out), *TINY,
@@ -280,6 +284,7 @@ def test_bad_input_one_line(argv, needle, capsys):
     assert len(err.splitlines()) == 1 and needle in err and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_unreadable_checkpoint_subprocess(tmp_path):
     bad = tmp_path / "model.zip"
     bad.write_bytes(b"not a zip file")
@@ -291,6 +296,7 @@ def test_unreadable_checkpoint_subprocess(tmp_path):
     assert len(lines) == 1 and "cannot load checkpoint" in lines[0] and "Traceback" not in r.stderr
 
 
+@pytest.mark.slow
 def test_sigterm_saves_the_model(tmp_path):
     """A run stopped by SIGTERM keeps what it trained: model.zip at the step reached, exit 130."""
     import signal

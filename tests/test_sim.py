@@ -188,6 +188,7 @@ def test_reset_sets_velocities(sim):
     np.testing.assert_allclose(st.dq, np.arange(12.0), atol=1e-9)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("collision, ground", [("lean", "plane"), ("mesh", "plane"), ("mesh", "stock")])
 def test_standing_pd_holds_height_with_feet_only(collision, ground):
     with Solo12Sim(collision=collision, ground=ground) as s:
