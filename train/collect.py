@@ -51,6 +51,8 @@ import time
 
 import numpy as np
 
+from .checks import check_number
+from .jsonio import to_jsonable
 from .suites import make_env, parse_env_kwargs
 
 ENV_ID = "envs:Solo12Footstep-v0"
@@ -306,8 +308,6 @@ def requirements() -> list[str]:
 def expert_parameters(expert) -> dict:
     from dataclasses import asdict
 
-    from .jsonio import to_jsonable
-
     iterations = expert.max_iterations
     return to_jsonable({
         "class": f"{type(expert).__module__}.{type(expert).__name__}",
@@ -503,10 +503,8 @@ def _collect(args: argparse.Namespace) -> int:
     from .suites import suite_kwargs
 
     env_kwargs = suite_kwargs(args.suite, parse_env_kwargs(args.env_kwargs))
-    if args.episodes < 1:
-        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
-    if args.num_workers < 1:
-        raise ValueError(f"--num-workers must be >= 1, got {args.num_workers}")
+    check_number("--episodes", args.episodes, 1)
+    check_number("--num-workers", args.num_workers, 1)
     try:
         minari.dataset.minari_dataset.parse_dataset_id(args.dataset_id)
     except Exception as exc:
@@ -617,9 +615,8 @@ def _fill_metadata(dataset, standard: dict, own: dict, collection: dict, env) ->
 
 
 def _norm(kwargs: dict) -> dict:
-    import json
-    return json.loads(json.dumps({k: v for k, v in (kwargs or {}).items() if k != "render_mode"},
-                                 default=lambda o: list(o) if isinstance(o, tuple) else str(o)))
+    """Env kwargs as plain JSON values (``render_mode`` left out), to record and compare."""
+    return to_jsonable({k: v for k, v in (kwargs or {}).items() if k != "render_mode"}, fallback=str)
 
 
 def main(argv: list[str] | None = None) -> int:
