@@ -131,8 +131,9 @@ class HeuristicPolicy(PlannerPolicy):
 
 
 class MPCExpert(PlannerPolicy):
-    """The footstep-optimising MPC (its own :class:`FootstepMPC` with
-    ``ControllerConfig().mpc_params``) choosing the footholds from the full state.
+    """The footstep-optimising MPC (its own :class:`FootstepMPC` with the env controller's
+    ``config.mpc_params``, the cost its force MPC plans with) choosing the footholds from the
+    full state.
 
     At each decision it solves the problem the ``planner="mpc"`` controller would solve at
     the next cycle (:func:`agents.planning.decision_context`: x0, gait horizon, feet,
@@ -144,7 +145,7 @@ class MPCExpert(PlannerPolicy):
     :param max_iterations: SQP iterations per decision; ``None``: 3 with
         ``decision="step"`` (the decisions are 8 cycles apart: the previous solution is
         stale, so each decision starts cold), 1 (RTI, warm-started) with ``"cycle"``.
-    :param params: MPC parameters (default ``ControllerConfig().mpc_params``; its
+    :param params: MPC parameters (default the env controller's ``config.mpc_params``; its
         ``sqp_fallback`` is turned off: the SQP budget per decision is fixed).
     :param refinements: with ``decision="step"``, re-plans after the first solve, each one
         RTI iteration with the feet input moved to the previous plan's landings (what the
@@ -160,10 +161,9 @@ class MPCExpert(PlannerPolicy):
 
     def __init__(self, env, max_iterations: int | None = None, params=None, refinements: int | None = None):
         super().__init__(env)
-        base = params if params is not None else ControllerConfig().mpc_params
         # A fixed SQP budget per decision (3 cold iterations in step mode), not a convergence
         # test: keep the last iterate rather than the loop's fallback to the shifted plan.
-        self._params = replace(base, sqp_fallback=False)
+        self._params = None if params is None else replace(params, sqp_fallback=False)
         self._mpcs: list = [None] * len(self._envs)
         self._ctrls: list = [None] * len(self._envs)
         self.max_iterations = max_iterations
@@ -197,7 +197,8 @@ class MPCExpert(PlannerPolicy):
             # A new episode (the env rebuilds its controller at reset): a fresh MPC, since its
             # OSQP workspaces keep their state (iterates, rho) across solves, and reusing them
             # would make an episode depend on the episodes before it.
-            self._mpcs[j] = FootstepMPC(replace(self._params, dt=cfg.mpc_dt, mass=self._kins[j].total_mass))
+            base = self._params or replace(cfg.mpc_params, sqp_fallback=False)
+            self._mpcs[j] = FootstepMPC(replace(base, dt=cfg.mpc_dt, mass=self._kins[j].total_mass))
             self._ctrls[j] = ctrl
         return self._mpcs[j]
 

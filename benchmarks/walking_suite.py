@@ -8,7 +8,10 @@ Markdown table (and writes JSON with ``--json``):
 * ``fastest``   — the fastest forward command meeting the bounds (0.1 m/s steps to 1.2);
 * ``pushes``    — lateral pushes while trotting in place at 4 gait phases, 0.25 N·s steps;
 * ``push-grid`` — 0.5–3.0 N·s pushes, 8 directions, 4 phases, in place and at 0.3 m/s;
-* ``collision`` — the six commands with the lean and the mesh collision model.
+* ``collision`` — the six commands with the lean and the mesh collision model;
+* ``replay``    — env scenarios (``--suite``, ``--episodes`` seeds from ``--seed``) replayed in
+  ``walk`` (:func:`train.suites.suite_scenario`): success per planner, the same seeds that
+  ``solostep evaluate --seed`` runs in the env.
 
 Example: ``python -m benchmarks.walking_suite commands --planner heuristic mpc``.
 """
@@ -166,8 +169,28 @@ def cmd_push_grid(args) -> list[dict]:
     return out
 
 
+def cmd_replay(args) -> list[dict]:
+    """Success of each planner in ``walk`` on the env scenarios of ``--suite``."""
+    from envs.walking import scenario_walk_kwargs
+    from train.suites import suite_scenario
+
+    seeds = list(range(args.seed, args.seed + args.episodes))
+    scenarios = [suite_scenario(f"{args.suite}:{s}") for s in seeds]
+    out = []
+    for p in args.planner:
+        jobs = [dict(planner=p, duration=seconds, **scenario_walk_kwargs(sc)) for sc, seconds in scenarios]
+        rows = _run_jobs(jobs, args.workers)
+        ok = [not r["fell"] for r in rows]
+        k, n = int(sum(ok)), len(ok)
+        from train.evaluate import wilson
+        out.append({"planner": p, "suite": args.suite, "success_rate": k / n, "ci95": wilson(k, n), "n": n,
+                    "seeds": [seeds[0], seeds[-1]], "fell_seeds": [s for s, good in zip(seeds, ok) if not good]})
+    print(_table(out, ["planner", "suite", "success_rate", "ci95", "n", "seeds", "fell_seeds"]))
+    return out
+
+
 COMMANDS = {"commands": cmd_commands, "stand": cmd_stand, "fastest": cmd_fastest, "pushes": cmd_pushes,
-            "push-grid": cmd_push_grid, "collision": cmd_collision}
+            "push-grid": cmd_push_grid, "collision": cmd_collision, "replay": cmd_replay}
 
 
 def main(argv=None) -> int:
@@ -178,6 +201,8 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--collision", default="lean", choices=["lean", "mesh"])
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--suite", default="flat", help="replay: the env suite of the scenarios")
+    parser.add_argument("--episodes", type=int, default=100, help="replay: scenarios (seeds from --seed)")
     parser.add_argument("--json", help="write the rows as JSON")
     args = parser.parse_args(argv)
     rows = COMMANDS[args.what](args)

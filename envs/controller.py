@@ -81,12 +81,22 @@ def scale_to_limit(tau: np.ndarray, gravity: np.ndarray, lim: float) -> np.ndarr
     return (s * a + g).reshape(12)
 
 
-#: State weights of the footstep MPC in the loop: the QRW weights of spec §8 with the xy
-#: position weight raised from 0.09 to 20, the yaw weight from 0.16 to 4 and the yaw-rate
-#: weight from 0.001 to 0.1 (velocity lag and turning drift otherwise exceed 0.02 m/s). The
-#: force MPC's stiffer attitude weights (z 400, yaw 100) made the footstep MPC trade
-#: footholds for attitude and fall into a step-to-step pitch oscillation at 0.6 m/s.
-MPC_PLANNER_W_STATE = (20.0, 20.0, 4.0, 0.81, 1.0, 4.0, 0.675, 1.2, 2.0, 0.00225, 0.0049, 0.1)
+#: State weights of both MPCs in the loop (the footstep MPC of ``planner="mpc"`` and the
+#: force MPC of ``planner="heuristic"``, which is the same problem with the footholds fixed):
+#: the QRW weights of spec §8 with the xy position weight raised from 0.09 to 20, the yaw
+#: weight from 0.16 to 4 and the yaw-rate weight from 0.001 to 0.1 (velocity lag and
+#: turning drift otherwise exceed 0.02 m/s), and roll/pitch 0.81/1.0 → 4/5 with their rates
+#: 0.0023/0.0049 → 0.05, which keep the trunk level after a push so that the next step,
+#: not a tilting stance, absorbs it (2.0 N·s push grid in place, 32 runs: heuristic
+#: 0.875 → 0.94, mpc 0.50 → 0.81). The force MPC had its own weights (z 400, yaw 100,
+#: roll/pitch 0.0625); footholds chosen by the footstep MPC were then executed by forces
+#: planned for another cost, and the expert fell in turning walks it survives in ``walk``.
+MPC_PLANNER_W_STATE = (20.0, 20.0, 4.0, 4.0, 5.0, 4.0, 0.675, 1.2, 2.0, 0.05, 0.05, 0.1)
+
+#: State weights of the heuristic planner's force MPC: those of ``solo12.md`` (z 400,
+#: yaw 100, which its Raibert footholds track best) with roll/pitch 0.0625 → 4 and their
+#: rates 0 → 0.01, so that a push is absorbed by the next step instead of a tilting stance.
+FORCE_PLANNER_W_STATE = (4.0, 4.0, 400.0, 4.0, 4.0, 100.0, 0.04, 0.04, 0.04, 0.01, 0.01, 0.09)
 
 #: Largest |vx|, |vy|, |wz| accepted as a command.
 COMMAND_LIMITS = (1.5, 1.0, 2.0)
@@ -103,7 +113,8 @@ class ControllerConfig:
     :param mpc_dt: node duration and MPC period (s).
     :param dt: low-level control period (s); ``mpc_dt`` must be a multiple of it.
     :param height: reference CoM height (m).
-    :param kp_swing: swing-foot world PD stiffness (N/m).
+    :param kp_swing: swing-foot world PD stiffness (N/m); 600 (QRW's 300 let the hind feet
+        lag and rise to 0.15 m at 1.0 m/s, landing late: a fall at 6.7 s).
     :param kd_swing: swing-foot world PD damping (N·s/m).
     :param apex: swing apex height (m).
     :param k_heuristic: velocity-feedback gain of the heuristic footholds (s).
@@ -126,7 +137,13 @@ class ControllerConfig:
     :param fault_joint_speed: |q̇| beyond this latches damping mode (rad/s); impacts in
         PyBullet produce brief spikes above 60 rad/s, so the default only catches runaways.
     :param kd_damp: joint damping of the safety mode (N·m·s/rad).
-    :param force_params: parameters of the plain force MPC (heuristic planner).
+    :param force_params: parameters of the plain force MPC (heuristic planner): the force
+        MPC of ``solo12.md`` with :data:`FORCE_PLANNER_W_STATE`. ``None``: ``mpc_params``
+        with ``optimize_footsteps=False`` (:attr:`force_mpc_params`), one cost for both
+        MPCs, so that footholds chosen by the footstep MPC are executed by forces planned
+        for the same cost (the Gymnasium env's default, where the MPC expert chooses them:
+        with the force MPC's own cost the expert fell in turning walks it survives in
+        ``walk``).
     :param mpc_params: parameters of the footstep-optimising MPC (``"mpc"`` planner): spec
         §8 defaults with :data:`MPC_PLANNER_W_STATE`, the shoulder weights ×10 (0.9, 1.6),
         ``t_freeze`` 0.08 s, the friction pyramid as constraints and ``sqp_fallback`` (a
@@ -147,8 +164,8 @@ class ControllerConfig:
     mpc_dt: float = 0.02
     dt: float = 0.001
     height: float = 0.216
-    kp_swing: float = 300.0
-    kd_swing: float = 8.0
+    kp_swing: float = 600.0
+    kd_swing: float = 12.0
     apex: float = 0.05
     k_heuristic: float = 0.03
     max_offset: float = 0.155
@@ -161,13 +178,13 @@ class ControllerConfig:
     fault_tilt: float = 1.0
     fault_joint_speed: float = 200.0
     kd_damp: float = 0.1
-    force_params: MPCParams = field(default_factory=lambda: MPCParams.force_mpc(sqp_fallback=True))
+    force_params: MPCParams | None = field(default_factory=lambda: MPCParams.force_mpc(
+        sqp_fallback=True, w_state=FORCE_PLANNER_W_STATE))
     mpc_params: MPCParams = field(default_factory=lambda: MPCParams(
         w_state=MPC_PLANNER_W_STATE, w_shoulder=(0.9, 1.6), t_freeze=0.08, friction="constraint",
         sqp_fallback=True))
     mpc_iterations: int = 1
     shoulder_shift: bool = True
-    saturation: str = "clip"
 
     def __post_init__(self) -> None:
         if self.planner not in PLANNERS:
@@ -183,6 +200,13 @@ class ControllerConfig:
                 raise ValueError(f"ControllerConfig.{name} must be finite and >= 0, got {value}")
         if int(self.mpc_iterations) < 1:
             raise ValueError(f"mpc_iterations must be >= 1, got {self.mpc_iterations}")
+
+    @property
+    def force_mpc_params(self) -> MPCParams:
+        """The force MPC's parameters (``force_params``, or ``mpc_params`` with the footholds fixed)."""
+        if self.force_params is not None:
+            return self.force_params
+        return replace(self.mpc_params, optimize_footsteps=False)
 
     @property
     def anchor_feedback(self) -> float:
@@ -245,7 +269,7 @@ class LocomotionController:
         cfg = self.config
         self.ticks_per_node = int(round(cfg.mpc_dt / cfg.dt))
         self.gait_period_matrix = make_gait(cfg.gait, cfg.n_nodes)
-        params = cfg.mpc_params if cfg.planner == "mpc" else cfg.force_params
+        params = cfg.mpc_params if cfg.planner == "mpc" else cfg.force_mpc_params
         self.mpc = FootstepMPC(replace(params, dt=cfg.mpc_dt, mass=self.kin.total_mass))
         self.shoulders_base = self.kin.standing_feet_base()[:, :2]
         self.swing = SwingTrajectory(apex=cfg.apex)
@@ -385,7 +409,7 @@ class LocomotionController:
         np.copyto(force, self._stance_force_cmd, where=self._stance_rows)
         tau = np.einsum("iaj,ia->ij", kin.leg_jacobians, force).reshape(12) + kin.gravity
         lim = cfg.torque_limit
-        if cfg.saturation == "scale" and np.abs(tau).max() > lim:
+        if np.abs(tau).max() > lim:
             tau = scale_to_limit(tau, kin.gravity, lim)
         # maximum/minimum in place: same values as np.clip, a fraction of its call overhead.
         return np.minimum(np.maximum(tau, -lim, out=tau), lim, out=tau)

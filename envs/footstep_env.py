@@ -229,7 +229,7 @@ class Solo12FootstepEnv(gym.Env):
     | ``reward_weights`` | dict or None | ``None`` | overrides of :data:`DEFAULT_REWARD_WEIGHTS` (keys as in the reward table) |
     | ``tracking_sigma`` | (float, float) | ``(0.05, 0.1)`` | ``σ_lin`` ((m/s)²), ``σ_yaw`` ((rad/s)²) of the tracking terms, > 0 |
     | ``render_mode`` | str or None | ``None`` | ``"rgb_array"`` (320×240 headless camera following the robot, footholds drawn) or ``"human"`` (PyBullet GUI) |
-    | ``controller_config`` | ControllerConfig or None | ``None`` | controller parameters (default :class:`envs.controller.ControllerConfig`); ``planner`` must be ``"heuristic"`` and the gait must lift feet off |
+    | ``controller_config`` | ControllerConfig or None | ``None`` | controller parameters (default ``ControllerConfig(force_params=None)``: the force MPC plans with the footstep MPC's cost, footholds fixed, see :class:`envs.controller.ControllerConfig`); ``planner`` must be ``"heuristic"`` and the gait must lift feet off |
     | ``track_nominal`` | bool | ``True`` | the chosen offset of a foot in the air is re-applied, at every MPC cycle until its target locks, to the heuristic foothold re-computed from the measured state (the action stays *relative to the feedback reference* while the swing unfolds); ``False``: the world target is fixed at the decision |
 
     Invalid values raise ``ValueError`` naming the argument (``min > max`` included).
@@ -309,7 +309,9 @@ class Solo12FootstepEnv(gym.Env):
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
                              f"got {render_mode!r}")
         if controller_config is None:
-            controller_config = ControllerConfig()
+            # One cost for the force MPC and the footstep MPC (force_params=None): footholds
+            # chosen by the MPC expert are then executed by forces planned for its own cost.
+            controller_config = ControllerConfig(force_params=None)
         if not isinstance(controller_config, ControllerConfig):
             raise ValueError(f"controller_config must be a ControllerConfig or None, "
                              f"got {type(controller_config).__name__}")

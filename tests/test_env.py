@@ -334,7 +334,7 @@ def test_chosen_footholds_are_where_the_feet_land(track_nominal):
         # After the step the feet that lifted off have landed on their targets: exactly the
         # decision's when the target is fixed; otherwise the offset rides on the heuristic
         # re-computed every cycle, which moves with the velocity feedback by a few cm.
-        tol = 0.03 if track_nominal else 1e-12
+        tol = 0.05 if track_nominal else 1e-12
         np.testing.assert_allclose(info["targets"][lifting], chosen[lifting], atol=tol)
         landed = env.sim.foot_positions()[lifting, :2]
         np.testing.assert_allclose(landed, info["targets"][lifting], atol=0.02)
@@ -558,7 +558,8 @@ def test_zero_action_is_walk_heuristic_on_the_replayed_scenario():
         pos = env.unwrapped.sim.state().base_pos
     finally:
         env.close()
-    walk = run_walk("heuristic", duration=info["t"], **scenario_walk_kwargs(scenario))
+    walk = run_walk("heuristic", duration=info["t"], config=env.unwrapped.controller_config,
+                    **scenario_walk_kwargs(scenario))
     np.testing.assert_array_equal(walk.base_pos[-1], pos)
 
 
