@@ -53,7 +53,7 @@ def _hold_with_position_motors(sim: Solo12Sim) -> None:
 
 
 def standing_pd_torque(st) -> np.ndarray:
-    """The standing joint PD of ``solo12.md`` (Kp 5, Kd 0.25, clipped at ±3 N·m)."""
+    """The standing joint PD of ``docs/robot.md`` (Kp 5, Kd 0.25, clipped at ±3 N·m)."""
     return np.clip(5.0 * (STANDING_Q - st.q) - 0.25 * st.dq, -3.0, 3.0)
 
 
@@ -63,7 +63,7 @@ def bare_stepping_rtf(collision: str = "mesh", seconds: float = 2.0, repeats: in
 
     The throughput baseline of the issues is ``collision="mesh", ground="stock"``: the stock
     URDF on pybullet_data's ``plane.urdf``, as PyBullet loads them (≈ 5–6× real time here,
-    the figure of ``solo12.md``). ``ground="plane"`` (this package's cheaper infinite plane)
+    the figure of ``docs/robot.md``). ``ground="plane"`` (this package's cheaper infinite plane)
     gives the same robot a faster, harsher baseline (≈ 8×); benchmarks print both.
 
     :param collision: ``"mesh"`` (stock URDF, the usual baseline) or ``"lean"``.

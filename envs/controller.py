@@ -9,7 +9,7 @@ simulator. Every ``mpc_dt`` (20 ms) it runs one *MPC cycle*:
 2. build ``x_ref`` and the shoulder tracks from the (ramped) velocity command,
 3. choose footholds: ``planner="heuristic"`` (Raibert + capture point, then the plain force
    MPC with those footholds fixed) or ``planner="mpc"`` (the footstep-optimising MPC of
-   spec ``footstep-mpc.md``, whose first step node gives the swing targets),
+   ``docs/formulation.md``, whose first step node gives the swing targets),
 4. re-fit the swing polynomials of the feet in the air, unless their target is locked
    (``t_lock`` before touchdown), and keep the MPC's first forces for the stance legs.
 
@@ -21,7 +21,7 @@ latches a pure damping mode ``τ = −Kd_damp·q̇``, as QRW does.
 
 The task-space PD for swing legs (rather than IK + joint PD) was chosen because it needs no
 IK and its stiffness is the same in every leg configuration; with ``Kp = 300 N/m`` and
-``Kd = 8 N·s/m`` it tracked the swing with a few-millimetre error here (``solo12.md``).
+``Kd = 8 N·s/m`` it tracked the swing with a few-millimetre error here (``docs/robot.md``).
 """
 
 from __future__ import annotations
@@ -34,11 +34,9 @@ import numpy as np
 
 from mpc.footstep_mpc import FootstepMPC, Plan, gait_structure
 from mpc.gait import GAIT_NAMES, GaitSchedule, make_gait
-from mpc.heuristic import _footholds as _heuristic_core
-from mpc.heuristic import heuristic_footholds
+from mpc.heuristic import footholds_unchecked, heuristic_footholds
 from mpc.params import MPCParams
-from mpc.references import _reference as _reference_core
-from mpc.references import build_reference, rotate_xy
+from mpc.references import build_reference, reference_unchecked, rotate_xy
 from mpc.swing import SwingTrajectory
 
 from .kinematics import Kinematics, rpy_from_quats
@@ -83,7 +81,7 @@ def scale_to_limit(tau: np.ndarray, gravity: np.ndarray, lim: float) -> np.ndarr
 
 #: State weights of both MPCs in the loop (the footstep MPC of ``planner="mpc"`` and the
 #: force MPC of ``planner="heuristic"``, which is the same problem with the footholds fixed):
-#: the QRW weights of spec §8 with the xy position weight raised from 0.09 to 20, the yaw
+#: the QRW weights of ``docs/formulation.md`` §8 with the xy position weight raised from 0.09 to 20, the yaw
 #: weight from 0.16 to 4 and the yaw-rate weight from 0.001 to 0.1 (velocity lag and
 #: turning drift otherwise exceed 0.02 m/s), and roll/pitch 0.81/1.0 → 4/5 with their rates
 #: 0.0023/0.0049 → 0.05, which keep the trunk level after a push so that the next step,
@@ -93,7 +91,7 @@ def scale_to_limit(tau: np.ndarray, gravity: np.ndarray, lim: float) -> np.ndarr
 #: planned for another cost, and the expert fell in turning walks it survives in ``walk``.
 MPC_PLANNER_W_STATE = (20.0, 20.0, 4.0, 4.0, 5.0, 4.0, 0.675, 1.2, 2.0, 0.05, 0.05, 0.1)
 
-#: State weights of the heuristic planner's force MPC: those of ``solo12.md`` (z 400,
+#: State weights of the heuristic planner's force MPC: those of ``docs/robot.md`` (z 400,
 #: yaw 100, which its Raibert footholds track best) with roll/pitch 0.0625 → 4 and their
 #: rates 0 → 0.01, so that a push is absorbed by the next step instead of a tilting stance.
 FORCE_PLANNER_W_STATE = (4.0, 4.0, 400.0, 4.0, 4.0, 100.0, 0.04, 0.04, 0.04, 0.01, 0.01, 0.09)
@@ -104,7 +102,7 @@ COMMAND_LIMITS = (1.5, 1.0, 2.0)
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """Parameters of :class:`LocomotionController` (defaults: the trot of ``solo12.md``).
+    """Parameters of :class:`LocomotionController` (defaults: the trot of ``docs/robot.md``).
 
     :param planner: ``"heuristic"`` (Raibert footholds + force MPC) or ``"mpc"`` (the
         footstep-optimising MPC chooses the footholds).
@@ -138,17 +136,17 @@ class ControllerConfig:
         PyBullet produce brief spikes above 60 rad/s, so the default only catches runaways.
     :param kd_damp: joint damping of the safety mode (N·m·s/rad).
     :param force_params: parameters of the plain force MPC (heuristic planner): the force
-        MPC of ``solo12.md`` with :data:`FORCE_PLANNER_W_STATE`. ``None``: ``mpc_params``
+        MPC of ``docs/robot.md`` with :data:`FORCE_PLANNER_W_STATE`. ``None``: ``mpc_params``
         with ``optimize_footsteps=False`` (:attr:`force_mpc_params`), one cost for both
         MPCs, so that footholds chosen by the footstep MPC are executed by forces planned
         for the same cost (the Gymnasium env's default, where the MPC expert chooses them:
         with the force MPC's own cost the expert fell in turning walks it survives in
         ``walk``).
-    :param mpc_params: parameters of the footstep-optimising MPC (``"mpc"`` planner): spec
+    :param mpc_params: parameters of the footstep-optimising MPC (``"mpc"`` planner): formulation
         §8 defaults with :data:`MPC_PLANNER_W_STATE`, the shoulder weights ×10 (0.9, 1.6),
         ``t_freeze`` 0.08 s, the friction pyramid as constraints and ``sqp_fallback`` (a
         non-converged SQP, with ``mpc_iterations > 1``, uses the shifted previous plan). Tried (push recovery,
-        1.5/2.0 N·s lateral, 8 each): spec weights 2/8, 0/8; shoulder ×10 8/8, 4/8 but a fall
+        1.5/2.0 N·s lateral, 8 each): §8 weights 2/8, 0/8; shoulder ×10 8/8, 4/8 but a fall
         at 0.6 m/s; + freeze/lock 0.08 s instead of 0.06: 8/8, 2/8 and 0.6 m/s tracked;
         3 SQP iterations per cycle instead of 1: 0/8 at 1.5.
     :param mpc_iterations: SQP iterations per cycle of the footstep MPC (1 = RTI).
@@ -560,7 +558,7 @@ class LocomotionController:
         public (validating) function runs first and whenever ``x0`` or ``cmd`` is not finite."""
         cfg = self.config
         if self._reference_checked and math.isfinite(x0.sum() + cmd.sum()):
-            return _reference_core(x0[:3], x0[5], cmd, int(cfg.n_nodes), cfg.mpc_dt, cfg.height,
+            return reference_unchecked(x0[:3], x0[5], cmd, int(cfg.n_nodes), cfg.mpc_dt, cfg.height,
                                    self._shoulders_xy, 0.0)
         out = build_reference(x0[:3], x0[5], cmd, n_nodes=cfg.n_nodes, dt=cfg.mpc_dt,
                               height=cfg.height, shoulders_base=self.shoulders_base)
@@ -578,7 +576,7 @@ class LocomotionController:
         cfg = self.config
         if self._footholds_checked and math.isfinite(x0.sum() + cmd.sum() + t_stance.sum()
                                                      + t_remaining.sum()):
-            return _heuristic_core(x0[:2], x0[5], x0[6:9], x0[11], cmd, self.shoulders_base,
+            return footholds_unchecked(x0[:2], x0[5], x0[6:9], x0[11], cmd, self.shoulders_base,
                                    t_stance, t_remaining, cfg.height, cfg.k_heuristic,
                                    cfg.max_offset, self.mpc.params.g)
         holds = heuristic_footholds(x0[:2], x0[5], x0[6:9], x0[11], cmd, self.shoulders_base,
@@ -588,7 +586,7 @@ class LocomotionController:
         return holds
 
     def shifted_shoulders(self, x0, cmd, x_ref, shoulders, stance_duration) -> np.ndarray:
-        """Shoulder references shifted by the velocity heuristic (spec §4: "optionally
+        """Shoulder references shifted by the velocity heuristic (``docs/formulation.md`` §4: "optionally
         shifted by a velocity heuristic"): the heuristic's offset from the shoulder, from the
         measured velocity, carried along the reference yaw. Pure (expert policies use it).
 

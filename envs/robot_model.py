@@ -1,6 +1,6 @@
 """Solo-12 model files and constants shared by the simulator and the controllers.
 
-The stock URDF is the one of the ``example-robot-data`` wheel (spec ``solo12.md``); it is
+The stock URDF is the one of the ``example-robot-data`` wheel (``docs/robot.md``); it is
 never copied into the repository. :func:`lean_urdf_path` derives, at run time, a copy with
 primitive collision shapes (sphere feet, boxes elsewhere) because the 17 convex-hull mesh
 shapes of the stock model dominate PyBullet's step time.

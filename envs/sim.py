@@ -5,7 +5,7 @@ process (vectorised envs, tests). The hot paths :meth:`Solo12Sim.step` and
 :meth:`Solo12Sim.state` make a fixed, small number of PyBullet calls and no per-joint Python
 loops: one ``setJointMotorControlArray`` + ``stepSimulation``; one ``getJointStates``.
 
-Conventions (spec ``solo12.md``): world z up, ground at z = 0, quaternions x, y, z, w, feet
+Conventions (``docs/robot.md``): world z up, ground at z = 0, quaternions x, y, z, w, feet
 FL, FR, HL, HR, joint torques in the order of :data:`~envs.robot_model.ACTUATED_JOINTS`.
 """
 

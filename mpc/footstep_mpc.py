@@ -1,6 +1,6 @@
-"""The footstep-optimising MPC of spec ``footstep-mpc.md`` and the plain force MPC.
+"""The footstep-optimising MPC of ``docs/formulation.md`` and the plain force MPC.
 
-One QP builder serves both (spec §7):
+One QP builder serves both (``docs/formulation.md`` §7):
 
 * ``optimize_footsteps=True``: the augmented model ``Y = [X; P]`` with a step node
   (input ``ΔP`` → ``dp``) before every touchdown row of the gait matrix; the bilinear
@@ -12,7 +12,7 @@ One QP builder serves both (spec §7):
 The step nodes keep ``X`` unchanged, and ``P`` only changes at step nodes, so the QP keeps
 as decision variables the states ``X_1..X_N`` at the dynamic-node boundaries, the forces
 of the stance feet and the ``dp`` of every step node; foot positions are the affine map
-``P_k = P0 + T_k·dp``. This is the spec's problem with the equalities ``P⁺ = P`` and
+``P_k = P0 + T_k·dp``. This is the problem of ``docs/formulation.md`` with the equalities ``P⁺ = P`` and
 ``X⁺ = X`` substituted, so costs and optimum are the same.
 
 The sparsity pattern (``_Pattern``) is built once per gait matrix and cached together with
@@ -48,7 +48,7 @@ def skew(v: np.ndarray) -> np.ndarray:
 
 def gait_structure(gait: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Contacts per node (N, 4) bool, and for every step node its dynamic-node index (S,)
-    and landing feet (S, 4) bool (spec §1, §3: a step node before each row r > 0 whose
+    and landing feet (S, 4) bool (``docs/formulation.md`` §1, §3: a step node before each row r > 0 whose
     landing set is non-empty)."""
     contacts = gait_contacts(gait)
     row_start = np.concatenate([[0], np.cumsum(gait[:, 0])[:-1]])
@@ -60,7 +60,7 @@ def gait_structure(gait: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
 
 @dataclass
 class Plan:
-    """Result of :meth:`FootstepMPC.solve` (spec §10)."""
+    """Result of :meth:`FootstepMPC.solve` (``docs/formulation.md`` §10)."""
 
     states: np.ndarray            #: (N+1, 12) X at the dynamic-node boundaries
     forces: np.ndarray            #: (N, 4, 3) world forces, zero rows for feet in the air
@@ -69,7 +69,7 @@ class Plan:
     step_nodes: np.ndarray        #: (S,) dynamic-node index that follows each step node
     landing: np.ndarray           #: (S, 4) landing feet of each step node
     contacts: np.ndarray          #: (N, 4) contact flags per dynamic node
-    cost: float                   #: total cost of spec §4 at the returned solution
+    cost: float                   #: total cost of ``docs/formulation.md`` §4 at the returned solution
     cost_terms: dict              #: the cost split by term
     status: str                   #: OSQP status of the last QP, or "fallback: ..." / "cold fallback: ..."
     iterations: int               #: SQP iterations run
@@ -307,7 +307,7 @@ class _Pattern:
 
 
 class FootstepMPC:
-    """Footstep-optimising MPC (spec §10), or the plain force MPC with
+    """Footstep-optimising MPC (``docs/formulation.md`` §10), or the plain force MPC with
     ``params.optimize_footsteps=False``.
 
     :param params: all weights, limits and solver tolerances (:class:`MPCParams`).
@@ -332,7 +332,7 @@ class FootstepMPC:
     # ------------------------------------------------------------------ API
     def solve(self, x0, feet, gait, x_ref, shoulders, feet_last=None, footholds=None,
               max_iterations: int = 1) -> Plan:
-        """Solve the MPC problem from state ``x0``; see spec §10 for the arguments.
+        """Solve the MPC problem from state ``x0``; see ``docs/formulation.md`` §10 for the arguments.
 
         Never raises for a failed QP: the shifted previous plan is returned with
         ``fallback=True`` and ``status="fallback: <osqp status>"``. The same happens when
@@ -348,7 +348,7 @@ class FootstepMPC:
         Iw_inv = R @ self._inertia_inv @ np.swapaxes(R, 1, 2)             # I_w⁻¹ per node
         P_fixed = None if pat.bilinear else self._fixed_feet(pat, feet, footholds)
 
-        # Linearisation point: the time-shifted previous solution (spec §5, RTI). The plain
+        # Linearisation point: the time-shifted previous solution (``docs/formulation.md`` §5, RTI). The plain
         # force MPC in constraint mode is linear, so it needs no guess unless ADMM starts
         # from it (a new workspace, or osqp_warm_start="shifted").
         fresh_pattern = pat.solver is None
@@ -586,7 +586,7 @@ class FootstepMPC:
             Qp = (pat.node_of_pair @ Q.reshape(pat.K, 9)).reshape(N, 3, 3) # ω ← p per node
             vals[pat.A_slices["omega_p"]] = Qp[1:].ravel()
             vals[pat.A_slices["omega_dp"]] = -Q[pat.tri_pair, :, pat.tri_axis].ravel()
-            # Constant of the linearised torque: −skew(f̄)([P0 − P̄; 0] + p̄) (spec §5).
+            # Constant of the linearised torque: −skew(f̄)([P0 − P̄; 0] + p̄) (``docs/formulation.md`` §5).
             P0 = np.zeros((pat.K, 3))
             P0[:, :2] = feet[pat.pi] - P_lin[pat.pk, pat.pi]
             P0 += p_lin[pat.pk]
@@ -634,7 +634,7 @@ class FootstepMPC:
 
     def cost(self, pat: _Pattern, X, forces, feet_nodes, holds, dp, x_ref, shoulders,
              feet_last) -> tuple[float, dict]:
-        """The cost of spec §4 of a trajectory, split by term (node 0's constant terms
+        """The cost of ``docs/formulation.md`` §4 of a trajectory, split by term (node 0's constant terms
         included, so the total compares with an independent solver's)."""
         p = self.params
         err = X - x_ref

@@ -1,4 +1,4 @@
-"""Gait matrices and the controller's gait clock (spec ``footstep-mpc.md`` §1).
+"""Gait matrices and the controller's gait clock (``docs/formulation.md`` §1).
 
 A gait matrix ``G`` is an integer array of rows ``[n, c_FL, c_FR, c_HL, c_HR]``: ``n`` nodes
 (``n >= 1``) spent with the contact configuration ``c`` (``c_i = 1``: foot ``i`` on the
@@ -91,7 +91,7 @@ def contacts_to_gait(C) -> np.ndarray:
 
 
 def roll_gait(G) -> np.ndarray:
-    """Roll a gait matrix by one node (spec §1).
+    """Roll a gait matrix by one node (``docs/formulation.md`` §1).
 
     The first row loses one node and that node's contact row is appended at the end: it is
     merged into the last row when the contacts match, otherwise a new row with ``n = 1`` is
@@ -113,7 +113,7 @@ def roll_gait(G) -> np.ndarray:
 
 
 def landing_feet(G) -> list[tuple[int, np.ndarray]]:
-    """Landing feet ``L_r`` of each row ``r > 0`` (spec §1).
+    """Landing feet ``L_r`` of each row ``r > 0`` (``docs/formulation.md`` §1).
 
     :param G: ``(R, 5)`` gait matrix.
     :returns: ``[(r, mask), ...]`` in row order for each row ``r > 0`` whose landing set is

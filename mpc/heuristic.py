@@ -1,10 +1,10 @@
-"""Heuristic footholds: Raibert + capture point (``solo12.md``, "Locomotion references").
+"""Heuristic footholds: Raibert + capture point (``docs/robot.md``, "Locomotion references").
 
 Per foot, in the horizontal frame (base yaw only, origin at the base)::
 
     p = shoulder + (t_stance/2)·v + k·(v − v_cmd) + ½·√(h/g)·(v × ω_cmd)
 
-with ``v`` the **measured** base velocity (the spec formula and the QRW code; the first
+with ``v`` the **measured** base velocity (the formula of ``docs/robot.md`` and the QRW code; the first
 term is *not* ``(t_stance/2)·v_cmd``), ``v_cmd``/``ω_cmd`` the command. The deviation
 ``p − shoulder`` is clamped to ``±max_offset`` per axis. The foothold is then carried along
 the base motion predicted over the foot's remaining swing time at the measured constant
@@ -18,7 +18,7 @@ import numpy as np
 
 from .references import SOLO12_HEIGHT, SOLO12_SHOULDERS, arc_displacement, rotate_xy
 
-__all__ = ["heuristic_footholds"]
+__all__ = ["footholds_unchecked", "heuristic_footholds"]
 
 
 def _per_foot(value, name: str) -> np.ndarray:
@@ -93,10 +93,10 @@ def heuristic_footholds(
         sh = sh[:, :2]
     ts = _per_foot(t_stance, "t_stance")
     tr = _per_foot(t_remaining, "t_remaining")
-    return _footholds(base, yaw, v, wz, cmd, sh, ts, tr, height, k, max_offset, g)
+    return footholds_unchecked(base, yaw, v, wz, cmd, sh, ts, tr, height, k, max_offset, g)
 
 
-def _footholds(base, yaw, v, wz, cmd, sh, ts, tr, height, k, max_offset, g) -> np.ndarray:
+def footholds_unchecked(base, yaw, v, wz, cmd, sh, ts, tr, height, k, max_offset, g) -> np.ndarray:
     """:func:`heuristic_footholds` on validated inputs: float arrays ``base (2|3,)``,
     ``v (2|3,)``, ``cmd (3,)``, ``sh (4, 2)``, ``ts (4,)``, ``tr (..., 4)`` (the controller
     calls it directly once its inputs are known to be valid)."""

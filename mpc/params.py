@@ -1,4 +1,4 @@
-"""Parameters of the footstep-optimising MPC (spec ``footstep-mpc.md`` §8, weight convention of §4)."""
+"""Parameters of the footstep-optimising MPC (``docs/formulation.md`` §8, weight convention of §4)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ SOLO12_INERTIA = (
 )
 #: State weights of the QRW footstep planner, ½·w·r² convention.
 QRW_W_STATE = (0.09, 0.09, 4.0, 0.81, 1.0, 0.16, 0.675, 1.2, 2.0, 0.00225, 0.0049, 0.001)
-#: State weights of the force MPC that trotted in PyBullet here (``solo12.md``).
+#: State weights of the force MPC that trotted in PyBullet here (``docs/robot.md``).
 FORCE_MPC_W_STATE = (4.0, 4.0, 400.0, 0.0625, 0.0625, 100.0, 0.04, 0.04, 0.04, 0.0, 0.0, 0.09)
 
 
@@ -32,7 +32,7 @@ def _as_tuple(value, length: int, name: str) -> tuple:
 class MPCParams:
     """All parameters of :class:`mpc.FootstepMPC`.
 
-    Defaults are the QRW values of spec §8. Every weight multiplies a squared residual
+    Defaults are the QRW values of ``docs/formulation.md`` §8. Every weight multiplies a squared residual
     as ``½·w·r²``.
 
     :param dt: node duration (s), > 0.
@@ -137,7 +137,7 @@ class MPCParams:
         return np.asarray(self.w_state, dtype=float)
 
     def friction_matrix(self) -> tuple[np.ndarray, np.ndarray]:
-        """Pyramid rows ``C f <= b`` of spec §4 (6×3, 6)."""
+        """Pyramid rows ``C f <= b`` of ``docs/formulation.md`` §4 (6×3, 6)."""
         mu = self.mu
         C = np.array([
             [1.0, 0.0, -mu],
@@ -161,7 +161,7 @@ class MPCParams:
 
     @classmethod
     def force_mpc(cls, **changes) -> "MPCParams":
-        """The plain force MPC that trotted in PyBullet here (``solo12.md``): hard friction
+        """The plain force MPC that trotted in PyBullet here (``docs/robot.md``): hard friction
         pyramid, footholds as inputs, tiny force weight."""
         base = dict(w_state=FORCE_MPC_W_STATE, w_force=1e-10, friction="constraint",
                     optimize_footsteps=False)

@@ -1,4 +1,4 @@
-"""Reference states and shoulder tracks built from a velocity command (spec §4 ``Xref``, ``Psh``).
+"""Reference states and shoulder tracks built from a velocity command (``docs/formulation.md`` §4 ``Xref``, ``Psh``).
 
 The command ``(vx, vy, wz)`` is given in the horizontal frame (base yaw only) and held
 constant over the horizon: the reference is the exact constant-twist motion from ``p0``.
@@ -13,6 +13,7 @@ __all__ = [
     "SOLO12_SHOULDERS",
     "arc_displacement",
     "build_reference",
+    "reference_unchecked",
     "rotate_xy",
     "yaw_rotation",
 ]
@@ -138,10 +139,10 @@ def build_reference(
         raise ValueError(f"height must be finite, got {height}")
     if not np.isfinite(v_shift_gain):
         raise ValueError(f"v_shift_gain must be finite, got {v_shift_gain}")
-    return _reference(p0, yaw0, cmd, int(n_nodes), dt, height, _shoulders(shoulders_base), v_shift_gain)
+    return reference_unchecked(p0, yaw0, cmd, int(n_nodes), dt, height, _shoulders(shoulders_base), v_shift_gain)
 
 
-def _reference(p0, yaw0, cmd, n, dt, height, sh, v_shift_gain):
+def reference_unchecked(p0, yaw0, cmd, n, dt, height, sh, v_shift_gain):
     """:func:`build_reference` on validated inputs: float arrays ``p0 (2|3,)``,
     ``cmd (3,)``, ``sh (4, 2)`` and an int ``n`` (the controller calls it directly once
     its inputs are known to be valid)."""

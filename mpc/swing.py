@@ -1,4 +1,4 @@
-"""Swing-foot trajectories of the 4 feet (``solo12.md``, "Locomotion references").
+"""Swing-foot trajectories of the 4 feet (``docs/robot.md``, "Locomotion references").
 
 xy: a 5th-order polynomial per foot, re-solved (:meth:`SwingTrajectory.replan`) from the
 current position/velocity/acceleration to the target with zero final velocity and
