@@ -86,10 +86,12 @@ def scale_to_limit(tau: np.ndarray, gravity: np.ndarray, lim: float) -> np.ndarr
 #: turning drift otherwise exceed 0.02 m/s), and roll/pitch 0.81/1.0 → 4/5 with their rates
 #: 0.0023/0.0049 → 0.05, which keep the trunk level after a push so that the next step,
 #: not a tilting stance, absorbs it (2.0 N·s push grid in place, 32 runs: heuristic
-#: 0.875 → 0.94, mpc 0.50 → 0.81). The force MPC had its own weights (z 400, yaw 100,
+#: 0.875 → 0.94, mpc 0.50 → 0.81), and the height weight 4 → 40 (with level roll and pitch,
+#: height had become the cheapest thing to give up: at 1.0 m/s the base sank to 0.17 m and
+#: a knee touched the ground). The force MPC had its own weights (z 400, yaw 100,
 #: roll/pitch 0.0625); footholds chosen by the footstep MPC were then executed by forces
 #: planned for another cost, and the expert fell in turning walks it survives in ``walk``.
-MPC_PLANNER_W_STATE = (20.0, 20.0, 4.0, 4.0, 5.0, 4.0, 0.675, 1.2, 2.0, 0.05, 0.05, 0.1)
+MPC_PLANNER_W_STATE = (20.0, 20.0, 40.0, 4.0, 5.0, 4.0, 0.675, 1.2, 2.0, 0.05, 0.05, 0.1)
 
 #: State weights of the heuristic planner's force MPC: those of ``docs/robot.md`` (z 400,
 #: yaw 100, which its Raibert footholds track best) with roll/pitch 0.0625 → 4 and their

@@ -1,0 +1,57 @@
+"""Each cause of a fall found by the fall analysis (issue "The MPC must be an expert in the
+env"), as the scenario that fell and now walks."""
+
+import math
+
+import numpy as np
+import pytest
+
+from agents import MPCExpert
+from envs.walking import run_walk, scenario_walk_kwargs
+from train.suites import make_env, suite_kwargs, suite_scenario
+
+pytestmark = pytest.mark.slow
+
+
+def _episode(suite: str, seed: int, policy_cls):
+    env = make_env(suite_kwargs(suite))
+    try:
+        policy = policy_cls(env)
+        obs, info = env.reset(seed=seed)
+        while True:
+            action, _ = policy.predict(obs)
+            obs, _, term, trunc, info = env.step(action)
+            if term or trunc:
+                return term, info
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("seed", [778, 780])
+def test_expert_walks_the_turning_walks_that_walk_survives(seed):
+    """The expert fell at 7.9 s (778) and 7.3 s (780) in the env while the mpc planner walks
+    both in ``walk``: its footholds were executed by a force MPC with another cost, and each
+    decision solved from the lift-off point (the step cost pulled steps back). Now both MPCs
+    share one cost and the expert re-plans as the controller does each cycle."""
+    scenario, seconds = suite_scenario(f"flat:{seed}")
+    assert abs(scenario["command"][2]) > 0.4          # turning, the case that failed
+    assert not run_walk("mpc", duration=seconds, **scenario_walk_kwargs(scenario)).summary["fell"]
+    fell, info = _episode("flat", seed, MPCExpert)
+    assert not fell, f"fell at {info['t']:.2f} s ({info['fall_cause']})"
+
+
+def test_heuristic_recovers_a_forward_push_just_after_touchdown():
+    """A 2.0 N·s forward push at gait phase 0 toppled the trot about its support diagonal
+    (the stance legs saturated and per-joint clipping bent their forces; the trunk pitched
+    0.45 rad): legs now scale as a whole and the force MPC weighs roll and pitch."""
+    summary = run_walk("heuristic", command=(0, 0, 0), duration=4.5, pushes=[(3.0, 2.0, 0.0)]).summary
+    assert not summary["fell"]
+
+
+@pytest.mark.parametrize("planner", ["heuristic", "mpc"])
+def test_trot_at_one_metre_per_second(planner):
+    """1.0 m/s fell at 5.6 s (mpc) and 8.8 s (heuristic): the hind feet lagged their swing
+    (rising to 0.15 m) and landed late; the swing PD is now twice as stiff."""
+    s = run_walk(planner, command=(1.0, 0.0, 0.0), duration=10.0).summary
+    assert not s["fell"]
+    assert s["vx_rmse"] <= 0.02 and s["vy_rmse"] <= 0.02 and s["wz_rmse"] <= 0.05
