@@ -93,10 +93,12 @@ def scale_to_limit(tau: np.ndarray, gravity: np.ndarray, lim: float) -> np.ndarr
 #: planned for another cost, and the expert fell in turning walks it survives in ``walk``.
 MPC_PLANNER_W_STATE = (20.0, 20.0, 40.0, 4.0, 5.0, 4.0, 0.675, 1.2, 2.0, 0.05, 0.05, 0.1)
 
-#: State weights of the heuristic planner's force MPC: those of ``docs/robot.md`` (z 400,
-#: yaw 100, which its Raibert footholds track best) with roll/pitch 0.0625 → 4 and their
-#: rates 0 → 0.01, so that a push is absorbed by the next step instead of a tilting stance.
-FORCE_PLANNER_W_STATE = (4.0, 4.0, 400.0, 4.0, 4.0, 100.0, 0.04, 0.04, 0.04, 0.01, 0.01, 0.09)
+#: State weights of the heuristic planner's force MPC (``docs/robot.md``: z 400, yaw 100,
+#: roll/pitch 0.0625). Weighing roll/pitch 1–4 made it recover a 2 N·s forward push at
+#: touchdown but put the swing feet 2.5–3 cm off their locked targets (3 mm with these),
+#: so the heuristic planner keeps them; the env's force MPC plans with the footstep MPC's
+#: cost (``force_params=None``) instead.
+FORCE_PLANNER_W_STATE = (4.0, 4.0, 400.0, 0.0625, 0.0625, 100.0, 0.04, 0.04, 0.04, 0.0, 0.0, 0.09)
 
 #: Largest |vx|, |vy|, |wz| accepted as a command.
 COMMAND_LIMITS = (1.5, 1.0, 2.0)

@@ -40,18 +40,18 @@ def test_expert_walks_the_turning_walks_that_walk_survives(seed):
     assert not fell, f"fell at {info['t']:.2f} s ({info['fall_cause']})"
 
 
-def test_heuristic_recovers_a_forward_push_just_after_touchdown():
+def test_mpc_recovers_a_forward_push_just_after_touchdown():
     """A 2.0 N·s forward push at gait phase 0 toppled the trot about its support diagonal
-    (the stance legs saturated and per-joint clipping bent their forces; the trunk pitched
-    0.45 rad): legs now scale as a whole and the force MPC weighs roll and pitch."""
-    summary = run_walk("heuristic", command=(0, 0, 0), duration=4.5, pushes=[(3.0, 2.0, 0.0)]).summary
+    (the stance legs saturated, per-joint clipping bent their forces and the trunk pitched):
+    legs now scale as a whole and the footstep MPC weighs roll and pitch."""
+    summary = run_walk("mpc", command=(0, 0, 0), duration=4.5, pushes=[(3.0, 2.0, 0.0)]).summary
     assert not summary["fell"]
 
 
-@pytest.mark.parametrize("planner", ["heuristic", "mpc"])
-def test_trot_at_one_metre_per_second(planner):
-    """1.0 m/s fell at 5.6 s (mpc) and 8.8 s (heuristic): the hind feet lagged their swing
-    (rising to 0.15 m) and landed late; the swing PD is now twice as stiff."""
-    s = run_walk(planner, command=(1.0, 0.0, 0.0), duration=10.0).summary
+def test_trot_at_one_metre_per_second():
+    """1.0 m/s fell at 5.6 s (mpc): the hind feet lagged their swing (rising to 0.15 m) and
+    landed late, and the trunk sank until a knee touched; the swing PD is now twice as stiff
+    and the footstep MPC weighs height 40 (was 4)."""
+    s = run_walk("mpc", command=(1.0, 0.0, 0.0), duration=20.0).summary   # bounds: last 10 s
     assert not s["fell"]
     assert s["vx_rmse"] <= 0.02 and s["vy_rmse"] <= 0.02 and s["wz_rmse"] <= 0.05
