@@ -244,6 +244,19 @@ def test_bad_actions(env):
         (dict(reward_weights={"alive": float("nan")}), "reward_weights"),
         (dict(tracking_sigma=(0.0, 0.1)), "tracking_sigma"),
         (dict(controller_config="trot"), "controller_config"),
+        # numbers only: no strings, bools or complex numbers converted behind the caller's back
+        (dict(action_scale="0.1"), "action_scale"),
+        (dict(action_scale=True), "action_scale"),
+        (dict(command_change_prob=True), "command_change_prob"),
+        (dict(init_noise=0.01 + 0j), "init_noise"),
+        (dict(friction_range=("0.5", "1.0")), "friction_range"),
+        (dict(command_range=(("0", "1"), (0, 0), (0, 0))), "command_range"),
+        (dict(tracking_sigma=(0.05, 1j)), "tracking_sigma"),
+        (dict(reward_weights={"alive": "1"}), "reward_weights"),
+        # at least one decision per episode
+        (dict(episode_seconds=0.01), "episode_seconds"),
+        (dict(episode_seconds=0.15), "episode_seconds"),
+        (dict(decision="cycle", episode_seconds=0.01), "episode_seconds"),
     ],
 )
 def test_bad_arguments(kwargs, name):
@@ -262,6 +275,121 @@ def test_bad_controller_config_and_options(env):
         env.reset(seed=0, options={"friction": 0.5})
     with pytest.raises(ValueError, match="command"):
         env.reset(seed=0, options={"command": (5.0, 0.0, 0.0)})
+
+
+def test_episode_seconds_allows_one_decision_at_least():
+    with pytest.raises(ValueError) as exc:
+        Solo12FootstepEnv(episode_seconds=0.01)
+    assert "episode_seconds" in str(exc.value) and "[0.16, 600]" in str(exc.value)
+    with pytest.raises(ValueError, match=r"episode_seconds .*\[0\.02, 600\]"):
+        Solo12FootstepEnv(decision="cycle", episode_seconds=0.01)
+    e = Solo12FootstepEnv(episode_seconds=0.16)
+    try:
+        assert e.max_decisions == 1
+        e.reset(seed=0)
+        _, _, term, trunc, info = e.step(ZERO)
+        assert (term, trunc) == (False, True) and info["t"] == pytest.approx(0.16)
+    finally:
+        e.close()
+    c = Solo12FootstepEnv(decision="cycle", episode_seconds=0.02)
+    assert c.max_decisions == 1
+    c.close()
+
+
+def test_bad_reset_options_name_the_option(env):
+    for options in ({"command": "fast"}, {"command": (1.0, 2.0)}, {"command": (0.1, float("nan"), 0.0)},
+                    {"command": (5.0, 0.0, 0.0)}, {"command": (0.1, 0.0, 1j)}, {"command": (True, 0, 0)}):
+        with pytest.raises(ValueError) as exc:
+            env.reset(seed=0, options=options)
+        message = str(exc.value)
+        assert 'options["command"]' in message and "three finite numbers" in message, message
+        assert "(1.5, 1.0, 2.0)" in message, message
+    with pytest.raises(ValueError, match="unknown key.*'vx'"):
+        env.reset(seed=0, options={"vx": 1})
+    for options in ([("command", (0.1, 0, 0))], "command"):
+        with pytest.raises(ValueError, match="options must be a dict or None"):
+            env.reset(seed=0, options=options)
+    _, info = env.reset(seed=0, options={"command": np.array([0.2, 0, 0], dtype=np.float32)})
+    assert info["scenario"]["command"] == (pytest.approx(0.2), 0.0, 0.0)
+    env.reset(seed=0, options={"command": None})   # None: the drawn command
+    env.reset(seed=0, options={})
+
+
+def test_non_real_actions_are_refused(env):
+    env.reset(seed=0)
+    for bad in (np.array([1j] * 8), np.zeros(8, dtype=complex), np.ones(8, dtype=bool), ["0.1"] * 8,
+                [None] * 8):
+        with pytest.raises(ValueError, match="action"):
+            env.step(bad)
+        with pytest.raises(ValueError, match="action"):
+            env.unwrapped.action_to_footholds(bad)
+    with pytest.raises(ValueError, match="world_xy"):
+        env.footholds_to_action(np.zeros((4, 2), dtype=complex))
+    env.step(np.zeros(8, dtype=int))   # integers are numbers
+
+
+def test_step_after_the_end_raises_until_reset():
+    # truncation: one decision per episode
+    e = Solo12FootstepEnv(episode_seconds=0.16)
+    try:
+        e.reset(seed=0)
+        assert e.step(ZERO)[3]
+        for _ in range(2):   # and stays refused
+            with pytest.raises(RuntimeError, match=r"truncated.*call reset\(\)"):
+                e.step(ZERO)
+        e.reset(seed=1)
+        assert e.step(ZERO)[3]   # a new episode steps again
+    finally:
+        e.close()
+    # termination: an 8-10 N·s push (the robot weighs 2.5 kg) topples the zero-action walk
+    f = Solo12FootstepEnv(push_impulse_range=(8.0, 10.0), push_interval_range=(0.1, 0.2))
+    try:
+        f.reset(seed=11)
+        for _ in range(8):
+            _, _, term, trunc, info = f.step(ZERO)
+            if term:
+                break
+        assert term and not trunc and info["fallen"]
+        with pytest.raises(RuntimeError, match=r"terminated: the robot fell .*call reset\(\)"):
+            f.step(ZERO)
+        assert f.render() is None and f.settable_feet().shape == (4,)   # reading still works
+        f.reset(seed=11)
+        assert not f.step(ZERO)[2]
+    finally:
+        f.close()
+
+
+def test_parts_of_the_split_env():
+    from envs.footstep import OBS_FIELDS, OBS_SIZE, Scenario
+    from envs.footstep.gait_tables import GaitTables
+    from mpc.gait import gait_contacts, make_gait
+
+    # the layout is the table of sizes, contiguous, in the documented order
+    assert [name for name, _ in OBS_FIELDS] == list(OBS_LAYOUT)
+    assert OBS_SIZE == 67 and OBS_LAYOUT["prev_action"] == slice(59, 67)
+    start = 0
+    for name, size in OBS_FIELDS:
+        assert OBS_LAYOUT[name] == slice(start, start + size)
+        start += size
+    # the scenario: a frozen record whose to_dict() is info["scenario"]
+    e = Solo12FootstepEnv(push_impulse_range=(0.5, 1.0), command_change_prob=0.5)
+    try:
+        assert e.scenario is None
+        _, info = e.reset(seed=5)
+        scen = e.scenario
+        assert isinstance(scen, Scenario) and scen.to_dict() == info["scenario"]
+        assert list(info["scenario"]) == ["command", "command_changes", "friction", "added_mass", "pushes",
+                                          "joint_noise"]
+        assert type(info["scenario"]) is dict and info["scenario"] is not scen.to_dict()
+        with pytest.raises(AttributeError):
+            scen.friction = 0.1
+        # the default trot: lift-offs every 8 nodes, FR + HL at node 0
+        g = GaitTables.from_contacts(gait_contacts(make_gait("trot", 16)), 0.02)
+        assert g.N == 16 and list(np.flatnonzero(g.liftoff_any)) == [0, 8]
+        assert np.array_equal(g.liftoff[0], [False, True, True, False])
+        assert set(g.next_liftoff_gap[[0, 8]]) == {8}
+    finally:
+        e.close()
 
 
 # --------------------------------------------------------------------------- footholds
@@ -333,11 +461,14 @@ def test_chosen_footholds_are_where_the_feet_land(track_nominal):
         assert not term
         # After the step the feet that lifted off have landed on their targets: exactly the
         # decision's when the target is fixed; otherwise the offset rides on the heuristic
-        # re-computed every cycle, which moves with the velocity feedback by a few cm.
-        tol = 0.05 if track_nominal else 1e-12
-        np.testing.assert_allclose(info["targets"][lifting], chosen[lifting], atol=tol)
+        # re-computed every cycle (its velocity feedback moves it; the exact rule is
+        # test_controller.py::test_foothold_offsets_ride_on_the_heuristic_every_cycle).
+        if not track_nominal:
+            np.testing.assert_allclose(info["targets"][lifting], chosen[lifting], atol=1e-12)
         landed = env.sim.foot_positions()[lifting, :2]
-        np.testing.assert_allclose(landed, info["targets"][lifting], atol=0.02)
+        # Within 3 cm: the env's force MPC weighs roll/pitch (the footstep MPC's cost), which
+        # makes the trot far more push-robust but lands feet up to 3 cm off (vs < 2 cm).
+        np.testing.assert_allclose(landed, info["targets"][lifting], atol=0.03)
     env.close()
 
 
