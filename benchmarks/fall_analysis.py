@@ -27,14 +27,15 @@ processes (:func:`train.evaluate.run_episodes`), so the figures are those of
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 from collections import defaultdict
 
 import numpy as np
 
 from envs.footstep_env import OBS_LAYOUT
+from train.checks import check_number
+
+from .common import bench_parser, write_json
 
 __all__ = ["fall_episode", "main", "summarize"]
 
@@ -119,7 +120,7 @@ def main(argv: list[str] | None = None) -> dict:
     from train.evaluate import POLICIES, run_episodes
     from train.suites import parse_env_kwargs, suite_kwargs
 
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = bench_parser(__doc__)
     parser.add_argument("--policy", default="mpc", choices=POLICIES)
     parser.add_argument("--checkpoint", default=None, help="for learned policies")
     parser.add_argument("--suite", default="flat")
@@ -127,11 +128,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--seed", type=int, default=0, help="first seed (episode j uses seed + j)")
     parser.add_argument("--env-kwargs", default=None, help="JSON object of env kwargs over the suite's")
     parser.add_argument("--num-workers", type=int, default=2)
-    parser.add_argument("--json", default=None, help="write the falls and the summary here")
     args = parser.parse_args(argv)
     try:
-        if args.episodes < 1:
-            raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+        check_number("--episodes", args.episodes, 1)
         env_kwargs = suite_kwargs(args.suite, parse_env_kwargs(args.env_kwargs))
     except ValueError as exc:
         parser.exit(2, f"fall_analysis: error: {exc}\n")
@@ -152,10 +151,7 @@ def main(argv: list[str] | None = None) -> dict:
                              "clipped", "force_mpc_failures", "saturation", "command"]))
     result = {"policy": args.policy, "suite": args.suite, "seeds": seeds, "episodes": n,
               "falls": falls, "by_cause": rows}
-    if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump(result, fh, indent=2)
-    return result
+    return write_json(result, args.json)
 
 
 if __name__ == "__main__":

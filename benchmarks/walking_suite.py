@@ -18,14 +18,14 @@ Example: ``python -m benchmarks.walking_suite commands --planner heuristic mpc``
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 import multiprocessing as mp
 import sys
 import time
 
 import numpy as np
+
+from .common import bench_parser, write_json
 
 SIX_COMMANDS = [(0.3, 0.0, 0.0), (0.6, 0.0, 0.0), (-0.2, 0.0, 0.0), (0.0, 0.3, 0.0),
                 (0.0, 0.0, 0.6), (0.4, 0.2, 0.4)]
@@ -194,7 +194,7 @@ COMMANDS = {"commands": cmd_commands, "stand": cmd_stand, "fastest": cmd_fastest
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = bench_parser(__doc__)
     parser.add_argument("what", choices=sorted(COMMANDS))
     parser.add_argument("--planner", nargs="+", default=["heuristic", "mpc"], choices=["heuristic", "mpc"])
     parser.add_argument("--duration", type=float, default=20.0)
@@ -203,12 +203,8 @@ def main(argv=None) -> int:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--suite", default="flat", help="replay: the env suite of the scenarios")
     parser.add_argument("--episodes", type=int, default=100, help="replay: scenarios (seeds from --seed)")
-    parser.add_argument("--json", help="write the rows as JSON")
     args = parser.parse_args(argv)
-    rows = COMMANDS[args.what](args)
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(rows, fh, indent=2, default=str)
+    write_json(COMMANDS[args.what](args), args.json)
     return 0
 
 
