@@ -38,27 +38,45 @@ _LEGS = np.arange(4)
 _LEG_BLOCKS = np.arange(4 * 3 * 18).reshape(4, 3, 18)[:, :, 6:].reshape(4, 3, 4, 3)[_LEGS, :, _LEGS, :]
 
 
+def _yaw(x, y, z, w, atan2):
+    return atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def _rpy(x, y, z, w, atan2, asin_clipped):
+    """The one ZYX roll/pitch/yaw formula of a quaternion x, y, z, w; the scalar helpers run
+    it on Python floats with :mod:`math`, the vectorised one on arrays with numpy (whose
+    SIMD arctan2/arcsin may differ from ``math`` in the last bit, so each keeps its own)."""
+    roll = atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = asin_clipped(2 * (w * y - z * x))
+    return roll, pitch, _yaw(x, y, z, w, atan2)
+
+
+def _math_asin_clipped(s: float) -> float:
+    return math.asin(max(-1.0, min(1.0, s)))
+
+
+def _np_asin_clipped(s: np.ndarray) -> np.ndarray:
+    return np.arcsin(np.clip(s, -1.0, 1.0))
+
+
+def _floats(quat_xyzw):
+    return quat_xyzw.tolist() if isinstance(quat_xyzw, np.ndarray) else quat_xyzw
+
+
 def yaw_from_quat(quat_xyzw) -> float:
     """Yaw (ZYX) of a quaternion x, y, z, w, with Python floats (cheap per tick)."""
-    x, y, z, w = quat_xyzw.tolist() if isinstance(quat_xyzw, np.ndarray) else quat_xyzw
-    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return _yaw(*_floats(quat_xyzw), math.atan2)
 
 
 def rpy_from_quat(quat_xyzw) -> tuple[float, float, float]:
     """Roll, pitch, yaw (ZYX) of a quaternion x, y, z, w, with Python floats."""
-    x, y, z, w = quat_xyzw.tolist() if isinstance(quat_xyzw, np.ndarray) else quat_xyzw
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    return roll, pitch, math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return _rpy(*_floats(quat_xyzw), math.atan2, _math_asin_clipped)
 
 
 def rpy_from_quats(quats_xyzw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Roll, pitch, yaw (ZYX) arrays of ``(T, 4)`` quaternions x, y, z, w (vectorised, for
-    logs after a loop)."""
-    x, y, z, w = np.asarray(quats_xyzw, dtype=float).T
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
-    return roll, pitch, np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    logs after a loop; :func:`envs.controller.quat_to_rpy` is its ``(3,)`` form)."""
+    return _rpy(*np.asarray(quats_xyzw, dtype=float).T, np.arctan2, _np_asin_clipped)
 
 
 def quat_to_matrix(quat_xyzw: np.ndarray) -> np.ndarray:

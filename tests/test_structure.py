@@ -90,3 +90,40 @@ def test_benchmark_parser_and_json_ending(tmp_path):
     assert write_json(res, str(out)) is res
     assert json.loads(out.read_text()) == {"median": 1.5, "runs": [1.0, 2.0]}
     assert write_json(res, None) is res
+
+
+def test_argument_checks_take_real_numbers_only():
+    from envs.validation import check_range, check_scalar, check_vector
+
+    assert check_scalar("x", np.float32(0.5), 0, 1) == 0.5 and check_scalar("x", 1, 0, 1) == 1.0
+    assert check_scalar("x", np.array(0.25), 0, 1) == 0.25
+    for bad in ("0.1", True, np.bool_(False), 0.1 + 0j, np.complex128(0.1), None, [0.1], float("nan")):
+        with pytest.raises(ValueError, match=r"^x must be (a )?finite"):
+            check_scalar("x", bad, 0, 1)
+    assert check_range("r", [0, 1], 0, 1) == (0.0, 1.0)
+    for bad in (("0", "1"), (True, False), (0, 1j), (0, None), (0, 1, 2)):
+        with pytest.raises(ValueError, match="^r"):
+            check_range("r", bad, 0, 1)
+    v = check_vector("v", [1, 2.5], (2,))
+    assert v.dtype == np.float64 and v.tolist() == [1.0, 2.5]
+    for bad, why in ((np.array([1j, 0]), "not complex numbers"), ([True, 0], "not booleans"),
+                     (np.ones(2, dtype=bool), "not booleans"), (["1", "2"], "not strings"),
+                     ([1, [2, 3]], "v must be"), ([1, 2, 3], r"got shape \(3,\)"),
+                     ([1, float("inf")], "no NaN or inf")):
+        with pytest.raises(ValueError, match=why):
+            check_vector("v", bad, (2,))
+
+
+def test_one_quaternion_formula_serves_the_scalar_and_vector_helpers():
+    from envs.kinematics import rpy_from_quat, rpy_from_quats, yaw_from_quat
+
+    rng = np.random.default_rng(0)
+    q = rng.normal(size=(200, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q[0] = (0.0, np.sqrt(0.5), 0.0, np.sqrt(0.5))     # pitch +90°: the clipped asin
+    roll, pitch, yaw = rpy_from_quats(q)
+    for i in range(len(q)):
+        r, p_, y = rpy_from_quat(q[i])
+        assert (r, p_, y) == pytest.approx((roll[i], pitch[i], yaw[i]), abs=1e-12)
+        assert yaw_from_quat(q[i]) == y and yaw_from_quat(tuple(q[i])) == y
+    assert pitch[0] == pytest.approx(np.pi / 2)

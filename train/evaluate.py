@@ -51,6 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from envs.kinematics import yaw_from_quat
+from mpc.references import rotate_xy
 
 from .checks import check_choice, check_number
 from .jsonio import json_default
@@ -214,8 +215,7 @@ def run_episode(env, policy, seed: int, recorder: "VideoRecorder | None" = None)
         pos1, yaw1, t1, cmd1 = s.base_pos[:2].copy(), yaw_from_quat(s.base_quat), info["t"], info["command_in_effect"]
         dt = max(t1 - t, 1e-9)
         d = pos1 - pos
-        c, sn = math.cos(yaw), math.sin(yaw)
-        v = np.array([c * d[0] + sn * d[1], -sn * d[0] + c * d[1]]) / dt
+        v = rotate_xy(-yaw, d) / dt                      # horizontal frame of the decision
         cm = 0.5 * (np.asarray(cmd) + np.asarray(cmd1))
         v_err2.append(float(np.sum((v - cm[:2]) ** 2)))
         w_err2.append(float((math.remainder(yaw1 - yaw, 2 * math.pi) / dt - cm[2]) ** 2))
