@@ -2,9 +2,10 @@
 termination flags and every ``info`` entry, bit for bit, recorded from the env before it
 was split into ``envs/footstep/`` (the split must not change a single bit).
 
-A change that *means* to alter the env's behaviour (or the controller's, or the
-simulator's) changes these numbers: re-pin them with ``python -m tests.test_env_pinned``,
-which prints the current fingerprints, and say so in the commit.
+A change that *means* to alter the env's behaviour (or the controller's, the MPC's or the
+simulator's: a controller weight changes them too) changes these numbers: re-pin them with
+``python -m tests.test_env_pinned``, which prints the current fingerprints, and say so in
+the commit. A refactoring must leave them as they are.
 """
 
 from __future__ import annotations
@@ -17,25 +18,34 @@ import pytest
 _PUSHES = {"push_impulse_range": (0.3, 1.0), "push_interval_range": (0.15, 0.35),
            "friction_range": (0.6, 1.0), "added_mass_range": (0.0, 0.4), "command_change_prob": 1.0}
 #: (name, seed, env kwargs, action kind, steps); the pushes cases cross t = 1 s (a command
-#: change), "falls" ends terminated (its strong pushes topple the robot at the 5th step).
+#: change), "falls" ends terminated (an 8-10 N·s push topples the robot at the 2nd step).
 CASES = (
     ("zero-seed3", 3, {}, "zero", 5),
     ("random-seed3", 3, {}, "random", 5),
     ("zero-seed11-pushes", 11, _PUSHES, "zero", 8),
     ("random-seed11-pushes", 11, _PUSHES, "random", 8),
     ("random-seed3-cycle", 3, {"decision": "cycle"}, "random", 5),
-    ("zero-seed11-falls", 11, {**_PUSHES, "push_impulse_range": (1.0, 2.5)}, "zero", 8),
+    ("zero-seed11-falls", 11, {"push_impulse_range": (8.0, 10.0), "push_interval_range": (0.1, 0.2)}, "zero", 8),
 )
 
-#: name -> (sum of observations, sum of rewards, sha256 of everything), recorded from the
-#: pre-split env (commit 1aea2f0).
+#: name -> (sum of observations, sum of rewards, sha256 of everything) with the controller
+#: of commit 84fb00e (footstep MPC height weight 40). The split env gives the same bits as
+#: the pre-split env module (1aea2f0) run beside it in one process, with this controller
+#: and with that of 1aea2f0 (where both gave the fingerprints pinned in commit 48d6223,
+#: "falls" aside: its pushes were 1-2.5 N·s then).
 PINNED = {
-    "zero-seed3": (-31.78045859096892, 6.578343204503758, "c257309797f270b520af9ce726c46635cd8c6e830f522ef5a369a940ab362c2a"),
-    "random-seed3": (-24.92911526822718, 5.988638594174969, "83f03f193e1cca98effa0d25868433151dda4e10ae1e7a85ee4228cd9d2b4b10"),
-    "zero-seed11-pushes": (-111.49698451098811, 9.332666334320644, "248de7b19e1445266cdf467885eeec7716a38b1c53551c2d201b519681e3ecab"),
-    "random-seed11-pushes": (-29.52976523185498, 7.653322492259305, "1b1e532eb6b78c5b0a580dfc81919b8579df90db450fd8179b2f5ca4c67f08b7"),
-    "random-seed3-cycle": (63.20988590678826, 7.588308204167706, "c853f18967f3a631f6aadc25c7c4af8f6bd57d73d92f5eef3b254cb60f227be3"),
-    "zero-seed11-falls": (-18.765372656227555, 4.107182079080626, "5f224e2c1117d44c6099d8b93619536db5833319ef926bfa4777e3bcea9c370a"),
+    "zero-seed3": (-20.46942741148814, 6.675746168923549,
+                   "88ef860a55f101e4c521c0d14e41f967bad4f20ed1f33741f64d73c461160e2d"),
+    "random-seed3": (-18.90000270694145, 6.069315840156991,
+                     "498bf08b8f32ac0dd38799f49e85e84c30f460206c93bef1472bca30fbef7906"),
+    "zero-seed11-pushes": (-130.18887957918923, 9.577284008677687,
+                           "b69c831f0072cee209367cd0678a2ff636a50b7f1e569d426ff8d2ed13d93f7b"),
+    "random-seed11-pushes": (-23.150585061055608, 7.87033103488836,
+                             "7bf1d0d1f995fc5d4f2469abcaa865933bd664b46754e273a8be50f24bfaad82"),
+    "random-seed3-cycle": (63.25250190220186, 7.585143916493641,
+                           "d5ba1b67ac9a4844535f021fac8609cf2a1d8aaf25b5af8b4c5ce3dd8a723d67"),
+    "zero-seed11-falls": (-63.123198976158164, 0.16170219049613332,
+                          "0b8dc9c252ca1baf76f2aed26c05d632f5ad10372ee1e4980594d201349187a3"),
 }
 
 
@@ -67,12 +77,15 @@ def _feed(h, value) -> None:
         raise TypeError(f"cannot fingerprint {type(value).__name__}")
 
 
-def fingerprint(seed: int, kwargs: dict, kind: str, steps: int) -> tuple[float, float, str]:
-    from envs.footstep_env import Solo12FootstepEnv
+def fingerprint(seed: int, kwargs: dict, kind: str, steps: int, env_cls=None) -> tuple[float, float, str]:
+    """``(Σ observations, Σ rewards, sha256)`` of one short episode (``env_cls`` default
+    :class:`envs.footstep_env.Solo12FootstepEnv`)."""
+    if env_cls is None:
+        from envs.footstep_env import Solo12FootstepEnv as env_cls
 
     actions = (np.zeros((steps, 8), dtype=np.float32) if kind == "zero"
                else np.random.default_rng(1234).uniform(-1.2, 1.2, (steps, 8)).astype(np.float32))
-    env = Solo12FootstepEnv(**kwargs)
+    env = env_cls(**kwargs)
     try:
         h = hashlib.sha256()
         obs, info = env.reset(seed=seed)
