@@ -7,7 +7,8 @@ Markdown table (and writes JSON with ``--json``):
 * ``stand``     — standing 10 s (static gait: drift) and trotting in place 20 s;
 * ``fastest``   — the fastest forward command meeting the bounds (0.1 m/s steps to 1.2);
 * ``pushes``    — lateral pushes while trotting in place at 4 gait phases, 0.25 N·s steps;
-* ``push-grid`` — 0.5–3.0 N·s pushes, 8 directions, 4 phases, in place and at 0.3 m/s;
+* ``push-grid`` — 0.5–3.0 N·s pushes, 8 directions, 4 phases, in place and at 0.3 m/s
+  (``--magnitudes``, ``--speeds`` select a slice);
 * ``collision`` — the six commands with the lean and the mesh collision model;
 * ``replay``    — env scenarios (``--suite``, ``--episodes`` seeds from ``--seed``) replayed in
   ``walk`` (:func:`train.suites.suite_scenario`): success per planner, the same seeds that
@@ -151,20 +152,23 @@ def cmd_pushes(args) -> list[dict]:
 
 def cmd_push_grid(args) -> list[dict]:
     """Success rate over 0.5–3.0 N·s, 8 directions, 4 phases, in place and at 0.3 m/s."""
-    mags = [0.5, 1.0, 1.5, 2.0, 2.5, 3.0]
+    mags = args.magnitudes
+    speeds = args.speeds
     dirs = [k * math.pi / 4 for k in range(8)]
     phases = [0.0, 0.25, 0.5, 0.75]
     out = []
     for p in args.planner:
-        jobs = _push_jobs(p, mags, dirs, phases, [0.0, 0.3], args.seed, 6.0)
+        jobs = _push_jobs(p, mags, dirs, phases, speeds, args.seed, 6.0)
         rows = _run_jobs(jobs, args.workers)
-        ok = np.array([not r["fell"] for r in rows]).reshape(2, len(mags), len(dirs), len(phases))
-        row = {"planner": p, "success_rate": float(ok.mean()), "n": int(ok.size),
-               "in_place": float(ok[0].mean()), "at_0.3": float(ok[1].mean())}
+        ok = np.array([not r["fell"] for r in rows]).reshape(len(speeds), len(mags), len(dirs), len(phases))
+        row = {"planner": p, "success_rate": float(ok.mean()), "n": int(ok.size)}
+        for j, v in enumerate(speeds):
+            row["in_place" if v == 0.0 else f"at_{v:g}"] = float(ok[j].mean())
         for j, m in enumerate(mags):
             row[f"{m:.1f}Ns"] = float(ok[:, j].mean())
         out.append(row)
-    cols = ["planner", "success_rate", "n", "in_place", "at_0.3"] + [f"{m:.1f}Ns" for m in mags]
+    cols = ["planner", "success_rate", "n"] + ["in_place" if v == 0.0 else f"at_{v:g}" for v in speeds] \
+        + [f"{m:.1f}Ns" for m in mags]
     print(_table(out, cols))
     return out
 
@@ -201,6 +205,10 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--collision", default="lean", choices=["lean", "mesh"])
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--magnitudes", type=float, nargs="+", default=[0.5, 1.0, 1.5, 2.0, 2.5, 3.0],
+                        help="push-grid: impulses (N·s)")
+    parser.add_argument("--speeds", type=float, nargs="+", default=[0.0, 0.3],
+                        help="push-grid: forward speeds (m/s) of the walks pushed")
     parser.add_argument("--suite", default="flat", help="replay: the env suite of the scenarios")
     parser.add_argument("--episodes", type=int, default=100, help="replay: scenarios (seeds from --seed)")
     args = parser.parse_args(argv)
