@@ -171,6 +171,15 @@ class MPCExpert(PlannerPolicy):
         self.failures = 0
         self.solves = 0
 
+    @property
+    def params(self):
+        """The MPC parameters the expert plans with: ``params`` if given, else those of the
+        (first) env's controller, ``sqp_fallback`` off (``dt`` and ``mass`` are set per
+        episode from the controller and the robot model)."""
+        if self._params is not None:
+            return self._params
+        return replace(self._envs[0].controller_config.mpc_params, sqp_fallback=False)
+
     def _refinements(self, ctx, t_freeze: float) -> int:
         """Re-plans the controller makes after lift-off until the swing target locks."""
         if self.refinements is not None:

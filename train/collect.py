@@ -313,8 +313,10 @@ def expert_parameters(expert) -> dict:
         "class": f"{type(expert).__module__}.{type(expert).__name__}",
         "max_iterations": iterations,
         "sqp_iterations_per_decision": iterations if iterations is not None
-        else "3 (decision='step', cold) or 1 (decision='cycle', RTI)",
-        "mpc_params": asdict(expert._params),
+        else "3 (decision='step', cold, then one RTI per refinement) or 1 (decision='cycle', RTI)",
+        "mpc_params": asdict(expert.params),
+        "refinements": expert.refinements if expert.refinements is not None
+        else "the cycles from lift-off to the lock (decision='step')",
         "mpc_params_per_episode": "dt = the controller's mpc_dt, mass = the robot model's total mass",
     }, fallback=str)
 
