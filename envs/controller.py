@@ -20,8 +20,10 @@ or a tilt beyond ``fault_tilt``, checked every MPC cycle)
 latches a pure damping mode ``τ = −Kd_damp·q̇``, as QRW does.
 
 The task-space PD for swing legs (rather than IK + joint PD) was chosen because it needs no
-IK and its stiffness is the same in every leg configuration; with ``Kp = 300 N/m`` and
-``Kd = 8 N·s/m`` it tracked the swing with a few-millimetre error here (``docs/robot.md``).
+IK and its stiffness is the same in every leg configuration; QRW's ``Kp = 300 N/m``,
+``Kd = 8 N·s/m`` tracked the swing to a few millimetres at walking speeds, but let the hind
+feet lag at 1.0 m/s, hence 600 / 12 (``docs/robot.md``). Torques beyond the limit are
+scaled per leg (:func:`scale_to_limit`), not clipped per joint.
 """
 
 from __future__ import annotations
