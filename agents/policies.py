@@ -19,7 +19,6 @@ from dataclasses import replace
 
 import numpy as np
 
-from envs.controller import ControllerConfig
 from envs.kinematics import Kinematics
 from mpc.footstep_mpc import FootstepMPC
 
@@ -176,9 +175,10 @@ class MPCExpert(PlannerPolicy):
         """The MPC parameters the expert plans with: ``params`` if given, else those of the
         (first) env's controller, ``sqp_fallback`` off (``dt`` and ``mass`` are set per
         episode from the controller and the robot model)."""
-        if self._params is not None:
-            return self._params
-        return replace(self._envs[0].controller_config.mpc_params, sqp_fallback=False)
+        return self._params_for(self._envs[0].controller_config)
+
+    def _params_for(self, cfg):
+        return self._params or replace(cfg.mpc_params, sqp_fallback=False)
 
     def _refinements(self, ctx, t_freeze: float) -> int:
         """Re-plans the controller makes after lift-off until the swing target locks."""
@@ -206,8 +206,7 @@ class MPCExpert(PlannerPolicy):
             # A new episode (the env rebuilds its controller at reset): a fresh MPC, since its
             # OSQP workspaces keep their state (iterates, rho) across solves, and reusing them
             # would make an episode depend on the episodes before it.
-            base = self._params or replace(cfg.mpc_params, sqp_fallback=False)
-            self._mpcs[j] = FootstepMPC(replace(base, dt=cfg.mpc_dt, mass=self._kins[j].total_mass))
+            self._mpcs[j] = FootstepMPC(replace(self._params_for(cfg), dt=cfg.mpc_dt, mass=self._kins[j].total_mass))
             self._ctrls[j] = ctrl
         return self._mpcs[j]
 

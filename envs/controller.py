@@ -65,6 +65,14 @@ def check_command(command) -> np.ndarray:
     return cmd
 
 
+def _feet_xy(name: str, value) -> np.ndarray:
+    """A finite (4, 2) float copy of ``value``, else ``ValueError`` naming ``name``."""
+    xy = np.array(value, dtype=float)
+    if xy.shape != (4, 2) or not np.all(np.isfinite(xy)):
+        raise ValueError(f"{name} must be a finite (4, 2) array, got shape {xy.shape}")
+    return xy
+
+
 def scale_to_limit(tau: np.ndarray, gravity: np.ndarray, lim: float) -> np.ndarray:
     """Joint torques ``(12,)`` within ``±lim``: each leg's task-space part ``tau − gravity``
     (``Jᵀf``) is shrunk by the largest factor in [0, 1] that brings its three joints within
@@ -81,14 +89,14 @@ def scale_to_limit(tau: np.ndarray, gravity: np.ndarray, lim: float) -> np.ndarr
     return (s * a + g).reshape(12)
 
 
-#: State weights of both MPCs in the loop (the footstep MPC of ``planner="mpc"`` and the
-#: force MPC of ``planner="heuristic"``, which is the same problem with the footholds fixed):
+#: State weights of the footstep MPC (``planner="mpc"``, the env's expert, and in the env
+#: also its force MPC, the same problem with the footholds fixed: ``force_params=None``):
 #: the QRW weights of ``docs/formulation.md`` §8 with the xy position weight raised from 0.09 to 20, the yaw
 #: weight from 0.16 to 4 and the yaw-rate weight from 0.001 to 0.1 (velocity lag and
 #: turning drift otherwise exceed 0.02 m/s), and roll/pitch 0.81/1.0 → 4/5 with their rates
 #: 0.0023/0.0049 → 0.05, which keep the trunk level after a push so that the next step,
-#: not a tilting stance, absorbs it (2.0 N·s push grid in place, 32 runs: heuristic
-#: 0.875 → 0.94, mpc 0.50 → 0.81), and the height weight 4 → 40 (with level roll and pitch,
+#: not a tilting stance, absorbs it (2.0 N·s push grid in place, 32 runs: mpc 0.50 → 0.81;
+#: the heuristic with this cost 0.875 → 0.94), and the height weight 4 → 40 (with level roll and pitch,
 #: height had become the cheapest thing to give up: at 1.0 m/s the base sank to 0.17 m and
 #: a knee touched the ground). The force MPC had its own weights (z 400, yaw 100,
 #: roll/pitch 0.0625); footholds chosen by the footstep MPC were then executed by forces
@@ -333,10 +341,7 @@ class LocomotionController:
         if targets is None:
             self._external_targets = None
             return
-        t = np.asarray(targets, dtype=float)
-        if t.shape != (4, 2) or not np.all(np.isfinite(t)):
-            raise ValueError(f"targets must be a finite (4, 2) array, got shape {t.shape}")
-        self._external_targets = t.copy()
+        self._external_targets = _feet_xy("targets", targets)
 
     def set_foothold_offsets(self, offsets: np.ndarray | None) -> None:
         """Landing targets *relative to the planner's own footholds*: ``(4, 2)`` offsets in
@@ -348,10 +353,7 @@ class LocomotionController:
         if offsets is None:
             self._external_offsets = None
             return
-        o = np.asarray(offsets, dtype=float)
-        if o.shape != (4, 2) or not np.all(np.isfinite(o)):
-            raise ValueError(f"offsets must be a finite (4, 2) array, got shape {o.shape}")
-        self._external_offsets = o.copy()
+        self._external_offsets = _feet_xy("offsets", offsets)
 
     def preview(self, state: SimState, kin: Kinematics) -> CyclePreview:
         """What the next MPC cycle will see from ``state``, without changing the controller.
