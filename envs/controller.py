@@ -83,10 +83,10 @@ def scale_to_limit(tau: np.ndarray, gravity: np.ndarray, lim: float) -> np.ndarr
     a = tau.reshape(4, 3) - g
     mag = np.abs(a)
     room = lim - np.sign(a) * g                       # |s·a + g| <= lim  <=>  s·|a| <= room
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s = np.where(mag > 1e-12, room / mag, np.inf).min(axis=1)
-    s = np.clip(s, 0.0, 1.0)[:, None]
-    return (s * a + g).reshape(12)
+    ratio = np.divide(room, mag, out=np.full((4, 3), np.inf), where=mag > 1e-12)
+    s = np.minimum(ratio.min(axis=1), 1.0)
+    np.maximum(s, 0.0, out=s)                         # clip to [0, 1] without np.clip's overhead
+    return (s[:, None] * a + g).reshape(12)
 
 
 #: State weights of the footstep MPC (``planner="mpc"``, the env's expert, and in the env
@@ -413,7 +413,7 @@ class LocomotionController:
                  + cfg.kd_swing * (self._node_swing_vel[j] - kin.foot_vel))
         # Stance rows take the MPC force (negated and masked once per cycle, see _mpc_cycle).
         np.copyto(force, self._stance_force_cmd, where=self._stance_rows)
-        tau = np.einsum("iaj,ia->ij", kin.leg_jacobians, force).reshape(12) + kin.gravity
+        tau = np.matmul(force[:, None, :], kin.leg_jacobians).reshape(12) + kin.gravity  # Jᵢᵀ fᵢ per leg
         lim = cfg.torque_limit
         if np.abs(tau).max() > lim:
             tau = scale_to_limit(tau, kin.gravity, lim)

@@ -5,9 +5,9 @@ PyBullet reports them) and fills foot positions/velocities, per-leg foot Jacobia
 gravity torques and the CoM with five pinocchio calls:
 
 1. ``computeJointJacobians`` (forward kinematics of the joints + all joint Jacobians),
-2. ``updateFramePlacements`` (foot frames),
+2. ``updateFramePlacement`` × 4 (the foot frames only),
 3. ``getFrameJacobian`` × 4 (LOCAL_WORLD_ALIGNED; the foot velocity is then ``J v``, no
-   second kinematic pass with velocities),
+   second kinematic pass with velocities; the base rotation is read off its angular block),
 4. ``computeGeneralizedGravity``,
 5. ``centerOfMass`` without its own kinematic pass (reuses the placements of step 1).
 
@@ -168,16 +168,20 @@ class Kinematics:
         cfg[3:7] = base_quat_xyzw
         cfg[7:] = q
         pin.computeJointJacobians(model, data, cfg)  # also places every joint (oMi)
-        pin.updateFramePlacements(model, data)
-        rot = data.oMi[1].rotation  # base orientation, cheaper than a numpy quat->matrix
+        # Only the four foot frames are placed (updateFramePlacement returns the placement:
+        # cheaper than placing every frame and indexing data.oMf from Python).
+        place, jac_fn, lwa, fids = pin.updateFramePlacement, pin.getFrameJacobian, self._lwa, self.foot_frame_ids
+        pos = np.array([place(model, data, fid).translation for fid in fids])
+        # Four feet (not joints); list + one np.array beats item assignment here.
+        jac6 = np.array([jac_fn(model, data, fid, lwa) for fid in fids])
+        # The free flyer's angular columns of a world-aligned Jacobian are the base rotation
+        # R itself (R·I): no data.oMi[1] read, whose Python wrapper costs more than the rest.
+        rot = jac6[0, 3:6, 3:6]
         # Free-flyer velocity is in the base frame: v_local = Rᵀ v_world (= v_worldᵀ R).
         vel[:3] = base_lin_vel_world @ rot
         vel[3:6] = base_ang_vel_world @ rot
         vel[6:] = dq
-        jac_fn, lwa, fids, oMf = pin.getFrameJacobian, self._lwa, self.foot_frame_ids, data.oMf
-        # Four feet (not joints); list + one np.array beats item assignment here.
-        jac = np.array([jac_fn(model, data, fid, lwa) for fid in fids])[:, :3]
-        pos = np.array([oMf[fid].translation for fid in fids])
+        jac = jac6[:, :3]
         self.leg_jacobians = jac.take(_LEG_BLOCKS)
         self.foot_jacobians = jac
         self.foot_pos = pos

@@ -356,15 +356,11 @@ class Solo12Sim:
         lin, ang = p.getBaseVelocity(robot, physicsClientId=cid)
         # zip(*) transposes the per-joint tuples in C, no Python loop per joint.
         q, dq, _, _ = zip(*p.getJointStates(robot, ACTUATED_JOINTS, physicsClientId=cid))
-        return SimState(
-            base_pos=np.array(pos),
-            base_quat=np.array(quat),
-            base_lin_vel=np.array(lin),
-            base_ang_vel=np.array(ang),
-            q=np.array(q),
-            dq=np.array(dq),
-            t=self._t,
-        )
+        # One array built from the concatenated tuples, handed out as views: one conversion
+        # per tick instead of six (the state is read every physics step).
+        flat = np.array(pos + quat + lin + ang + q + dq)
+        return SimState(base_pos=flat[0:3], base_quat=flat[3:7], base_lin_vel=flat[7:10],
+                        base_ang_vel=flat[10:13], q=flat[13:25], dq=flat[25:37], t=self._t)
 
     def _foot_link_states(self) -> list:
         cid = self._check_open()

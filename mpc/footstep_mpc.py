@@ -301,6 +301,7 @@ class _Pattern:
         self.solver.setup(self.P, q, self.A, l, u, verbose=False,
                           eps_abs=p.eps_abs, eps_rel=p.eps_rel, polishing=p.polishing,
                           max_iter=int(p.max_osqp_iter), warm_starting=True,
+                          check_termination=int(p.check_termination),
                           # a fixed interval keeps the iterations (and results) deterministic;
                           # OSQP's default adapts rho on a wall-clock criterion
                           adaptive_rho_interval=25)

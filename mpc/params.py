@@ -54,7 +54,13 @@ class MPCParams:
     :param optimize_footsteps: ``True``: augmented model with step nodes; ``False``: plain
         force MPC with the footholds as inputs.
     :param eps_abs: OSQP absolute tolerance, > 0.
-    :param eps_rel: OSQP relative tolerance, >= 0.
+    :param eps_rel: OSQP relative tolerance, >= 0. 1e-4: the force QP's flat directions
+        (internal forces between stance feet, weighed only by ``w_force``) make ADMM slow to
+        reach 1e-5 (median 150 iterations per cycle in the env's trot, 40 at 1e-4 with
+        ``check_termination=5``), and a tighter solve only moves forces along them.
+        :meth:`force_mpc` (``w_force`` 1e-10) keeps 1e-5.
+    :param check_termination: ADMM iterations between OSQP's termination checks, >= 1
+        (OSQP's default 25 lets a QP that converged at 30 run to 50).
     :param polishing: OSQP solution polishing.
     :param max_osqp_iter: OSQP iteration cap per QP.
     :param sqp_tol: SQP stops when the largest change of the primal iterate is below this.
@@ -88,7 +94,8 @@ class MPCParams:
     friction: Literal["penalty", "constraint"] = "penalty"
     optimize_footsteps: bool = True
     eps_abs: float = 1e-5
-    eps_rel: float = 1e-5
+    eps_rel: float = 1e-4
+    check_termination: int = 5
     polishing: bool = False
     max_osqp_iter: int = 4000
     sqp_tol: float = 1e-6
@@ -124,6 +131,8 @@ class MPCParams:
             raise ValueError(f"MPCParams.friction must be 'penalty' or 'constraint', got {self.friction!r}")
         if self.osqp_warm_start not in ("workspace", "shifted"):
             raise ValueError(f"MPCParams.osqp_warm_start must be 'workspace' or 'shifted', got {self.osqp_warm_start!r}")
+        if int(self.check_termination) < 1:
+            raise ValueError(f"MPCParams.check_termination must be >= 1, got {self.check_termination}")
         if int(self.max_osqp_iter) < 1:
             raise ValueError(f"MPCParams.max_osqp_iter must be >= 1, got {self.max_osqp_iter}")
 
@@ -163,7 +172,9 @@ class MPCParams:
     def force_mpc(cls, **changes) -> "MPCParams":
         """The plain force MPC that trotted in PyBullet here (``docs/robot.md``): hard friction
         pyramid, footholds as inputs, tiny force weight."""
+        # w_force 1e-10 leaves the internal forces almost free: ADMM needs eps_rel 1e-5 here
+        # (at 1e-4 the heuristic planner's turning walk drifts to 0.07 m/s RMSE).
         base = dict(w_state=FORCE_MPC_W_STATE, w_force=1e-10, friction="constraint",
-                    optimize_footsteps=False)
+                    optimize_footsteps=False, eps_rel=1e-5)
         base.update(changes)
         return cls(**base)

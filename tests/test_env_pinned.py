@@ -28,24 +28,17 @@ CASES = (
     ("zero-seed11-falls", 11, {"push_impulse_range": (8.0, 10.0), "push_interval_range": (0.1, 0.2)}, "zero", 8),
 )
 
-#: name -> (sum of observations, sum of rewards, sha256 of everything) with the controller
-#: of commit 84fb00e (footstep MPC height weight 40). The split env gives the same bits as
-#: the pre-split env module (1aea2f0) run beside it in one process, with this controller
-#: and with that of 1aea2f0 (where both gave the fingerprints pinned in commit 48d6223,
-#: "falls" aside: its pushes were 1-2.5 N·s then).
+#: name -> (sum of observations, sum of rewards, sha256 of everything). Re-pinned for the
+#: per-core speed work (foot kinematics read off the frame Jacobians, OSQP eps_rel 1e-4 with
+#: termination checks every 5 iterations for the unified-cost MPCs); before, the split env
+#: had given the same bits as the pre-split env module (1aea2f0) run beside it in one process.
 PINNED = {
-    "zero-seed3": (-20.46942741148814, 6.675746168923549,
-                   "88ef860a55f101e4c521c0d14e41f967bad4f20ed1f33741f64d73c461160e2d"),
-    "random-seed3": (-18.90000270694145, 6.069315840156991,
-                     "498bf08b8f32ac0dd38799f49e85e84c30f460206c93bef1472bca30fbef7906"),
-    "zero-seed11-pushes": (-130.18887957918923, 9.577284008677687,
-                           "b69c831f0072cee209367cd0678a2ff636a50b7f1e569d426ff8d2ed13d93f7b"),
-    "random-seed11-pushes": (-23.150585061055608, 7.87033103488836,
-                             "7bf1d0d1f995fc5d4f2469abcaa865933bd664b46754e273a8be50f24bfaad82"),
-    "random-seed3-cycle": (63.25250190220186, 7.585143916493641,
-                           "d5ba1b67ac9a4844535f021fac8609cf2a1d8aaf25b5af8b4c5ce3dd8a723d67"),
-    "zero-seed11-falls": (-63.123198976158164, 0.16170219049613332,
-                          "0b8dc9c252ca1baf76f2aed26c05d632f5ad10372ee1e4980594d201349187a3"),
+    'zero-seed3': (-18.625178582897206, 6.750900960447084, '7427807f6d6ac36e8701f3d820fb1c2bec4147d836aaba0f86e5167c111af09f'),
+    'random-seed3': (-21.097834749205504, 5.885398078956693, '501303235002e748c06c84cc0464b6aaf397cf37dd2d0fc05745427f545bbedf'),
+    'zero-seed11-pushes': (-132.12572341941996, 9.362725096427376, '1bcc8efa8095ec1f3f2332d28e99931b91a43756eff37043386f192e31e1ad18'),
+    'random-seed11-pushes': (-81.07744306351742, 8.335016459451687, 'f0a17d37be2c080a6d1eea73020481afad3a3ed75c1a71d4cb9e0156c0d6e32a'),
+    'random-seed3-cycle': (63.377794753478156, 7.590646367860636, '032fde835d690711aaa8590368e539f2f041d6d4807daa284b8ac4ed447ce8e1'),
+    'zero-seed11-falls': (-65.70148755889386, 0.16574972508078023, '8cea3e4ffc429302764cff7074ef938ad9b0f41565fd82cd3ae9d58bd2117bf2'),
 }
 
 

@@ -248,13 +248,14 @@ def test_constraint_mode_respects_friction_pyramid(gait, footsteps):
 
 @pytest.mark.parametrize("footsteps", [True, False], ids=["footstep-mpc", "force-mpc"])
 def test_constraint_mode_default_tolerances(footsteps):
-    """With the default OSQP tolerances (1e-5) the pyramid holds to OSQP's accuracy only
-    (~eps_rel·|f|); measured ≤ 3.3e-4 N on these problems."""
+    """With the default OSQP tolerances (eps_rel 1e-4) the pyramid holds to OSQP's accuracy
+    only (~eps_rel·|f|): measured ≤ 1.1e-3 N on these problems (3.3e-4 N at 1e-5), within
+    2·eps_rel·fz_max."""
     params = (MPCParams() if footsteps else MPCParams.force_mpc()).replace(friction="constraint")
     for gait in GAITS.values():
         for plan in _solve_mode(params, demanding_problem(gait)):
             assert not plan.fallback, plan.status
-            assert pyramid_violation(params, plan) <= 1e-3
+            assert pyramid_violation(params, plan) <= 2 * params.eps_rel * params.fz_max
 
 
 @pytest.mark.parametrize("mode", MODES)
