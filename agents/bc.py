@@ -19,7 +19,8 @@ from .policies import BasePolicy
 #: ``format`` entry of a :meth:`BCPolicy.save` file
 BC_FORMAT = "solostep-bc-v1"
 
-__all__ = ["BCConfig", "BCPolicy", "DAggerConfig", "dagger", "rollout_labels", "save_labels"]
+__all__ = ["BCConfig", "BCPolicy", "DAggerConfig", "dagger", "label_episode", "rollout_labels", "save_labels",
+           "stack_labels"]
 
 
 @dataclass
@@ -226,7 +227,8 @@ class DAggerConfig:
     :param beta_decay: ``β_i = beta0 · beta_decay**i`` (default 0.5); per decision the expert
         acts with probability β_i, the learner otherwise; the expert labels every state.
     :param seed: seed of the episodes (round r, episode e → ``seed + r·episodes + e``), the
-        mixing draws and the BC fits (default 0).
+        mixing draws (each episode's own generator, seeded with ``(seed, episode seed)``) and
+        the BC fits (default 0).
     :param bc: the :class:`BCConfig` of every retraining (from scratch each round).
     """
 
@@ -249,34 +251,55 @@ class DAggerConfig:
         return float(self.beta0 * self.beta_decay ** i)
 
 
-def rollout_labels(env, expert, learner, beta: float, seeds, rng: np.random.Generator,
+def label_episode(env, expert, learner, beta: float, seed: int, mix_seed: int = 0):
+    """One episode of the β-mixture on ``env`` from ``reset(seed=seed)``; the expert labels
+    every visited state.
+
+    Per decision the expert's action is executed with probability ``beta`` (always when
+    ``learner`` is None), the learner's otherwise; the draws come from a generator seeded
+    with ``(mix_seed, seed)``, so the episode depends on its seed alone, not on the episodes
+    run before it (local and Ray rollouts give the same labels).
+
+    :returns: ``obs (n, 67)``, ``labels (n, 8)``, ``masks (n, 4)`` and ``(seed, n, fell)``.
+    """
+    rng = np.random.default_rng([int(mix_seed), int(seed)])
+    O, A, K = [], [], []
+    obs, info = env.reset(seed=int(seed))
+    n, fell = 0, False
+    while True:
+        a_exp, _ = expert.predict(obs)
+        O.append(np.asarray(obs, dtype=np.float32))
+        A.append(a_exp)
+        K.append(np.asarray(expert.last_record["settable"], dtype=bool))
+        if learner is None or rng.random() < beta:
+            a = a_exp
+        else:
+            a, _ = learner.predict(obs)
+        obs, _, term, trunc, info = env.step(a)
+        n += 1
+        if term or trunc:
+            fell = bool(term)
+            break
+    return np.array(O), np.array(A), np.array(K), (int(seed), n, fell)
+
+
+def stack_labels(episodes) -> tuple:
+    """:func:`label_episode` results (in seed order) → ``obs``, ``labels``, ``masks`` of all
+    their steps and the list of ``(seed, decisions, fell)``."""
+    episodes = list(episodes)
+    return (np.concatenate([e[0] for e in episodes]), np.concatenate([e[1] for e in episodes]),
+            np.concatenate([e[2] for e in episodes]), [e[3] for e in episodes])
+
+
+def rollout_labels(env, expert, learner, beta: float, seeds, mix_seed: int = 0,
                    progress: bool = False, desc: str = "rollouts"):
-    """Roll out the β-mixture on ``env`` for the given seeds; the expert labels every
-    visited state. Returns ``obs (M, 67)``, ``labels (M, 8)``, ``masks (M, 4)`` and the
+    """:func:`label_episode` for each of ``seeds`` in turn on ``env``, stacked
+    (:func:`stack_labels`): ``obs (M, 67)``, ``labels (M, 8)``, ``masks (M, 4)`` and the
     per-episode ``(seed, decisions, fell)``."""
-    O, A, K, eps = [], [], [], []
     if progress:
         from tqdm import tqdm
         seeds = tqdm(list(seeds), desc=desc, unit="ep")
-    for seed in seeds:
-        obs, info = env.reset(seed=int(seed))
-        n, fell = 0, False
-        while True:
-            a_exp, _ = expert.predict(obs)
-            O.append(np.asarray(obs, dtype=np.float32))
-            A.append(a_exp)
-            K.append(np.asarray(expert.last_record["settable"], dtype=bool))
-            if learner is None or rng.random() < beta:
-                a = a_exp
-            else:
-                a, _ = learner.predict(obs)
-            obs, _, term, trunc, info = env.step(a)
-            n += 1
-            if term or trunc:
-                fell = bool(term)
-                break
-        eps.append((int(seed), n, fell))
-    return np.array(O), np.array(A), np.array(K), eps
+    return stack_labels(label_episode(env, expert, learner, beta, seed, mix_seed) for seed in seeds)
 
 
 def save_labels(path, obs: np.ndarray, actions: np.ndarray, masks: np.ndarray) -> None:
@@ -291,7 +314,7 @@ def save_labels(path, obs: np.ndarray, actions: np.ndarray, masks: np.ndarray) -
 
 
 def dagger(env, expert=None, config: DAggerConfig | None = None, initial=None, writer=None,
-           progress: bool = False, log=None, labels_path=None):
+           progress: bool = False, log=None, labels_path=None, rollout=None):
     """DAgger (Ross et al. 2011) with the MPC expert as oracle.
 
     :param env: a single footstep env (the expert is built on it if ``expert`` is None).
@@ -302,13 +325,15 @@ def dagger(env, expert=None, config: DAggerConfig | None = None, initial=None, w
     :param labels_path: optional ``.npz`` path; the aggregated labels (expert queries are the
         costly part) are written there after every round (:func:`save_labels`), so an
         interrupted run keeps them.
+    :param rollout: ``rollout(learner, beta, seeds, desc) -> (obs, labels, masks, episodes)``,
+        a round's rollouts (default :func:`rollout_labels` on ``env``, one after the other;
+        ``solostep train dagger --backend ray`` runs :func:`label_episode` as Ray tasks).
     :returns: ``(learner BCPolicy, history list of per-round dicts)``.
     """
     from .policies import MPCExpert
 
     cfg = config or DAggerConfig()
     expert = expert if expert is not None else MPCExpert(env)
-    rng = np.random.default_rng(cfg.seed)
     obs_dim = env.observation_space.shape[0]
     O = [] if initial is None else [np.asarray(initial[0], dtype=np.float32)]
     A = [] if initial is None else [np.asarray(initial[1], dtype=np.float32)]
@@ -321,8 +346,11 @@ def dagger(env, expert=None, config: DAggerConfig | None = None, initial=None, w
     for i in range(cfg.iterations):
         beta = cfg.beta(i) if learner is not None else 1.0
         seeds = [cfg.seed + i * cfg.episodes_per_iteration + e for e in range(cfg.episodes_per_iteration)]
-        o, a, k, eps = rollout_labels(env, expert, learner, beta, seeds, rng, progress=progress,
-                                      desc=f"dagger/iter{i} rollouts (beta {beta:.3g})")
+        desc = f"dagger/iter{i} rollouts (beta {beta:.3g})"
+        if rollout is None:
+            o, a, k, eps = rollout_labels(env, expert, learner, beta, seeds, cfg.seed, progress=progress, desc=desc)
+        else:
+            o, a, k, eps = rollout(learner, beta, seeds, desc)
         O.append(o), A.append(a), K.append(k)
         obs_all, act_all, mask_all = np.concatenate(O), np.concatenate(A), np.concatenate(K)
         if labels_path is not None:

@@ -60,6 +60,12 @@ class RandomPolicy(BasePolicy):
         if seed is not None:
             self.action_space.seed(seed)
 
+    def seed_episode(self, seed: int) -> None:
+        """Re-seed the sampler with an episode's seed, so that the episode's actions depend on
+        its seed alone, not on the episodes drawn before it in this process (``solostep
+        evaluate`` calls it at every episode, so its local workers and Ray tasks agree)."""
+        self.action_space.seed(int(seed))
+
     def _act(self, obs, single):
         return np.stack([self.action_space.sample() for _ in range(obs.shape[0])])
 

@@ -91,12 +91,18 @@ def run_module(module: str, argv: list[str] | None = None) -> int:
 
 
 def _run(prog: str, mod, args: argparse.Namespace) -> int:
-    """Run a subcommand; bad input → one line on stderr and exit code 2."""
+    """Run a subcommand; bad input → one line on stderr and exit code 2; a worker lost for
+    good (a Ray node gone, :class:`train.distributed.WorkerDied`) → one line and exit code 1."""
+    from .distributed import WorkerDied
+
     try:
         return int(mod.run(args) or 0)
     except (ValueError, FileNotFoundError) as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
+    except WorkerDied as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return 130

@@ -44,6 +44,7 @@ after the last step, is NaN / 0 / False):
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import os
 import sys
@@ -52,6 +53,7 @@ import time
 import numpy as np
 
 from .checks import check_number
+from .distributed import WorkerDied, add_backend_args, backend_from_args, session
 from .jsonio import to_jsonable
 from .suites import make_env, parse_env_kwargs
 
@@ -135,7 +137,34 @@ def _init(env_kwargs: dict, worker: bool = True) -> None:
 
 
 def _episode(seed: int) -> dict:
+    """Episode ``seed`` with this process's env and expert: what every backend runs."""
     return expert_episode(_WORKER["env"], _WORKER["expert"], seed)
+
+
+def collect_episode(env_kwargs: dict, seed: int) -> dict:
+    """Episode ``seed`` in this process (a Ray task of ``--backend ray``): the env and the
+    expert are built at the first task of these kwargs and kept for the next ones."""
+    if _WORKER.get("env_kwargs") != env_kwargs:
+        if _WORKER.get("env") is not None:
+            _WORKER["env"].close()
+        _init(env_kwargs, worker=False)
+        _WORKER["env_kwargs"] = env_kwargs
+    return _episode(seed)
+
+
+def _ray_results(env_kwargs: dict, seeds: list, max_in_flight: int | None):
+    """Episodes of ``seeds`` as Ray tasks, as they finish; closing it cancels the rest."""
+    from functools import partial
+
+    from .distributed import map_episodes
+
+    episodes = map_episodes(partial(collect_episode, env_kwargs), seeds, progress=False,
+                            max_in_flight=max_in_flight)
+    try:
+        for _, ep in episodes:
+            yield ep
+    finally:
+        episodes.close()
 
 
 def _worker_main(env_kwargs: dict, tasks, results, parent: int) -> None:
@@ -155,10 +184,6 @@ def _worker_main(env_kwargs: dict, tasks, results, parent: int) -> None:
             results.put(("episode", _episode(seed)))
     except Exception:
         results.put(("error", seed, traceback.format_exc()))
-
-
-class WorkerDied(RuntimeError):
-    pass
 
 
 def _worker_results(env_kwargs: dict, seeds: list, n: int):
@@ -233,7 +258,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--suite", default="flat", metavar="SUITE",
                         help="scenario suite of train/suites.py: flat, pushes, low-friction, heavy (default flat)")
     parser.add_argument("--env-kwargs", default=None, metavar="JSON", help="env kwargs overriding the suite's")
-    parser.add_argument("--num-workers", type=int, default=1, help="worker processes (default 1)")
+    parser.add_argument("--num-workers", type=int, default=None,
+                        help="worker processes (default 1); --backend ray: episodes at once (default: as many "
+                             "as the cluster's CPUs run)")
+    add_backend_args(parser)
     parser.add_argument("--resume", action="store_true",
                         help="add episodes to an existing dataset (an episode cut by a kill is dropped first)")
     parser.add_argument("--root", default=None, metavar="DIR",
@@ -354,7 +382,8 @@ def collection_entry(args, seeds) -> dict:
 
     return {"started": datetime.now(timezone.utc).isoformat(timespec="seconds"),
             "solostep": package_version(), "code_permalink": code_permalink(),
-            "requirements": requirements(), "first_seed": int(args.seed), "episodes_asked": len(seeds)}
+            "requirements": requirements(), "first_seed": int(args.seed), "episodes_asked": len(seeds),
+            "backend": getattr(args, "backend", "local") or "local"}
 
 
 def scenario_metadata(scenario: dict) -> dict:
@@ -498,7 +527,6 @@ def _collect(args: argparse.Namespace) -> int:
         os.environ["MINARI_DATASETS_PATH"] = os.path.abspath(args.root)
     import minari
     from minari.storage.datasets_root_dir import get_dataset_path
-    from tqdm import tqdm
 
     from agents import MPCExpert
 
@@ -506,7 +534,9 @@ def _collect(args: argparse.Namespace) -> int:
 
     env_kwargs = suite_kwargs(args.suite, parse_env_kwargs(args.env_kwargs))
     check_number("--episodes", args.episodes, 1)
-    check_number("--num-workers", args.num_workers, 1)
+    if args.num_workers is not None:
+        check_number("--num-workers", args.num_workers, 1)
+    backend, address = backend_from_args(args)
     try:
         minari.dataset.minari_dataset.parse_dataset_id(args.dataset_id)
     except Exception as exc:
@@ -514,10 +544,20 @@ def _collect(args: argparse.Namespace) -> int:
     env = make_env(env_kwargs)   # validates the kwargs (no simulator until reset)
     standard, own = dataset_metadata(args, env, MPCExpert(env))
     path = get_dataset_path(args.dataset_id)
+    if os.path.exists(path) and not args.resume:
+        raise ValueError(f"dataset {args.dataset_id!r} exists at {path}: pass --resume to add episodes")
+    # connected before the dataset is touched: an unreachable cluster leaves it as it was
+    with session(backend, address):
+        return _collect_into(args, env_kwargs, env, standard, own, path, backend)
+
+
+def _collect_into(args: argparse.Namespace, env_kwargs: dict, env, standard: dict, own: dict, path: str,
+                  backend: str) -> int:
+    import minari
+    from tqdm import tqdm
+
     dataset = None
-    if os.path.exists(path):
-        if not args.resume:
-            raise ValueError(f"dataset {args.dataset_id!r} exists at {path}: pass --resume to add episodes")
+    if os.path.exists(path):   # with --resume (checked by _collect)
         with _HoldSignals():
             for note in repair_dataset(args.dataset_id, path):
                 print(f"dataset {args.dataset_id}: {note}", flush=True)
@@ -561,13 +601,17 @@ def _collect(args: argparse.Namespace) -> int:
     bar = tqdm(total=len(seeds), desc=f"collect {args.dataset_id}", unit="ep", disable=args.quiet, file=sys.stderr)
     t0 = time.perf_counter()
     results = None
+    workers = 1 if args.num_workers is None else args.num_workers
     try:
-        if args.num_workers <= 1:
-            _init(env_kwargs, worker=False)
-            results = (_episode(s) for s in seeds)
-        else:
-            results = _worker_results(env_kwargs, seeds, min(args.num_workers, len(seeds)))
-        try:
+        with contextlib.ExitStack() as stack:
+            if backend == "ray":
+                results = _ray_results(env_kwargs, seeds, args.num_workers)
+            elif workers <= 1:
+                _init(env_kwargs, worker=False)
+                results = (_episode(s) for s in seeds)
+            else:
+                results = _worker_results(env_kwargs, seeds, min(workers, len(seeds)))
+            stack.callback(results.close)   # ends the workers (or cancels the tasks) left
             for ep in results:
                 with _HoldSignals():   # an episode is written whole, and counted, or not at all
                     write(ep)
@@ -576,8 +620,6 @@ def _collect(args: argparse.Namespace) -> int:
                     bar.update(1)
                     print(f"episode {written} written (seed {ep['seed']}, {len(ep['actions'])} decisions"
                           f"{', fell' if ep['terminations'][-1] else ''})", flush=True)
-        finally:
-            results.close()   # ends the worker processes
     except (KeyboardInterrupt, WorkerDied) as exc:
         bar.close()
         total = dataset.total_episodes if dataset is not None else 0

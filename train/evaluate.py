@@ -54,6 +54,7 @@ from envs.kinematics import yaw_from_quat
 from mpc.references import rotate_xy
 
 from .checks import check_choice, check_number
+from .distributed import add_backend_args, backend_from_args, session
 from .jsonio import json_default
 from .suites import SUITES, make_env, parse_env_kwargs, resolve_suites, suite_kwargs
 
@@ -244,38 +245,74 @@ def run_episode(env, policy, seed: int, recorder: "VideoRecorder | None" = None)
 _WORKER: dict = {}
 
 
-def _worker_init(spec: dict, episode=None) -> None:
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+def _setup(spec: dict, episode=None) -> None:
+    """This process's env and policy for ``spec`` (kwargs of :func:`build`), one at a time."""
     try:
         import torch
         torch.set_num_threads(1)
     except ImportError:
         pass
+    if _WORKER.get("env") is not None:
+        _WORKER["env"].close()
+    _WORKER.clear()
     _WORKER["env"], _WORKER["policy"] = build(**spec)
     _WORKER["expert_failures"] = 0
     _WORKER["episode"] = episode or run_episode
+    _WORKER["key"] = (spec, episode)
+
+
+def _worker_init(spec: dict, episode=None) -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _setup(spec, episode)
 
 
 def _worker_episode(seed: int) -> dict:
+    """Episode ``seed`` with this process's env and policy: what every backend runs."""
     pol = _WORKER["policy"]
+    if hasattr(pol, "seed_episode"):   # RandomPolicy: its draws depend on the seed, not on the episodes before
+        pol.seed_episode(seed)
     before = getattr(pol, "failures", 0)
     res = _WORKER["episode"](_WORKER["env"], pol, seed)
     res["mpc_failures"] += getattr(pol, "failures", 0) - before
     return res
 
 
-def run_episodes(spec: dict, seeds: list, num_workers: int = 1, progress: bool = True, desc: str = "",
-                 episode=None) -> list:
+def spec_episode(spec: dict, episode, seed: int) -> dict:
+    """Episode ``seed`` of ``spec`` in this process (a Ray task of ``--backend ray``): the env
+    and policy are built at the first task of a spec and kept for the next ones."""
+    if _WORKER.get("key") != (spec, episode):
+        _setup(spec, episode)
+    return _worker_episode(seed)
+
+
+def run_episodes(spec: dict, seeds: list, num_workers: int | None = 1, progress: bool = True, desc: str = "",
+                 episode=None, backend: str = "local") -> list:
     """Episodes of ``spec`` (kwargs of :func:`build`) for ``seeds``, in order.
 
+    :param num_workers: ``backend="local"``: worker processes (``None``: 1); ``"ray"``:
+        episodes at once (``None``: as many as the cluster's CPUs run).
     :param episode: ``episode(env, policy, seed) -> dict`` run per seed (a module-level
         function, so that worker processes can import it); default :func:`run_episode`. Its
         dict must have ``mpc_failures`` (expert failures are added to it).
+    :param backend: ``"local"`` (this machine's processes) or ``"ray"`` (Ray tasks, inside a
+        :func:`train.distributed.session`); both run :func:`_worker_episode` per seed, so
+        the results are the same.
     """
     from tqdm import tqdm
 
+    if backend == "ray":
+        from functools import partial
+
+        from .distributed import map_episodes
+
+        out: list = [None] * len(seeds)
+        for i, res in map_episodes(partial(spec_episode, spec, episode), seeds, desc=desc, progress=progress,
+                                   max_in_flight=num_workers):
+            out[i] = res
+        return out
+    num_workers = 1 if num_workers is None else num_workers
     bar = tqdm(total=len(seeds), desc=desc, unit="ep", disable=not progress, file=sys.stderr)
     out = []
     try:
@@ -393,7 +430,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--env-kwargs", default=None, metavar="JSON", help="env kwargs overriding the suite's")
     parser.add_argument("--episodes", type=int, default=10, help="episodes per policy and suite (default 10)")
     parser.add_argument("--seed", type=int, default=0, help="episode j uses seed SEED+j (default 0)")
-    parser.add_argument("--num-workers", type=int, default=1, help="worker processes (default 1)")
+    parser.add_argument("--num-workers", type=int, default=None,
+                        help="worker processes (default 1); --backend ray: episodes at once (default: as many "
+                             "as the cluster's CPUs run)")
+    add_backend_args(parser)
     parser.add_argument("--out", default="out/eval", metavar="DIR", help="output folder (default out/eval)")
     parser.add_argument("--video", action="store_true", help="mp4 of the first episode per policy and suite")
     parser.add_argument("--video-size", default="640x480", metavar="WxH", help="video frame size (default 640x480)")
@@ -432,13 +472,21 @@ def run(args: argparse.Namespace) -> int:
     suites = resolve_suites(args.suite)
     overrides = parse_env_kwargs(args.env_kwargs)
     check_number("--episodes", args.episodes, 1)
-    check_number("--num-workers", args.num_workers, 1)
+    if args.num_workers is not None:
+        check_number("--num-workers", args.num_workers, 1)
+    backend, address = backend_from_args(args)
     for suite in suites:   # validate the env kwargs before any rollout
         make_env(suite_kwargs(suite, overrides)).close()
     for name in policies:  # load every checkpoint here: a failure inside a worker would hang the pool
         env, _ = build(name, suite_kwargs(suites[0], overrides), args.checkpoint, args.seed,
                        residual_base=args.residual_base, residual_scale=args.residual_scale, trust=trust)
         env.close()
+    with session(backend, address):
+        return _evaluate(args, policies, suites, overrides, residual, trust, video_size, video_fps, backend)
+
+
+def _evaluate(args: argparse.Namespace, policies: list, suites: list, overrides: dict, residual: dict | None,
+              trust: bool, video_size: tuple[int, int], video_fps: int, backend: str) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     seeds = [args.seed + j for j in range(args.episodes)]
@@ -450,7 +498,8 @@ def run(args: argparse.Namespace) -> int:
                     "seed": args.seed, "residual_base": args.residual_base, "residual_scale": args.residual_scale,
                     "trust": trust}
             t0 = time.perf_counter()
-            eps = run_episodes(spec, seeds, args.num_workers, progress=not args.quiet, desc=f"{name}/{suite}")
+            eps = run_episodes(spec, seeds, args.num_workers, progress=not args.quiet, desc=f"{name}/{suite}",
+                               backend=backend)
             results[name][suite] = aggregate(eps, time.perf_counter() - t0)
             episodes[name][suite] = [{k: v for k, v in e.items() if k != "scenario"} for e in eps]
             if args.video:

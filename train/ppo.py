@@ -46,6 +46,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import os
 import signal
 import sys
 import threading
@@ -56,6 +57,7 @@ from pathlib import Path
 import numpy as np
 
 from .checks import check_choice, check_number
+from .distributed import WorkerDied, backend_from_args, session
 from .jsonio import json_default
 
 ALGORITHMS = ("ppo", "residual-ppo")
@@ -187,14 +189,22 @@ def FixedSeeds(env, seeds):  # noqa: N802 - a class factory (gymnasium imported 
     return _fixed_seeds_cls()(env, seeds)
 
 
-def make_vec_env(n: int, env_kwargs: dict, residual: bool, base: str, scale: float, seed: int):
-    """``n`` envs: ``DummyVecEnv`` for 1, ``SubprocVecEnv`` otherwise, seeded seed..seed+n-1."""
+def make_vec_env(n: int, env_kwargs: dict, residual: bool, base: str, scale: float, seed: int,
+                 backend: str = "local"):
+    """``n`` envs, seeded seed..seed+n-1: ``DummyVecEnv`` for 1, ``SubprocVecEnv`` otherwise;
+    with ``backend="ray"`` a :class:`train.distributed.RayVecEnv` (one Ray actor per env,
+    inside a :func:`train.distributed.session`). Every env is :func:`make_single_env`, so the
+    backends give the same rollouts."""
     from functools import partial
 
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     fns = [partial(make_single_env, env_kwargs, residual, base, scale) for _ in range(n)]
-    venv = DummyVecEnv(fns) if n == 1 else SubprocVecEnv(fns)
+    if backend == "ray":
+        from .distributed import RayVecEnv
+        venv = RayVecEnv(fns)
+    else:
+        venv = DummyVecEnv(fns) if n == 1 else SubprocVecEnv(fns)
     venv.seed(seed)
     return venv
 
@@ -318,7 +328,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("ppo / residual-ppo")
     g.add_argument("--timesteps", type=int, default=None,
                    help="env steps to train (> 0; with --resume: steps more). Default 100000")
-    g.add_argument("--num-envs", type=int, default=1, help="parallel envs (SubprocVecEnv when > 1; default 1)")
+    g.add_argument("--num-envs", type=int, default=1, help="parallel envs (SubprocVecEnv when > 1; --backend ray: one Ray actor "
+                        "each, one CPU each; default 1)")
     g.add_argument("--resume", default=None, metavar="CHECKPOINT",
                    help="SB3 zip to continue (its <stem>_vecnormalize.npz statistics are loaded; the step "
                         "count and the checkpoint's hyper-parameters continue; nothing is unpickled)")
@@ -410,6 +421,7 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"unknown algorithm {args.algorithm!r}; known: {', '.join(ALGORITHMS)}")
     timesteps = check_number("--timesteps", 100_000 if args.timesteps is None else args.timesteps, 0, lo_open=True)
     check_number("--num-envs", args.num_envs, 1)
+    backend, address = backend_from_args(args)
     residual = args.algorithm == "residual-ppo"
     resume = Path(args.resume) if args.resume else None
     resume_meta = ckpt = None
@@ -441,62 +453,67 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     base, scale = cfg.residual_base, cfg.residual_scale
     residual_meta = {"base": base, "scale": scale} if residual else None
-    t0 = time.perf_counter()
-    venv = make_vec_env(args.num_envs, env_kwargs, residual, base, scale, args.seed)
-    eval_seeds = [cfg.eval_seed + j for j in range(cfg.eval_episodes)]
-    eval_venv = None
-    try:
-        from stable_baselines3.common.vec_env import DummyVecEnv
-        eval_venv = DummyVecEnv([lambda: make_single_env(env_kwargs, residual, base, scale, seeds=eval_seeds)])
-        eval_venv = VecNormalize(eval_venv, training=False, norm_obs=cfg.norm_obs, norm_reward=False,
-                                 clip_obs=cfg.clip_obs, gamma=cfg.gamma)
-        venv = VecNormalize(venv, norm_obs=cfg.norm_obs, norm_reward=cfg.norm_reward,
-                            clip_obs=cfg.clip_obs, gamma=cfg.gamma)
-        if resume is not None:  # the checkpoint's statistics are copied into venv
-            model = resume_model(ckpt, cfg, venv, residual, args, str(out / "tb"))
-            start = int(model.num_timesteps)
-        else:
-            model = new_model(cfg, venv, residual, str(out / "tb"), args.seed)
-            start = 0
-        if residual_meta is not None:
-            (out / "residual.json").write_text(json.dumps(residual_meta))
-        # written now (an interrupted run keeps it) and again with the final step count
-        config = {"algorithm": args.algorithm, "ppo": asdict(cfg), "env_kwargs": env_kwargs,
-                  "max_decisions": max_decisions, "num_envs": args.num_envs, "seed": args.seed,
-                  "timesteps": timesteps, "resume": str(resume) if resume else None, "start_timesteps": start,
-                  "num_timesteps": None, "eval_seeds": eval_seeds, "residual": residual_meta,
-                  "model": str(out / "model.zip"), "wall_s": None, "finished": False}
-        _write_config(out, config)
-        callbacks = _callbacks(cfg, out, args.num_envs, eval_venv, residual_meta)
-        interrupted = False
-        with _sigterm_as_interrupt():
-            try:
-                model.learn(total_timesteps=timesteps, callback=callbacks, reset_num_timesteps=resume is None,
-                            tb_log_name=args.algorithm, progress_bar=not args.quiet)
-            except KeyboardInterrupt:  # Ctrl-C or SIGTERM: keep what was trained since the last checkpoint
-                interrupted = True
-            with _signals_held(deliver=False) as held:  # a second signal does not cut the save
-                model.save(str(out / "model.zip"))
-                VecNormStats.from_vecnormalize(venv).save(out / "model_vecnormalize.npz")
-            interrupted = interrupted or held["pending"]
-    finally:
+    # a local Ray instance gets a CPU for every env (oversubscribed as SubprocVecEnv would be)
+    with session(backend, address, num_cpus=max(os.cpu_count() or 1, args.num_envs)):
+        t0 = time.perf_counter()
+        venv = make_vec_env(args.num_envs, env_kwargs, residual, base, scale, args.seed, backend)
+        eval_seeds = [cfg.eval_seed + j for j in range(cfg.eval_episodes)]
+        eval_venv = None
         try:
-            venv.close()
-        except (EOFError, BrokenPipeError, ConnectionResetError):
-            pass  # workers already stopped by the same Ctrl-C
-        if eval_venv is not None:
-            eval_venv.close()
-    config.update(num_timesteps=int(model.num_timesteps), wall_s=time.perf_counter() - t0, finished=not interrupted)
-    _write_config(out, config)
-    if interrupted:
-        print(f"{args.algorithm}: interrupted at {model.num_timesteps} env steps; model written to "
-              f"{out / 'model.zip'} (continue with --resume {out / 'model.zip'})", file=sys.stderr)
-        return 130
-    kind = "residual" if residual else "ppo"
-    print(f"{args.algorithm}: {start} -> {model.num_timesteps} env steps, model written to {out / 'model.zip'} "
-          f"({config['wall_s']:.1f} s); evaluate with solostep evaluate --policy {kind} "
-          f"--checkpoint {out / 'model.zip'}")
-    return 0
+            from stable_baselines3.common.vec_env import DummyVecEnv
+            eval_venv = DummyVecEnv([lambda: make_single_env(env_kwargs, residual, base, scale, seeds=eval_seeds)])
+            eval_venv = VecNormalize(eval_venv, training=False, norm_obs=cfg.norm_obs, norm_reward=False,
+                                     clip_obs=cfg.clip_obs, gamma=cfg.gamma)
+            venv = VecNormalize(venv, norm_obs=cfg.norm_obs, norm_reward=cfg.norm_reward,
+                                clip_obs=cfg.clip_obs, gamma=cfg.gamma)
+            if resume is not None:  # the checkpoint's statistics are copied into venv
+                model = resume_model(ckpt, cfg, venv, residual, args, str(out / "tb"))
+                start = int(model.num_timesteps)
+            else:
+                model = new_model(cfg, venv, residual, str(out / "tb"), args.seed)
+                start = 0
+            if residual_meta is not None:
+                (out / "residual.json").write_text(json.dumps(residual_meta))
+            # written now (an interrupted run keeps it) and again with the final step count
+            config = {"algorithm": args.algorithm, "ppo": asdict(cfg), "env_kwargs": env_kwargs,
+                      "max_decisions": max_decisions, "num_envs": args.num_envs, "seed": args.seed,
+                      "timesteps": timesteps, "resume": str(resume) if resume else None, "start_timesteps": start,
+                      "num_timesteps": None, "eval_seeds": eval_seeds, "residual": residual_meta,
+                      "model": str(out / "model.zip"), "wall_s": None, "finished": False}
+            _write_config(out, config)
+            callbacks = _callbacks(cfg, out, args.num_envs, eval_venv, residual_meta)
+            interrupted, lost = False, None
+            with _sigterm_as_interrupt():
+                try:
+                    model.learn(total_timesteps=timesteps, callback=callbacks, reset_num_timesteps=resume is None,
+                                tb_log_name=args.algorithm, progress_bar=not args.quiet)
+                except KeyboardInterrupt:  # Ctrl-C or SIGTERM: keep what was trained since the last checkpoint
+                    interrupted = True
+                except WorkerDied as exc:  # a Ray env actor or its node gone: the same, and say so
+                    interrupted, lost = True, exc
+                with _signals_held(deliver=False) as held:  # a second signal does not cut the save
+                    model.save(str(out / "model.zip"))
+                    VecNormStats.from_vecnormalize(venv).save(out / "model_vecnormalize.npz")
+                interrupted = interrupted or held["pending"]
+        finally:
+            try:
+                venv.close()
+            except (EOFError, BrokenPipeError, ConnectionResetError):
+                pass  # workers already stopped by the same Ctrl-C
+            if eval_venv is not None:
+                eval_venv.close()
+        config.update(num_timesteps=int(model.num_timesteps), wall_s=time.perf_counter() - t0, finished=not interrupted)
+        _write_config(out, config)
+        if interrupted:
+            why = f"error: {lost}: stopped" if lost is not None else "interrupted"
+            print(f"{args.algorithm}: {why} at {model.num_timesteps} env steps; model written to "
+                  f"{out / 'model.zip'} (continue with --resume {out / 'model.zip'})", file=sys.stderr)
+            return 1 if lost is not None else 130
+        kind = "residual" if residual else "ppo"
+        print(f"{args.algorithm}: {start} -> {model.num_timesteps} env steps, model written to {out / 'model.zip'} "
+              f"({config['wall_s']:.1f} s); evaluate with solostep evaluate --policy {kind} "
+              f"--checkpoint {out / 'model.zip'}")
+        return 0
 
 
 #: PPOConfig fields that a loaded SB3 model carries (and keeps when resumed)

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from .checks import check_number
+from .distributed import add_backend_args, backend_from_args, session
 from .jsonio import json_default
 
 ALGORITHMS = ("bc", "dagger", "ppo", "residual-ppo")
@@ -58,6 +59,47 @@ def load_expert_data(dataset_id: str, root: str | None = None):
     return np.concatenate(O), np.concatenate(A), np.concatenate(K), ds.total_episodes
 
 
+_WORKER: dict = {}
+
+
+def dagger_label_episode(env_kwargs: dict, learner, beta: float, mix_seed: int, seed: int):
+    """:func:`agents.bc.label_episode` of ``seed`` in this process (a Ray task of ``train dagger
+    --backend ray``): the env and the MPC expert are built at the first task of these kwargs
+    and kept for the next ones."""
+    from agents import MPCExpert
+    from agents.bc import label_episode
+
+    from .suites import make_env
+
+    if _WORKER.get("env_kwargs") != env_kwargs:
+        import torch
+        torch.set_num_threads(1)
+        if _WORKER.get("env") is not None:
+            _WORKER["env"].close()
+        _WORKER["env"] = env = make_env(env_kwargs)
+        _WORKER.update(expert=MPCExpert(env), env_kwargs=env_kwargs)
+    return label_episode(_WORKER["env"], _WORKER["expert"], learner, beta, seed, mix_seed)
+
+
+def ray_rollout(env_kwargs: dict, mix_seed: int, progress: bool = True):
+    """The ``rollout`` of :func:`agents.bc.dagger` that runs a round's episodes as Ray tasks
+    (:func:`dagger_label_episode`), stacked in seed order as the local rollout stacks them."""
+    from functools import partial
+
+    from agents.bc import stack_labels
+
+    from .distributed import map_episodes
+
+    def rollout(learner, beta: float, seeds: list, desc: str):
+        episodes: list = [None] * len(seeds)
+        fn = partial(dagger_label_episode, env_kwargs, learner, beta, mix_seed)
+        for i, ep in map_episodes(fn, seeds, desc=desc, progress=progress):
+            episodes[i] = ep
+        return stack_labels(episodes)
+
+    return rollout
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("algorithm", metavar="{" + ",".join(ALGORITHMS) + "}",
                         help="bc, dagger, ppo (SB3 PPO from scratch) or residual-ppo (PPO on a residual "
@@ -76,6 +118,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--env-kwargs", default=None, metavar="JSON",
                         help="dagger/ppo/residual-ppo: env kwargs (default: the env defaults)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_backend_args(parser)   # dagger: the labelling episodes as Ray tasks; ppo: the envs as Ray actors
     from .ppo import add_arguments as add_ppo_arguments
     add_ppo_arguments(parser)
 
@@ -86,6 +129,9 @@ def run(args: argparse.Namespace) -> int:
     if args.algorithm in ("ppo", "residual-ppo"):
         from .ppo import run as run_ppo
         return run_ppo(args)
+    backend, address = backend_from_args(args)
+    if args.algorithm == "bc" and backend != "local":
+        raise ValueError("--backend ray: train bc runs no episodes (it serves dagger, ppo and residual-ppo)")
     import torch
     from torch.utils.tensorboard import SummaryWriter
 
@@ -122,14 +168,16 @@ def run(args: argparse.Namespace) -> int:
         env = make_env(env_kwargs)
         out.mkdir(parents=True, exist_ok=True)
         writer = SummaryWriter(str(out / "tb"))
+        rollout = ray_rollout(env_kwargs, dcfg.seed, progress=not args.quiet) if backend == "ray" else None
         try:
-            policy, rounds = dagger(env, config=dcfg, initial=initial, writer=writer,
-                                    progress=not args.quiet, log=print, labels_path=out / "labels.npz")
+            with session(backend, address):
+                policy, rounds = dagger(env, config=dcfg, initial=initial, writer=writer, progress=not args.quiet,
+                                        log=print, labels_path=out / "labels.npz", rollout=rollout)
         finally:
             env.close()
         history = {"rounds": rounds, "labels": rounds[-1]["labels"]}
         config = {"algorithm": "dagger", "dataset_id": args.dataset_id, "env_kwargs": env_kwargs,
-                  "dagger": asdict(dcfg)}
+                  "dagger": asdict(dcfg), "backend": backend}
     writer.close()
     policy.save(out / "model.pt")
     config["wall_s"] = time.perf_counter() - t0
