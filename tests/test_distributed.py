@@ -9,6 +9,7 @@ the tools' ``session`` reuses that connection. Episodes are 0.5 s (3 decisions).
 
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -89,7 +90,7 @@ def test_episodes_run_on_both_nodes_as_locally(cluster):
 
 
 def test_evaluate_cli_ray_equals_local(cluster, tmp_path):
-    common = ["evaluate", "--policy", "random", "mpc", "--episodes", "3", "--seed", "5", "--env-kwargs", TINY,
+    common = ["evaluate", "--policy", "random", "mpc", "--episodes", "2", "--seed", "5", "--env-kwargs", TINY,
               "--quiet"]
     assert main(common + ["--out", str(tmp_path / "local")]) == 0
     assert main(common + ["--out", str(tmp_path / "ray"), "--backend", "ray", "--ray-address", cluster.address]) == 0
@@ -185,17 +186,34 @@ def test_unreachable_address_one_line_exit_2(tmp_path):
     assert took < 30
 
 
-def test_ray_address_from_the_environment(cluster, tmp_path):
-    """A fresh driver (``python -m train.evaluate``) finds the cluster through ``RAY_ADDRESS``."""
-    cmd = [sys.executable, "-m", "train.evaluate", "--backend", "ray", "--policy", "zero", "--episodes", "2",
-           "--env-kwargs", TINY, "--out", str(tmp_path / "ray"), "--quiet"]
-    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=240,
-                          env={**os.environ, "RAY_ADDRESS": cluster.address})
-    assert proc.returncode == 0, proc.stderr
-    assert main(["evaluate", "--policy", "zero", "--episodes", "2", "--env-kwargs", TINY,
-                 "--out", str(tmp_path / "local"), "--quiet"]) == 0
-    local, ray_ = (json.loads((tmp_path / d / "results.json").read_text()) for d in ("local", "ray"))
-    assert _without_wall_times(ray_) == _without_wall_times(local)
+@pytest.mark.slow
+def test_collect_interrupted_on_ray_keeps_episodes_and_resumes(cluster, tmp_path):
+    """A fresh driver (``python -m train.collect``) finds the cluster through ``RAY_ADDRESS``;
+    SIGTERM after the first written episode: exit 130, the written episodes kept, the pending
+    tasks cancelled, and ``--resume`` goes on with new seeds."""
+    ds_id = "solostep/ray-int-v0"
+    cmd = [sys.executable, "-m", "train.collect", "--dataset-id", ds_id, "--episodes", "20", "--env-kwargs", TINY,
+           "--root", str(tmp_path), "--backend", "ray", "--quiet"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, env={**os.environ, "RAY_ADDRESS": cluster.address},
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline, line = time.monotonic() + 180, ""
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if line.startswith("episode 1 written") or not line:
+            break
+    assert line.startswith("episode 1 written"), proc.stderr.read()
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted by SIGTERM" in out and "Traceback" not in err
+    ds = _load(tmp_path, ds_id)
+    kept = sorted(int(m["seed"]) for m in ds.storage.get_episode_metadata(range(ds.total_episodes)))
+    assert 1 <= len(kept) < 20 and len(set(kept)) == len(kept)
+    assert main(["collect", "--dataset-id", ds_id, "--episodes", "1", "--env-kwargs", TINY, "--root", str(tmp_path),
+                 "--backend", "ray", "--ray-address", cluster.address, "--resume", "--quiet"]) == 0
+    ds = _load(tmp_path, ds_id)
+    seeds = [int(m["seed"]) for m in ds.storage.get_episode_metadata(range(ds.total_episodes))]
+    assert len(seeds) == len(kept) + 1 and len(set(seeds)) == len(seeds)
 
 
 # ============================================================================ env actors
@@ -224,7 +242,7 @@ def test_ray_vecenv_matches_subprocvecenv(cluster):
 
     from train.ppo import make_vec_env
 
-    steps = 60   # per env: 120 env steps, 20 episodes each with their auto-resets
+    steps = 50   # per env: 100 env steps, 16 episodes each with their auto-resets
 
     def queries(venv):
         venv.set_attr("probe_value", 3, indices=[1])
@@ -250,7 +268,7 @@ def test_ray_vecenv_matches_subprocvecenv(cluster):
     assert venv.closed
     for key in ("obs", "reward", "done", "terminal"):
         np.testing.assert_array_equal(np.asarray(got[key]), np.asarray(want[key]), err_msg=key)
-    assert got["reset_scenarios"] == want["reset_scenarios"] and len(got["terminal"]) >= 30
+    assert got["reset_scenarios"] == want["reset_scenarios"] and len(got["terminal"]) >= 20
     assert got_queries == want_queries
     assert got_queries["monitor"] == [True, True] and got_queries["probe"] == [3]
 

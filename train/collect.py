@@ -4,6 +4,7 @@ Example::
 
     solostep collect --dataset-id solostep/flat-mpc-v0 --episodes 50 --num-workers 2
     solostep collect --dataset-id solostep/flat-mpc-v0 --episodes 20 --resume   # 20 more
+    solostep collect --dataset-id solostep/flat-mpc-v0 --episodes 500 --backend ray   # Ray tasks
 
 Episodes are written one by one as they finish (the first creates the dataset, the
 others are appended with ``update_dataset_from_buffer``), so Ctrl-C, SIGTERM (both: a
@@ -12,7 +13,10 @@ during a write waits for its end; a kill inside a write (SIGKILL, power cut) can
 half-written episode, which ``--resume`` drops first (its seed is collected again), also
 setting the counts from the episodes on disk. Episode seeds: the lowest seeds ``>= --seed``
 not yet in the dataset (``--resume`` continues a dataset with new seeds; without it an
-existing dataset is an error).
+existing dataset is an error). ``--backend ray`` runs the episodes as Ray tasks
+(:mod:`train.distributed`), the same episode function per seed, written as they finish with
+the same interruption and ``--resume`` behaviour; a task whose Ray worker or node dies is run
+again.
 
 The dataset explains itself: Minari's ``algorithm_name``, ``description``, ``author``,
 ``code_permalink`` (git commit of this checkout, or ``solostep==<version>``) and

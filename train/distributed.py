@@ -88,6 +88,9 @@ def backend_from_args(args: argparse.Namespace) -> tuple[str, str | None]:
 # ============================================================================ connection
 def _split_host_port(address: str) -> tuple[str, int]:
     """``"host:port"`` / ``"[v6]:port"`` → ``(host, port)``; else ``ValueError`` naming the option."""
+    if "://" in address:   # ray:// (Ray Client) needs the ray[client] extra, not installed here
+        raise ValueError(f"--ray-address takes the head's HOST:PORT or 'auto' (Ray Client ray:// addresses "
+                         f"are not supported), got {address!r}")
     host, sep, port = address.rpartition(":")
     host = host.strip("[]")
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
@@ -165,7 +168,7 @@ def connect(address: str | None = None, *, num_cpus: int | None = None,
         try:
             ray.init(**kwargs)
             box["ok"] = True
-        except BaseException as exc:  # noqa: BLE001 - reported by the caller's thread
+        except Exception as exc:  # noqa: BLE001 - reported by the caller's thread (Ctrl-C passes)
             box["error"] = exc
 
     if address is None:

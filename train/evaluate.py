@@ -5,6 +5,7 @@ Example::
     solostep evaluate --policy mpc heuristic --suite flat --episodes 50 --out out/eval
     solostep evaluate --policy bc --checkpoint out/bc/model.pt --suite all --episodes 20
     solostep evaluate --checkpoint out/residual/best/best_model.zip --video --video-size 640x480
+    solostep evaluate --policy mpc --suite all --episodes 200 --backend ray --ray-address 10.0.0.5:6379
 
 Checkpoints load without running code from them (:mod:`train.checkpoints`): a BC ``.pt``
 with ``torch.load(weights_only=True)``, an SB3 zip's ``policy.pth`` state dict only (the
@@ -19,7 +20,11 @@ simulated second, between decisions too.
 
 Episode ``j`` of every policy uses seed ``--seed + j``, so all policies meet identical
 scenarios (commands, pushes, friction, mass: ``info["scenario"]``). Success = the episode
-reaches its time limit (``episode_seconds``) without a fall.
+reaches its time limit (``episode_seconds``) without a fall. ``--backend ray`` runs the
+episodes as Ray tasks (:mod:`train.distributed`; ``--ray-address``, else ``RAY_ADDRESS``,
+else a Ray instance started here), each a function of its seed: ``results.json`` is the
+local one, wall times aside. On a cluster of several machines, ``--checkpoint`` must be
+readable at the same path on every node.
 
 Metrics per policy and suite (means over episodes unless said otherwise):
 

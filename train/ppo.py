@@ -7,6 +7,12 @@ Examples::
     solostep train ppo --timesteps 200000 --num-envs 2 --out out/ppo
     solostep train residual-ppo --base mpc --timesteps 50000 --out out/residual
     solostep train ppo --timesteps 100000 --resume out/ppo/model.zip --out out/ppo
+    solostep train ppo --timesteps 1000000 --num-envs 64 --backend ray --ray-address 10.0.0.5:6379
+
+With ``--backend ray`` the ``--num-envs`` envs are Ray actors spread over the cluster
+(:class:`train.distributed.RayVecEnv`, one CPU each), seeded and auto-reset as
+SubprocVecEnv's: the same seeds give the same rollouts and model. The learner, the
+evaluation env and the output files stay in this process.
 
 Output folder ``DIR``:
 

@@ -6,6 +6,7 @@ Examples::
 
     solostep train bc --dataset-id solostep/flat-mpc-v0 --epochs 100 --out out/bc
     solostep train dagger --iterations 5 --episodes-per-iteration 10 --out out/dagger
+    solostep train dagger --iterations 5 --episodes-per-iteration 64 --backend ray   # labelling as Ray tasks
 
 Writes ``DIR/model.pt`` (:meth:`agents.BCPolicy.save`: data only, it loads with
 ``torch.load(weights_only=True)``; evaluate it with ``solostep evaluate --checkpoint DIR/model.pt``), ``DIR/config.json`` (the
