@@ -137,6 +137,16 @@ def test_dagger_labelling_ray_equals_local(cluster, tmp_path):
     assert ha == hb
 
 
+def test_a_task_that_keeps_dying_is_reported(cluster):
+    """Its worker process dies at every try: retried, then WorkerDied (no hang)."""
+    t0 = time.monotonic()
+    with pytest.raises(distributed.WorkerDied, match="died at each of its 2 tries"):
+        list(distributed.map_episodes(os._exit, [3], progress=False, max_retries=1))
+    with pytest.raises(RuntimeError, match="episode 'x' failed: ValueError"):   # an exception: not retried
+        list(distributed.map_episodes(int, ["x"], progress=False))
+    assert time.monotonic() - t0 < 60
+
+
 def test_backend_options_are_checked(capsys):
     from types import SimpleNamespace
 
@@ -263,6 +273,10 @@ def test_ray_vecenv_matches_subprocvecenv(cluster):
         assert set(venv.node_ids) == _alive_nodes() and len(set(venv.node_ids)) == 2   # one actor per node
         got = _rollout(venv, steps)
         got_queries = queries(venv)
+        import ray
+        ray.kill(venv.actors[0])          # an env actor lost: reported, not waited for
+        with pytest.raises(distributed.WorkerDied, match="env actor"):
+            venv.step(np.zeros((2, 8), np.float32))
     finally:
         venv.close()
     assert venv.closed

@@ -38,7 +38,7 @@ import numpy as np
 from .checks import check_choice
 
 __all__ = ["BACKENDS", "RayVecEnv", "WorkerDied", "add_backend_args", "backend_from_args", "connect",
-           "map_episodes", "session"]
+           "map_episodes", "probe", "session"]
 
 BACKENDS = ("local", "ray")
 #: seconds an unreachable ``--ray-address`` may take before its one-line error
@@ -228,14 +228,15 @@ def _call(episode: Callable, item) -> tuple[str, Any]:
     return ray.get_runtime_context().get_node_id(), episode(item)
 
 
-_REMOTE: dict[str, Any] = {}
+#: what is built on first use (Ray and SB3 imported then): the remote task, the RayVecEnv class
+_LAZY: dict[str, Any] = {}
 
 
 def _remote_call():
-    if "call" not in _REMOTE:
+    if "call" not in _LAZY:
         import ray
-        _REMOTE["call"] = ray.remote(_call)
-    return _REMOTE["call"]
+        _LAZY["call"] = ray.remote(_call)
+    return _LAZY["call"]
 
 
 def _first_line(exc: BaseException) -> str:
@@ -303,8 +304,8 @@ def map_episodes(episode: Callable[[Any], Any], items: Sequence, *, desc: str = 
                     raise RuntimeError(f"episode {items[index]!r} failed: {type(cause).__name__}: "
                                        f"{_first_line(cause)}") from cause
                 except ray.exceptions.RayError as exc:
-                    raise WorkerDied(f"episode {items[index]!r} lost after {max_retries} retries "
-                                     f"({type(exc).__name__}: {_first_line(exc)})") from None
+                    raise WorkerDied(f"episode {items[index]!r} lost: its worker or node died at each of its "
+                                     f"{max_retries + 1} tries ({type(exc).__name__}: {_first_line(exc)})") from None
                 if index in done:  # never: Ray returns one result per task; guarded all the same
                     continue
                 done.add(index)
@@ -395,8 +396,8 @@ def __getattr__(name: str):
 
 
 def _ray_vec_env_cls():
-    if "vecenv" in _REMOTE:
-        return _REMOTE["vecenv"]
+    if "vecenv" in _LAZY:
+        return _LAZY["vecenv"]
     import ray
     from stable_baselines3.common.vec_env import VecEnv
 
@@ -519,5 +520,5 @@ def _ray_vec_env_cls():
 
     _RayVecEnv.__name__ = _RayVecEnv.__qualname__ = "RayVecEnv"
     _RayVecEnv.__module__ = __name__
-    _REMOTE["vecenv"] = _RayVecEnv
+    _LAZY["vecenv"] = _RayVecEnv
     return _RayVecEnv
