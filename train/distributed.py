@@ -74,7 +74,8 @@ def backend_from_args(args: argparse.Namespace) -> tuple[str, str | None]:
     """``(backend, address)`` of the parsed options; ``address`` is ``None`` for a local Ray
     instance (and for ``--backend local``).
 
-    :raises ValueError: an unknown backend, or ``--ray-address`` without ``--backend ray``.
+    :raises ValueError: an unknown backend, ``--ray-address`` without ``--backend ray``, or
+        an address that is not ``HOST:PORT`` / ``auto``.
     """
     backend = check_choice("--backend", getattr(args, "backend", "local") or "local", BACKENDS)
     address = getattr(args, "ray_address", None)
@@ -82,7 +83,10 @@ def backend_from_args(args: argparse.Namespace) -> tuple[str, str | None]:
         if address:
             raise ValueError(f"--ray-address needs --backend ray (got --backend {backend})")
         return backend, None
-    return backend, address or os.environ.get("RAY_ADDRESS") or None
+    address = address or os.environ.get("RAY_ADDRESS") or None
+    if address not in (None, "auto"):
+        _split_host_port(address)   # a malformed address fails here, before any work
+    return backend, address
 
 
 # ============================================================================ connection
