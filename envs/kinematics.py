@@ -11,10 +11,12 @@ gravity torques and the CoM with five pinocchio calls:
 4. ``computeGeneralizedGravity``,
 5. ``centerOfMass`` without its own kinematic pass (reuses the placements of step 1).
 
-Measured here (2-core VM, pin 4.1.0, Python 3.11): ≈ 19 µs per ``update`` (median of
-3 × 20 000 calls; 18–23 µs across runs on this noisy machine). Of that, the pinocchio
-calls are ≈ 7 µs; the rest is Python/numpy glue (4 Jacobian + 4 placement reads ≈ 8 µs).
-``python -m benchmarks.bench_sim`` prints the current figure.
+Measured here (2-core VM, pin 4.1.0, Python 3.11): the pinocchio calls themselves take
+≈ 7 µs; the rest is Python glue, and reading ``data.oMf``/``data.oMi`` through their
+wrappers (≈ 2.5 µs an element) cost more than the calls. Placing only the feet with
+``updateFramePlacement`` (which returns the placement) and taking the base rotation from a
+Jacobian cut the update by ≈ 30 % (old and new code alternated in one session: medians
+127 → 90 µs on a loaded machine). ``python -m benchmarks.bench_sim`` prints the current figure.
 
 Pinocchio's free-flyer velocity is expressed in the LOCAL base frame, so world base
 velocities are rotated by Rᵀ first; its configuration quaternion is x, y, z, w like
