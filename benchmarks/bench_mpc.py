@@ -44,9 +44,9 @@ def run(duration: float = 3.0) -> dict:
             params, calls = record_problems(planner, command, duration)
             results[f"{label}, {where}"] = replay(params, calls)
             if planner == "mpc" and where.startswith("walking"):
-                # loop tolerances: OSQP eps 1e-5 leaves ~1e-5 noise in the iterate
-                results["footstep MPC converged SQP (eps 1e-5, sqp_tol 1e-4), walking 0.3 m/s"] = \
-                    converged_sqp(params.replace(sqp_tol=1e-4), calls)
+                # loop tolerances: OSQP's eps_rel leaves noise of its size in the iterate
+                results[f"footstep MPC converged SQP (loop eps_rel {params.eps_rel:g}, sqp_tol 1e-4), "
+                        "walking 0.3 m/s"] = converged_sqp(params.replace(sqp_tol=1e-4), calls)
                 # the cross-check's tolerances
                 results["footstep MPC converged SQP (eps 1e-8, polished, sqp_tol 1e-6), walking 0.3 m/s"] = \
                     converged_sqp(params.replace(eps_abs=1e-8, eps_rel=1e-8, polishing=True, sqp_tol=1e-6,

@@ -58,7 +58,10 @@ class MPCParams:
         (internal forces between stance feet, weighed only by ``w_force``) make ADMM slow to
         reach 1e-5 (median 150 iterations per cycle in the env's trot, 40 at 1e-4 with
         ``check_termination=5``), and a tighter solve only moves forces along them.
-        :meth:`force_mpc` (``w_force`` 1e-10) keeps 1e-5.
+        :meth:`force_mpc` (``w_force`` 1e-10) keeps 1e-5. An SQP run to convergence
+        (``max_iterations > 1``, ``sqp_tol`` 1e-4) needs 1e-5 too: at 1e-4 the QP noise keeps
+        the step above the tolerance (5 % of the walk's problems converge in 50 iterations,
+        ``python -m benchmarks.bench_mpc``); RTI and fixed budgets are unaffected.
     :param check_termination: ADMM iterations between OSQP's termination checks, >= 1
         (OSQP's default 25 lets a QP that converged at 30 run to 50).
     :param polishing: OSQP solution polishing.
