@@ -262,10 +262,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--suite", default="flat", metavar="SUITE",
                         help="scenario suite of train/suites.py: flat, pushes, low-friction, heavy (default flat)")
     parser.add_argument("--env-kwargs", default=None, metavar="JSON", help="env kwargs overriding the suite's")
-    parser.add_argument("--num-workers", type=int, default=None,
-                        help="worker processes (default 1); --backend ray: episodes at once (default: as many "
-                             "as the cluster's CPUs run)")
-    add_backend_args(parser)
+    add_backend_args(parser, num_workers=True)
     parser.add_argument("--resume", action="store_true",
                         help="add episodes to an existing dataset (an episode cut by a kill is dropped first)")
     parser.add_argument("--root", default=None, metavar="DIR",
@@ -538,9 +535,7 @@ def _collect(args: argparse.Namespace) -> int:
 
     env_kwargs = suite_kwargs(args.suite, parse_env_kwargs(args.env_kwargs))
     check_number("--episodes", args.episodes, 1)
-    if args.num_workers is not None:
-        check_number("--num-workers", args.num_workers, 1)
-    backend, address = backend_from_args(args)
+    backend, address = backend_from_args(args)   # also checks --num-workers
     try:
         minari.dataset.minari_dataset.parse_dataset_id(args.dataset_id)
     except Exception as exc:

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from .checks import check_choice
+from .checks import check_choice, check_number
 
 __all__ = ["BACKENDS", "RayVecEnv", "WorkerDied", "add_backend_args", "backend_from_args", "connect",
            "map_episodes", "probe", "session"]
@@ -60,8 +60,17 @@ class WorkerDied(RuntimeError):
 
 
 # ============================================================================ options
-def add_backend_args(parser: argparse.ArgumentParser) -> None:
-    """``--backend`` and ``--ray-address`` (checked by :func:`backend_from_args`)."""
+def add_backend_args(parser: argparse.ArgumentParser, num_workers: bool = False) -> None:
+    """``--backend`` and ``--ray-address`` (checked by :func:`backend_from_args`).
+
+    :param num_workers: also ``--num-workers`` (default ``None``), whose meaning depends on
+        the backend: worker processes (local, ``None``: 1) or episodes at once (Ray, ``None``:
+        as many as the cluster's CPUs run); for the tools that run episodes.
+    """
+    if num_workers:
+        parser.add_argument("--num-workers", type=int, default=None,
+                            help="worker processes (default 1); --backend ray: episodes at once (default: as many "
+                                 "as the cluster's CPUs run)")
     parser.add_argument("--backend", default="local", metavar="{local,ray}",
                         help="local: this machine's worker processes (default); ray: Ray tasks / env actors on "
                              "the cluster at --ray-address (else $RAY_ADDRESS, else a Ray instance started here)")
@@ -74,9 +83,11 @@ def backend_from_args(args: argparse.Namespace) -> tuple[str, str | None]:
     """``(backend, address)`` of the parsed options; ``address`` is ``None`` for a local Ray
     instance (and for ``--backend local``).
 
-    :raises ValueError: an unknown backend, ``--ray-address`` without ``--backend ray``, or
-        an address that is not ``HOST:PORT`` / ``auto``.
+    :raises ValueError: a ``--num-workers`` below 1, an unknown backend, ``--ray-address``
+        without ``--backend ray``, or an address that is not ``HOST:PORT`` / ``auto``.
     """
+    if getattr(args, "num_workers", None) is not None:
+        check_number("--num-workers", args.num_workers, 1)
     backend = check_choice("--backend", getattr(args, "backend", "local") or "local", BACKENDS)
     address = getattr(args, "ray_address", None)
     if backend != "ray":

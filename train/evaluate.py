@@ -435,10 +435,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--env-kwargs", default=None, metavar="JSON", help="env kwargs overriding the suite's")
     parser.add_argument("--episodes", type=int, default=10, help="episodes per policy and suite (default 10)")
     parser.add_argument("--seed", type=int, default=0, help="episode j uses seed SEED+j (default 0)")
-    parser.add_argument("--num-workers", type=int, default=None,
-                        help="worker processes (default 1); --backend ray: episodes at once (default: as many "
-                             "as the cluster's CPUs run)")
-    add_backend_args(parser)
+    add_backend_args(parser, num_workers=True)
     parser.add_argument("--out", default="out/eval", metavar="DIR", help="output folder (default out/eval)")
     parser.add_argument("--video", action="store_true", help="mp4 of the first episode per policy and suite")
     parser.add_argument("--video-size", default="640x480", metavar="WxH", help="video frame size (default 640x480)")
@@ -477,9 +474,7 @@ def run(args: argparse.Namespace) -> int:
     suites = resolve_suites(args.suite)
     overrides = parse_env_kwargs(args.env_kwargs)
     check_number("--episodes", args.episodes, 1)
-    if args.num_workers is not None:
-        check_number("--num-workers", args.num_workers, 1)
-    backend, address = backend_from_args(args)
+    backend, address = backend_from_args(args)   # also checks --num-workers
     for suite in suites:   # validate the env kwargs before any rollout
         make_env(suite_kwargs(suite, overrides)).close()
     for name in policies:  # load every checkpoint here: a failure inside a worker would hang the pool
