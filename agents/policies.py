@@ -97,13 +97,15 @@ class PlannerPolicy(BasePolicy):
 
     def _plan_env(self, j: int, env) -> np.ndarray:
         world, settable, record = self._footholds(j, env)
-        action = np.clip(env.footholds_to_action(world), -1.0, 1.0)
+        action = np.clip(env.footholds_to_action(world, reference=record.get("reference")), -1.0, 1.0)
         action[~np.repeat(settable, 2)] = 0.0
         record["settable"] = settable
         self.records[j] = record
         return action
 
     def _footholds(self, j, env):  # -> world (4, 2), settable (4,), record dict
+        # record["reference"] (optional): the (nominal, yaw) the action is expressed against
+        # (Solo12FootstepEnv.footholds_to_action); default the decision's nominal.
         raise NotImplementedError
 
     def _heuristic(self, env, ctx) -> np.ndarray:
@@ -158,8 +160,16 @@ class MPCExpert(PlannerPolicy):
         ``None``: that controller's count, the cycles from lift-off to the lock (5 for the
         trot: 0.16 s swing, ``t_freeze`` 0.08 s, 20 ms cycles).
 
+    The action expresses the planned landings against the nominal footholds the env's
+    controller will add them to when it last updates each target
+    (:meth:`Solo12FootstepEnv.nominal_along` of the plan's states), so that the targets it
+    fixes are the planned ones when the base moves as planned, and the heuristic's velocity
+    feedback only corrects what the plan did not predict.
+
     ``records[j]`` / ``last_record`` after each ``predict``: ``footholds`` (4, 2) world
     first landings planned by the MPC (NaN for a foot that does not land in the horizon),
+    ``reference`` (nominal (4, 2), yaw (4,)) the actions are relative to (``None``: the
+    decision's nominal, after a fallback),
     ``forces`` (4, 3) first-node forces, ``wall_time`` (s), ``osqp_iterations``,
     ``iterations``, ``fallback``, ``converged``, ``cost``, ``status``, ``settable``.
     """
@@ -252,6 +262,10 @@ class MPCExpert(PlannerPolicy):
             world = np.where(np.isfinite(first), first, env.nominal_footholds())
         record = {
             "footholds": first,
+            # Offsets against the nominal of the cycle that fixes each target, predicted along
+            # the plan: against the decision's nominal, the heuristic's velocity feedback would
+            # add the velocity change the plan already accounts for a second time.
+            "reference": None if fallback else env.nominal_along(plan.states),
             "forces": np.asarray(plan.forces[0], dtype=float).copy() if len(plan.forces) else np.zeros((4, 3)),
             "wall_time": float(plan.wall_time),
             "osqp_iterations": int(plan.osqp_iterations),

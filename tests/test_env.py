@@ -446,6 +446,48 @@ def test_foothold_helpers_round_trip_and_nominal(env):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("decision", ["step", "cycle"])
+def test_nominal_along_predicts_the_nominal_that_fixes_each_target(decision):
+    """Given the base states of the cycles that follow a decision, ``nominal_along`` gives
+    the nominal the controller adds each offset to when it last sets the target: with the
+    zero action that is the target itself (the motion replayed from a first run)."""
+    def to_decision(env):
+        env.reset(seed=3, options={"command": (0.35, 0.1, 0.4)})
+        for _ in range(6 if decision == "step" else 40):
+            env.step(ZERO)
+
+    env = Solo12FootstepEnv(decision=decision)
+    to_decision(env)
+    seen, states = [], []
+
+    def record_cycle_state(tick, state):          # each MPC cycle builds a new x0 array
+        x0 = env.controller.x0
+        if not seen or x0 is not seen[-1]:
+            seen.append(x0)
+            states.append(x0.copy())
+
+    env.frame_callback = record_cycle_state
+    settable = env.settable_feet()
+    decision_nominal = env.nominal_footholds()
+    _, _, term, _, info = env.step(ZERO)
+    assert not term and settable.any()
+    targets = info["targets"][settable]
+    env.frame_callback = None
+    to_decision(env)
+    nominal, yaw = env.nominal_along(np.array(states))
+    err = np.abs(nominal[settable] - targets).max()
+    # Not exact: the controller corrects the command by the odometry anchor at every cycle.
+    assert err < 2e-3
+    if decision == "step":          # the decision's own nominal misses by the velocity change
+        assert np.abs(decision_nominal[settable] - targets).max() > 5 * err
+    else:
+        np.testing.assert_allclose(nominal, decision_nominal, atol=1e-12)
+    with pytest.raises(ValueError, match="states"):
+        env.nominal_along(np.zeros((3, 11)))
+    env.close()
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("track_nominal", [False, True])
 def test_chosen_footholds_are_where_the_feet_land(track_nominal):
     env = Solo12FootstepEnv(track_nominal=track_nominal)

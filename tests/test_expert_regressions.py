@@ -40,6 +40,33 @@ def test_expert_walks_the_turning_walks_that_walk_survives(seed):
     assert not fell, f"fell at {info['t']:.2f} s ({info['fall_cause']})"
 
 
+def test_expert_offsets_do_not_count_the_velocity_feedback_twice():
+    """pushes:5014 fell at 6.16 s (upper leg on the ground). From the first second the
+    expert's actions alternated between the box edges (±1 in x) and the forward velocity at
+    lift-off between −0.2 and +0.7 m/s, a period-2 oscillation that grew until a push ended
+    it: its footholds, planned with the velocity change it predicts, were expressed against
+    the decision's nominal, and the controller's heuristic feedback then added that change
+    again. Now the offsets are relative to the nominal of the cycle that fixes each target,
+    predicted along the plan (``Solo12FootstepEnv.nominal_along``)."""
+    env = make_env(suite_kwargs("pushes"))
+    try:
+        policy = MPCExpert(env)
+        obs, info = env.reset(seed=5014)
+        vx = []
+        while True:
+            action, _ = policy.predict(obs)
+            obs, _, term, trunc, info = env.step(action)
+            if 1.0 <= info["t"] <= 2.9:                        # before the first push
+                vx.append(env.unwrapped.sim.state().base_lin_vel[0])
+            if term or trunc:
+                break
+        assert not term, f"fell at {info['t']:.2f} s ({info['fall_cause']})"
+        # The lift-off velocities of successive steps differ by < 0.3 m/s (were ≈ 0.7).
+        assert np.max(np.abs(np.diff(vx))) < 0.3
+    finally:
+        env.close()
+
+
 def test_mpc_recovers_a_forward_push_just_after_touchdown():
     """A 2.0 N·s forward push at gait phase 0 toppled the trot about its support diagonal
     (the stance legs saturated, per-joint clipping bent their forces and the trunk pitched):

@@ -635,6 +635,7 @@ class Solo12FootstepEnv(gym.Env):
         # The action's reference: the heuristic foothold the next cycle computes (velocity
         # feedback from the measured state), which the controller re-computes every cycle.
         self._nominal = ctrl.heuristic_footholds(preview.x0, preview.command, t_stance, t_td)
+        self._reference_command = preview.command
         self._command_nominal = self._nominal_at(state.base_pos[:2], self._yaw, preview.raw_command,
                                                  t_td, t_stance)
 
@@ -686,17 +687,66 @@ class Solo12FootstepEnv(gym.Env):
         a, _ = self._check_action(action)
         return self._action_world(a)
 
-    def footholds_to_action(self, world_xy) -> np.ndarray:
+    def footholds_to_action(self, world_xy, reference: tuple | None = None) -> np.ndarray:
         """Action ``(8,)`` float32 that places the feet at world xy ``(4, 2)`` at the next
         decision (inverse of :meth:`action_to_footholds`; not clipped, so targets farther
         than ``action_scale`` from the nominal give entries outside ``[-1, 1]``).
 
         :param world_xy: ``(4, 2)`` world xy, FL FR HL HR (finite).
+        :param reference: ``(nominal (4, 2), yaw (4,))`` to express the offsets against
+            instead of the decision's nominal and base yaw, e.g. :meth:`nominal_along` of a
+            predicted motion, so that the target the controller finally fixes is ``world_xy``
+            when the base moves as predicted.
         """
         self._require_reset()
         w = check_vector("world_xy", world_xy, (4, 2), "a finite (4, 2) array of world xy")
-        local = rotate_xy(-self._yaw, w - self._nominal) / self.action_scale
-        return local.reshape(8).astype(np.float32)
+        if reference is None:
+            nominal, yaw = self._nominal, self._yaw
+        else:
+            nominal = check_vector("reference nominal", reference[0], (4, 2), "a finite (4, 2) array of world xy")
+            yaw = check_vector("reference yaw", reference[1], (4,), "4 finite yaw angles (rad)")
+        local = rotate_xy(-np.asarray(yaw, dtype=float), w - nominal)
+        return (local / self.action_scale).reshape(8).astype(np.float32)
+
+    def nominal_along(self, states) -> tuple[np.ndarray, np.ndarray]:
+        """The nominal footholds, and the yaws, to which the controller will add each foot's
+        offset when it last sets that foot's target, if the base follows ``states``.
+
+        With ``track_nominal`` the controller re-computes the nominal (the heuristic foothold
+        from the measured state) and adds the held offset, rotated by the measured yaw, at
+        every MPC cycle until the target locks. A planner that predicts the base motion (an
+        MPC plan) must express its footholds against the nominal of that last cycle: against
+        the decision's nominal, the velocity change it predicts would be counted twice, once
+        in its own footholds and once more by the heuristic's velocity feedback (period-2
+        oscillations of the trot that grow until a fall).
+
+        :param states: ``(K, 12)`` centroidal states (CoM, rpy, v, ω; world) at the MPC cycles
+            from the next one on, ``mpc_dt`` apart (``Plan.states`` of the next cycle's problem).
+        :returns: ``nominal (4, 2)`` world xy and ``yaw (4,)``, per foot. The last update is
+            the cycle that locks the target (``decision="step"``) or the next cycle
+            (``"cycle"``, whose next decision sets new offsets); with ``track_nominal=False``
+            the world target is fixed at the decision: the decision's nominal and yaw.
+        """
+        self._require_reset()
+        states = np.asarray(states, dtype=float)
+        if states.ndim != 2 or states.shape[1] != 12 or states.shape[0] < 1 or not np.all(np.isfinite(states)):
+            raise ValueError(f"states must be a finite (K >= 1, 12) array, got shape {states.shape}")
+        if not self.track_nominal:
+            return self._nominal.copy(), np.full(4, self._yaw)
+        dt = self._gait.node_dt
+        if self.decision == "step":
+            lock = self.controller_config.lock_time
+            k = np.ceil((self._t_td - lock - 1e-9) / dt)
+            k = np.clip(k, 0, states.shape[0] - 1).astype(int)
+        else:
+            k = np.zeros(4, dtype=int)
+        nominal = np.empty((4, 2))
+        for kk in np.unique(k):           # the feet of one decision share one or two cycles
+            feet = k == kk
+            t_rem = np.maximum(self._t_td - kk * dt, 0.0)
+            holds = self._ctrl.heuristic_footholds(states[kk], self._reference_command, self._t_stance, t_rem)
+            nominal[feet] = holds[feet]
+        return nominal, states[k, 5].copy()
 
     def _require_reset(self) -> None:
         if not self._ready:
