@@ -19,6 +19,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from envs.controller import robot_mpc_params
 from envs.kinematics import Kinematics
 from mpc.footstep_mpc import FootstepMPC
 
@@ -222,7 +223,7 @@ class MPCExpert(PlannerPolicy):
             # A new episode (the env rebuilds its controller at reset): a fresh MPC, since its
             # OSQP workspaces keep their state (iterates, rho) across solves, and reusing them
             # would make an episode depend on the episodes before it.
-            self._mpcs[j] = FootstepMPC(replace(self._params_for(cfg), dt=cfg.mpc_dt, mass=self._kins[j].total_mass))
+            self._mpcs[j] = FootstepMPC(robot_mpc_params(self._params_for(cfg), cfg.mpc_dt, self._kins[j]))
             self._ctrls[j] = ctrl
         return self._mpcs[j]
 

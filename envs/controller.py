@@ -102,6 +102,12 @@ def scale_to_limit(tau: np.ndarray, gravity: np.ndarray, lim: float) -> np.ndarr
 #: roll/pitch 0.0625); footholds chosen by the footstep MPC were then executed by forces
 #: planned for another cost, and the expert fell in turning walks it survives in ``walk``.
 MPC_PLANNER_W_STATE = (20.0, 20.0, 40.0, 4.0, 5.0, 4.0, 0.675, 1.2, 2.0, 0.05, 0.05, 0.1)
+#: Leg reach of the footstep MPC (``MPCParams.reach``: ±x, outward, inward; m) about each
+#: standing foot: ±0.15 m along x as the heuristic's clamp (``max_offset``), 0.12 m outward,
+#: and only 0.04 m inward. Unbounded, a 2 N·s diagonal push made it plan a landing 0.43 m
+#: from the hip, and put a hind foot under the trunk's centre line, where it slipped and the
+#: trot rolled over its support diagonal.
+MPC_PLANNER_REACH = (0.15, 0.12, 0.04)
 
 #: State weights of the heuristic planner's force MPC (``docs/robot.md``: z 400, yaw 100,
 #: roll/pitch 0.0625). Weighing roll/pitch 1–4 made it recover a 2 N·s forward push at
@@ -194,7 +200,7 @@ class ControllerConfig:
         sqp_fallback=True, w_state=FORCE_PLANNER_W_STATE))
     mpc_params: MPCParams = field(default_factory=lambda: MPCParams(
         w_state=MPC_PLANNER_W_STATE, w_shoulder=(0.9, 1.6), t_freeze=0.08, friction="constraint",
-        sqp_fallback=True))
+        sqp_fallback=True, reach=MPC_PLANNER_REACH))
     mpc_iterations: int = 1
     shoulder_shift: bool = True
 
@@ -231,6 +237,20 @@ class ControllerConfig:
         if self.t_lock is not None:
             return self.t_lock
         return self.mpc_params.t_freeze if self.planner == "mpc" else 0.07
+
+
+def robot_mpc_params(params: MPCParams, mpc_dt: float, kin: Kinematics) -> MPCParams:
+    """``params`` for this robot and loop: the node ``dt``, the model's mass and, with a reach
+    bound, each foot's box centre (the standing feet, the same offsets as the shoulder
+    references).
+
+    :param params: MPC parameters; :param mpc_dt: MPC period (s); :param kin: the robot's
+        :class:`Kinematics`.
+    """
+    changes = {"dt": mpc_dt, "mass": kin.total_mass}
+    if params.reach is not None and params.reach_center is None:
+        changes["reach_center"] = kin.standing_feet_base()[:, :2]
+    return replace(params, **changes)
 
 
 @dataclass
@@ -282,7 +302,7 @@ class LocomotionController:
         self.ticks_per_node = int(round(cfg.mpc_dt / cfg.dt))
         self.gait_period_matrix = make_gait(cfg.gait, cfg.n_nodes)
         params = cfg.mpc_params if cfg.planner == "mpc" else cfg.force_mpc_params
-        self.mpc = FootstepMPC(replace(params, dt=cfg.mpc_dt, mass=self.kin.total_mass))
+        self.mpc = FootstepMPC(robot_mpc_params(params, cfg.mpc_dt, self.kin))
         self.shoulders_base = self.kin.standing_feet_base()[:, :2]
         self.swing = SwingTrajectory(apex=cfg.apex)
         self.command = np.zeros(3)

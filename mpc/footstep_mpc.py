@@ -82,6 +82,7 @@ class Plan:
     fallback: bool = False        #: True when the QP failed and the shifted previous plan is returned
     step_size: float = np.inf     #: max |Δz| of the last SQP iteration
     duals: tuple | None = None    #: (dynamics (N, 12), friction (N, 4, 6) or None) multipliers
+    reach_violation: float = 0.0  #: largest distance (m) a landed foot leaves its reach box (``MPCParams.reach``; solver tolerance)
 
     @property
     def osqp_time(self) -> float:
@@ -153,6 +154,21 @@ class _Pattern:
                                    if self.last_step[self.step_nodes[s] - 1, i] >= 0 else -1
                                    for s, i in zip(self.ds, self.di)], dtype=int)
 
+        # Leg reach (params.reach): a two-sided row per axis for every stance node of every
+        # foot a landing of the horizon moved (feet still on their current footholds are not
+        # bounded: only the CoM could satisfy those rows).
+        self.reach = self.bilinear and params.reach is not None and M > 0
+        if self.reach:
+            moved = T[self.pk, self.pi].any(axis=(1, 2))                     # (K,)
+            self.reach_pair = np.flatnonzero(moved)                             # (R,) into pairs
+            rk, ri = self.pk[self.reach_pair], self.pi[self.reach_pair]
+            self.reach_k, self.reach_i = rk, ri
+            self.reach_landing = pair_index[last_step[rk, ri], ri]              # (R,) landing
+            if np.any(rk < 1) or np.any(self.reach_landing < 0):
+                raise RuntimeError("internal error: a landed foot at node 0 or without its landing")
+        else:
+            self.reach_pair = np.zeros(0, dtype=int)
+
         # Variable layout z = [X_1..X_N | f pairs | dp].
         self.nX, self.nF = 12 * N, 3 * K
         self.f0, self.d0 = self.nX, self.nX + self.nF
@@ -198,6 +214,20 @@ class _Pattern:
             cr, cc = np.nonzero(C)
             add(m_rows + 6 * np.arange(K)[:, None] + cr, fcol[:, None] + cc, "friction")
             m_rows += 6 * K
+        self.friction_end = m_rows
+        if self.reach:
+            # Row 2r + a of reach pair r, axis a (yaw frame): c − r ≤ e ≤ c + r with
+            # e = R_kᵀ(P_ki − p_k). Hard rows: dp is free, so only a CoM that no force can
+            # slow to within a box over a stance makes them infeasible (an L1 slack instead
+            # made ADMM need 10⁴–10⁵ iterations).
+            R = self.reach_pair.size
+            rr, rj = np.nonzero(T[self.reach_k, self.reach_i].any(axis=1))     # (entry: pair, dp j)
+            self.reach_dp_pair, self.reach_dp_b = rr, rj % 2
+            add(m_rows + 2 * rr[:, None] + np.arange(2), self.d0 + rj[:, None], "reach_dp")
+            row = m_rows + 2 * np.arange(R)[:, None, None] + np.arange(2)[None, :, None]
+            add(row, ix(self.reach_k)[:, None, None] + np.arange(2)[None, None, :], "reach_p")
+            self.reach_rows = slice(m_rows, m_rows + 2 * R)
+            m_rows += 2 * R
         self.m = m_rows
         rows, cols = np.concatenate(rows), np.concatenate(cols)
         self.A, self.A_perm = _csc_from_coo(rows, cols, (self.m, n))
@@ -213,8 +243,17 @@ class _Pattern:
         self.l = np.zeros(self.m)
         self.u = np.zeros(self.m)
         if params.friction == "constraint":
-            self.l[self.n_dyn:] = -OSQP_INF
-            self.u[self.n_dyn:] = np.tile(b, K)
+            self.l[self.n_dyn:self.friction_end] = -OSQP_INF
+            self.u[self.n_dyn:self.friction_end] = np.tile(b, K)
+        if self.reach:
+            # Box per foot: x within ±rx of the standing foot, y from r_in inward (toward the
+            # body's centre line, where a leg would cross under the trunk) to r_out outward.
+            rx, r_out, r_in = params.reach
+            centre = np.asarray(params.reach_center, dtype=float)                 # (4, 2)
+            out = np.sign(centre[:, 1])
+            box_c = centre + np.stack([np.zeros(4), out * 0.5 * (r_out - r_in)], axis=1)
+            box_h = np.broadcast_to([rx, 0.5 * (r_out + r_in)], (4, 2))
+            self.reach_center, self.reach_half = box_c[self.reach_i], box_h[self.reach_i]   # (R, 2)
 
         # ---- Hessian P (upper triangle) ----------------------------------------
         prow, pcol, pgroups = [], [], []
@@ -317,6 +356,8 @@ class FootstepMPC:
     def __init__(self, params: MPCParams | None = None):
         self.params = params if params is not None else MPCParams()
         p = self.params
+        if p.reach is not None and p.reach_center is None:
+            raise ValueError("MPCParams.reach_center (4 x 2, m) is required with reach")
         self._inertia_inv = np.linalg.inv(p.inertia_matrix)
         self._C, self._b = p.friction_matrix()
         self._g_vec = np.array([0.0, 0.0, -p.g])
@@ -562,9 +603,10 @@ class FootstepMPC:
             N = pat.N
             rows = (12 * np.minimum(np.arange(N) + shift, N - 1))[:, None] + np.arange(12)
             y[:pat.n_dyn] = y_prev[rows.ravel()]
-            if pat.m > pat.n_dyn and prev.m > prev.n_dyn:
-                y_f = y_prev[prev.n_dyn:].reshape(prev.K, 6)
-                y[pat.n_dyn:] = np.where((f_src >= 0)[:, None], y_f[np.maximum(f_src, 0)], 0.0).ravel()
+            if pat.friction_end > pat.n_dyn and prev.friction_end > prev.n_dyn:
+                y_f = y_prev[prev.n_dyn:prev.friction_end].reshape(prev.K, 6)
+                y[pat.n_dyn:pat.friction_end] = np.where((f_src >= 0)[:, None], y_f[np.maximum(f_src, 0)],
+                                                         0.0).ravel()
         return y
 
     def _update_values(self, pat: _Pattern, q, x0, feet, P_lin, p_lin, f_lin, f_iter, R, Iw_inv, dt):
@@ -602,6 +644,8 @@ class FootstepMPC:
         if pat.m > pat.n_dyn:                      # friction rows: l = −inf, u = b
             u = pat.u.copy()
             u[:pat.n_dyn] = l[:pat.n_dyn]
+        if pat.reach:
+            self._reach_values(pat, feet, R, l, u)
         q_it = q
         if pat.penalty:
             C, b = self._C, self._b
@@ -611,6 +655,33 @@ class FootstepMPC:
             pat.P_vals[pat.P_slices["force"]] = Hf[:, pat.triu3[0], pat.triu3[1]].ravel()
             q_it[pat.f0:pat.d0] = (-p.w_friction * (active * b) @ C).ravel()
         return q_it, l, u
+
+    @staticmethod
+    def _reach_values(pat: _Pattern, feet, R, l, u) -> None:
+        """Reach rows of this cycle: yaw-frame coefficients and their bounds (in place)."""
+        vals = pat.A_vals
+        Rk = R[pat.reach_k, :2, :2]                                        # (R, 2, 2) yaw at node k
+        # Row a of a pair: e_a = Σ_b Rk[b, a]·(P_b − p_b).
+        vals[pat.A_slices["reach_dp"]] = Rk[pat.reach_dp_pair, pat.reach_dp_b, :].ravel()
+        vals[pat.A_slices["reach_p"]] = -np.swapaxes(Rk, 1, 2).ravel()
+        const = np.einsum("rba,rb->ra", Rk, feet[pat.reach_i])              # e at dp = 0, p = 0
+        l[pat.reach_rows] = (pat.reach_center - pat.reach_half - const).ravel()
+        u[pat.reach_rows] = (pat.reach_center + pat.reach_half - const).ravel()
+
+    @staticmethod
+    def reach_excess(pat: _Pattern, X, feet_nodes, x_ref) -> np.ndarray:
+        """(M,) per landing, how far (m, max over its stance nodes and axes) the landed foot
+        leaves its reach box (0 inside; empty without reach)."""
+        if not pat.reach:
+            return np.zeros(0)
+        yaw = x_ref[pat.reach_k, 5]
+        d = feet_nodes[pat.reach_k, pat.reach_i] - X[pat.reach_k, :2]       # (R, 2) world
+        c, s = np.cos(yaw), np.sin(yaw)
+        e = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1) - pat.reach_center
+        viol = np.max(np.maximum(np.abs(e) - pat.reach_half, 0.0), axis=1)
+        out = np.zeros(pat.ds.size)
+        np.maximum.at(out, pat.reach_landing, viol)
+        return out
 
     def _extract(self, pat: _Pattern, z, x0, feet, x_ref, shoulders, feet_last, P_fixed,
                  footholds) -> Plan:
@@ -628,10 +699,12 @@ class FootstepMPC:
             feet_nodes = P_fixed
             holds = footholds if footholds is not None else np.zeros((0, 4, 2))
         cost, terms = self.cost(pat, X, forces, feet_nodes, holds, dp, x_ref, shoulders, feet_last)
+        reach = float(self.reach_excess(pat, X, feet_nodes, x_ref).max(initial=0.0))
         return Plan(states=X, forces=forces, footholds=holds, feet_per_node=feet_nodes,
                     step_nodes=pat.step_nodes, landing=pat.landing, contacts=pat.contacts,
                     cost=cost, cost_terms=terms, status="", iterations=0, converged=False,
-                    solve_time=0.0, update_time=0.0, setup_time=0.0, wall_time=0.0)
+                    solve_time=0.0, update_time=0.0, setup_time=0.0, wall_time=0.0,
+                    reach_violation=reach)
 
     def cost(self, pat: _Pattern, X, forces, feet_nodes, holds, dp, x_ref, shoulders,
              feet_last) -> tuple[float, dict]:

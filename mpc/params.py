@@ -73,6 +73,17 @@ class MPCParams:
         time-shifted previous plan, primal and dual: median 150, because the force QP is
         ill-conditioned and a shift does not carry its flat directions over). The SQP
         linearisation point is the shifted previous plan in both cases.
+    :param reach: ``(rx, r_out, r_in)`` (m, each > 0): the box in which a landed foot must
+        stay at every node of its planned stance, about its standing position relative to the
+        CoM in the reference's yaw frame: ±rx along x, up to r_out outward and r_in inward
+        (toward the centre line, where the leg would cross under the trunk) along y
+        (``docs/formulation.md``, "Leg reach"); ``None``: no bound (the problem
+        of §1–§10). Hard rows (linear in the states and ``dp``). Only the footstep-optimising
+        MPC has it (with fixed footholds there is nothing to bound).
+    :param reach_center: ``((x, y),) * 4`` centre of each foot's box (FL FR HL HR), the
+        standing foot relative to the CoM in the yaw frame; :class:`mpc.FootstepMPC` requires
+        it with ``reach`` (the controller sets it from the robot's kinematics, as it sets
+        ``mass``).
     :param sqp_fallback: ``True``: an SQP with ``max_iterations > 1`` that does not
         converge returns the shifted previous plan (``fallback=True``) like a failed QP, as
         the controller loop uses it; ``False`` (default, for direct use): its last QP
@@ -104,6 +115,8 @@ class MPCParams:
     sqp_tol: float = 1e-6
     osqp_warm_start: Literal["workspace", "shifted"] = "workspace"
     sqp_fallback: bool = False
+    reach: tuple | None = None
+    reach_center: tuple | None = None
 
     def __post_init__(self) -> None:
         inertia = np.asarray(self.inertia, dtype=float)
@@ -136,6 +149,14 @@ class MPCParams:
             raise ValueError(f"MPCParams.osqp_warm_start must be 'workspace' or 'shifted', got {self.osqp_warm_start!r}")
         if int(self.check_termination) < 1:
             raise ValueError(f"MPCParams.check_termination must be >= 1, got {self.check_termination}")
+        if self.reach is not None:
+            reach = _as_tuple(self.reach, 3, "reach")
+            if min(reach) <= 0:
+                raise ValueError(f"MPCParams.reach must be three distances > 0 (m), got {list(reach)}")
+            object.__setattr__(self, "reach", reach)
+        if self.reach_center is not None:
+            centre = _as_tuple(self.reach_center, 8, "reach_center")
+            object.__setattr__(self, "reach_center", tuple(zip(centre[0::2], centre[1::2])))
         if int(self.max_osqp_iter) < 1:
             raise ValueError(f"MPCParams.max_osqp_iter must be >= 1, got {self.max_osqp_iter}")
 
