@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pybullet as p
@@ -26,6 +27,9 @@ from envs.robot_model import (
     urdf_path,
 )
 from envs.validation import check_scalar
+
+if TYPE_CHECKING:
+    from envs.terrain import Terrain
 
 __all__ = ["Contacts", "SimState", "Solo12Sim"]
 
@@ -83,6 +87,11 @@ class Solo12Sim:
         or ``"stock"`` (pybullet_data's ``plane.urdf``, a 200 m × 200 m × 10 m box, what
         PyBullet's own examples load; its box-vs-hull contacts cost more: the stock mesh
         model steps ≈ 5× real time on it against ≈ 8× on ``"plane"`` here).
+    :param terrain: an :class:`~envs.terrain.Terrain` to walk on; ``None`` or a flat one
+        keep the ground above unchanged (the very same world). Any other terrain's body
+        (tops at z = 0, pit floor included) replaces the ground: :attr:`plane` is then the
+        terrain body, so friction, contacts and fall checks apply to it; ``ground`` must
+        stay ``"plane"``. The robot's default reset pose stands on its start platform.
     """
 
     def __init__(
@@ -94,11 +103,21 @@ class Solo12Sim:
         torque_limit: float = 2.7,
         added_mass: float = 0.0,
         ground: str = "plane",
+        terrain: "Terrain | None" = None,
     ) -> None:
         self._client = -1  # set first so close()/__del__ work if validation fails
         if ground not in ("plane", "stock"):
             raise ValueError(f"ground must be one of {{'plane', 'stock'}}, got {ground!r}")
         self.ground = ground
+        if terrain is not None:
+            from envs.terrain import Terrain
+
+            if not isinstance(terrain, Terrain):
+                raise ValueError(f"terrain must be an envs.terrain.Terrain or None, got {terrain!r}")
+            if not terrain.is_flat and ground != "plane":
+                raise ValueError(f"ground must be 'plane' with a non-flat terrain (it replaces the ground), "
+                                 f"got {ground!r}")
+        self._terrain = terrain
         if collision not in ("lean", "mesh"):
             raise ValueError(f"collision must be one of {{'lean', 'mesh'}}, got {collision!r}")
         self._dt = check_scalar("dt", dt, 0.0, 0.01, lo_open=True)
@@ -117,7 +136,10 @@ class Solo12Sim:
         p.resetSimulation(physicsClientId=cid)
         p.setGravity(0.0, 0.0, -9.81, physicsClientId=cid)
         p.setPhysicsEngineParameter(fixedTimeStep=self._dt, physicsClientId=cid)
-        self._plane = self._create_plane()
+        if terrain is None or terrain.is_flat:
+            self._plane = self._create_plane()
+        else:
+            self._plane = terrain.build(cid)
         self._robot = p.loadURDF(
             urdf_path(collision),
             basePosition=(0.0, 0.0, self._standing_height),
@@ -188,8 +210,13 @@ class Solo12Sim:
 
     @property
     def plane(self) -> int:
-        """PyBullet body id of the ground."""
+        """PyBullet body id of the ground (the terrain body on a non-flat terrain)."""
         return self._plane
+
+    @property
+    def terrain(self) -> "Terrain | None":
+        """The terrain given at construction (``None``: flat ground)."""
+        return self._terrain
 
     @property
     def dt(self) -> float:
