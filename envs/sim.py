@@ -1,4 +1,5 @@
-"""PyBullet simulation of Solo-12 on flat ground, one physics client per instance.
+"""PyBullet simulation of Solo-12 on flat ground (or an :mod:`envs.terrain` terrain), one
+physics client per instance.
 
 Every PyBullet call passes ``physicsClientId`` so several :class:`Solo12Sim` coexist in one
 process (vectorised envs, tests). The hot paths :meth:`Solo12Sim.step` and

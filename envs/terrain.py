@@ -204,6 +204,8 @@ class Terrain:
         if kind == "flat":
             self._rects = np.zeros((0, 4))
             return
+        # Seeded by (seed, kind) but not the difficulty: one seed gives the same draws at
+        # every difficulty, scaled (common random numbers for difficulty sweeps).
         rng = np.random.default_rng([self.seed, KINDS.index(kind)])
         field = _stone_rects(self.params, rng) if kind == "stones" else _strip_rects(self.params, rng)
         px, py = PLATFORM_HALF
@@ -216,7 +218,7 @@ class Terrain:
 
     # ------------------------------------------------------------------ construction
     def _prepare_lookup(self) -> None:
-        """Halfspaces, bounding circles and the cell → candidate-regions grid."""
+        """Vertices, halfspaces, inradii and the cell → candidate-regions grid."""
         verts = _rect_vertices(self._rects)
         edges = np.roll(verts, -1, axis=1) - verts
         normals = np.stack([edges[..., 1], -edges[..., 0]], axis=-1)  # outward for CCW
@@ -455,10 +457,10 @@ class Terrain:
         come back for a new world): same AABB as the mesh."""
         if not p.isConnected(physicsClientId=client):
             return False
-        try:
-            lo, hi = p.getAABB(body, -1, physicsClientId=client)
-        except p.error:
+        bodies = {p.getBodyUniqueId(i, physicsClientId=client) for i in range(p.getNumBodies(physicsClientId=client))}
+        if body not in bodies:
             return False
+        lo, hi = p.getAABB(body, -1, physicsClientId=client)
         vertices = self.mesh()[0]
         return bool(np.allclose(lo, vertices.min(axis=0), atol=0.1)
                     and np.allclose(hi, vertices.max(axis=0), atol=0.1))
