@@ -32,6 +32,7 @@ __all__ = [
     "BASELINES",
     "bare_baselines",
     "bare_stepping_rtf",
+    "hold_with_position_motors",
     "kinematics_update_us",
     "pd_physics_rtf",
     "run",
@@ -40,7 +41,7 @@ __all__ = [
 ]
 
 
-def _hold_with_position_motors(sim: Solo12Sim) -> None:
+def hold_with_position_motors(sim: Solo12Sim) -> None:
     """Hold STANDING_Q with PyBullet's joint motors (force-limited like the real 2.7 N·m)."""
     p.setJointMotorControlArray(
         sim.robot,
@@ -58,7 +59,7 @@ def standing_pd_torque(st) -> np.ndarray:
 
 
 def bare_stepping_rtf(collision: str = "mesh", seconds: float = 2.0, repeats: int = 3,
-                      ground: str = "stock") -> float:
+                      ground: str = "stock", terrain=None) -> float:
     """Real-time factor of bare ``stepSimulation`` for Solo-12 standing still at 1 kHz.
 
     The throughput baseline of the issues is ``collision="mesh", ground="stock"``: the stock
@@ -70,17 +71,19 @@ def bare_stepping_rtf(collision: str = "mesh", seconds: float = 2.0, repeats: in
     :param seconds: simulated seconds per repeat.
     :param repeats: number of timed repeats (a fresh settle each time).
     :param ground: ``"stock"`` (``plane.urdf``) or ``"plane"`` (see :class:`Solo12Sim`).
+    :param terrain: an :class:`~envs.terrain.Terrain` the robot stands on (its start
+        platform), ``None`` for flat ground; a non-flat one needs ``ground="plane"``.
     :returns: median simulated seconds per wall-clock second.
     """
     if seconds <= 0 or repeats < 1:
         raise ValueError(f"seconds must be > 0 and repeats >= 1, got {seconds}, {repeats}")
     rtfs = []
-    with Solo12Sim(collision=collision, ground=ground) as sim:
+    with Solo12Sim(collision=collision, ground=ground, terrain=terrain) as sim:
         cid = sim.client
         n = max(1, int(round(seconds / sim.dt)))
         for _ in range(repeats):
             sim.reset()
-            _hold_with_position_motors(sim)
+            hold_with_position_motors(sim)
             for _ in range(200):  # settle onto the feet so contacts are steady when timed
                 p.stepSimulation(physicsClientId=cid)
             t0 = time.perf_counter()

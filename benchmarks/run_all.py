@@ -1,10 +1,11 @@
 """Run every speed benchmark in sequence: ``make bench``."""
 
-from benchmarks import bench_mpc, bench_sim, bench_walk
+from benchmarks import bench_mpc, bench_sim, bench_terrain, bench_walk
 
 
 def main() -> None:
-    for name, module in (("simulator", bench_sim), ("MPC", bench_mpc), ("walking throughput", bench_walk)):
+    for name, module in (("simulator", bench_sim), ("terrain", bench_terrain), ("MPC", bench_mpc),
+                         ("walking throughput", bench_walk)):
         print(f"\n## {name}\n")
         module.main([])
     try:

@@ -318,3 +318,12 @@ def test_sim_refuses_terrain_with_stock_ground_and_non_terrains():
         Solo12Sim(terrain=make_terrain("stones", 0.5, 0), ground="stock")
     with pytest.raises(ValueError, match="terrain"):
         Solo12Sim(terrain="stones")
+
+
+def test_benchmark_runs(tmp_path):
+    from benchmarks import bench_terrain
+
+    res = bench_terrain.main(["--rounds", "1", "--seconds", "0.01", "--collision", "lean", "--representations",
+                              "--heightfield-cell", "0.05", "--json", str(tmp_path / "b.json")])
+    assert res["ratio_lean_stones_over_flat"] > 0 and res["regions"]["stones"] == len(make_terrain("stones", 0.5, 0))
+    assert (tmp_path / "b.json").is_file()
