@@ -16,10 +16,11 @@ plus ±1 m of sideways drift); beyond the field is pit floor.
 * ``"flat"``: today's ground. No regions (``regions``, ``regions_near`` and ``halfspaces``
   return ``None``: the planners' "no foothold constraint"), ``height_at`` is 0 everywhere,
   ``build`` adds nothing (the simulator keeps its infinite plane), ``draw`` draws nothing.
-* ``"stones"``: square stones on a grid aligned with the platform's front (+x) and left
-  (+y) edges, one at each grid site whose centre lies in the field, each moved by a
-  uniform position jitter; stones that would come closer than one gap (less the jitter)
-  to the platform are left out.
+* ``"stones"``: square stones on a grid, one at each grid site whose centre lies in the
+  field, each moved by a uniform position jitter. The platform takes the place of a block
+  of grid sites (it is grown from :data:`PLATFORM_HALF` to fill whole sites: 0.73–0.98 m
+  a side), so one gap separates it from the grid on all four sides and the layout is
+  symmetric about both axes before the jitter.
 * ``"gaps"``: strips across the walking direction (full field width), separated by pits,
   laid forward from the platform's front edge and backward from its rear edge; each strip
   depth and gap width gets its own uniform jitter. The platform spans the field width.
@@ -72,8 +73,8 @@ KINDS = ("flat", "stones", "gaps")
 #: Depth (m) of the pit floor below the walkable tops (z = 0): a missed foot drops the base
 #: below the fall height (standing base height ≈ 0.24 m).
 PIT_DEPTH = 0.25
-#: Half sizes (x, y) of the start platform centred at the origin: the standing feet are at
-#: (±0.195, ±0.147), so 0.2 m of margin ahead/behind and ~0.2 m sideways.
+#: Smallest half sizes (x, y) of the start platform centred at the origin: the standing feet
+#: are at (±0.195, ±0.147), so 0.2 m of margin ahead/behind and ~0.2 m sideways.
 PLATFORM_HALF = (0.40, 0.35)
 #: x and y extent (m) of the field the terrain fills; outside it is pit floor.
 FIELD_X = (-1.0, 7.0)
@@ -142,25 +143,38 @@ def _rect_vertices(rects: np.ndarray) -> np.ndarray:
     return np.stack([np.c_[x0, y0], np.c_[x1, y0], np.c_[x1, y1], np.c_[x0, y1]], axis=1)
 
 
-def _stone_rects(par: TerrainParams, rng: np.random.Generator) -> np.ndarray:
+def _stone_platform_half(par: TerrainParams) -> np.ndarray:
+    """Platform half sizes for stones: at least :data:`PLATFORM_HALF`, grown so that the
+    platform plus one gap on each side spans a whole number of grid pitches, which puts one
+    gap between the platform and the grid on all four sides."""
+    pitch = par.stone_side + par.stone_gap
+    edge = par.stone_gap + par.stone_side / 2  # platform edge → centre of the first site
+    sites = np.ceil((2 * (np.asarray(PLATFORM_HALF) + edge)) / pitch - 1e-9)
+    return sites * pitch / 2 - edge
+
+
+def _stone_rects(par: TerrainParams, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """(stones, platform half sizes) of a stones terrain."""
     side, gap = par.stone_side, par.stone_gap
     pitch = side + gap
-    px, py = PLATFORM_HALF
-    # Grid aligned so that the first column/row sits one gap off the platform's +x/+y edges.
+    px, py = _stone_platform_half(par)
+    # The grid sites one gap off the platform's edges; symmetric about both axes.
     x_first = px + gap + side / 2
     y_first = py + gap + side / 2
     # Every grid site whose centre lies in the field (a stone may stick out by half a side).
-    kx = np.arange(math.ceil((FIELD_X[0] - x_first) / pitch), math.floor((FIELD_X[1] - x_first) / pitch) + 1)
-    ky = np.arange(math.ceil((FIELD_Y[0] - y_first) / pitch), math.floor((FIELD_Y[1] - y_first) / pitch) + 1)
+    # (1e-9: a centre exactly on the field's edge counts as inside despite rounding.)
+    kx = np.arange(math.ceil((FIELD_X[0] - x_first) / pitch - 1e-9),
+                   math.floor((FIELD_X[1] - x_first) / pitch + 1e-9) + 1)
+    ky = np.arange(math.ceil((FIELD_Y[0] - y_first) / pitch - 1e-9),
+                   math.floor((FIELD_Y[1] - y_first) / pitch + 1e-9) + 1)
     cx, cy = np.meshgrid(x_first + kx * pitch, y_first + ky * pitch, indexing="ij")
-    centers = np.c_[cx.ravel(), cy.ravel()]
+    sites = np.c_[cx.ravel(), cy.ravel()]
     # Drawn for every grid site (kept or not) so the draws do not depend on the filtering.
-    centers = centers + rng.uniform(-par.stone_jitter, par.stone_jitter, centers.shape)
-    # Keep one nominal gap (less the jitter) between the platform and any stone.
-    clear = np.abs(centers) >= np.array([px, py]) + side / 2 + gap - par.stone_jitter - 1e-9
-    centers = centers[clear.any(axis=1)]
+    jitter = rng.uniform(-par.stone_jitter, par.stone_jitter, sites.shape)
+    outside_platform = np.any(np.abs(sites) > np.array([px, py]), axis=1)
+    centers = (sites + jitter)[outside_platform]
     half = side / 2
-    return np.c_[centers - half, centers + half]
+    return np.c_[centers - half, centers + half], np.array([px, py])
 
 
 def _strip_rects(par: TerrainParams, rng: np.random.Generator) -> np.ndarray:
@@ -207,10 +221,11 @@ class Terrain:
         # Seeded by (seed, kind) but not the difficulty: one seed gives the same draws at
         # every difficulty, scaled (common random numbers for difficulty sweeps).
         rng = np.random.default_rng([self.seed, KINDS.index(kind)])
-        field = _stone_rects(self.params, rng) if kind == "stones" else _strip_rects(self.params, rng)
-        px, py = PLATFORM_HALF
-        if kind == "gaps":
-            py = (FIELD_Y[1] - FIELD_Y[0]) / 2  # the platform is a strip too
+        if kind == "stones":
+            field, (px, py) = _stone_rects(self.params, rng)
+        else:
+            field = _strip_rects(self.params, rng)
+            px, py = PLATFORM_HALF[0], (FIELD_Y[1] - FIELD_Y[0]) / 2  # the platform is a strip too
         platform = np.array([[-px, -py, px, py]])
         #: (R, 4) walkable rectangles ``[xmin, ymin, xmax, ymax]``, the platform first.
         self._rects = np.concatenate([platform, field])

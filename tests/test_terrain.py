@@ -195,7 +195,8 @@ def test_margin_drops_regions_too_small():
 @pytest.mark.parametrize("kwargs, name", [
     ({"kind": "ice"}, "kind"), ({"kind": "Stones"}, "kind"),
     ({"kind": "stones", "difficulty": -0.1}, "difficulty"), ({"kind": "gaps", "difficulty": 1.5}, "difficulty"),
-    ({"kind": "stones", "difficulty": float("nan")}, "difficulty"), ({"kind": "flat", "difficulty": "0.5"}, "difficulty"),
+    ({"kind": "stones", "difficulty": float("nan")}, "difficulty"),
+    ({"kind": "flat", "difficulty": "0.5"}, "difficulty"),
     ({"kind": "stones", "seed": -1}, "seed"), ({"kind": "stones", "seed": 1.5}, "seed"),
 ])
 def test_bad_input(kwargs, name):
