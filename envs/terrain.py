@@ -30,16 +30,16 @@ constants ``STONE_SIDE``, ``STONE_GAP``, ``STONE_JITTER``, ``STRIP_DEPTH``, ``ST
 ``STRIP_JITTER``; re-calibrate there). Sizes in metres; the Solo-12 foot is a sphere of
 radius 0.0171 m, a step reaches ~0.2 m, a trot step at 0.2–0.5 m/s is ~0.03–0.08 m:
 
-=========  ==============================  ======  ======  ======
-kind       quantity                         d = 0  d = 0.5  d = 1
-=========  ==============================  ======  ======  ======
-stones     stone side                        0.20    0.14    0.08
-stones     gap between neighbours            0.02    0.07    0.12
-stones     position jitter (±, x and y)      0.00   0.015    0.03
-gaps       strip depth along x               0.30    0.20    0.10
-gaps       gap width along x                 0.03    0.09    0.15
-gaps       jitter (±) of each depth, width   0.00    0.01    0.02
-=========  ==============================  ======  ======  ======
+========  ================================  =======  =======  =======
+kind      quantity (m)                      d = 0    d = 0.5  d = 1
+========  ================================  =======  =======  =======
+stones    stone side                        0.20     0.14     0.08
+stones    gap between neighbours            0.02     0.07     0.12
+stones    position jitter (±, x and y)      0        0.015    0.03
+gaps      strip depth along x               0.30     0.20     0.10
+gaps      gap width along x                 0.03     0.09     0.15
+gaps      jitter (±) of each depth, width   0        0.01     0.02
+========  ================================  =======  =======  =======
 
 The jitter stays below half the gap (neighbouring stones never touch or overlap) and the
 widest gap (0.17 m at d = 1) below a step's reach.

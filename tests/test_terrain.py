@@ -74,6 +74,21 @@ def test_difficulty_is_monotone(kind):
     assert max(q.strip_gap + q.strip_jitter for q in par) < 0.2  # crossable with a ~0.2 m step
 
 
+def test_docstring_table_matches_the_mapping():
+    import envs.terrain as module
+
+    fields = {"stone side": "stone_side", "gap between neighbours": "stone_gap",
+              "position jitter": "stone_jitter", "strip depth": "strip_depth", "gap width": "strip_gap",
+              "jitter (±) of each": "strip_jitter"}
+    rows = [line for line in module.__doc__.splitlines() if line.startswith(("stones ", "gaps "))]
+    assert len(rows) == len(fields)
+    for line in rows:
+        field = next(v for k, v in fields.items() if k in line)
+        values = [float(x) for x in line.split()[-3:]]
+        np.testing.assert_allclose(values, [getattr(terrain_params(d), field) for d in (0.0, 0.5, 1.0)],
+                                   atol=1e-12, err_msg=line)
+
+
 @pytest.mark.parametrize("kind", ROUGH)
 @pytest.mark.parametrize("d", (0.0, 1.0))
 def test_regions_convex_ccw_disjoint_and_cover_the_field(kind, d):
