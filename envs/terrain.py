@@ -197,8 +197,10 @@ class Terrain:
     """A seeded terrain: walkable convex regions at z = 0 and pits between them.
 
     Cheap to construct (a few hundred rectangles, vectorised), deterministic in
-    ``(kind, difficulty, seed)`` and picklable (the record of the PyBullet clients it was
-    built into stays behind). Prefer :func:`make_terrain`.
+    ``(kind, difficulty, seed)`` and picklable (as that recipe; the record of the PyBullet
+    clients it was built into stays behind). Prefer :func:`make_terrain`. The regions are
+    axis-aligned rectangles; everything that hands them out speaks of convex polygons
+    (vertices, halfspaces), so other shapes would not change the interface.
 
     :param kind: ``"flat"``, ``"stones"`` or ``"gaps"``.
     :param difficulty: finite number in [0, 1] (see :mod:`envs.terrain`).
@@ -305,10 +307,10 @@ class Terrain:
     def __hash__(self) -> int:
         return hash((self.kind, self.difficulty, self.seed))
 
-    def __getstate__(self) -> dict:
-        state = self.__dict__.copy()
-        state["_bodies"] = {}  # PyBullet client ids mean nothing in another process
-        return state
+    def __reduce__(self):
+        # Pickled as its recipe (a few bytes; rebuilt in milliseconds, identically): the
+        # record of PyBullet clients stays behind, their ids mean nothing in another process.
+        return (Terrain, (self.kind, self.difficulty, self.seed))
 
     # ------------------------------------------------------------------ planners
     def halfspaces(self, margin: float = 0.0) -> list[tuple[np.ndarray, np.ndarray]] | None:
