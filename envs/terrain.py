@@ -410,7 +410,13 @@ class Terrain:
     def mesh(self) -> tuple[np.ndarray, np.ndarray]:
         """Collision triangle mesh: (V, 3) vertices and (T, 3) vertex indices. Each region
         is its top (two triangles at z = 0) and four vertical walls down to the pit floor;
-        one square of pit floor closes it (no bottoms: nothing gets under a stone)."""
+        one square of pit floor closes it (no bottoms: nothing gets under a stone).
+
+        The platform's top is eight triangles instead (see :func:`_platform_top`): a sphere
+        within the contact threshold of an interior edge gets a second, idle contact point
+        from the neighbouring triangle, and the two-triangle diagonal of the platform passes
+        millimetres from two of the standing feet (measured: 6 contacts instead of 4, and
+        that costs the standing lean robot ~20 % of its step time)."""
         verts = self._vertices
         n = len(verts)
         top = np.concatenate([verts, np.zeros((n, 4, 1))], axis=2)
@@ -422,12 +428,14 @@ class Terrain:
             a, c = k, (k + 1) % 4
             tpl += [[a, a + 4, c + 4], [a, c + 4, c]]  # wall, facing outward
         tris = (np.asarray(tpl)[None] + 8 * np.arange(n)[:, None, None]).reshape(-1, 3)
+        tris = tris[2:]  # region 0 is the platform: its top comes next
+        extra, platform_tris = _platform_top(verts[0], len(per_region))
         h = FLOOR_HALF
         floor = np.array([[-h, -h, -self.pit_depth], [h, -h, -self.pit_depth],
                           [h, h, -self.pit_depth], [-h, h, -self.pit_depth]])
-        vertices = np.concatenate([per_region, floor])
-        base = len(per_region)
-        triangles = np.concatenate([tris, np.array([[0, 1, 2], [0, 2, 3]]) + base])
+        vertices = np.concatenate([per_region, extra, floor])
+        base = len(per_region) + len(extra)
+        triangles = np.concatenate([platform_tris, tris, np.array([[0, 1, 2], [0, 2, 3]]) + base])
         return vertices, triangles
 
     def build(self, client: int) -> int | None:
@@ -536,6 +544,27 @@ class Terrain:
         return polys
 
 
+
+
+def _platform_top(corners: np.ndarray, first: int) -> tuple[np.ndarray, np.ndarray]:
+    """The platform's top as eight triangles whose interior edges stay clear of the
+    standing feet: the two axes through its centre and, in each quadrant, the diagonal
+    between the two edge midpoints (not the one through the corner, which the feet at
+    (±0.195, ±0.147) lie near).
+
+    :param corners: (4, 2) counter-clockwise corners, the first at (xmin, ymin); the mesh
+        vertices 0–3 (its top corners).
+    :param first: index the five new vertices (the four edge midpoints, the centre) start at.
+    :returns: (5, 3) new vertices and (8, 3) triangles (counter-clockwise from above).
+    """
+    mids = (corners + np.roll(corners, -1, axis=0)) / 2  # m0 bottom, m1 right, m2 top, m3 left
+    centre = corners.mean(axis=0, keepdims=True)
+    extra = np.c_[np.concatenate([mids, centre]), np.zeros(5)]
+    m0, m1, m2, m3, o = range(first, first + 5)
+    c0, c1, c2, c3 = range(4)
+    tris = np.array([[c0, m0, m3], [m0, o, m3], [m0, c1, m1], [m0, m1, o],
+                     [m1, c2, m2], [m1, m2, o], [m2, c3, m3], [m2, m3, o]])
+    return extra, tris
 
 
 def _point(xy) -> np.ndarray:

@@ -157,6 +157,20 @@ def test_height_agrees_with_pybullet_rays(kind, client):
     np.testing.assert_allclose(z, t.height_at(pts), atol=1e-3)
 
 
+@pytest.mark.parametrize("kind", ROUGH)
+def test_mesh_tops_tile_the_regions(kind):
+    t = make_terrain(kind, 0.5, 0)
+    vertices, triangles = t.mesh()
+    tri = vertices[triangles]
+    top = np.all(tri[..., 2] == 0.0, axis=1)
+    e1, e2 = tri[top, 1, :2] - tri[top, 0, :2], tri[top, 2, :2] - tri[top, 0, :2]
+    signed = (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]) / 2
+    assert np.all(signed > 0)  # counter-clockwise from above, none degenerate
+    r = t.rectangles
+    assert signed.sum() == pytest.approx(np.prod(r[:, 2:] - r[:, :2], axis=1).sum(), rel=1e-12)
+    assert np.all(t.region_at(tri[top, :, :2].mean(axis=1)) >= 0)
+
+
 def test_build_is_idempotent_per_client(client):
     t = make_terrain("stones", 0.3, 0)
     body = t.build(client)
@@ -314,6 +328,8 @@ def test_sim_stands_on_the_platform_with_terrain_friction_and_contacts(kind):
         snapshot = p.saveState(physicsClientId=sim.client)
         x = _run(sim, 500)
         assert x[2] > 0.2 and sim.contacts().foot_contact.all() and not sim.body_contact()
+        # One contact point per foot, as on the plane (no idle extra from an interior edge).
+        assert len(p.getContactPoints(bodyA=sim.robot, bodyB=sim.plane, physicsClientId=sim.client)) == 4
         p.restoreState(snapshot, physicsClientId=sim.client)  # the env's episode reset
         sim.reset()
         np.testing.assert_allclose(_run(sim, 500), x, atol=1e-9)
