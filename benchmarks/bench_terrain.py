@@ -4,8 +4,8 @@ Bare ``stepSimulation`` real-time factor (:func:`benchmarks.bench_sim.bare_stepp
 Solo-12 standing still, pose held by PyBullet's position motors, 1 kHz) of the stock mesh
 URDF and of the lean model, on the flat infinite plane, on ``stones`` d = 0.5 and on
 ``gaps`` d = 0.5 (the robot on its start platform, the terrain's triangle-mesh body as the
-ground). The cases alternate within each round, so slow phases of a busy machine hit all of
-them; every figure is the median over the rounds, and each ratio is terrain / flat of the
+ground). The cases alternate within each round (15 rounds of 0.4 s by default: short runs,
+so slow phases of a busy machine hit all of them alike); every figure is the median over the rounds, and each ratio is terrain / flat of the
 same robot in the same run (goal ≥ 0.8). The mesh URDF is also timed on pybullet_data's
 ``plane.urdf`` (``flat_stock``, the project's throughput baseline): on any ground but the
 infinite plane its convex-hull feet pay for general contacts, and that ratio shows the
@@ -110,7 +110,7 @@ def _mesh_build_seconds(terrain: Terrain) -> float:
 
 
 # ------------------------------------------------------------------ the benchmark
-def run(rounds: int = 5, seconds: float = 1.0, collisions=("mesh", "lean"), representations: bool = False,
+def run(rounds: int = 15, seconds: float = 0.4, collisions=("mesh", "lean"), representations: bool = False,
         heightfield_cell: float = 0.01) -> dict:
     """All figures of this benchmark.
 
@@ -180,8 +180,8 @@ def main(argv: list[str] | None = None) -> dict:
     :param argv: arguments (default ``sys.argv[1:]``).
     """
     parser = bench_parser(__doc__)
-    parser.add_argument("--rounds", type=int, default=5, help="alternating rounds (median)")
-    parser.add_argument("--seconds", type=float, default=1.0, help="simulated s per timed run")
+    parser.add_argument("--rounds", type=int, default=15, help="alternating rounds (median)")
+    parser.add_argument("--seconds", type=float, default=0.4, help="simulated s per timed run")
     parser.add_argument("--collision", nargs="+", default=["mesh", "lean"], choices=["mesh", "lean"],
                         help="robot collision models to time")
     parser.add_argument("--representations", action="store_true",
