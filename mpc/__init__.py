@@ -1,5 +1,5 @@
 """solostep.mpc: the footstep-optimising MPC and force MPC, gait schedule, references,
-heuristic footholds, swing trajectories."""
+heuristic footholds, swing trajectories, foothold regions."""
 
 from .footstep_mpc import FootstepMPC, Plan
 from .gait import (
@@ -15,6 +15,7 @@ from .gait import (
 from .heuristic import heuristic_footholds
 from .params import MPCParams
 from .references import SOLO12_HEIGHT, SOLO12_SHOULDERS, arc_displacement, build_reference, rotate_xy, yaw_rotation
+from .regions import point_polygon_distance, polygon_halfspaces
 from .swing import SwingTrajectory
 
 __all__ = [
@@ -33,6 +34,8 @@ __all__ = [
     "heuristic_footholds",
     "landing_feet",
     "make_gait",
+    "point_polygon_distance",
+    "polygon_halfspaces",
     "roll_gait",
     "rotate_xy",
     "validate_gait",
