@@ -15,8 +15,11 @@ of the stance feet and the ``dp`` of every step node; foot positions are the aff
 ``P_k = P0 + T_k·dp``. This is the problem of ``docs/formulation.md`` with the equalities ``P⁺ = P`` and
 ``X⁺ = X`` substituted, so costs and optimum are the same.
 
-The sparsity pattern (``_Pattern``) is built once per gait matrix and cached together with
-its OSQP workspace; each cycle only recomputes value arrays with numpy and scatters them
+With foothold regions (§11, ``solve(regions=...)``) every landing gets a fixed number of
+region rows ``A_r·p_i − s ≤ b_r`` with one slack each (``s ≥ 0``, cost ``w_region·s``).
+
+The sparsity pattern (``_Pattern``) is built once per gait matrix (and number of region
+rows per landing) and cached together with its OSQP workspace; each cycle only recomputes value arrays with numpy and scatters them
 into the CSC data through precomputed permutations (``update(Px=, Ax=, q=, l=, u=)``).
 """
 
@@ -32,8 +35,11 @@ import scipy.sparse as sp
 from .gait import gait_contacts, landing_feet
 from .params import MPCParams
 from .references import yaw_rotation
+from .regions import RegionSet, prepare_regions
 
 OSQP_INF = 1e30
+#: A plan whose region slack exceeds this (m) is flagged (``Plan.region_flagged``, §11).
+REGION_FLAG = 1e-3
 _SOLVED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 
 
@@ -82,6 +88,17 @@ class Plan:
     fallback: bool = False        #: True when the QP failed and the shifted previous plan is returned
     step_size: float = np.inf     #: max |Δz| of the last SQP iteration
     duals: tuple | None = None    #: (dynamics (N, 12), friction (N, 4, 6) or None) multipliers
+    #: (S, 4) index into ``regions`` of the region assigned to each landing, −1 where the
+    #: foot does not land at that step node (all −1 without regions), ``docs/formulation.md`` §11
+    region_assignment: np.ndarray | None = None
+    #: largest region-row violation of the footholds (m, the optimal slack); a plan above
+    #: 1e-3 (1 mm) is flagged: a foot lands off its region (0.0 without regions)
+    region_violation: float = 0.0
+
+    @property
+    def region_flagged(self) -> bool:
+        """``region_violation > 1e-3``: a landing leaves its assigned region by over 1 mm."""
+        return self.region_violation > REGION_FLAG
 
     @property
     def osqp_time(self) -> float:
@@ -104,7 +121,7 @@ def _csc_from_coo(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]):
 class _Pattern:
     """Index structure, constant values and OSQP workspace of one gait matrix."""
 
-    def __init__(self, params: MPCParams, gait: np.ndarray):
+    def __init__(self, params: MPCParams, gait: np.ndarray, n_region_rows: int = 0):
         self.params = params
         self.gait = gait.copy()
         self.bilinear = params.optimize_footsteps
@@ -153,10 +170,15 @@ class _Pattern:
                                    if self.last_step[self.step_nodes[s] - 1, i] >= 0 else -1
                                    for s, i in zip(self.ds, self.di)], dtype=int)
 
-        # Variable layout z = [X_1..X_N | f pairs | dp].
+        # Foothold regions: nr rows per landing, one slack per row (none without regions).
+        self.nr = int(n_region_rows) if M else 0
+        ns = self.ns = M * self.nr
+
+        # Variable layout z = [X_1..X_N | f pairs | dp | region slacks].
         self.nX, self.nF = 12 * N, 3 * K
         self.f0, self.d0 = self.nX, self.nX + self.nF
-        n = self.n = self.nX + self.nF + nd
+        self.s0 = self.d0 + nd
+        n = self.n = self.nX + self.nF + nd + ns
 
         # State-cost multiplicity per boundary state: running (k < N), step nodes, terminal.
         count = np.ones(N + 1)
@@ -198,6 +220,18 @@ class _Pattern:
             cr, cc = np.nonzero(C)
             add(m_rows + 6 * np.arange(K)[:, None] + cr, fcol[:, None] + cc, "friction")
             m_rows += 6 * K
+        self.n_fric = m_rows - self.n_dyn
+        # Region rows (§11), after the friction rows: for landing m (foot i after step s) and
+        # row j, a_j·(Ts[s, i]·dp) − s_mj ≤ b_j − a_j·feet[i]; then the rows s ≥ 0. p_i
+        # depends on every dp of foot i up to step s (the entries of Ts[s, i]).
+        self.r0 = m_rows
+        if ns:
+            reg_m, reg_a, reg_c = np.nonzero(Ts[self.ds, self.di])              # (landing, axis, dp)
+            self.reg_m, self.reg_a = reg_m, reg_a
+            add(m_rows + self.nr * reg_m[:, None] + np.arange(self.nr), self.d0 + reg_c[:, None], "region_dp")
+            add(m_rows + np.arange(ns), self.s0 + np.arange(ns), "region_slack")
+            add(m_rows + ns + np.arange(ns), self.s0 + np.arange(ns), "slack_bound")
+            m_rows += 2 * ns
         self.m = m_rows
         rows, cols = np.concatenate(rows), np.concatenate(cols)
         self.A, self.A_perm = _csc_from_coo(rows, cols, (self.m, n))
@@ -213,8 +247,14 @@ class _Pattern:
         self.l = np.zeros(self.m)
         self.u = np.zeros(self.m)
         if params.friction == "constraint":
-            self.l[self.n_dyn:] = -OSQP_INF
-            self.u[self.n_dyn:] = np.tile(b, K)
+            self.l[self.n_dyn:self.r0] = -OSQP_INF
+            self.u[self.n_dyn:self.r0] = np.tile(b, K)
+        if ns:
+            self.A_vals[self.A_slices["region_slack"]] = -1.0
+            self.A_vals[self.A_slices["slack_bound"]] = 1.0
+            self.l[self.r0:self.r0 + ns] = -OSQP_INF      # u: per cycle (the assigned regions)
+            self.u[self.r0:self.r0 + ns] = OSQP_INF
+            self.u[self.r0 + ns:] = OSQP_INF              # s ≥ 0
 
         # ---- Hessian P (upper triangle) ----------------------------------------
         prow, pcol, pgroups = [], [], []
@@ -298,13 +338,17 @@ class _Pattern:
         self.P.data = self.P_vals[self.P_perm]
         self.A.data = self.A_vals[self.A_perm]
         self.solver = osqp.OSQP()
+        # The region slacks have no curvature: the polishing KKT system regularises them by
+        # OSQP's delta only, and 3 refinement steps (the default) leave it inaccurate, so the
+        # polish is rejected; 20 make it succeed (only patterns with regions, only if polishing).
+        extra = dict(polish_refine_iter=20) if self.ns else {}
         self.solver.setup(self.P, q, self.A, l, u, verbose=False,
                           eps_abs=p.eps_abs, eps_rel=p.eps_rel, polishing=p.polishing,
                           max_iter=int(p.max_osqp_iter), warm_starting=True,
                           check_termination=int(p.check_termination),
                           # a fixed interval keeps the iterations (and results) deterministic;
                           # OSQP's default adapts rho on a wall-clock criterion
-                          adaptive_rho_interval=25)
+                          adaptive_rho_interval=25, **extra)
 
 
 class FootstepMPC:
@@ -324,26 +368,38 @@ class FootstepMPC:
         self._prev: Plan | None = None
         self._prev_pat: _Pattern | None = None
         self._prev_z: np.ndarray | None = None
+        # Regions of the previous call and its assignment per landing (for the freeze, §11).
+        self._prev_regions: RegionSet | None = None
+        self._prev_assign: np.ndarray | None = None
+        self._last: tuple | None = None              # the last QP (see last_qp)
         self.stats = {"solves": 0, "failures": 0, "not_converged": 0}
 
     def reset(self) -> None:
         """Forget the previous plan (the next call starts cold); keep the workspaces."""
         self._prev = self._prev_pat = self._prev_z = None
+        self._prev_regions = self._prev_assign = None
 
     # ------------------------------------------------------------------ API
     def solve(self, x0, feet, gait, x_ref, shoulders, feet_last=None, footholds=None,
-              max_iterations: int = 1) -> Plan:
+              max_iterations: int = 1, regions=None) -> Plan:
         """Solve the MPC problem from state ``x0``; see ``docs/formulation.md`` §10 for the arguments.
 
         Never raises for a failed QP: the shifted previous plan is returned with
         ``fallback=True`` and ``status="fallback: <osqp status>"``. The same happens when
         ``max_iterations > 1`` and the SQP does not converge (``params.sqp_fallback``);
         ``max_iterations=1`` (real-time iteration) is not a convergence test.
+
+        :param regions: foothold regions (``docs/formulation.md`` §11): a list of ``(A, b)``
+            pairs, convex polygons ``{p : A·p ≤ b}`` in world xy (``A`` (r >= 3, 2) outward
+            normals, ``b`` (r,); :func:`mpc.regions.polygon_halfspaces` builds them from
+            vertices). Each landing is constrained (with an L1 slack) to the region the
+            greedy rule assigns it. ``None``: no terrain, the problem of §1–§10 exactly.
+            Only with ``optimize_footsteps=True``.
         """
         t_start = time.perf_counter()
         params = self.params
-        pat, x0, feet, x_ref, shoulders, feet_last, footholds = self._check(
-            x0, feet, gait, x_ref, shoulders, feet_last, footholds, max_iterations)
+        pat, x0, feet, x_ref, shoulders, feet_last, footholds, rset = self._check(
+            x0, feet, gait, x_ref, shoulders, feet_last, footholds, max_iterations, regions)
         N, dt = pat.N, params.dt
         R = yaw_rotation(x_ref[:N, 5])                                    # (N, 3, 3)
         Iw_inv = R @ self._inertia_inv @ np.swapaxes(R, 1, 2)             # I_w⁻¹ per node
@@ -354,7 +410,7 @@ class FootstepMPC:
         # from it (a new workspace, or osqp_warm_start="shifted").
         fresh_pattern = pat.solver is None
         need_guess = pat.bilinear or pat.penalty or params.osqp_warm_start == "shifted" or fresh_pattern
-        z = self._initial_guess(pat, x0, feet, x_ref, shoulders) if need_guess else None
+        z, target = self._initial_guess(pat, x0, feet, x_ref, shoulders) if need_guess else (None, None)
 
         # Cost gradient terms that do not depend on the iterate.
         q = np.zeros(pat.n)
@@ -369,15 +425,25 @@ class FootstepMPC:
                 res_last = feet[pat.last_feet] - feet_last[pat.last_feet]
                 q_dp += params.w_last * (pat.T_last_flat @ res_last.ravel())
                 H_dp = H_dp + params.w_last * pat.H_last
-            q[pat.d0:] = q_dp
+            q[pat.d0:pat.s0] = q_dp
             pat.P_vals[pat.P_slices["dp"]] = H_dp[pat.triu_nd]
+        assign = A_reg = b_reg = None
+        if pat.ns:
+            assign = self._assign_regions(pat, rset, target, freeze)
+            A_reg, b_reg = rset.A_qp[assign], rset.b_qp[assign]              # (M, nr, 2), (M, nr)
+            pat.A_vals[pat.A_slices["region_dp"]] = A_reg[pat.reg_m, :, pat.reg_a].ravel()
+            u_reg = b_reg - np.einsum("mja,ma->mj", A_reg, feet[pat.di])
+            pat.u[pat.r0:pat.r0 + pat.ns] = np.minimum(u_reg, OSQP_INF).ravel()
+            q[pat.s0:] = params.w_region
+            # slacks of the guess (its landings are `target`): a consistent ADMM start
+            z[pat.s0:] = np.maximum(np.einsum("mja,ma->mj", A_reg, target) - b_reg, 0.0).ravel()
 
         solve_time = update_time = setup_time = 0.0
         status, iterations, osqp_iter = "unsolved", 0, 0
         converged, ok, step = False, False, np.inf
         for iterations in range(1, max_iterations + 1):
             if pat.bilinear:
-                dp_lin = z[pat.d0:]
+                dp_lin = z[pat.d0:pat.s0]
                 P_lin = pat.feet_at_nodes(feet, dp_lin)                   # (N, 4, 2)
                 p_lin = np.empty((N, 3))
                 p_lin[0] = x0[:3]
@@ -390,10 +456,13 @@ class FootstepMPC:
             fresh = pat.solver is None
             if fresh:
                 pat.setup(q_it, l, u)
+                Px, Ax = pat.P.data, pat.A.data
             elif pat.P_changes:
-                pat.solver.update(q=q_it, l=l, u=u, Px=pat.P_vals[pat.P_perm], Ax=pat.A_vals[pat.A_perm])
+                Px, Ax = pat.P_vals[pat.P_perm], pat.A_vals[pat.A_perm]
+                pat.solver.update(q=q_it, l=l, u=u, Px=Px, Ax=Ax)
             else:
-                pat.solver.update(q=q_it, l=l, u=u, Ax=pat.A_vals[pat.A_perm])
+                Px, Ax = pat.P.data, pat.A_vals[pat.A_perm]
+                pat.solver.update(q=q_it, l=l, u=u, Ax=Ax)
             # A new workspace starts from the guess: from zero, the ill-conditioned force QP
             # stops at the tolerance far from its optimum (6% of m·g off when standing).
             if iterations == 1 and (params.osqp_warm_start == "shifted" or fresh):
@@ -408,6 +477,7 @@ class FootstepMPC:
             osqp_iter += info.iter
             status = info.status
             x_new = res.x
+            self._last = (pat, Px, Ax, q_it, l, u, x_new, res.y)
             ok = info.status_val in _SOLVED and x_new is not None and np.isfinite(x_new.sum())
             if not ok:
                 break
@@ -421,13 +491,14 @@ class FootstepMPC:
         if sqp_failed:
             self.stats["not_converged"] += 1
             status = f"SQP not converged in {iterations} iterations (last step {step:.1e})"
+        region_rows = (A_reg, b_reg) if pat.ns else None
         if not ok or sqp_failed:
             self.stats["failures"] += 1
             plan = self._fallback(pat, x0, feet, x_ref, status)
             self._prev_z = None                      # the next cycle linearises cold
         else:
             plan = self._extract(pat, z, x0, feet, x_ref, shoulders, feet_last if freeze else None,
-                                 P_fixed, footholds)
+                                 P_fixed, footholds, region_rows)
             plan.status = status
             if params.osqp_warm_start == "shifted":
                 plan.duals = y.copy()
@@ -437,22 +508,38 @@ class FootstepMPC:
         plan.iterations, plan.converged, plan.step_size = iterations, converged and ok, step
         plan.solve_time, plan.update_time, plan.setup_time = solve_time, update_time, setup_time
         plan.osqp_iterations = osqp_iter
+        plan.region_assignment = -np.ones((pat.S, 4), dtype=int)
+        if pat.ns:
+            plan.region_assignment[pat.ds, pat.di] = rset.index[assign]
+            plan.region_violation = self._region_violation(pat, plan.footholds, A_reg, b_reg)
+        self._prev_regions, self._prev_assign = (rset, assign) if pat.ns else (None, None)
         self._prev, self._prev_pat = plan, pat
         plan.wall_time = time.perf_counter() - t_start
         return plan
 
     # ------------------------------------------------------------------ internals
-    def _check(self, x0, feet, gait, x_ref, shoulders, feet_last, footholds, max_iterations):
-        """Validate the inputs (ValueError naming the argument); returns the pattern too."""
+    def _check(self, x0, feet, gait, x_ref, shoulders, feet_last, footholds, max_iterations, regions=None):
+        """Validate the inputs (ValueError naming the argument); returns the pattern and the
+        prepared regions (or None) too."""
         gait = np.asarray(gait)
         if gait.ndim != 2 or gait.shape[1] != 5 or gait.dtype.kind not in "iu":
             raise ValueError(f"gait must be an int array (R, 5), got shape {gait.shape} dtype {gait.dtype}")
         gait = gait.astype(np.int64, copy=False)
-        pat = self._patterns.get(gait.tobytes())
+        rset = None
+        if regions is not None:
+            if not self.params.optimize_footsteps:
+                raise ValueError("regions needs optimize_footsteps=True (the force MPC's footholds "
+                                 "are fixed inputs: place them on the terrain instead)")
+            rset = prepare_regions(regions, self.params.m_region)
+        # One pattern per gait matrix and number of region rows per landing; without regions
+        # the key (and so the pattern) is the gait's alone, as before regions existed.
+        key = gait.tobytes() if rset is None else (gait.tobytes(), rset.n_rows)
+        pat = self._patterns.get(key)
         if pat is None:
             if np.any(gait[:, 0] < 1) or np.any((gait[:, 1:] != 0) & (gait[:, 1:] != 1)):
                 raise ValueError("gait rows must be [n >= 1, c_FL, c_FR, c_HL, c_HR] with c in {0, 1}")
-            pat = self._patterns[gait.tobytes()] = _Pattern(self.params, np.ascontiguousarray(gait))
+            pat = self._patterns[key] = _Pattern(self.params, np.ascontiguousarray(gait),
+                                                 0 if rset is None else rset.n_rows)
         N = pat.N
 
         def arr(name, value, shape):
@@ -482,7 +569,7 @@ class FootstepMPC:
             raise ValueError(f"{bad} must be finite (no NaN or inf)")
         if int(max_iterations) < 1:
             raise ValueError(f"max_iterations must be >= 1, got {max_iterations}")
-        return pat, x0, feet, x_ref, shoulders, feet_last, footholds
+        return pat, x0, feet, x_ref, shoulders, feet_last, footholds, rset
 
     @staticmethod
     def _fixed_feet(pat: _Pattern, feet, footholds) -> np.ndarray:
@@ -525,10 +612,12 @@ class FootstepMPC:
         pat.guess_maps[key] = (prev, maps)
         return maps
 
-    def _initial_guess(self, pat: _Pattern, x0, feet, x_ref, shoulders) -> np.ndarray:
+    def _initial_guess(self, pat: _Pattern, x0, feet, x_ref, shoulders) -> tuple[np.ndarray, np.ndarray]:
         """z of the shifted previous solution where it matches this horizon, else cold:
-        x_ref states, m·g shared by the stance feet, landings under the shoulders."""
+        x_ref states, m·g shared by the stance feet, landings under the shoulders (region
+        slacks 0). Returns ``(z, target)``, ``target`` (M, 2) the guessed landings."""
         z = np.empty(pat.n)
+        z[pat.s0:] = 0.0
         target = shoulders[pat.step_nodes[pat.ds], pat.di]                # (M, 2) landings
         prev, z_prev = self._prev_pat, self._prev_z
         maps = self._guess_map(prev, pat) if prev is not None and z_prev is not None else None
@@ -548,8 +637,8 @@ class FootstepMPC:
         if pat.nd:
             before = np.where(pat.prev_pair[:, None] >= 0, target[np.maximum(pat.prev_pair, 0)],
                               feet[pat.di])
-            z[pat.d0:] = (target - before).ravel()
-        return z
+            z[pat.d0:pat.s0] = (target - before).ravel()
+        return z, target
 
     def _dual_guess(self, pat: _Pattern) -> np.ndarray:
         """Multipliers of the shifted previous plan (``osqp_warm_start="shifted"``)."""
@@ -562,10 +651,57 @@ class FootstepMPC:
             N = pat.N
             rows = (12 * np.minimum(np.arange(N) + shift, N - 1))[:, None] + np.arange(12)
             y[:pat.n_dyn] = y_prev[rows.ravel()]
-            if pat.m > pat.n_dyn and prev.m > prev.n_dyn:
-                y_f = y_prev[prev.n_dyn:].reshape(prev.K, 6)
-                y[pat.n_dyn:] = np.where((f_src >= 0)[:, None], y_f[np.maximum(f_src, 0)], 0.0).ravel()
+            if pat.n_fric and prev.n_fric:            # region rows (if any) start at 0
+                y_f = y_prev[prev.n_dyn:prev.r0].reshape(prev.K, 6)
+                y[pat.n_dyn:pat.r0] = np.where((f_src >= 0)[:, None], y_f[np.maximum(f_src, 0)], 0.0).ravel()
         return y
+
+    def _assign_regions(self, pat: _Pattern, rset: RegionSet, target: np.ndarray, freeze: bool) -> np.ndarray:
+        """Greedy region of every landing (``docs/formulation.md`` §11), (M,) into ``rset``.
+
+        ``target`` holds the landings of the previous plan (shifted; its constrained
+        footholds, see docs/formulation.md §11) or, without one, the shoulder reference. With
+        the freeze on, the landings of the first step node keep the region they had at the
+        previous call when it is still in ``rset`` (matched by its rows, so the caller may
+        pass a different list)."""
+        assign = rset.assign(target)
+        prev = self._prev_pat
+        if not (freeze and self._prev_assign is not None and prev is not None and self._prev_z is not None):
+            return assign
+        maps = self._guess_map(prev, pat)
+        if maps is None:
+            return assign
+        first = np.flatnonzero(pat.ds == 0)
+        src = maps[2][first]                                   # previous landing index, −1: none
+        first, src = first[src >= 0], src[src >= 0]
+        if first.size:
+            old, j = self._prev_regions, self._prev_assign[src]
+            same = rset.matches(old.A[j], old.b[j])              # (F, R)
+            found = same.any(axis=1)
+            assign[first[found]] = np.argmax(same[found], axis=1)
+        return assign
+
+    @staticmethod
+    def _region_violation(pat: _Pattern, holds: np.ndarray, A_reg, b_reg) -> float:
+        """Largest violation (m) of the assigned region rows by the landings of ``holds``."""
+        viol = np.einsum("mja,ma->mj", A_reg, holds[pat.ds, pat.di]) - b_reg
+        return max(float(viol.max()), 0.0)
+
+    def last_qp(self) -> dict:
+        """The QP that OSQP solved last, for checks with another solver (tests, debugging).
+
+        :return: ``dict(P, q, A, l, u, x, y)``: ``P`` the upper triangle of the Hessian and
+            ``A`` the constraint matrix (CSC), ``l ≤ A·z ≤ u`` (±1e30 for infinite), OSQP's
+            primal ``x`` and dual ``y``; the layout is ``z = [X_1..X_N | f | dp | slacks]``
+            (``_Pattern``: ``f0``, ``d0``, ``s0``).
+        """
+        if self._last is None:
+            raise RuntimeError("no QP solved yet")
+        pat, Px, Ax, q, l, u, x, y = self._last
+        P = sp.csc_matrix((Px, pat.P.indices, pat.P.indptr), shape=pat.P.shape)
+        A = sp.csc_matrix((Ax, pat.A.indices, pat.A.indptr), shape=pat.A.shape)
+        return dict(P=P, q=q.copy(), A=A, l=l.copy(), u=u.copy(), x=None if x is None else x.copy(),
+                    y=None if y is None else y.copy(), pattern=pat)
 
     def _update_values(self, pat: _Pattern, q, x0, feet, P_lin, p_lin, f_lin, f_iter, R, Iw_inv, dt):
         """Write the linearisation at (p_lin, P_lin, f_lin) into A, P, q and l = u (vectorised)."""
@@ -613,30 +749,35 @@ class FootstepMPC:
         return q_it, l, u
 
     def _extract(self, pat: _Pattern, z, x0, feet, x_ref, shoulders, feet_last, P_fixed,
-                 footholds) -> Plan:
+                 footholds, region_rows=None) -> Plan:
         N = pat.N
         X = np.empty((N + 1, 12))
         X[0] = x0
         X[1:] = z[:pat.nX].reshape(N, 12)
         forces = np.zeros((N, 4, 3))
         forces[pat.pk, pat.pi] = z[pat.f0:pat.d0].reshape(pat.K, 3)
-        dp = z[pat.d0:]
+        dp = z[pat.d0:pat.s0]
         if pat.bilinear:
             feet_nodes = pat.feet_at_nodes(feet, dp)
             holds = pat.footholds_after_steps(feet, dp)
         else:
             feet_nodes = P_fixed
             holds = footholds if footholds is not None else np.zeros((0, 4, 2))
-        cost, terms = self.cost(pat, X, forces, feet_nodes, holds, dp, x_ref, shoulders, feet_last)
+        cost, terms = self.cost(pat, X, forces, feet_nodes, holds, dp, x_ref, shoulders, feet_last,
+                                region_rows)
         return Plan(states=X, forces=forces, footholds=holds, feet_per_node=feet_nodes,
                     step_nodes=pat.step_nodes, landing=pat.landing, contacts=pat.contacts,
                     cost=cost, cost_terms=terms, status="", iterations=0, converged=False,
                     solve_time=0.0, update_time=0.0, setup_time=0.0, wall_time=0.0)
 
     def cost(self, pat: _Pattern, X, forces, feet_nodes, holds, dp, x_ref, shoulders,
-             feet_last) -> tuple[float, dict]:
+             feet_last, region_rows=None) -> tuple[float, dict]:
         """The cost of ``docs/formulation.md`` §4 of a trajectory, split by term (node 0's constant terms
-        included, so the total compares with an independent solver's)."""
+        included, so the total compares with an independent solver's).
+
+        :param region_rows: ``(A_reg (M, nr, 2), b_reg (M, nr))`` the rows of each landing's
+            assigned region (§11): adds the term ``"region"``, ``w_region·Σ max(0, a·p − b)``
+            (the optimal slacks); ``None``: no region term (no key either)."""
         p = self.params
         err = X - x_ref
         terms = {"state": 0.5 * float(np.vdot(pat.count_w, err * err))}
@@ -660,6 +801,10 @@ class FootstepMPC:
                 k1 = pat.step_nodes[0]
                 r_last = feet_nodes[k1, pat.last_feet] - feet_last[pat.last_feet]
                 terms["last"] = 0.5 * p.w_last * float(np.sum(r_last ** 2))
+        if region_rows is not None:
+            A_reg, b_reg = region_rows
+            viol = np.einsum("mja,ma->mj", A_reg, holds[pat.ds, pat.di]) - b_reg
+            terms["region"] = p.w_region * float(np.maximum(viol, 0.0).sum())
         return sum(terms.values()), terms
 
     def _fallback(self, pat: _Pattern, x0, feet, x_ref, status: str) -> Plan:

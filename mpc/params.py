@@ -77,6 +77,10 @@ class MPCParams:
         converge returns the shifted previous plan (``fallback=True``) like a failed QP, as
         the controller loop uses it; ``False`` (default, for direct use): its last QP
         solution, flagged ``converged=False``.
+    :param w_region: weight of the L1 slack of the foothold-region rows
+        (``docs/formulation.md`` §11: cost ``w_region·s`` per row), >= 0.
+    :param m_region: margin (m) by which every foothold region is shrunk so that the whole
+        foot (sphere of radius 0.0171 m) stands on it, >= 0.
     """
 
     dt: float = 0.02
@@ -104,6 +108,8 @@ class MPCParams:
     sqp_tol: float = 1e-6
     osqp_warm_start: Literal["workspace", "shifted"] = "workspace"
     sqp_fallback: bool = False
+    w_region: float = 1e3
+    m_region: float = 0.02
 
     def __post_init__(self) -> None:
         inertia = np.asarray(self.inertia, dtype=float)
@@ -121,7 +127,8 @@ class MPCParams:
         non_negative = {
             "fz_min": self.fz_min, "w_force": self.w_force, "w_friction": self.w_friction,
             "w_step": self.w_step, "w_last": self.w_last, "t_freeze": self.t_freeze,
-            "eps_rel": self.eps_rel, "sqp_tol": self.sqp_tol,
+            "eps_rel": self.eps_rel, "sqp_tol": self.sqp_tol, "w_region": self.w_region,
+            "m_region": self.m_region,
         }
         for name, value in non_negative.items():
             if not np.isfinite(value) or value < 0:
