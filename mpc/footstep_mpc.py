@@ -35,9 +35,19 @@ import scipy.sparse as sp
 from .gait import gait_contacts, landing_feet
 from .params import MPCParams
 from .references import yaw_rotation
-from .regions import RegionSet, prepare_regions
+from .regions import RegionSet, prepare_regions, stack_regions
 
 OSQP_INF = 1e30
+#: Extra weight of the region rows (and slack bounds) in this module's equilibration of
+#: region patterns (``_Pattern.setup``). A row weighted by k behaves as if its ADMM
+#: penalty rho were k² larger; the region rows act on footholds that the stiff dynamics
+#: equalities (rho × 1e3 in OSQP) also hold, and with OSQP's own (equilibrating) scaling
+#: their multipliers build up slowly: the walking RTI of ``benchmarks.bench_mpc`` with
+#: stones needs a median of ~1000 ADMM iterations there, here 80 at weight 10, 65 at 30,
+#: 60 at 50 (with a longer tail: 90th percentile 160 against 130), 40 without regions.
+REGION_ROW_WEIGHT = 30.0
+#: Ruiz equilibration iterations and factor limits (OSQP's defaults).
+_RUIZ_ITERATIONS, _MIN_SCALING, _MAX_SCALING = 10, 1e-4, 1e4
 #: A plan whose region slack exceeds this (m) is flagged (``Plan.region_flagged``, §11).
 REGION_FLAG = 1e-3
 _SOLVED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
@@ -118,6 +128,41 @@ def _csc_from_coo(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]):
     return mat, perm
 
 
+def _limit(v):
+    """OSQP's limits on a scaling factor: tiny norms (empty rows/columns) leave it alone."""
+    v = np.where(v < _MIN_SCALING, 1.0, v)
+    return np.minimum(v, _MAX_SCALING)
+
+
+def _ruiz(P: sp.csc_matrix, A: sp.csc_matrix, q: np.ndarray):
+    """OSQP's modified Ruiz equilibration of ``[P Aᵀ; A 0]`` and its cost scaling:
+    ``(D, E, c)`` so that ``c·D·P·D``, ``E·A·D``, ``c·D·q`` is the problem OSQP would solve.
+    ``P`` is the upper triangle (CSC)."""
+    n, m = P.shape[0], A.shape[0]
+    Pr, Pc = P.indices, np.repeat(np.arange(n), np.diff(P.indptr))
+    Ar, Ac = A.indices, np.repeat(np.arange(n), np.diff(A.indptr))
+    D, E, c = np.ones(n), np.ones(m), 1.0
+
+    def p_col_norms(Pv):
+        col = np.zeros(n)
+        np.maximum.at(col, Pc, np.abs(Pv))
+        np.maximum.at(col, Pr, np.abs(Pv))            # the lower triangle
+        return col
+
+    for _ in range(_RUIZ_ITERATIONS):
+        Pv, Av = c * D[Pr] * P.data * D[Pc], E[Ar] * A.data * D[Ac]
+        col = p_col_norms(Pv)
+        np.maximum.at(col, Ac, np.abs(Av))
+        row = np.zeros(m)
+        np.maximum.at(row, Ar, np.abs(Av))
+        D = D / np.sqrt(_limit(col))
+        E = E / np.sqrt(_limit(row))
+        c_norm = _limit(np.array([p_col_norms(c * D[Pr] * P.data * D[Pc]).mean()]))[0]
+        q_norm = _limit(np.array([np.max(np.abs(c * D * q))]))[0]
+        c = c / _limit(np.array([max(c_norm, q_norm)]))[0]
+    return D, E, c
+
+
 class _Pattern:
     """Index structure, constant values and OSQP workspace of one gait matrix."""
 
@@ -173,6 +218,10 @@ class _Pattern:
         # Foothold regions: nr rows per landing, one slack per row (none without regions).
         self.nr = int(n_region_rows) if M else 0
         ns = self.ns = M * self.nr
+        # The QP variable of a slack is t = s / σ, σ = 1 / w_region: its cost w_region·s = t
+        # keeps q of order 1 (a 1e3 in q would shrink OSQP's cost scaling, and with it the
+        # force QP's curvature, by 1e3).
+        self.slack_scale = 1.0 / params.w_region if params.w_region > 0 else 1.0
 
         # Variable layout z = [X_1..X_N | f pairs | dp | region slacks].
         self.nX, self.nF = 12 * N, 3 * K
@@ -250,7 +299,7 @@ class _Pattern:
             self.l[self.n_dyn:self.r0] = -OSQP_INF
             self.u[self.n_dyn:self.r0] = np.tile(b, K)
         if ns:
-            self.A_vals[self.A_slices["region_slack"]] = -1.0
+            self.A_vals[self.A_slices["region_slack"]] = -self.slack_scale
             self.A_vals[self.A_slices["slack_bound"]] = 1.0
             self.l[self.r0:self.r0 + ns] = -OSQP_INF      # u: per cycle (the assigned regions)
             self.u[self.r0:self.r0 + ns] = OSQP_INF
@@ -319,6 +368,7 @@ class _Pattern:
         self.fixed_index = fixed.ravel()                                  # into [footholds; feet]
         self.P_changes = self.penalty or nd > 0
         self.solver: osqp.OSQP | None = None
+        self.scaling: tuple | None = None              # (D, E, c) of a region pattern (setup)
         self.guess_maps: dict = {}
 
     # ------------------------------------------------------------------ helpers
@@ -342,13 +392,62 @@ class _Pattern:
         # OSQP's delta only, and 3 refinement steps (the default) leave it inaccurate, so the
         # polish is rejected; 20 make it succeed (only patterns with regions, only if polishing).
         extra = dict(polish_refine_iter=20) if self.ns else {}
-        self.solver.setup(self.P, q, self.A, l, u, verbose=False,
+        P, A = self.P, self.A
+        if self.ns:
+            # Region patterns: equilibrated here (OSQP's Ruiz scaling, computed once from the
+            # first values, then the region rows weighted by REGION_ROW_WEIGHT); OSQP runs
+            # unscaled on the result, so its tolerances apply to the scaled residuals.
+            D, E, c = _ruiz(P, A, q)
+            E[self.r0:] *= REGION_ROW_WEIGHT                 # region rows and slack bounds
+            self.scaling = (D, E, c)
+            P_cols = np.repeat(np.arange(self.n), np.diff(P.indptr))
+            A_cols = np.repeat(np.arange(self.n), np.diff(A.indptr))
+            self.P_fac = c * D[P.indices] * D[P_cols]
+            self.A_fac = E[A.indices] * D[A_cols]
+            P = sp.csc_matrix((P.data * self.P_fac, P.indices, P.indptr), shape=P.shape)
+            A = sp.csc_matrix((A.data * self.A_fac, A.indices, A.indptr), shape=A.shape)
+            q, l, u = self._scale_vectors(q, l, u)
+            extra["scaling"] = 0
+        self.solver.setup(P, q, A, l, u, verbose=False,
                           eps_abs=p.eps_abs, eps_rel=p.eps_rel, polishing=p.polishing,
                           max_iter=int(p.max_osqp_iter), warm_starting=True,
                           check_termination=int(p.check_termination),
                           # a fixed interval keeps the iterations (and results) deterministic;
                           # OSQP's default adapts rho on a wall-clock criterion
                           adaptive_rho_interval=25, **extra)
+
+    def _scale_vectors(self, q, l, u):
+        D, E, c = self.scaling
+        inf_l, inf_u = l <= -OSQP_INF, u >= OSQP_INF          # infinite bounds stay infinite
+        return c * D * q, np.where(inf_l, l, E * l), np.where(inf_u, u, E * u)
+
+    def update(self, q, l, u, Ax, Px=None) -> None:
+        """``solver.update`` with this pattern's scaling (none without regions)."""
+        if self.scaling is None:
+            if Px is None:
+                self.solver.update(q=q, l=l, u=u, Ax=Ax)
+            else:
+                self.solver.update(q=q, l=l, u=u, Px=Px, Ax=Ax)
+            return
+        q, l, u = self._scale_vectors(q, l, u)
+        if Px is None:
+            self.solver.update(q=q, l=l, u=u, Ax=Ax * self.A_fac)
+        else:
+            self.solver.update(q=q, l=l, u=u, Px=Px * self.P_fac, Ax=Ax * self.A_fac)
+
+    def warm_start(self, x, y) -> None:
+        if self.scaling is None:
+            self.solver.warm_start(x=x, y=y)
+        else:
+            D, E, c = self.scaling
+            self.solver.warm_start(x=x / D, y=c * y / E)
+
+    def unscale(self, x, y):
+        """OSQP's solution in the QP's own units."""
+        if self.scaling is None or x is None or y is None:
+            return x, y
+        D, E, c = self.scaling
+        return D * x, E * y / c
 
 
 class FootstepMPC:
@@ -372,12 +471,14 @@ class FootstepMPC:
         self._prev_regions: RegionSet | None = None
         self._prev_assign: np.ndarray | None = None
         self._last: tuple | None = None              # the last QP (see last_qp)
+        self._prev_region_y: tuple | None = None     # (A_reg, b_reg, multipliers) of the last call
+        self._region_cache: tuple | None = None      # (key, RegionSet) of the last regions
         self.stats = {"solves": 0, "failures": 0, "not_converged": 0}
 
     def reset(self) -> None:
         """Forget the previous plan (the next call starts cold); keep the workspaces."""
         self._prev = self._prev_pat = self._prev_z = None
-        self._prev_regions = self._prev_assign = None
+        self._prev_regions = self._prev_assign = self._prev_region_y = None
 
     # ------------------------------------------------------------------ API
     def solve(self, x0, feet, gait, x_ref, shoulders, feet_last=None, footholds=None,
@@ -434,9 +535,9 @@ class FootstepMPC:
             pat.A_vals[pat.A_slices["region_dp"]] = A_reg[pat.reg_m, :, pat.reg_a].ravel()
             u_reg = b_reg - np.einsum("mja,ma->mj", A_reg, feet[pat.di])
             pat.u[pat.r0:pat.r0 + pat.ns] = np.minimum(u_reg, OSQP_INF).ravel()
-            q[pat.s0:] = params.w_region
+            q[pat.s0:] = params.w_region * pat.slack_scale
             # slacks of the guess (its landings are `target`): a consistent ADMM start
-            z[pat.s0:] = np.maximum(np.einsum("mja,ma->mj", A_reg, target) - b_reg, 0.0).ravel()
+            z[pat.s0:] = np.maximum(np.einsum("mja,ma->mj", A_reg, target) - b_reg, 0.0).ravel() / pat.slack_scale
 
         solve_time = update_time = setup_time = 0.0
         status, iterations, osqp_iter = "unsolved", 0, 0
@@ -459,15 +560,19 @@ class FootstepMPC:
                 Px, Ax = pat.P.data, pat.A.data
             elif pat.P_changes:
                 Px, Ax = pat.P_vals[pat.P_perm], pat.A_vals[pat.A_perm]
-                pat.solver.update(q=q_it, l=l, u=u, Px=Px, Ax=Ax)
+                pat.update(q=q_it, l=l, u=u, Px=Px, Ax=Ax)
             else:
                 Px, Ax = pat.P.data, pat.A_vals[pat.A_perm]
-                pat.solver.update(q=q_it, l=l, u=u, Ax=Ax)
+                pat.update(q=q_it, l=l, u=u, Ax=Ax)
             # A new workspace starts from the guess: from zero, the ill-conditioned force QP
             # stops at the tolerance far from its optimum (6% of m·g off when standing).
             if iterations == 1 and (params.osqp_warm_start == "shifted" or fresh):
-                pat.solver.warm_start(x=z, y=self._dual_guess(pat))
+                y_guess = self._dual_guess(pat)
+                if pat.ns:
+                    y_guess[pat.r0:] = self._region_dual_guess(pat, A_reg, b_reg)
+                pat.warm_start(x=z, y=y_guess)
             res = pat.solver.solve(raise_error=False)   # the status is checked below
+            res_x, res_y = pat.unscale(res.x, res.y)
             info = res.info
             solve_time += info.solve_time + info.polish_time
             if fresh:
@@ -476,13 +581,13 @@ class FootstepMPC:
                 update_time += info.update_time
             osqp_iter += info.iter
             status = info.status
-            x_new = res.x
-            self._last = (pat, Px, Ax, q_it, l, u, x_new, res.y)
+            x_new = res_x
+            self._last = (pat, Px, Ax, q_it, l, u, x_new, res_y)
             ok = info.status_val in _SOLVED and x_new is not None and np.isfinite(x_new.sum())
             if not ok:
                 break
             step = float(np.max(np.abs(x_new - z))) if z is not None else np.inf
-            z, y = x_new, res.y
+            z, y = x_new, res_y
             if step <= params.sqp_tol:
                 converged = True
                 break
@@ -513,6 +618,7 @@ class FootstepMPC:
             plan.region_assignment[pat.ds, pat.di] = rset.index[assign]
             plan.region_violation = self._region_violation(pat, plan.footholds, A_reg, b_reg)
         self._prev_regions, self._prev_assign = (rset, assign) if pat.ns else (None, None)
+        self._prev_region_y = (A_reg, b_reg, y[pat.r0:]) if pat.ns and ok and not plan.fallback else None
         self._prev, self._prev_pat = plan, pat
         plan.wall_time = time.perf_counter() - t_start
         return plan
@@ -530,7 +636,15 @@ class FootstepMPC:
             if not self.params.optimize_footsteps:
                 raise ValueError("regions needs optimize_footsteps=True (the force MPC's footholds "
                                  "are fixed inputs: place them on the terrain instead)")
-            rset = prepare_regions(regions, self.params.m_region)
+            # The terrain usually hands the same stones for several cycles: the checks and
+            # the geometry of an identical set (same rows, same offsets) are reused.
+            stacked = stack_regions(regions)
+            key = (stacked[0].tobytes(), stacked[1].tobytes(), stacked[2].tobytes())
+            if self._region_cache is not None and self._region_cache[0] == key:
+                rset = self._region_cache[1]
+            else:
+                rset = prepare_regions(regions, self.params.m_region, stacked)
+                self._region_cache = (key, rset)
         # One pattern per gait matrix and number of region rows per landing; without regions
         # the key (and so the pattern) is the gait's alone, as before regions existed.
         key = gait.tobytes() if rset is None else (gait.tobytes(), rset.n_rows)
@@ -681,6 +795,26 @@ class FootstepMPC:
             assign[first[found]] = np.argmax(same[found], axis=1)
         return assign
 
+    def _region_dual_guess(self, pat: _Pattern, A_reg, b_reg) -> np.ndarray:
+        """Multipliers of the region rows and slack bounds (2·ns) for a warm start: those of
+        the previous call for a landing that keeps the same region (the same touchdown
+        through the shift maps, the same rows), else 0; the slack bounds' from stationarity
+        in the slack, ``y_bound = σ·(λ − w_region)`` (σ: ``_Pattern.slack_scale``)."""
+        lam = np.zeros((pat.ds.size, pat.nr))
+        prev, old = self._prev_pat, self._prev_region_y
+        maps = self._guess_map(prev, pat) if prev is not None and old is not None and self._prev_z is not None else None
+        if maps is not None and prev.nr == pat.nr:
+            A_old, b_old, y_old = old
+            src = maps[2]
+            hit = src >= 0
+            s = np.maximum(src, 0)
+            same = hit & np.all(np.abs(A_old[s] - A_reg) <= 1e-12, axis=(1, 2)) & np.all(
+                (b_old[s] == b_reg) | (np.abs(b_old[s] - b_reg) <= 1e-12), axis=1)
+            lam_old = y_old[:prev.ns].reshape(-1, prev.nr)
+            lam[same] = lam_old[s[same]]
+        lam = np.clip(lam, 0.0, self.params.w_region)
+        return np.concatenate([lam.ravel(), pat.slack_scale * (lam.ravel() - self.params.w_region)])
+
     @staticmethod
     def _region_violation(pat: _Pattern, holds: np.ndarray, A_reg, b_reg) -> float:
         """Largest violation (m) of the assigned region rows by the landings of ``holds``."""
@@ -701,7 +835,7 @@ class FootstepMPC:
         P = sp.csc_matrix((Px, pat.P.indices, pat.P.indptr), shape=pat.P.shape)
         A = sp.csc_matrix((Ax, pat.A.indices, pat.A.indptr), shape=pat.A.shape)
         return dict(P=P, q=q.copy(), A=A, l=l.copy(), u=u.copy(), x=None if x is None else x.copy(),
-                    y=None if y is None else y.copy(), pattern=pat)
+                    y=None if y is None else y.copy(), pattern=pat, scaling=pat.scaling)
 
     def _update_values(self, pat: _Pattern, q, x0, feet, P_lin, p_lin, f_lin, f_iter, R, Iw_inv, dt):
         """Write the linearisation at (p_lin, P_lin, f_lin) into A, P, q and l = u (vectorised)."""

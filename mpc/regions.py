@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RegionSet", "point_polygon_distance", "polygon_halfspaces", "prepare_regions"]
+__all__ = ["RegionSet", "point_polygon_distance", "polygon_halfspaces", "prepare_regions", "stack_regions"]
 
 #: Feasibility tolerance of the polygon geometry (m): a candidate point violating a row by
 #: less than this counts as inside (vertices computed from two rows carry rounding errors).
@@ -75,7 +75,7 @@ def _pair_vertices(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray
     safe = np.where(np.abs(det) > _PARALLEL_TOL, det, 1.0)
     V = np.stack([(bj * ak[..., 1] - bk * aj[..., 1]) / safe,
                   (aj[..., 0] * bk - ak[..., 0] * bj) / safe], axis=-1)
-    feasible = np.all(np.einsum("Rpa,Rka->Rpk", V, A) - b[:, None, :] <= GEOMETRY_TOL, axis=-1)
+    feasible = np.all(V @ np.swapaxes(A, 1, 2) - b[:, None, :] <= GEOMETRY_TOL, axis=-1)
     return V, feasible & (np.abs(det) > _PARALLEL_TOL)
 
 
@@ -92,13 +92,14 @@ def _distances(points, A, b, V, V_ok) -> tuple[np.ndarray, np.ndarray]:
     :return: ``(dist, depth)``, both (n, R): the Euclidean distance (0 inside) and
         ``−max_j (a_j·p − b_j)`` (>= 0 inside: the distance to the nearest edge line).
     """
-    viol = np.einsum("na,Rja->nRj", points, A) - b[None]                 # (n, R, r)
+    R, r = b.shape
+    viol = (points @ A.reshape(R * r, 2).T).reshape(-1, R, r) - b         # (n, R, r)
     depth = -viol.max(axis=-1)
-    proj = points[:, None, None, :] - viol[..., None] * A[None]          # (n, R, r, 2)
-    on_edge = np.all(np.einsum("nRja,Rka->nRjk", proj, A) - b[None, :, None, :] <= GEOMETRY_TOL, axis=-1)
+    proj = points[:, None, None, :] - viol[..., None] * A                # (n, R, r, 2)
+    on_edge = np.all(proj @ np.swapaxes(A, 1, 2) - b[:, None, :] <= GEOMETRY_TOL, axis=-1)
     d_edge = np.where(on_edge, np.abs(viol), np.inf).min(axis=-1)
-    d_vert = np.linalg.norm(points[:, None, None, :] - V[None], axis=-1)  # (n, R, p)
-    d_vert = np.where(V_ok[None], d_vert, np.inf).min(axis=-1, initial=np.inf)
+    diff = points[:, None, None, :] - V                                  # (n, R, p, 2)
+    d_vert = np.sqrt(np.where(V_ok, (diff * diff).sum(axis=-1), np.inf).min(axis=-1, initial=np.inf))
     dist = np.where(depth >= 0, 0.0, np.minimum(d_edge, d_vert))
     return dist, depth
 
@@ -182,21 +183,27 @@ class RegionSet:
         return np.all(same.any(axis=3), axis=1) & np.all(same.any(axis=1), axis=2)
 
 
-def prepare_regions(regions, margin: float) -> RegionSet:
-    """Validate ``regions`` and stack its walkable polygons (``docs/formulation.md`` §11).
+def stack_regions(regions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Check the structure of a ``regions`` list and stack it.
 
-    :param regions: non-empty sequence of ``(A, b)`` pairs, ``A`` (r >= 3, 2) outward
-        normals (any length, not zero), ``b`` (r,), finite; each a bounded convex polygon.
-    :param margin: shrink every polygon by this distance (m, ``MPCParams.m_region``).
-    :return: the walkable (non-empty after shrinking) regions; a ``ValueError`` naming
-        ``regions`` when the input is malformed or no region is walkable.
+    :param regions: non-empty sequence of ``(A, b)`` pairs, ``A`` (r >= 3, 2), ``b`` (r,).
+    :return: ``(A (R, r_max, 2), b (R, r_max), rows (R,))``, shorter regions padded by
+        repeating their last row (the same polygon); a ``ValueError`` naming ``regions``.
     """
-    try:
-        items = list(regions)
-    except TypeError:
-        raise ValueError(f"regions must be a list of (A, b) pairs or None, got {type(regions).__name__}") from None
+    if isinstance(regions, np.ndarray) or not hasattr(regions, "__iter__"):
+        raise ValueError(f"regions must be a list of (A, b) pairs or None, got {type(regions).__name__}")
+    items = list(regions)
     if not items:
         raise ValueError("regions must hold at least one (A, b) pair (None: no terrain)")
+    # Fast path: every region with the same number of rows (rectangles): two conversions.
+    try:
+        if all(len(item) == 2 for item in items):
+            A = np.array([item[0] for item in items], dtype=float)
+            b = np.array([item[1] for item in items], dtype=float)
+            if A.ndim == 3 and A.shape[1] >= 3 and A.shape[2] == 2 and b.shape == A.shape[:2]:
+                return A, b, np.full(len(items), A.shape[1])
+    except (TypeError, ValueError):
+        pass
     As, bs = [], []
     for j, item in enumerate(items):
         try:
@@ -210,11 +217,24 @@ def prepare_regions(regions, margin: float) -> RegionSet:
         bs.append(b)
     rows = np.array([A.shape[0] for A in As])
     r = int(rows.max())
-    if np.all(rows == r):
-        A, b = np.stack(As), np.stack(bs)
-    else:   # pad by repeating the last row: the same polygon
-        A = np.stack([np.concatenate([a, np.repeat(a[-1:], r - a.shape[0], axis=0)]) for a in As])
-        b = np.stack([np.concatenate([v, np.repeat(v[-1:], r - v.shape[0])]) for v in bs])
+    A = np.stack([np.concatenate([a, np.repeat(a[-1:], r - a.shape[0], axis=0)]) for a in As])
+    b = np.stack([np.concatenate([v, np.repeat(v[-1:], r - v.shape[0])]) for v in bs])
+    return A, b, rows
+
+
+def prepare_regions(regions, margin: float, stacked=None) -> RegionSet:
+    """Validate ``regions`` and stack its walkable polygons (``docs/formulation.md`` §11).
+
+    :param regions: non-empty sequence of ``(A, b)`` pairs, ``A`` (r >= 3, 2) outward
+        normals (any length, not zero), ``b`` (r,), finite; each a bounded convex polygon.
+    :param margin: shrink every polygon by this distance (m, ``MPCParams.m_region``).
+    :param stacked: :func:`stack_regions` of ``regions`` when the caller has it already.
+    :return: the walkable (non-empty after shrinking) regions; a ``ValueError`` naming
+        ``regions`` when the input is malformed or no region is walkable.
+    """
+    A, b, rows = stack_regions(regions) if stacked is None else stacked
+    n_items = rows.size
+    r = A.shape[1]
     finite = np.isfinite(A).all(axis=(1, 2)) & np.isfinite(b).all(axis=1)
     if not finite.all():
         raise ValueError(f"regions[{int(np.argmin(finite))}] must be finite (no NaN or inf)")
@@ -234,7 +254,7 @@ def prepare_regions(regions, margin: float) -> RegionSet:
     V, ok = _pair_vertices(A, b)
     walkable = ok.any(axis=1)                     # a bounded polygon is non-empty iff it has a vertex
     if not walkable.any():
-        raise ValueError(f"regions: no region is walkable (all {len(items)} are empty once shrunk by "
+        raise ValueError(f"regions: no region is walkable (all {n_items} are empty once shrunk by "
                          f"m_region = {margin} m)")
     keep = np.flatnonzero(walkable)
     rows = rows[keep]
