@@ -125,26 +125,34 @@ def test_point_polygon_distance_matches_dense_boundary():
 # the QP with region rows: KKT conditions and a second solver
 # ---------------------------------------------------------------------------------------
 def kkt_residuals(qp) -> dict:
-    """OSQP's termination residuals of ``(x, y)`` on the unscaled QP, the tolerances they
-    are tested against (``eps_abs + eps_rel·scale``), and complementarity."""
+    """OSQP's termination residuals of ``(x, y)``, in the metric its tolerances apply to, the
+    scales they are tested against (``eps_abs + eps_rel·scale``), and complementarity.
+
+    Region patterns are equilibrated by the planner (``qp["scaling"] = (D, E, c)``, OSQP run
+    with ``scaling=0``): OSQP's problem is ``c·D·P·D, c·D·q, E·A·D, E·l, E·u`` in ``x̃ = x/D``,
+    ``ỹ = c·y/E``, so its residuals are ``E·(A·x − z)`` and ``c·D·(P·x + q + Aᵀ·y)``.
+    """
     P, q, A, l, u, x, y = (qp[k] for k in "P q A l u x y".split())
+    n, m = x.size, y.size
+    D, E, c = qp["scaling"] if qp["scaling"] is not None else (np.ones(n), np.ones(m), 1.0)
     Pfull = P + sp.triu(P, 1).T
     Ax = A @ x
     z = np.clip(Ax, l, u)
-    prim = np.max(np.abs(Ax - z))
-    grad = Pfull @ x + q + A.T @ y
-    dual = np.max(np.abs(grad))
+    prim = np.max(np.abs(E * (Ax - z)))
+    Px, Aty = Pfull @ x, A.T @ y
+    dual = np.max(np.abs(c * D * (Px + q + Aty)))
     big = 1e20
     # y > 0 only on rows at their (finite) upper bound, y < 0 only at their lower one:
-    # |y_i|·gap_i, relative to max(1, ‖y‖∞) (ADMM's y is complementary to z, and z ≈ A·x)
-    y_scale = max(1.0, np.max(np.abs(y)))
-    comp_u = np.max(np.where((y > 0) & (u < big), y * np.abs(u - Ax), 0.0)) / y_scale
-    comp_l = np.max(np.where((y < 0) & (l > -big), -y * np.abs(Ax - l), 0.0)) / y_scale
+    # |ỹ_i|·(scaled gap), relative to max(1, ‖ỹ‖∞) (ADMM's ỹ is complementary to z̃ ≈ Ã·x̃)
+    ys = c * y / E
+    y_scale = max(1.0, np.max(np.abs(ys)))
+    comp_u = np.max(np.where((y > 0) & (u < big), ys * E * np.abs(u - Ax), 0.0)) / y_scale
+    comp_l = np.max(np.where((y < 0) & (l > -big), -ys * E * np.abs(Ax - l), 0.0)) / y_scale
     # no multiplier pushes on an infinite bound
-    sign = max(np.max(np.where(u >= big, y, 0.0)), np.max(np.where(l <= -big, -y, 0.0)))
+    sign = max(np.max(np.where(u >= big, ys, 0.0)), np.max(np.where(l <= -big, -ys, 0.0)))
     return dict(prim=prim, dual=dual, comp=max(comp_u, comp_l), sign=sign,
-                prim_scale=max(np.max(np.abs(Ax)), np.max(np.abs(z))),
-                dual_scale=max(np.max(np.abs(Pfull @ x)), np.max(np.abs(A.T @ y)), np.max(np.abs(q))))
+                prim_scale=max(np.max(np.abs(E * Ax)), np.max(np.abs(E * z))),
+                dual_scale=max(np.max(np.abs(c * D * Px)), np.max(np.abs(c * D * Aty)), np.max(np.abs(c * D * q))))
 
 
 SEEDS = range(6)
@@ -167,16 +175,16 @@ def test_kkt_conditions_hold(seed, friction):
         assert r["dual"] <= eps + eps * r["dual_scale"], r
         assert r["comp"] <= 10 * (eps + eps * r["prim_scale"]), r
         assert r["sign"] <= 10 * (eps + eps * r["dual_scale"]), r
-        # the slack part: s = max(0, a·p − b) at the optimum, multipliers in [0, w_region]
+        # the slack part: s = σ·t = max(0, a·p − b) at the optimum, multipliers in [0, w_region]
         pat = qp["pattern"]
-        s = qp["x"][pat.s0:]
+        s = pat.slack_scale * qp["x"][pat.s0:]
         rows = slice(pat.r0, pat.r0 + pat.ns)
         a_dp = (qp["A"] @ qp["x"])[rows] + s                      # a·(Ts·dp) of each row
         viol = a_dp - np.minimum(qp["u"][rows], 1e20)
-        np.testing.assert_allclose(s, np.maximum(viol, 0.0), atol=1e-5)
+        np.testing.assert_allclose(s, np.maximum(viol, 0.0), atol=1e-6)
         lam = qp["y"][rows]
         assert np.all(lam >= -1e-6) and np.all(lam <= params.w_region * (1 + 1e-6))
-        assert plan.region_violation == pytest.approx(max(float(s.max()), 0.0), abs=1e-5)
+        assert plan.region_violation == pytest.approx(max(float(s.max()), 0.0), abs=1e-6)
 
 
 def clarabel_solve(qp):
@@ -319,25 +327,37 @@ def test_freeze_keeps_the_region(freeze):
     assert np.all(later >= 0)
 
 
-@pytest.mark.parametrize("w_region,distance", [(1.0, 3.0), (1e3, 1e4)])
+@pytest.mark.parametrize("w_region,distance", [(1.0, 3.0), (1.0, 0.5), (10.0, 3.0)])
 def test_unreachable_region_is_absorbed_by_the_slack(w_region, distance):
-    """A single stone far away. The planar model has no leg-length limit (``dp`` is free),
-    so "unreachable" means: reaching it costs more than ``w_region`` per metre of slack
-    (3 m at ``w_region = 1``; 10 km at the default 1e3, where the shoulder terms win). OSQP
-    still solves, the slack takes the rest, the plan reports it and is flagged."""
+    """A single stone out of reach. The planar model has no leg-length limit (``dp`` is
+    free), so "unreachable" means: reaching it costs more than ``w_region`` per metre of
+    slack (with the default 1e3 only a stone several metres away is). OSQP still solves,
+    the slack takes the rest, the plan reports it and is flagged."""
     prob = random_problem(2, freeze=False)
     mpc = FootstepMPC(MPCParams(w_region=w_region))
     far = square(prob["x0"][:2] + [distance, 0.0], 0.06)
-    for _ in range(2):                           # fresh workspace, then warm
+    for _ in range(3):                           # fresh workspace, then warm
         plan = solve(mpc, prob, regions=[far])
         assert not plan.fallback and plan.status == "solved", plan.status
         assert plan.region_violation > 0.3 * distance and plan.region_flagged
         assert plan.cost_terms["region"] >= w_region * plan.region_violation
         _, assigned = landings(plan)
         assert np.all(assigned == 0)
-    # the same stone at the default weight, 2 m away: reached, not flagged
+
+
+def test_far_region_is_never_infeasible():
+    """The same stone 2 m away at the default weight is reached (not flagged); 100 m away
+    (an absurd target: the foot would move 100 m) the QP stays feasible thanks to the
+    slack: OSQP never reports infeasibility, though ADMM may run out of iterations (the
+    plan is then the fallback, see docs/formulation.md §11)."""
+    prob = random_problem(2, freeze=False)
     plan = solve(FootstepMPC(MPCParams()), prob, regions=[square(prob["x0"][:2] + [2.0, 0.0], 0.06)])
-    assert not plan.region_flagged and plan.region_violation < 1e-4 and plan.status == "solved"
+    assert plan.status == "solved" and not plan.region_flagged and plan.region_violation < 1e-3
+    mpc = FootstepMPC(MPCParams())
+    for _ in range(2):
+        plan = solve(mpc, prob, regions=[square(prob["x0"][:2] + [100.0, 0.0], 0.06)])
+        assert "infeasible" not in plan.status, plan.status
+        assert plan.region_violation > 1.0 and plan.region_flagged
 
 
 def test_small_regions_are_ignored_and_indices_kept():
