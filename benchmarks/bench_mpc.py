@@ -9,7 +9,11 @@ replayed through a fresh planner (so changes are compared on the same problems):
   holds the re-factorisation after an ``Ax`` update) and the median of their ratio;
 * the converged SQP of the footstep MPC (``max_iterations=50``, warm-started as in the
   loop), at the loop's OSQP tolerances and at the cross-check's tight ones: median
-  iterations, time and the fraction that converged.
+  iterations, time and the fraction that converged;
+* the footstep MPC's RTI with foothold regions (``docs/formulation.md`` §11) on the same
+  walking problems: a world-fixed grid of 0.12 m square stones with 0.06 m gaps, the 7×7
+  stones nearest the robot passed every cycle (the recorded walk was on flat ground, so its
+  feet are not on the stones: the region rows and slacks are active, a demanding case).
 """
 
 from __future__ import annotations
@@ -19,6 +23,18 @@ import numpy as np
 from benchmarks.common import bench_parser, write_json
 from benchmarks.mpc_replay import record_problems, replay
 from mpc.footstep_mpc import FootstepMPC
+from mpc.regions import polygon_halfspaces
+
+STONE_SIZE, STONE_GAP = 0.12, 0.06
+
+
+def stone_regions(center, n: int = 3, size: float = STONE_SIZE, gap: float = STONE_GAP) -> list:
+    """(A, b) of the (2n+1)² stones of a world-fixed square grid nearest ``center`` (xy)."""
+    pitch = size + gap
+    c0 = np.round(np.asarray(center, dtype=float)[:2] / pitch) * pitch
+    i, j = np.meshgrid(np.arange(-n, n + 1), np.arange(-n, n + 1), indexing="ij")
+    corners = 0.5 * size * np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]])
+    return [polygon_halfspaces(c0 + pitch * np.array([a, b]) + corners) for a, b in zip(i.ravel(), j.ravel())]
 
 
 def converged_sqp(params, calls, sample: int = 40, max_iterations: int = 50) -> dict:
@@ -44,6 +60,9 @@ def run(duration: float = 3.0) -> dict:
             params, calls = record_problems(planner, command, duration)
             results[f"{label}, {where}"] = replay(params, calls)
             if planner == "mpc" and where.startswith("walking"):
+                stones = [dict(kw, regions=stone_regions(kw["x0"])) for kw in calls]
+                results[f"footstep MPC RTI with regions ({STONE_SIZE:g} m stones, {STONE_GAP:g} m gaps), {where}"] = \
+                    replay(params, stones)
                 # loop tolerances: OSQP's eps_rel leaves noise of its size in the iterate
                 results[f"footstep MPC converged SQP (loop eps_rel {params.eps_rel:g}, sqp_tol 1e-4), "
                         "walking 0.3 m/s"] = converged_sqp(params.replace(sqp_tol=1e-4), calls)
@@ -65,6 +84,9 @@ def main(argv=None) -> dict:
         if "wall_ms" in r:
             print(f"| {name} | {r['wall_ms']:.3f} | {r['osqp_ms']:.3f} | {r['ratio']:.2f} | "
                   f"{r['osqp_iterations']:.0f} | {r['failures']} |")
+    for name, r in res.items():
+        if "region_flagged_fraction" in r:
+            print(f"\n{name}: {100 * r['region_flagged_fraction']:.0f}% of the plans flagged (region slack > 1 mm)")
     for name, r in res.items():
         if "sqp_iterations_median" in r:
             print(f"\n{name}: median {r['sqp_iterations_median']:.0f} SQP iterations, "

@@ -39,14 +39,18 @@ def record_problems(planner: str = "heuristic", command=(0.3, 0.0, 0.0), duratio
 def replay(params, calls, skip: int = 32, **param_changes) -> dict:
     """Solve the recorded problems in order; medians over the calls after ``skip``."""
     mpc = FootstepMPC(replace(params, **param_changes) if param_changes else params)
-    wall, osqp_t, iters = [], [], []
+    wall, osqp_t, iters, flagged = [], [], [], []
     for j, kwargs in enumerate(calls):
         plan = mpc.solve(**kwargs)
         if j >= skip:
             wall.append(plan.wall_time)
             osqp_t.append(plan.osqp_time)
             iters.append(plan.osqp_iterations)
+            flagged.append(plan.region_flagged)
     wall, osqp_t = np.array(wall), np.array(osqp_t)
-    return {"wall_ms": float(np.median(wall) * 1e3), "osqp_ms": float(np.median(osqp_t) * 1e3),
-            "ratio": float(np.median(wall / osqp_t)), "osqp_iterations": float(np.median(iters)),
-            "failures": mpc.stats["failures"], "n": len(wall)}
+    out = {"wall_ms": float(np.median(wall) * 1e3), "osqp_ms": float(np.median(osqp_t) * 1e3),
+           "ratio": float(np.median(wall / osqp_t)), "osqp_iterations": float(np.median(iters)),
+           "failures": mpc.stats["failures"], "n": len(wall)}
+    if any(kw.get("regions") is not None for kw in calls):
+        out["region_flagged_fraction"] = float(np.mean(flagged))     # slack above 1 mm
+    return out
