@@ -19,8 +19,9 @@ With foothold regions (§11, ``solve(regions=...)``) every landing gets a fixed 
 region rows ``A_r·p_i − s ≤ b_r`` with one slack each (``s ≥ 0``, cost ``w_region·s``).
 
 The sparsity pattern (``_Pattern``) is built once per gait matrix (and number of region
-rows per landing) and cached together with its OSQP workspace; each cycle only recomputes value arrays with numpy and scatters them
-into the CSC data through precomputed permutations (``update(Px=, Ax=, q=, l=, u=)``).
+rows per landing) and cached together with its OSQP workspace; each cycle only recomputes
+value arrays with numpy and scatters them into the CSC data through precomputed
+permutations (``update(Px=, Ax=, q=, l=, u=)``).
 """
 
 from __future__ import annotations
