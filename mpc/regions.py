@@ -79,7 +79,7 @@ def _pair_vertices(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return V, feasible & (np.abs(det) > _PARALLEL_TOL)
 
 
-def _distances(points, A, b, V, V_ok) -> tuple[np.ndarray, np.ndarray]:
+def _distances(points, A, b, V, V_ok, gram=None) -> tuple[np.ndarray, np.ndarray]:
     """Distance and depth of points to stacked convex polygons (unit rows).
 
     The nearest point of a convex polygon to an outside point lies inside an edge (then it
@@ -88,18 +88,24 @@ def _distances(points, A, b, V, V_ok) -> tuple[np.ndarray, np.ndarray]:
 
     :param points: (n, 2); :param A: (R, r, 2) unit rows; :param b: (R, r);
     :param V: (R, p, 2) candidate vertices and :param V_ok: (R, p) their validity
-        (:func:`_pair_vertices`).
+        (:func:`_pair_vertices`); :param gram: ``A·Aᵀ`` per polygon (R, r, r), if at hand.
     :return: ``(dist, depth)``, both (n, R): the Euclidean distance (0 inside) and
         ``−max_j (a_j·p − b_j)`` (>= 0 inside: the distance to the nearest edge line).
     """
     R, r = b.shape
+    if gram is None:
+        gram = A @ np.swapaxes(A, 1, 2)
     viol = (points @ A.reshape(R * r, 2).T).reshape(-1, R, r) - b         # (n, R, r)
     depth = -viol.max(axis=-1)
-    proj = points[:, None, None, :] - viol[..., None] * A                # (n, R, r, 2)
-    on_edge = np.all(proj @ np.swapaxes(A, 1, 2) - b[:, None, :] <= GEOMETRY_TOL, axis=-1)
+    # Projection c_j = p − viol_j·a_j onto edge line j; row k at c_j: a_k·c_j − b_k =
+    # viol_k − viol_j·(a_j·a_k), so the feasibility test needs no explicit projections.
+    on_edge = np.all(viol[:, :, None, :] - viol[:, :, :, None] * gram <= GEOMETRY_TOL, axis=-1)
     d_edge = np.where(on_edge, np.abs(viol), np.inf).min(axis=-1)
-    diff = points[:, None, None, :] - V                                  # (n, R, p, 2)
-    d_vert = np.sqrt(np.where(V_ok, (diff * diff).sum(axis=-1), np.inf).min(axis=-1, initial=np.inf))
+    # |p − v|² = |p|² − 2·p·v + |v|² (one matrix product for all vertices)
+    Vf = V.reshape(-1, 2)
+    d2 = (points * points).sum(axis=1)[:, None] - 2.0 * points @ Vf.T + (Vf * Vf).sum(axis=1)
+    d2 = np.where(V_ok.reshape(-1), d2, np.inf).reshape(points.shape[0], R, -1)
+    d_vert = np.sqrt(np.maximum(d2.min(axis=-1, initial=np.inf), 0.0))
     dist = np.where(depth >= 0, 0.0, np.minimum(d_edge, d_vert))
     return dist, depth
 
@@ -159,6 +165,7 @@ class RegionSet:
     b_qp: np.ndarray      #: (R, n_rows) offsets, padding = ``inf``
     vertices: np.ndarray  #: (R, p, 2) pairwise row intersections
     vertex_ok: np.ndarray  #: (R, p) which of them are vertices of the (shrunk) polygon
+    _gram: np.ndarray | None = None   #: A·Aᵀ per region, computed on first use
 
     @property
     def n_rows(self) -> int:
@@ -166,7 +173,9 @@ class RegionSet:
 
     def distances(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(dist, depth)`` (n, R) of points (n, 2) to the shrunk regions (:func:`_distances`)."""
-        return _distances(points, self.A, self.b, self.vertices, self.vertex_ok)
+        if self._gram is None:
+            self._gram = self.A @ np.swapaxes(self.A, 1, 2)
+        return _distances(points, self.A, self.b, self.vertices, self.vertex_ok, self._gram)
 
     def assign(self, points: np.ndarray) -> np.ndarray:
         """Greedy assignment (``docs/formulation.md`` §11): for each point (n, 2) the region
