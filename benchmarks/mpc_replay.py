@@ -19,14 +19,16 @@ def record_problems(planner: str = "heuristic", command=(0.3, 0.0, 0.0), duratio
     calls = []
     original = FootstepMPC.solve
 
-    def recording(self, x0, feet, gait, x_ref, shoulders, feet_last=None, footholds=None, max_iterations=1):
+    def recording(self, x0, feet, gait, x_ref, shoulders, feet_last=None, footholds=None, max_iterations=1,
+                  regions=None):
         calls.append(dict(x0=np.array(x0), feet=np.array(feet), gait=np.array(gait), x_ref=np.array(x_ref),
                           shoulders=np.array(shoulders),
                           feet_last=None if feet_last is None else np.array(feet_last),
                           footholds=None if footholds is None else np.array(footholds),
-                          max_iterations=max_iterations))
+                          max_iterations=max_iterations,
+                          **({} if regions is None else {"regions": list(regions)})))
         recording.params = self.params
-        return original(self, x0, feet, gait, x_ref, shoulders, feet_last, footholds, max_iterations)
+        return original(self, x0, feet, gait, x_ref, shoulders, feet_last, footholds, max_iterations, regions)
 
     FootstepMPC.solve = recording
     try:
