@@ -791,9 +791,12 @@ class FootstepMPC:
         first, src = first[src >= 0], src[src >= 0]
         if first.size:
             old, j = self._prev_regions, self._prev_assign[src]
-            same = rset.matches(old.A[j], old.b[j])              # (F, R)
-            found = same.any(axis=1)
-            assign[first[found]] = np.argmax(same[found], axis=1)
+            if old is rset:                                     # the same (cached) set
+                assign[first] = j
+            else:
+                same = rset.matches(old.A[j], old.b[j])         # (F, R)
+                found = same.any(axis=1)
+                assign[first[found]] = np.argmax(same[found], axis=1)
         return assign
 
     def _region_dual_guess(self, pat: _Pattern, A_reg, b_reg) -> np.ndarray:

@@ -181,8 +181,14 @@ class RegionSet:
         """Greedy assignment (``docs/formulation.md`` §11): for each point (n, 2) the region
         containing it (the deepest one when several do), else the nearest; (n,) indices
         into this set."""
-        dist, depth = self.distances(points)
-        return np.argmin(np.where(dist > 0, dist, -depth), axis=1)
+        R, r = self.b.shape
+        depth = -((points @ self.A.reshape(R * r, 2).T).reshape(-1, R, r) - self.b).max(axis=-1)
+        assign = np.argmax(depth, axis=1)
+        out = depth[np.arange(points.shape[0]), assign] < 0     # inside no region
+        if out.any():                                           # distances only for those
+            dist, _ = self.distances(points[out])
+            assign[out] = np.argmin(dist, axis=1)
+        return assign
 
     def matches(self, A: np.ndarray, b: np.ndarray, tol: float = 1e-12) -> np.ndarray:
         """(F, R) True where region ``f`` of the stacks ``A`` (F, r', 2), ``b`` (F, r') has
@@ -206,11 +212,10 @@ def stack_regions(regions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         raise ValueError("regions must hold at least one (A, b) pair (None: no terrain)")
     # Fast path: every region with the same number of rows (rectangles): two conversions.
     try:
-        if all(len(item) == 2 for item in items):
-            A = np.array([item[0] for item in items], dtype=float)
-            b = np.array([item[1] for item in items], dtype=float)
-            if A.ndim == 3 and A.shape[1] >= 3 and A.shape[2] == 2 and b.shape == A.shape[:2]:
-                return A, b, np.full(len(items), A.shape[1])
+        A = np.array([a for a, _ in items], dtype=float)      # unpacking checks the pairs
+        b = np.array([v for _, v in items], dtype=float)
+        if A.ndim == 3 and A.shape[1] >= 3 and A.shape[2] == 2 and b.shape == A.shape[:2]:
+            return A, b, np.full(len(items), A.shape[1])
     except (TypeError, ValueError):
         pass
     As, bs = [], []

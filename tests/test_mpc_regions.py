@@ -121,6 +121,23 @@ def test_point_polygon_distance_matches_dense_boundary():
         np.linalg.norm(np.array([0.6, 0.2]) - boundary, axis=1).min(), abs=2e-4)
 
 
+def test_greedy_assignment_contains_else_nearest():
+    """RegionSet.assign: the region containing the point (the deepest of overlapping ones),
+    else the nearest by Euclidean distance, on overlapping grids of different stones."""
+    rng = np.random.default_rng(1)
+    regions = stone_grid((0.1, 0.2), n=3) + stone_grid((0.05, 0.1), size=0.3, gap=0.1, n=2)
+    rs = prepare_regions(regions, 0.02)
+    pts = rng.uniform(-0.8, 0.8, (2000, 2))
+    got = rs.assign(pts)
+    A, b = rs.A, rs.b
+    dist = np.stack([point_polygon_distance(pts, A[k], b[k]) for k in range(len(b))], axis=1)
+    depth = -np.max(np.einsum("na,Rja->nRj", pts, A) - b[None], axis=-1)
+    inside = dist.min(axis=1) == 0
+    assert inside.any() and (~inside).any()
+    np.testing.assert_array_equal(got[inside], np.argmax(depth[inside], axis=1))
+    np.testing.assert_array_equal(got[~inside], np.argmin(dist[~inside], axis=1))
+
+
 # ---------------------------------------------------------------------------------------
 # the QP with region rows: KKT conditions and a second solver
 # ---------------------------------------------------------------------------------------
@@ -325,6 +342,11 @@ def test_freeze_keeps_the_region(freeze):
     # the later landings are re-assigned greedily in both cases
     later = plan.region_assignment[1:][plan.landing[1:]]
     assert np.all(later >= 0)
+    # the next cycle with the same list (its checks and geometry reused): still kept
+    cached = mpc._region_cache[1]
+    third = solve(mpc, dict(nxt, gait=roll_gait(nxt["gait"])), regions=regions)
+    assert mpc._region_cache[1] is cached
+    np.testing.assert_array_equal(third.region_assignment[0, i0], expected)
 
 
 @pytest.mark.parametrize("w_region,distance", [(1.0, 3.0), (1.0, 0.5), (10.0, 3.0)])
