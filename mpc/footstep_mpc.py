@@ -15,9 +15,13 @@ of the stance feet and the ``dp`` of every step node; foot positions are the aff
 ``P_k = P0 + T_k·dp``. This is the problem of ``docs/formulation.md`` with the equalities ``P⁺ = P`` and
 ``X⁺ = X`` substituted, so costs and optimum are the same.
 
-The sparsity pattern (``_Pattern``) is built once per gait matrix and cached together with
-its OSQP workspace; each cycle only recomputes value arrays with numpy and scatters them
-into the CSC data through precomputed permutations (``update(Px=, Ax=, q=, l=, u=)``).
+With foothold regions (§11, ``solve(regions=...)``) every landing gets a fixed number of
+region rows ``A_r·p_i − s ≤ b_r`` with one slack each (``s ≥ 0``, cost ``w_region·s``).
+
+The sparsity pattern (``_Pattern``) is built once per gait matrix (and number of region
+rows per landing) and cached together with its OSQP workspace; each cycle only recomputes
+value arrays with numpy and scatters them into the CSC data through precomputed
+permutations (``update(Px=, Ax=, q=, l=, u=)``).
 """
 
 from __future__ import annotations
@@ -32,8 +36,21 @@ import scipy.sparse as sp
 from .gait import gait_contacts, landing_feet
 from .params import MPCParams
 from .references import yaw_rotation
+from .regions import RegionSet, prepare_regions, stack_regions
 
 OSQP_INF = 1e30
+#: Extra weight of the region rows (and slack bounds) in this module's equilibration of
+#: region patterns (``_Pattern.setup``). A row weighted by k behaves as if its ADMM
+#: penalty rho were k² larger; the region rows act on footholds that the stiff dynamics
+#: equalities (rho × 1e3 in OSQP) also hold, and with OSQP's own (equilibrating) scaling
+#: their multipliers build up slowly: the walking RTI of ``benchmarks.bench_mpc`` with
+#: stones needs a median of ~1000 ADMM iterations there, here 80 at weight 10, 65 at 30,
+#: 60 at 50 (with a longer tail: 90th percentile 160 against 130), 40 without regions.
+REGION_ROW_WEIGHT = 30.0
+#: Ruiz equilibration iterations and factor limits (OSQP's defaults).
+_RUIZ_ITERATIONS, _MIN_SCALING, _MAX_SCALING = 10, 1e-4, 1e4
+#: A plan whose region slack exceeds this (m) is flagged (``Plan.region_flagged``, §11).
+REGION_FLAG = 1e-3
 _SOLVED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 
 
@@ -83,6 +100,17 @@ class Plan:
     step_size: float = np.inf     #: max |Δz| of the last SQP iteration
     duals: tuple | None = None    #: (dynamics (N, 12), friction (N, 4, 6) or None) multipliers
     reach_violation: float = 0.0  #: largest distance (m) a landed foot leaves its reach box (``MPCParams.reach``; solver tolerance)
+    #: (S, 4) index into ``regions`` of the region assigned to each landing, −1 where the
+    #: foot does not land at that step node (all −1 without regions), ``docs/formulation.md`` §11
+    region_assignment: np.ndarray | None = None
+    #: largest region-row violation of the footholds (m, the optimal slack); a plan above
+    #: 1e-3 (1 mm) is flagged: a foot lands off its region (0.0 without regions)
+    region_violation: float = 0.0
+
+    @property
+    def region_flagged(self) -> bool:
+        """``region_violation > 1e-3``: a landing leaves its assigned region by over 1 mm."""
+        return self.region_violation > REGION_FLAG
 
     @property
     def osqp_time(self) -> float:
@@ -102,10 +130,45 @@ def _csc_from_coo(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]):
     return mat, perm
 
 
+def _limit(v):
+    """OSQP's limits on a scaling factor: tiny norms (empty rows/columns) leave it alone."""
+    v = np.where(v < _MIN_SCALING, 1.0, v)
+    return np.minimum(v, _MAX_SCALING)
+
+
+def _ruiz(P: sp.csc_matrix, A: sp.csc_matrix, q: np.ndarray):
+    """OSQP's modified Ruiz equilibration of ``[P Aᵀ; A 0]`` and its cost scaling:
+    ``(D, E, c)`` so that ``c·D·P·D``, ``E·A·D``, ``c·D·q`` is the problem OSQP would solve.
+    ``P`` is the upper triangle (CSC)."""
+    n, m = P.shape[0], A.shape[0]
+    Pr, Pc = P.indices, np.repeat(np.arange(n), np.diff(P.indptr))
+    Ar, Ac = A.indices, np.repeat(np.arange(n), np.diff(A.indptr))
+    D, E, c = np.ones(n), np.ones(m), 1.0
+
+    def p_col_norms(Pv):
+        col = np.zeros(n)
+        np.maximum.at(col, Pc, np.abs(Pv))
+        np.maximum.at(col, Pr, np.abs(Pv))            # the lower triangle
+        return col
+
+    for _ in range(_RUIZ_ITERATIONS):
+        Pv, Av = c * D[Pr] * P.data * D[Pc], E[Ar] * A.data * D[Ac]
+        col = p_col_norms(Pv)
+        np.maximum.at(col, Ac, np.abs(Av))
+        row = np.zeros(m)
+        np.maximum.at(row, Ar, np.abs(Av))
+        D = D / np.sqrt(_limit(col))
+        E = E / np.sqrt(_limit(row))
+        c_norm = _limit(np.array([p_col_norms(c * D[Pr] * P.data * D[Pc]).mean()]))[0]
+        q_norm = _limit(np.array([np.max(np.abs(c * D * q))]))[0]
+        c = c / _limit(np.array([max(c_norm, q_norm)]))[0]
+    return D, E, c
+
+
 class _Pattern:
     """Index structure, constant values and OSQP workspace of one gait matrix."""
 
-    def __init__(self, params: MPCParams, gait: np.ndarray):
+    def __init__(self, params: MPCParams, gait: np.ndarray, n_region_rows: int = 0):
         self.params = params
         self.gait = gait.copy()
         self.bilinear = params.optimize_footsteps
@@ -169,10 +232,19 @@ class _Pattern:
         else:
             self.reach_pair = np.zeros(0, dtype=int)
 
-        # Variable layout z = [X_1..X_N | f pairs | dp].
+        # Foothold regions: nr rows per landing, one slack per row (none without regions).
+        self.nr = int(n_region_rows) if M else 0
+        ns = self.ns = M * self.nr
+        # The QP variable of a slack is t = s / σ, σ = 1 / w_region: its cost w_region·s = t
+        # keeps q of order 1 (a 1e3 in q would shrink OSQP's cost scaling, and with it the
+        # force QP's curvature, by 1e3).
+        self.slack_scale = 1.0 / params.w_region if params.w_region > 0 else 1.0
+
+        # Variable layout z = [X_1..X_N | f pairs | dp | region slacks].
         self.nX, self.nF = 12 * N, 3 * K
         self.f0, self.d0 = self.nX, self.nX + self.nF
-        n = self.n = self.nX + self.nF + nd
+        self.s0 = self.d0 + nd
+        n = self.n = self.nX + self.nF + nd + ns
 
         # State-cost multiplicity per boundary state: running (k < N), step nodes, terminal.
         count = np.ones(N + 1)
@@ -228,6 +300,18 @@ class _Pattern:
             add(row, ix(self.reach_k)[:, None, None] + np.arange(2)[None, None, :], "reach_p")
             self.reach_rows = slice(m_rows, m_rows + 2 * R)
             m_rows += 2 * R
+        self.n_fric = self.friction_end - self.n_dyn
+        # Region rows (§11), after the friction rows: for landing m (foot i after step s) and
+        # row j, a_j·(Ts[s, i]·dp) − s_mj ≤ b_j − a_j·feet[i]; then the rows s ≥ 0. p_i
+        # depends on every dp of foot i up to step s (the entries of Ts[s, i]).
+        self.r0 = m_rows
+        if ns:
+            reg_m, reg_a, reg_c = np.nonzero(Ts[self.ds, self.di])              # (landing, axis, dp)
+            self.reg_m, self.reg_a = reg_m, reg_a
+            add(m_rows + self.nr * reg_m[:, None] + np.arange(self.nr), self.d0 + reg_c[:, None], "region_dp")
+            add(m_rows + np.arange(ns), self.s0 + np.arange(ns), "region_slack")
+            add(m_rows + ns + np.arange(ns), self.s0 + np.arange(ns), "slack_bound")
+            m_rows += 2 * ns
         self.m = m_rows
         rows, cols = np.concatenate(rows), np.concatenate(cols)
         self.A, self.A_perm = _csc_from_coo(rows, cols, (self.m, n))
@@ -254,6 +338,12 @@ class _Pattern:
             box_c = centre + np.stack([np.zeros(4), out * 0.5 * (r_out - r_in)], axis=1)
             box_h = np.broadcast_to([rx, 0.5 * (r_out + r_in)], (4, 2))
             self.reach_center, self.reach_half = box_c[self.reach_i], box_h[self.reach_i]   # (R, 2)
+        if ns:
+            self.A_vals[self.A_slices["region_slack"]] = -self.slack_scale
+            self.A_vals[self.A_slices["slack_bound"]] = 1.0
+            self.l[self.r0:self.r0 + ns] = -OSQP_INF      # u: per cycle (the assigned regions)
+            self.u[self.r0:self.r0 + ns] = OSQP_INF
+            self.u[self.r0 + ns:] = OSQP_INF              # s ≥ 0
 
         # ---- Hessian P (upper triangle) ----------------------------------------
         prow, pcol, pgroups = [], [], []
@@ -318,6 +408,7 @@ class _Pattern:
         self.fixed_index = fixed.ravel()                                  # into [footholds; feet]
         self.P_changes = self.penalty or nd > 0
         self.solver: osqp.OSQP | None = None
+        self.scaling: tuple | None = None              # (D, E, c) of a region pattern (setup)
         self.guess_maps: dict = {}
 
     # ------------------------------------------------------------------ helpers
@@ -337,13 +428,66 @@ class _Pattern:
         self.P.data = self.P_vals[self.P_perm]
         self.A.data = self.A_vals[self.A_perm]
         self.solver = osqp.OSQP()
-        self.solver.setup(self.P, q, self.A, l, u, verbose=False,
+        # The region slacks have no curvature: the polishing KKT system regularises them by
+        # OSQP's delta only, and 3 refinement steps (the default) leave it inaccurate, so the
+        # polish is rejected; 20 make it succeed (only patterns with regions, only if polishing).
+        extra = dict(polish_refine_iter=20) if self.ns else {}
+        P, A = self.P, self.A
+        if self.ns:
+            # Region patterns: equilibrated here (OSQP's Ruiz scaling, computed once from the
+            # first values, then the region rows weighted by REGION_ROW_WEIGHT); OSQP runs
+            # unscaled on the result, so its tolerances apply to the scaled residuals.
+            D, E, c = _ruiz(P, A, q)
+            E[self.r0:] *= REGION_ROW_WEIGHT                 # region rows and slack bounds
+            self.scaling = (D, E, c)
+            P_cols = np.repeat(np.arange(self.n), np.diff(P.indptr))
+            A_cols = np.repeat(np.arange(self.n), np.diff(A.indptr))
+            self.P_fac = c * D[P.indices] * D[P_cols]
+            self.A_fac = E[A.indices] * D[A_cols]
+            P = sp.csc_matrix((P.data * self.P_fac, P.indices, P.indptr), shape=P.shape)
+            A = sp.csc_matrix((A.data * self.A_fac, A.indices, A.indptr), shape=A.shape)
+            q, l, u = self._scale_vectors(q, l, u)
+            extra["scaling"] = 0
+        self.solver.setup(P, q, A, l, u, verbose=False,
                           eps_abs=p.eps_abs, eps_rel=p.eps_rel, polishing=p.polishing,
                           max_iter=int(p.max_osqp_iter), warm_starting=True,
                           check_termination=int(p.check_termination),
                           # a fixed interval keeps the iterations (and results) deterministic;
                           # OSQP's default adapts rho on a wall-clock criterion
-                          adaptive_rho_interval=25)
+                          adaptive_rho_interval=25, **extra)
+
+    def _scale_vectors(self, q, l, u):
+        D, E, c = self.scaling
+        inf_l, inf_u = l <= -OSQP_INF, u >= OSQP_INF          # infinite bounds stay infinite
+        return c * D * q, np.where(inf_l, l, E * l), np.where(inf_u, u, E * u)
+
+    def update(self, q, l, u, Ax, Px=None) -> None:
+        """``solver.update`` with this pattern's scaling (none without regions)."""
+        if self.scaling is None:
+            if Px is None:
+                self.solver.update(q=q, l=l, u=u, Ax=Ax)
+            else:
+                self.solver.update(q=q, l=l, u=u, Px=Px, Ax=Ax)
+            return
+        q, l, u = self._scale_vectors(q, l, u)
+        if Px is None:
+            self.solver.update(q=q, l=l, u=u, Ax=Ax * self.A_fac)
+        else:
+            self.solver.update(q=q, l=l, u=u, Px=Px * self.P_fac, Ax=Ax * self.A_fac)
+
+    def warm_start(self, x, y) -> None:
+        if self.scaling is None:
+            self.solver.warm_start(x=x, y=y)
+        else:
+            D, E, c = self.scaling
+            self.solver.warm_start(x=x / D, y=c * y / E)
+
+    def unscale(self, x, y):
+        """OSQP's solution in the QP's own units."""
+        if self.scaling is None or x is None or y is None:
+            return x, y
+        D, E, c = self.scaling
+        return D * x, E * y / c
 
 
 class FootstepMPC:
@@ -365,26 +509,40 @@ class FootstepMPC:
         self._prev: Plan | None = None
         self._prev_pat: _Pattern | None = None
         self._prev_z: np.ndarray | None = None
+        # Regions of the previous call and its assignment per landing (for the freeze, §11).
+        self._prev_regions: RegionSet | None = None
+        self._prev_assign: np.ndarray | None = None
+        self._last: tuple | None = None              # the last QP (see last_qp)
+        self._prev_region_y: tuple | None = None     # (A_reg, b_reg, multipliers) of the last call
+        self._region_cache: tuple | None = None      # (key, RegionSet) of the last regions
         self.stats = {"solves": 0, "failures": 0, "not_converged": 0}
 
     def reset(self) -> None:
         """Forget the previous plan (the next call starts cold); keep the workspaces."""
         self._prev = self._prev_pat = self._prev_z = None
+        self._prev_regions = self._prev_assign = self._prev_region_y = None
 
     # ------------------------------------------------------------------ API
     def solve(self, x0, feet, gait, x_ref, shoulders, feet_last=None, footholds=None,
-              max_iterations: int = 1) -> Plan:
+              max_iterations: int = 1, regions=None) -> Plan:
         """Solve the MPC problem from state ``x0``; see ``docs/formulation.md`` §10 for the arguments.
 
         Never raises for a failed QP: the shifted previous plan is returned with
         ``fallback=True`` and ``status="fallback: <osqp status>"``. The same happens when
         ``max_iterations > 1`` and the SQP does not converge (``params.sqp_fallback``);
         ``max_iterations=1`` (real-time iteration) is not a convergence test.
+
+        :param regions: foothold regions (``docs/formulation.md`` §11): a list of ``(A, b)``
+            pairs, convex polygons ``{p : A·p ≤ b}`` in world xy (``A`` (r >= 3, 2) outward
+            normals, ``b`` (r,); :func:`mpc.regions.polygon_halfspaces` builds them from
+            vertices). Each landing is constrained (with an L1 slack) to the region the
+            greedy rule assigns it. ``None``: no terrain, the problem of §1–§10 exactly.
+            Only with ``optimize_footsteps=True``.
         """
         t_start = time.perf_counter()
         params = self.params
-        pat, x0, feet, x_ref, shoulders, feet_last, footholds = self._check(
-            x0, feet, gait, x_ref, shoulders, feet_last, footholds, max_iterations)
+        pat, x0, feet, x_ref, shoulders, feet_last, footholds, rset = self._check(
+            x0, feet, gait, x_ref, shoulders, feet_last, footholds, max_iterations, regions)
         N, dt = pat.N, params.dt
         R = yaw_rotation(x_ref[:N, 5])                                    # (N, 3, 3)
         Iw_inv = R @ self._inertia_inv @ np.swapaxes(R, 1, 2)             # I_w⁻¹ per node
@@ -395,7 +553,7 @@ class FootstepMPC:
         # from it (a new workspace, or osqp_warm_start="shifted").
         fresh_pattern = pat.solver is None
         need_guess = pat.bilinear or pat.penalty or params.osqp_warm_start == "shifted" or fresh_pattern
-        z = self._initial_guess(pat, x0, feet, x_ref, shoulders) if need_guess else None
+        z, target = self._initial_guess(pat, x0, feet, x_ref, shoulders) if need_guess else (None, None)
 
         # Cost gradient terms that do not depend on the iterate.
         q = np.zeros(pat.n)
@@ -410,15 +568,25 @@ class FootstepMPC:
                 res_last = feet[pat.last_feet] - feet_last[pat.last_feet]
                 q_dp += params.w_last * (pat.T_last_flat @ res_last.ravel())
                 H_dp = H_dp + params.w_last * pat.H_last
-            q[pat.d0:] = q_dp
+            q[pat.d0:pat.s0] = q_dp
             pat.P_vals[pat.P_slices["dp"]] = H_dp[pat.triu_nd]
+        assign = A_reg = b_reg = None
+        if pat.ns:
+            assign = self._assign_regions(pat, rset, target, freeze)
+            A_reg, b_reg = rset.A_qp[assign], rset.b_qp[assign]              # (M, nr, 2), (M, nr)
+            pat.A_vals[pat.A_slices["region_dp"]] = A_reg[pat.reg_m, :, pat.reg_a].ravel()
+            u_reg = b_reg - np.einsum("mja,ma->mj", A_reg, feet[pat.di])
+            pat.u[pat.r0:pat.r0 + pat.ns] = np.minimum(u_reg, OSQP_INF).ravel()
+            q[pat.s0:] = params.w_region * pat.slack_scale
+            # slacks of the guess (its landings are `target`): a consistent ADMM start
+            z[pat.s0:] = np.maximum(np.einsum("mja,ma->mj", A_reg, target) - b_reg, 0.0).ravel() / pat.slack_scale
 
         solve_time = update_time = setup_time = 0.0
         status, iterations, osqp_iter = "unsolved", 0, 0
         converged, ok, step = False, False, np.inf
         for iterations in range(1, max_iterations + 1):
             if pat.bilinear:
-                dp_lin = z[pat.d0:]
+                dp_lin = z[pat.d0:pat.s0]
                 P_lin = pat.feet_at_nodes(feet, dp_lin)                   # (N, 4, 2)
                 p_lin = np.empty((N, 3))
                 p_lin[0] = x0[:3]
@@ -431,15 +599,22 @@ class FootstepMPC:
             fresh = pat.solver is None
             if fresh:
                 pat.setup(q_it, l, u)
+                Px, Ax = pat.P.data, pat.A.data
             elif pat.P_changes:
-                pat.solver.update(q=q_it, l=l, u=u, Px=pat.P_vals[pat.P_perm], Ax=pat.A_vals[pat.A_perm])
+                Px, Ax = pat.P_vals[pat.P_perm], pat.A_vals[pat.A_perm]
+                pat.update(q=q_it, l=l, u=u, Px=Px, Ax=Ax)
             else:
-                pat.solver.update(q=q_it, l=l, u=u, Ax=pat.A_vals[pat.A_perm])
+                Px, Ax = pat.P.data, pat.A_vals[pat.A_perm]
+                pat.update(q=q_it, l=l, u=u, Ax=Ax)
             # A new workspace starts from the guess: from zero, the ill-conditioned force QP
             # stops at the tolerance far from its optimum (6% of m·g off when standing).
             if iterations == 1 and (params.osqp_warm_start == "shifted" or fresh):
-                pat.solver.warm_start(x=z, y=self._dual_guess(pat))
+                y_guess = self._dual_guess(pat)
+                if pat.ns:
+                    y_guess[pat.r0:] = self._region_dual_guess(pat, A_reg, b_reg)
+                pat.warm_start(x=z, y=y_guess)
             res = pat.solver.solve(raise_error=False)   # the status is checked below
+            res_x, res_y = pat.unscale(res.x, res.y)
             info = res.info
             solve_time += info.solve_time + info.polish_time
             if fresh:
@@ -448,12 +623,13 @@ class FootstepMPC:
                 update_time += info.update_time
             osqp_iter += info.iter
             status = info.status
-            x_new = res.x
+            x_new = res_x
+            self._last = (pat, Px, Ax, q_it, l, u, x_new, res_y)
             ok = info.status_val in _SOLVED and x_new is not None and np.isfinite(x_new.sum())
             if not ok:
                 break
             step = float(np.max(np.abs(x_new - z))) if z is not None else np.inf
-            z, y = x_new, res.y
+            z, y = x_new, res_y
             if step <= params.sqp_tol:
                 converged = True
                 break
@@ -462,13 +638,14 @@ class FootstepMPC:
         if sqp_failed:
             self.stats["not_converged"] += 1
             status = f"SQP not converged in {iterations} iterations (last step {step:.1e})"
+        region_rows = (A_reg, b_reg) if pat.ns else None
         if not ok or sqp_failed:
             self.stats["failures"] += 1
             plan = self._fallback(pat, x0, feet, x_ref, status)
             self._prev_z = None                      # the next cycle linearises cold
         else:
             plan = self._extract(pat, z, x0, feet, x_ref, shoulders, feet_last if freeze else None,
-                                 P_fixed, footholds)
+                                 P_fixed, footholds, region_rows)
             plan.status = status
             if params.osqp_warm_start == "shifted":
                 plan.duals = y.copy()
@@ -478,22 +655,47 @@ class FootstepMPC:
         plan.iterations, plan.converged, plan.step_size = iterations, converged and ok, step
         plan.solve_time, plan.update_time, plan.setup_time = solve_time, update_time, setup_time
         plan.osqp_iterations = osqp_iter
+        plan.region_assignment = -np.ones((pat.S, 4), dtype=int)
+        if pat.ns:
+            plan.region_assignment[pat.ds, pat.di] = rset.index[assign]
+            plan.region_violation = self._region_violation(pat, plan.footholds, A_reg, b_reg)
+        self._prev_regions, self._prev_assign = (rset, assign) if pat.ns else (None, None)
+        self._prev_region_y = (A_reg, b_reg, y[pat.r0:]) if pat.ns and ok and not plan.fallback else None
         self._prev, self._prev_pat = plan, pat
         plan.wall_time = time.perf_counter() - t_start
         return plan
 
     # ------------------------------------------------------------------ internals
-    def _check(self, x0, feet, gait, x_ref, shoulders, feet_last, footholds, max_iterations):
-        """Validate the inputs (ValueError naming the argument); returns the pattern too."""
+    def _check(self, x0, feet, gait, x_ref, shoulders, feet_last, footholds, max_iterations, regions=None):
+        """Validate the inputs (ValueError naming the argument); returns the pattern and the
+        prepared regions (or None) too."""
         gait = np.asarray(gait)
         if gait.ndim != 2 or gait.shape[1] != 5 or gait.dtype.kind not in "iu":
             raise ValueError(f"gait must be an int array (R, 5), got shape {gait.shape} dtype {gait.dtype}")
         gait = gait.astype(np.int64, copy=False)
-        pat = self._patterns.get(gait.tobytes())
+        rset = None
+        if regions is not None:
+            if not self.params.optimize_footsteps:
+                raise ValueError("regions needs optimize_footsteps=True (the force MPC's footholds "
+                                 "are fixed inputs: place them on the terrain instead)")
+            # The terrain usually hands the same stones for several cycles: the checks and
+            # the geometry of an identical set (same rows, same offsets) are reused.
+            stacked = stack_regions(regions)
+            key = (stacked[0].tobytes(), stacked[1].tobytes(), stacked[2].tobytes())
+            if self._region_cache is not None and self._region_cache[0] == key:
+                rset = self._region_cache[1]
+            else:
+                rset = prepare_regions(regions, self.params.m_region, stacked)
+                self._region_cache = (key, rset)
+        # One pattern per gait matrix and number of region rows per landing; without regions
+        # the key (and so the pattern) is the gait's alone, as before regions existed.
+        key = gait.tobytes() if rset is None else (gait.tobytes(), rset.n_rows)
+        pat = self._patterns.get(key)
         if pat is None:
             if np.any(gait[:, 0] < 1) or np.any((gait[:, 1:] != 0) & (gait[:, 1:] != 1)):
                 raise ValueError("gait rows must be [n >= 1, c_FL, c_FR, c_HL, c_HR] with c in {0, 1}")
-            pat = self._patterns[gait.tobytes()] = _Pattern(self.params, np.ascontiguousarray(gait))
+            pat = self._patterns[key] = _Pattern(self.params, np.ascontiguousarray(gait),
+                                                 0 if rset is None else rset.n_rows)
         N = pat.N
 
         def arr(name, value, shape):
@@ -523,7 +725,7 @@ class FootstepMPC:
             raise ValueError(f"{bad} must be finite (no NaN or inf)")
         if int(max_iterations) < 1:
             raise ValueError(f"max_iterations must be >= 1, got {max_iterations}")
-        return pat, x0, feet, x_ref, shoulders, feet_last, footholds
+        return pat, x0, feet, x_ref, shoulders, feet_last, footholds, rset
 
     @staticmethod
     def _fixed_feet(pat: _Pattern, feet, footholds) -> np.ndarray:
@@ -566,10 +768,12 @@ class FootstepMPC:
         pat.guess_maps[key] = (prev, maps)
         return maps
 
-    def _initial_guess(self, pat: _Pattern, x0, feet, x_ref, shoulders) -> np.ndarray:
+    def _initial_guess(self, pat: _Pattern, x0, feet, x_ref, shoulders) -> tuple[np.ndarray, np.ndarray]:
         """z of the shifted previous solution where it matches this horizon, else cold:
-        x_ref states, m·g shared by the stance feet, landings under the shoulders."""
+        x_ref states, m·g shared by the stance feet, landings under the shoulders (region
+        slacks 0). Returns ``(z, target)``, ``target`` (M, 2) the guessed landings."""
         z = np.empty(pat.n)
+        z[pat.s0:] = 0.0
         target = shoulders[pat.step_nodes[pat.ds], pat.di]                # (M, 2) landings
         prev, z_prev = self._prev_pat, self._prev_z
         maps = self._guess_map(prev, pat) if prev is not None and z_prev is not None else None
@@ -589,8 +793,8 @@ class FootstepMPC:
         if pat.nd:
             before = np.where(pat.prev_pair[:, None] >= 0, target[np.maximum(pat.prev_pair, 0)],
                               feet[pat.di])
-            z[pat.d0:] = (target - before).ravel()
-        return z
+            z[pat.d0:pat.s0] = (target - before).ravel()
+        return z, target
 
     def _dual_guess(self, pat: _Pattern) -> np.ndarray:
         """Multipliers of the shifted previous plan (``osqp_warm_start="shifted"``)."""
@@ -603,11 +807,80 @@ class FootstepMPC:
             N = pat.N
             rows = (12 * np.minimum(np.arange(N) + shift, N - 1))[:, None] + np.arange(12)
             y[:pat.n_dyn] = y_prev[rows.ravel()]
-            if pat.friction_end > pat.n_dyn and prev.friction_end > prev.n_dyn:
+            if pat.n_fric and prev.n_fric:            # friction rows only (reach and region rows start at 0)
                 y_f = y_prev[prev.n_dyn:prev.friction_end].reshape(prev.K, 6)
-                y[pat.n_dyn:pat.friction_end] = np.where((f_src >= 0)[:, None], y_f[np.maximum(f_src, 0)],
-                                                         0.0).ravel()
+                y[pat.n_dyn:pat.friction_end] = np.where((f_src >= 0)[:, None], y_f[np.maximum(f_src, 0)], 0.0).ravel()
         return y
+
+    def _assign_regions(self, pat: _Pattern, rset: RegionSet, target: np.ndarray, freeze: bool) -> np.ndarray:
+        """Greedy region of every landing (``docs/formulation.md`` §11), (M,) into ``rset``.
+
+        ``target`` holds the landings of the previous plan (shifted; its constrained
+        footholds, see docs/formulation.md §11) or, without one, the shoulder reference. With
+        the freeze on, the landings of the first step node keep the region they had at the
+        previous call when it is still in ``rset`` (matched by its rows, so the caller may
+        pass a different list)."""
+        assign = rset.assign(target)
+        prev = self._prev_pat
+        if not (freeze and self._prev_assign is not None and prev is not None and self._prev_z is not None):
+            return assign
+        maps = self._guess_map(prev, pat)
+        if maps is None:
+            return assign
+        first = np.flatnonzero(pat.ds == 0)
+        src = maps[2][first]                                   # previous landing index, −1: none
+        first, src = first[src >= 0], src[src >= 0]
+        if first.size:
+            old, j = self._prev_regions, self._prev_assign[src]
+            if old is rset:                                     # the same (cached) set
+                assign[first] = j
+            else:
+                same = rset.matches(old.A[j], old.b[j])         # (F, R)
+                found = same.any(axis=1)
+                assign[first[found]] = np.argmax(same[found], axis=1)
+        return assign
+
+    def _region_dual_guess(self, pat: _Pattern, A_reg, b_reg) -> np.ndarray:
+        """Multipliers of the region rows and slack bounds (2·ns) for a warm start: those of
+        the previous call for a landing that keeps the same region (the same touchdown
+        through the shift maps, the same rows), else 0; the slack bounds' from stationarity
+        in the slack, ``y_bound = σ·(λ − w_region)`` (σ: ``_Pattern.slack_scale``)."""
+        lam = np.zeros((pat.ds.size, pat.nr))
+        prev, old = self._prev_pat, self._prev_region_y
+        maps = self._guess_map(prev, pat) if prev is not None and old is not None and self._prev_z is not None else None
+        if maps is not None and prev.nr == pat.nr:
+            A_old, b_old, y_old = old
+            src = maps[2]
+            hit = src >= 0
+            s = np.maximum(src, 0)
+            same = hit & np.all(np.abs(A_old[s] - A_reg) <= 1e-12, axis=(1, 2)) & np.all(
+                (b_old[s] == b_reg) | (np.abs(b_old[s] - b_reg) <= 1e-12), axis=1)
+            lam_old = y_old[:prev.ns].reshape(-1, prev.nr)
+            lam[same] = lam_old[s[same]]
+        lam = np.clip(lam, 0.0, self.params.w_region)
+        return np.concatenate([lam.ravel(), pat.slack_scale * (lam.ravel() - self.params.w_region)])
+
+    @staticmethod
+    def _region_violation(pat: _Pattern, holds: np.ndarray, A_reg, b_reg) -> float:
+        """Largest violation (m) of the assigned region rows by the landings of ``holds``."""
+        viol = np.einsum("mja,ma->mj", A_reg, holds[pat.ds, pat.di]) - b_reg
+        return max(float(viol.max()), 0.0)
+
+    def last_qp(self) -> dict:
+        """The QP that OSQP solved last, for checks with another solver (tests, debugging).
+
+        :return: ``dict(P, q, A, l, u, x, y)``: ``P`` the upper triangle of the Hessian and
+            ``A`` the constraint matrix (CSC), ``l ≤ A·z ≤ u`` (±1e30 for infinite), OSQP's
+            primal ``x`` and dual ``y``; the layout is ``z = [X_1..X_N | f | dp | slacks]``
+            (``_Pattern``: ``f0``, ``d0``, ``s0``).
+        """
+        if self._last is None:
+            raise RuntimeError("no QP solved yet")
+        pat, Px, Ax, q, l, u, x, y = self._last
+        P = sp.csc_matrix((Px, pat.P.indices, pat.P.indptr), shape=pat.P.shape)
+        A = sp.csc_matrix((Ax, pat.A.indices, pat.A.indptr), shape=pat.A.shape)
+        return dict(P=P, q=q.copy(), A=A, l=l.copy(), u=u.copy(), x=None if x is None else x.copy(),
+                    y=None if y is None else y.copy(), pattern=pat, scaling=pat.scaling)
 
     def _update_values(self, pat: _Pattern, q, x0, feet, P_lin, p_lin, f_lin, f_iter, R, Iw_inv, dt):
         """Write the linearisation at (p_lin, P_lin, f_lin) into A, P, q and l = u (vectorised)."""
@@ -684,21 +957,22 @@ class FootstepMPC:
         return out
 
     def _extract(self, pat: _Pattern, z, x0, feet, x_ref, shoulders, feet_last, P_fixed,
-                 footholds) -> Plan:
+                 footholds, region_rows=None) -> Plan:
         N = pat.N
         X = np.empty((N + 1, 12))
         X[0] = x0
         X[1:] = z[:pat.nX].reshape(N, 12)
         forces = np.zeros((N, 4, 3))
         forces[pat.pk, pat.pi] = z[pat.f0:pat.d0].reshape(pat.K, 3)
-        dp = z[pat.d0:]
+        dp = z[pat.d0:pat.s0]
         if pat.bilinear:
             feet_nodes = pat.feet_at_nodes(feet, dp)
             holds = pat.footholds_after_steps(feet, dp)
         else:
             feet_nodes = P_fixed
             holds = footholds if footholds is not None else np.zeros((0, 4, 2))
-        cost, terms = self.cost(pat, X, forces, feet_nodes, holds, dp, x_ref, shoulders, feet_last)
+        cost, terms = self.cost(pat, X, forces, feet_nodes, holds, dp, x_ref, shoulders, feet_last,
+                                region_rows)
         reach = float(self.reach_excess(pat, X, feet_nodes, x_ref).max(initial=0.0))
         return Plan(states=X, forces=forces, footholds=holds, feet_per_node=feet_nodes,
                     step_nodes=pat.step_nodes, landing=pat.landing, contacts=pat.contacts,
@@ -707,9 +981,13 @@ class FootstepMPC:
                     reach_violation=reach)
 
     def cost(self, pat: _Pattern, X, forces, feet_nodes, holds, dp, x_ref, shoulders,
-             feet_last) -> tuple[float, dict]:
+             feet_last, region_rows=None) -> tuple[float, dict]:
         """The cost of ``docs/formulation.md`` §4 of a trajectory, split by term (node 0's constant terms
-        included, so the total compares with an independent solver's)."""
+        included, so the total compares with an independent solver's).
+
+        :param region_rows: ``(A_reg (M, nr, 2), b_reg (M, nr))`` the rows of each landing's
+            assigned region (§11): adds the term ``"region"``, ``w_region·Σ max(0, a·p − b)``
+            (the optimal slacks); ``None``: no region term (no key either)."""
         p = self.params
         err = X - x_ref
         terms = {"state": 0.5 * float(np.vdot(pat.count_w, err * err))}
@@ -733,6 +1011,10 @@ class FootstepMPC:
                 k1 = pat.step_nodes[0]
                 r_last = feet_nodes[k1, pat.last_feet] - feet_last[pat.last_feet]
                 terms["last"] = 0.5 * p.w_last * float(np.sum(r_last ** 2))
+        if region_rows is not None:
+            A_reg, b_reg = region_rows
+            viol = np.einsum("mja,ma->mj", A_reg, holds[pat.ds, pat.di]) - b_reg
+            terms["region"] = p.w_region * float(np.maximum(viol, 0.0).sum())
         return sum(terms.values()), terms
 
     def _fallback(self, pat: _Pattern, x0, feet, x_ref, status: str) -> Plan:
