@@ -237,8 +237,10 @@ class MPCExpert(PlannerPolicy):
         t_freeze = mpc.params.t_freeze
         freeze = bool(np.any(ctx.swinging) and np.min(np.where(ctx.swinging, ctx.ttd, np.inf)) <= t_freeze + 1e-9)
         feet_last = ctx.targets if freeze else None
+        # The env's walkable regions (privileged terrain, as a teacher has it; None when flat).
+        regions = env.controller.regions_near(ctx.x0)
         plan = mpc.solve(ctx.x0, ctx.feet, ctx.gait, ctx.x_ref, ctx.shoulders, feet_last=feet_last,
-                         max_iterations=iters)
+                         max_iterations=iters, regions=regions)
         first = self._first_landings(plan)
         # The planner="mpc" controller re-plans at every cycle of a swing with the feet input
         # set to its previous target, so the step cost ‖ΔP‖² only damps changes between cycles
@@ -251,7 +253,7 @@ class MPCExpert(PlannerPolicy):
                 break
             feet = np.where((free & np.isfinite(first[:, 0]))[:, None], first, ctx.feet)
             plan = mpc.solve(ctx.x0, feet, ctx.gait, ctx.x_ref, ctx.shoulders, feet_last=feet_last,
-                             max_iterations=1)
+                             max_iterations=1, regions=regions)
             first = self._first_landings(plan)
         self.solves += 1
         fallback = bool(plan.fallback)

@@ -295,9 +295,13 @@ class LocomotionController:
     :param kinematics: a :class:`envs.kinematics.Kinematics` (one is built if ``None``).
     """
 
-    def __init__(self, config: ControllerConfig | None = None, kinematics: Kinematics | None = None):
+    def __init__(self, config: ControllerConfig | None = None, kinematics: Kinematics | None = None,
+                 terrain=None):
         self.config = config or ControllerConfig()
         self.kin = kinematics or Kinematics()
+        #: :class:`envs.terrain.Terrain` whose walkable regions the ``"mpc"`` planner lands on
+        #: (``None`` or flat: no foothold constraint); the heuristic planner stays blind.
+        self.terrain = terrain
         cfg = self.config
         self.ticks_per_node = int(round(cfg.mpc_dt / cfg.dt))
         self.gait_period_matrix = make_gait(cfg.gait, cfg.n_nodes)
@@ -403,6 +407,13 @@ class LocomotionController:
                             targets=targets, ttd=sched.time_to_touchdown(),
                             stance_duration=sched.stance_duration(), command=cmd, raw_command=raw,
                             x_ref=x_ref, shoulders=shoulders)
+
+    def regions_near(self, x0: np.ndarray):
+        """The walkable regions a footstep MPC solve from ``x0`` may land on
+        (:meth:`envs.terrain.Terrain.regions_near` of the CoM; ``None`` without terrain)."""
+        if self.terrain is None:
+            return None
+        return self.terrain.regions_near(x0[:2])
 
     def heuristic_footholds(self, x0: np.ndarray, cmd: np.ndarray, t_stance: np.ndarray,
                             t_remaining: np.ndarray) -> np.ndarray:
@@ -511,7 +522,7 @@ class LocomotionController:
                 self.shoulders = shoulders
             plan = self.mpc.solve(x0, feet_in, G, x_ref, shoulders,
                                   feet_last=self.targets if freeze else None,
-                                  max_iterations=cfg.mpc_iterations)
+                                  max_iterations=cfg.mpc_iterations, regions=self.regions_near(x0))
             new_targets = self.targets.copy()
             if plan.footholds.shape[0] and not plan.fallback:
                 first = plan.landing[0] & swinging

@@ -160,3 +160,18 @@ def test_mpc_expert_does_not_fall_back_in_step_mode():
         obs, *_ = env.step(action)
     assert expert.solves >= 4 and expert.failures == 0
     env.close()
+
+
+@pytest.mark.parametrize("suite_kw", [{}, {"push_impulse_range": (0.5, 1.5), "push_interval_range": (0.5, 1.0)}])
+def test_heuristic_policy_is_the_zero_action(suite_kw):
+    """The env's nominal *is* the heuristic foothold, so HeuristicPolicy acts exactly 0 and its
+    episodes are the zero action's, bit for bit (evaluations may report one for both)."""
+    env = make(episode_seconds=3.0, **suite_kw)
+    policy = HeuristicPolicy(env)
+    obs, _ = env.reset(seed=11)
+    for _ in range(12):
+        a, _ = policy.predict(obs)
+        np.testing.assert_array_equal(a, np.zeros(8, dtype=np.float32))
+        obs, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            break
