@@ -16,13 +16,32 @@ from mpc.references import rotate_xy
 
 from .controller import ControllerConfig, LocomotionController, check_command
 from .kinematics import Kinematics, rpy_from_quat, rpy_from_quats
-from .robot_model import STANDING_Q
+from .robot_model import FOOT_RADIUS, STANDING_Q
 from .sim import Solo12Sim
 from .validation import check_scalar
 
 #: Fall criteria of the project (issue "foundation").
 FALL_HEIGHT = 0.12
 FALL_TILT = 0.6
+#: A foot whose sole (the bottom of its sphere) is more than this (m) below the walkable tops
+#: (z = 0) has left them for a pit: more than the sphere's 1.7 cm radius, so no top's edge
+#: can still carry it. Off flat ground that is a fall (cause ``"pit"``).
+BELOW_GROUND = 0.02
+
+
+def feet_below_ground(foot_z) -> np.ndarray:
+    """Whether each foot's sole is more than :data:`BELOW_GROUND` below the walkable tops.
+
+    :param foot_z: (..., 4) world z of the foot frames (sphere centres).
+    :returns: (..., 4) bool.
+    """
+    return np.asarray(foot_z) - FOOT_RADIUS < -BELOW_GROUND
+
+
+def _in_pit(sim: Solo12Sim) -> bool:
+    """A foot in a pit of the simulator's terrain (never on flat ground: nothing is read)."""
+    terrain = sim.terrain
+    return terrain is not None and not terrain.is_flat and bool(feet_below_ground(sim.foot_positions()[:, 2]).any())
 
 
 def check_push(push) -> tuple[float, float, float]:
@@ -39,9 +58,13 @@ def check_push(push) -> tuple[float, float, float]:
 
 
 def fall_cause(sim: Solo12Sim, base_pos: np.ndarray, base_quat: np.ndarray) -> str | None:
-    """Why the robot counts as fallen, or ``None``: ``"height"`` (base z < 0.12 m),
-    ``"roll"`` / ``"pitch"`` (beyond 0.6 rad), else ``"contact:<link>"`` (a non-foot link on
-    the ground), checked in that order."""
+    """Why the robot counts as fallen, or ``None``: ``"pit"`` (off flat ground only: a foot's
+    sole more than :data:`BELOW_GROUND` below the walkable tops; first, since the height,
+    tilt and leg contacts that follow a foot in a pit are its consequences), ``"height"``
+    (base z < 0.12 m), ``"roll"`` / ``"pitch"`` (beyond 0.6 rad), else ``"contact:<link>"``
+    (a non-foot link on the ground), checked in that order."""
+    if _in_pit(sim):
+        return "pit"
     if base_pos[2] < FALL_HEIGHT:
         return "height"
     roll, pitch, _ = rpy_from_quat(base_quat)
@@ -56,13 +79,14 @@ def fall_cause(sim: Solo12Sim, base_pos: np.ndarray, base_quat: np.ndarray) -> s
 
 
 def is_fallen(sim: Solo12Sim, base_pos: np.ndarray, base_quat: np.ndarray) -> bool:
-    """Base z < 0.12 m, |roll| or |pitch| > 0.6 rad, or a non-foot link on the ground."""
+    """Base z < 0.12 m, |roll| or |pitch| > 0.6 rad, a non-foot link on the ground, or (off
+    flat ground) a foot in a pit (see :func:`fall_cause`)."""
     if base_pos[2] < FALL_HEIGHT:
         return True
     roll, pitch, _ = rpy_from_quat(base_quat)
     if abs(roll) > FALL_TILT or abs(pitch) > FALL_TILT:
         return True
-    return sim.body_contact()
+    return sim.body_contact() or _in_pit(sim)
 
 
 def period_velocity_rmse(t, vel_h, wz, command, period, t_from):
@@ -104,6 +128,8 @@ class WalkResult:
     command: np.ndarray
     landed: list = field(default_factory=list)
     planned: list = field(default_factory=list)
+    #: the :class:`~envs.terrain.Terrain` walked on (``None``: flat ground), for the plot
+    terrain: object = None
 
 
 def scenario_walk_kwargs(scenario: dict) -> dict:
@@ -120,7 +146,7 @@ def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: floa
              seed: int = 0, friction: float = 0.8, pushes=(), gui: bool = False,
              collision: str = "lean", gait: str = "trot", config: ControllerConfig | None = None,
              log_every: int = 1, progress: bool = False, command_changes=(), added_mass: float = 0.0,
-             joint_noise=None) -> WalkResult:
+             joint_noise=None, terrain=None) -> WalkResult:
     """Simulate the controller for ``duration`` s and measure it.
 
     :param planner: ``"heuristic"`` or ``"mpc"``.
@@ -135,6 +161,9 @@ def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: floa
     :param added_mass: mass added at the base origin (kg, in [0, 5]); the controller is not told.
     :param joint_noise: 12 initial joint offsets (rad) from the standing pose; ``None``:
         ``U(±0.01)`` drawn from ``seed``.
+    :param terrain: an :class:`~envs.terrain.Terrain` to walk on (``None``: flat ground); the
+        robot starts on its platform, a foot in a pit is a fall (``"pit"``). Both planners
+        plan blind for now (see the hook below); ``WalkResult.terrain`` keeps it for the plot.
     """
     cmd = check_command(command)
     check_scalar("duration", duration, 0.0, 600.0, lo_open=True)
@@ -154,9 +183,12 @@ def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: floa
             raise ValueError(f"joint_noise must be 12 finite numbers, got shape {noise.shape}")
     rng = np.random.default_rng(seed)
     sim = Solo12Sim(gui=gui, collision=collision, friction=friction, torque_limit=cfg.torque_limit,
-                    added_mass=added_mass)
+                    added_mass=added_mass, terrain=terrain)
     try:
         kin = Kinematics()
+        # Hook for terrain-aware planning: the controller plans blind here. The mpc planner's
+        # foothold regions (terrain.regions_near around the base, FootstepMPC.solve(...,
+        # regions=...)) are to be handed to the controller at this point.
         ctrl = LocomotionController(cfg, kin)
         if joint_noise is None:
             q0 = sim.reset().q + rng.uniform(-0.01, 0.01, 12)
@@ -228,6 +260,8 @@ def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: floa
         "fell": fell,
         "fall_time": fall_time,
         "fall_cause": cause,
+        "terrain": None if terrain is None or terrain.is_flat else
+        {"kind": terrain.kind, "difficulty": terrain.difficulty, "seed": terrain.seed},
         "command_changes": [list(c) for c in changes],
         "added_mass": float(added_mass),
         "vx_rmse": vx_rmse if not fell else None,
@@ -245,4 +279,5 @@ def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: floa
         "wall_s": wall,
     }
     return WalkResult(summary=summary, t=t_log, base_pos=pos_log, vel_h=vel_log, wz=wz_log,
-                      command=cmd_log, landed=list(ctrl.landed), planned=list(ctrl.planned_log))
+                      command=cmd_log, landed=list(ctrl.landed), planned=list(ctrl.planned_log),
+                      terrain=terrain)

@@ -24,15 +24,18 @@ from ..controller import COMMAND_LIMITS, ControllerConfig, LocomotionController
 from ..kinematics import Kinematics, yaw_from_quat
 from ..robot_model import STANDING_Q
 from ..sim import MAX_PUSH_IMPULSE, Solo12Sim
-from ..validation import check_range, check_scalar, check_vector
-from ..walking import fall_cause, is_fallen
+from ..terrain import KINDS as TERRAINS
+from ..terrain import Terrain
+from ..validation import check_range, check_scalar, check_vector, is_real_number
+from ..walking import fall_cause, feet_below_ground, is_fallen
 from .gait_tables import GaitTables
-from .observation import OBS_LAYOUT, build_observation, observation_space
+from .observation import OBS_LAYOUT, build_observation, height_scan, observation_space
 from .render import HumanView, render_rgb
 from .reward import DEFAULT_REWARD_WEIGHTS, check_reward_weights, raw_terms, weighted_reward
 from .scenario import Scenario, sample_scenario
 
-__all__ = ["DECISIONS", "DEFAULT_REWARD_WEIGHTS", "OBS_LAYOUT", "Solo12FootstepEnv", "check_command_option"]
+__all__ = ["DECISIONS", "DEFAULT_REWARD_WEIGHTS", "OBS_LAYOUT", "TERRAINS", "Solo12FootstepEnv", "check_command_option",
+           "check_terrain_difficulty"]
 
 #: Accepted values of ``decision``.
 DECISIONS = ("step", "cycle")
@@ -49,6 +52,19 @@ def check_command_option(value) -> np.ndarray:
     if np.any(np.abs(cmd) > np.array(COMMAND_LIMITS)):
         raise ValueError(f'options["command"] must be {what}, got {tuple(cmd.tolist())}')
     return cmd
+
+
+def check_terrain_difficulty(value) -> tuple[float, float]:
+    """``terrain_difficulty``: a number in [0, 1] (→ ``(d, d)``) or a ``(min, max)`` pair
+    within [0, 1], as a ``(min, max)`` tuple of floats."""
+    if is_real_number(value):
+        d = check_scalar("terrain_difficulty", value, 0.0, 1.0)
+        return d, d
+    try:
+        return check_range("terrain_difficulty", value, 0.0, 1.0)
+    except ValueError:
+        raise ValueError(f"terrain_difficulty must be a number in [0, 1] or a (min, max) pair within [0, 1] "
+                         f"(min <= max), got {value!r}") from None
 
 
 def _check_reset_options(options) -> np.ndarray | None:
@@ -303,6 +319,8 @@ class Solo12FootstepEnv(gym.Env):
         render_mode: str | None = None,
         controller_config: ControllerConfig | None = None,
         track_nominal: bool = True,
+        terrain: str = "flat",
+        terrain_difficulty=0.5,
     ) -> None:
         self._sim: Solo12Sim | None = None  # first, so close() works if validation fails
         self.track_nominal = bool(track_nominal)
@@ -311,6 +329,10 @@ class Solo12FootstepEnv(gym.Env):
             raise ValueError(f"decision must be one of {DECISIONS}, got {decision!r}")
         if collision not in ("lean", "mesh"):
             raise ValueError(f"collision must be one of ('lean', 'mesh'), got {collision!r}")
+        if not isinstance(terrain, str) or terrain not in TERRAINS:
+            raise ValueError(f"terrain must be one of {TERRAINS}, got {terrain!r}")
+        self.terrain_kind = terrain
+        self.terrain_difficulty = check_terrain_difficulty(terrain_difficulty)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
                              f"got {render_mode!r}")
@@ -371,13 +393,14 @@ class Solo12FootstepEnv(gym.Env):
 
         # ---------------------------------------------------------------- spaces
         self.action_space = spaces.Box(-1.0, 1.0, shape=(8,), dtype=np.float32)
-        self.observation_space = observation_space()
+        self.observation_space = observation_space(terrain=terrain != "flat")
 
         # ---------------------------------------------------------------- runtime state
         self._kin_ctrl = Kinematics()   # shared by the per-episode controllers
         self._kin_obs = Kinematics()    # observation / nominal footholds
         self._ctrl: LocomotionController | None = None
-        self._sim_added_mass: float | None = None
+        self._sim_key: tuple | None = None   # (added mass, terrain) the simulator was built with
+        self._terrain: Terrain | None = None
         self._snapshot = -1
         self._ready = False
         self._ended: str | None = None   # why the episode ended ("terminated ..."), None while it runs
@@ -396,6 +419,14 @@ class Solo12FootstepEnv(gym.Env):
     def sim(self) -> Solo12Sim | None:
         """The :class:`~envs.sim.Solo12Sim` (rebuilt at reset when the added mass changes)."""
         return self._sim
+
+    @property
+    def terrain(self) -> Terrain | None:
+        """The episode's :class:`~envs.terrain.Terrain` (None before reset): the flat one on
+        flat ground (its ``regions`` are ``None``), else
+        ``make_terrain(terrain, scenario.terrain_difficulty, scenario.terrain_seed)``, what
+        planner policies read the walkable regions from."""
+        return self._terrain
 
     @property
     def scenario(self) -> Scenario | None:
@@ -424,9 +455,11 @@ class Solo12FootstepEnv(gym.Env):
             command_change_prob=self.command_change_prob, push_impulse_range=self.push_impulse_range,
             push_interval_range=self.push_interval_range, friction_range=self.friction_range,
             added_mass_range=self.added_mass_range, init_noise=self.init_noise, dt=self._dt,
-            episode_seconds=self.episode_seconds, command=command_override)
+            episode_seconds=self.episode_seconds, command=command_override, terrain=self.terrain_kind,
+            terrain_difficulty_range=self.terrain_difficulty)
         self._scenario = scen
-        self._build_or_restore_sim(scen.added_mass)
+        self._terrain = scen.make_terrain()
+        self._build_or_restore_sim(scen.added_mass, None if self._terrain.is_flat else self._terrain)
         sim = self._sim
         sim.set_friction(scen.friction)
         state = sim.reset(q=np.asarray(STANDING_Q) + np.asarray(scen.joint_noise))
@@ -457,19 +490,24 @@ class Solo12FootstepEnv(gym.Env):
             self._render_human()
         return self._observation(), self._decision_info()
 
-    def _build_or_restore_sim(self, added_mass: float) -> None:
-        if self._sim is not None and self._sim_added_mass == added_mass:
+    def _build_or_restore_sim(self, added_mass: float, terrain: Terrain | None) -> None:
+        key = (added_mass, terrain)
+        if self._sim is not None and self._sim_key == key:
             # Back to the saved just-built world: no contact caches or solver warm starts
             # from the previous episode, so a reset is as reproducible as a fresh env.
             p.restoreState(self._snapshot, physicsClientId=self._sim.client)
             return
         if self._sim is not None:
-            self._sim.close()  # the added mass is fixed at construction: rebuild
+            # The added mass is fixed at construction, and a new terrain body in the old
+            # world would not be that of a fresh env (body order, contact caches): rebuild.
+            # Closing the client drops the previous terrain body with it. Measured ~0.1 s a
+            # rebuild (a terrain is a new one each episode) against 5-10 s an episode.
+            self._sim.close()
             self._sim = None
         cfg = self.controller_config
         self._sim = Solo12Sim(gui=self.render_mode == "human", collision=self.collision, dt=cfg.dt,
-                              torque_limit=cfg.torque_limit, added_mass=added_mass)
-        self._sim_added_mass = added_mass
+                              torque_limit=cfg.torque_limit, added_mass=added_mass, terrain=terrain)
+        self._sim_key = key
         self._snapshot = p.saveState(physicsClientId=self._sim.client)
         self._human.forget_markers()
 
@@ -519,6 +557,12 @@ class Solo12FootstepEnv(gym.Env):
             torque_saturation=rec["torque_saturation"],
             decision_ticks=rec["ticks"],
         )
+        if not self._terrain.is_flat:
+            # In the state the decision ends in, and over the states after each of its ticks
+            # (the tick log holds the states before them: drop the first, add the last).
+            below = feet_below_ground(self._kin_obs.foot_pos[:, 2])
+            info.update(feet_below_ground=below,
+                        feet_below_ground_ticks=feet_below_ground(rec["foot_z"][1:]).sum(axis=0) + below)
         if self.render_mode == "human":
             self._render_human()
         return obs, reward, bool(fallen), bool(truncated), info
@@ -561,6 +605,7 @@ class Solo12FootstepEnv(gym.Env):
         tau_log = np.empty((n_ticks, 12))
         dq = np.empty((n_ticks, 12))
         cmd = np.empty((n_ticks, 3))
+        foot_z = np.empty((n_ticks, 4))
         applied = []
         state = self._state
         fallen = False
@@ -590,6 +635,7 @@ class Solo12FootstepEnv(gym.Env):
             tau_log[j] = tau
             dq[j] = state.dq
             cmd[j] = ctrl.current_command()
+            foot_z[j] = kin.foot_pos[:, 2]
             sim.step(tau)
             self._tick = tick + 1
             state = sim.state()
@@ -605,7 +651,7 @@ class Solo12FootstepEnv(gym.Env):
                 "torque_saturation": float(saturated.mean()) if n else 0.0,
                 "quat": quat[sl], "lin": lin[sl], "wz": wz[sl], "com_z": com_z[sl],
                 "foot_v": foot_v[sl], "stance": stance[sl], "power": np.abs(tau_log[sl] * dq[sl]).sum(axis=1),
-                "cmd": cmd[sl],
+                "cmd": cmd[sl], "foot_z": foot_z[sl],
                 "pushes": tuple(applied), "fallen": fallen, "ticks": n}
 
     # ======================================================================= decisions
@@ -755,8 +801,10 @@ class Solo12FootstepEnv(gym.Env):
     # ======================================================================= observation
     def _observation(self) -> np.ndarray:
         # self._kin_obs was updated on self._state by _prepare_decision
+        scan = None if self._terrain.is_flat else height_scan(self._terrain, self._nominal, self._yaw)
         return build_observation(self._state, self._kin_obs, self._command, self._sim.contacts().foot_contact,
-                                 self._k0, self._gait.N, self._gait.next_event[self._k0], self._prev_action)
+                                 self._k0, self._gait.N, self._gait.next_event[self._k0], self._prev_action,
+                                 scan=scan)
 
     def _decision_info(self) -> dict:
         ctrl = self._ctrl
