@@ -2,8 +2,9 @@
 actions and imitation (behaviour cloning, DAgger). All offer SB3's ``predict``."""
 
 from .bc import BCConfig, BCPolicy, DAggerConfig, dagger
-from .policies import HeuristicPolicy, MPCExpert, NominalPolicy, PlannerPolicy, RandomPolicy, ZeroPolicy
+from .policies import (HeuristicPolicy, HeuristicSnapPolicy, MPCExpert, NominalPolicy, PlannerPolicy, RandomPolicy,
+                       ZeroPolicy)
 from .residual import ResidualWrapper
 
-__all__ = ["BCConfig", "BCPolicy", "DAggerConfig", "HeuristicPolicy", "MPCExpert", "NominalPolicy", "PlannerPolicy",
-           "RandomPolicy", "ResidualWrapper", "ZeroPolicy", "dagger"]
+__all__ = ["BCConfig", "BCPolicy", "DAggerConfig", "HeuristicPolicy", "HeuristicSnapPolicy", "MPCExpert",
+           "NominalPolicy", "PlannerPolicy", "RandomPolicy", "ResidualWrapper", "ZeroPolicy", "dagger"]

@@ -1,8 +1,9 @@
 """Hand-written policies of the footstep env, all with SB3's ``predict`` interface.
 
 ``predict(obs, state=None, episode_start=None, deterministic=True) -> (action, state)``:
-a single observation ``(67,)`` gives one action ``(8,)``; a batch ``(n, 67)`` gives
-``(n, 8)``. Planner policies (:class:`MPCExpert`, :class:`HeuristicPolicy`) read the full
+a single observation ``(67,)`` (``(167,)`` off flat ground) gives one action ``(8,)``; a
+batch ``(n, 67)`` gives ``(n, 8)``. Planner policies (:class:`MPCExpert`,
+:class:`HeuristicPolicy`, :class:`HeuristicSnapPolicy`) read the full
 state, so they are built with the env they act in: a single gym env (any wrappers) or an
 in-process ``DummyVecEnv`` (possibly wrapped, e.g. ``VecNormalize``), one planner per
 sub-env; the observation only fixes the batch size. For a ``SubprocVecEnv`` run them per
@@ -25,8 +26,8 @@ from mpc.footstep_mpc import FootstepMPC
 
 from .planning import decision_context, unwrap_envs
 
-__all__ = ["BasePolicy", "HeuristicPolicy", "MPCExpert", "NominalPolicy", "PlannerPolicy", "RandomPolicy",
-           "ZeroPolicy"]
+__all__ = ["BasePolicy", "HeuristicPolicy", "HeuristicSnapPolicy", "MPCExpert", "NominalPolicy", "PlannerPolicy",
+           "RandomPolicy", "ZeroPolicy", "snap_to_regions"]
 
 
 class BasePolicy:
@@ -136,6 +137,55 @@ class HeuristicPolicy(PlannerPolicy):
         ctx = decision_context(env, self._kins[j], shift=False)
         world = self._heuristic(env, ctx)
         return world, env.settable_feet(), {"footholds": world.copy()}
+
+
+def snap_to_regions(terrain, xy, margin: float = 0.02) -> np.ndarray:
+    """Each point moved to the nearest point of the nearest walkable region of ``terrain``
+    shrunk by ``margin`` (a point already inside one stays where it is).
+
+    :param terrain: an :class:`envs.terrain.Terrain`; flat: ``xy`` unchanged.
+    :param xy: (n, 2) world points.
+    :param margin: inward shrink (m), in [0, 1]; regions it leaves empty are skipped.
+    :returns: (n, 2) world points.
+    """
+    xy = np.asarray(xy, dtype=float)
+    if terrain.is_flat:
+        return xy.copy()
+    # The regions are axis-aligned rectangles (Terrain.rectangles): the nearest point of a
+    # shrunk one is a clip, for every point and region at once (a few hundred regions).
+    rects = terrain.rectangles
+    lo, hi = rects[:, :2] + margin, rects[:, 2:] - margin
+    keep = np.all(lo <= hi, axis=1)
+    lo, hi = lo[keep], hi[keep]
+    near = np.clip(xy[:, None, :], lo, hi)                                   # (n, R, 2)
+    best = np.einsum("nrj,nrj->nr", near - xy[:, None, :], near - xy[:, None, :]).argmin(axis=1)
+    return near[np.arange(len(xy)), best]
+
+
+class HeuristicSnapPolicy(PlannerPolicy):
+    """The heuristic footholds of :class:`HeuristicPolicy`, each moved onto the nearest
+    walkable region of the env's terrain (``env.terrain``) shrunk by ``margin`` so the foot
+    sphere (radius 1.7 cm) stands on it (:func:`snap_to_regions`); on flat ground exactly
+    :class:`HeuristicPolicy`. The snapped foothold is reached when it lies within
+    ``action_scale`` of the nominal (actions are clipped to ``[-1, 1]``), and with
+    ``track_nominal`` the controller adds the offset to its re-computed nominal: a
+    correction at the decision, not a target the swing holds.
+
+    :param env: a gym env or an in-process VecEnv.
+    :param margin: inward shrink of the regions (m), in [0, 0.05].
+    """
+
+    def __init__(self, env, margin: float = 0.02):
+        super().__init__(env)
+        from envs.validation import check_scalar
+
+        self.margin = check_scalar("margin", margin, 0.0, 0.05)
+
+    def _footholds(self, j, env):
+        ctx = decision_context(env, self._kins[j], shift=False)
+        heuristic = self._heuristic(env, ctx)
+        world = snap_to_regions(env.terrain, heuristic, self.margin)
+        return world, env.settable_feet(), {"footholds": world.copy(), "heuristic": heuristic}
 
 
 class MPCExpert(PlannerPolicy):

@@ -59,7 +59,7 @@ import numpy as np
 from .checks import check_number
 from .distributed import WorkerDied, add_backend_args, backend_from_args, session
 from .jsonio import to_jsonable
-from .suites import make_env, parse_env_kwargs
+from .suites import SUITES, make_env, parse_env_kwargs
 
 ENV_ID = "envs:Solo12Footstep-v0"
 INFO_KEYS = {  # key -> (shape, dtype, fill of the final entry)
@@ -260,7 +260,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=int, default=10, help="episodes to collect (default 10)")
     parser.add_argument("--seed", type=int, default=0, help="lowest episode seed (default 0)")
     parser.add_argument("--suite", default="flat", metavar="SUITE",
-                        help="scenario suite of train/suites.py: flat, pushes, low-friction, heavy (default flat)")
+                        help=f"scenario suite of train/suites.py: {', '.join(SUITES)} (default flat)")
     parser.add_argument("--env-kwargs", default=None, metavar="JSON", help="env kwargs overriding the suite's")
     add_backend_args(parser, num_workers=True)
     parser.add_argument("--resume", action="store_true",

@@ -67,14 +67,26 @@ def plot_walk(result, path: str) -> None:
     ax.grid(alpha=0.3)
 
     ax = axes[0, 1]
+    terrain = getattr(result, "terrain", None)
+    if terrain is not None and not terrain.is_flat:
+        terrain.draw(ax, zorder=-1)   # under the path and the footholds
     ax.plot(result.base_pos[:, 0], result.base_pos[:, 1], color="k", lw=1.2, label="base path")
     for foot in range(4):
         pts = np.array([p[2] for p in result.landed if p[1] == foot]).reshape(-1, 2)
         if pts.size:
             ax.scatter(pts[:, 0], pts[:, 1], s=10, color=FOOT_COLORS[foot], label=f"{FOOT_LABELS[foot]} landed")
-    ax.set_aspect("equal", adjustable="datalim")
+    if terrain is not None and not terrain.is_flat:
+        # The terrain spans the whole 8 m field: show the walked part of it.
+        pts = np.concatenate([result.base_pos[:, :2].reshape(-1, 2)]
+                             + [np.reshape(p[2], (1, 2)) for p in result.landed])
+        lo, hi = pts.min(axis=0) - 0.4, pts.max(axis=0) + 0.4
+        ax.set_xlim(lo[0], hi[0]); ax.set_ylim(lo[1], hi[1])
+        ax.set_aspect("equal", adjustable="box")
+    else:
+        ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)"); ax.set_ylabel("y (m)")
-    ax.set_title("top view: footholds and base path")
+    ax.set_title("top view: footholds and base path" + ("" if terrain is None or terrain.is_flat
+                                                        else f" on {terrain.kind} (d = {terrain.difficulty:g})"))
     ax.legend(fontsize=8, loc="best")
     ax.grid(alpha=0.3)
 
@@ -100,12 +112,16 @@ def plot_walk(result, path: str) -> None:
     lines = [
         f"planner: {s['planner']}   gait: {s['gait']}   collision: {s['collision']}",
         f"command: {tuple(s['command'])}   friction: {s['friction']}",
-        f"duration: {s['duration']} s   fell: {s['fell']} {'' if not s['fell'] else '@ %.2f s' % s['fall_time']}",
+        f"duration: {s['duration']} s   fell: {s['fell']} "
+        f"{'' if not s['fell'] else '@ %.2f s (%s)' % (s['fall_time'], s['fall_cause'])}",
         f"vx_rmse: {fmt(s['vx_rmse'])}  vy_rmse: {fmt(s['vy_rmse'])}  wz_rmse: {fmt(s['wz_rmse'])}",
         f"MPC median: {fmt(s['mpc_solve_ms_median'])} ms   failures: {s['mpc_failures']}",
         f"real-time factor: {s['realtime_factor']:.2f}",
         f"pushes: {s['pushes']}",
     ]
+    if s.get("terrain"):
+        lines.append(f"terrain: {s['terrain']['kind']}  difficulty {s['terrain']['difficulty']:g}  "
+                     f"seed {s['terrain']['seed']}")
     ax.text(0.0, 1.0, "\n".join(lines), va="top", family="monospace", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -7,8 +7,13 @@
 | ``low-friction`` | ``friction_range=(0.4, 0.6)`` |
 | ``heavy`` | ``added_mass_range=(0.3, 0.8)`` kg (the controller is not told) |
 | ``wide`` | the Solo-12 command range of CaT (Constraints as Terminations): ``command_range=((-0.3, 1.0), (-0.5, 0.5), (-0.78, 0.78))``, re-drawn each second with probability 0.3 (``command_change_prob=0.3``) |
+| ``stones`` | ``terrain="stones"``, ``terrain_difficulty=(0.3, 0.7)`` (drawn per episode), forward commands ``command_range=((0.2, 0.5), (-0.05, 0.05), (-0.1, 0.1))`` |
+| ``gaps`` | ``terrain="gaps"``, ``terrain_difficulty=(0.3, 0.7)``, the same forward commands |
 
-``all`` means every suite above. ``--env-kwargs`` entries override a suite's.
+``all`` means every flat-ground suite (``flat`` to ``wide``): the terrain suites
+(:data:`TERRAIN_SUITES`) add the height scan to the observation (167 entries instead of 67),
+which a policy trained on flat ground cannot read, so they are named explicitly.
+``--env-kwargs`` entries override a suite's.
 """
 
 from __future__ import annotations
@@ -21,17 +26,24 @@ SUITES: dict[str, dict] = {
     "low-friction": {"friction_range": (0.4, 0.6)},
     "heavy": {"added_mass_range": (0.3, 0.8)},
     "wide": {"command_range": ((-0.3, 1.0), (-0.5, 0.5), (-0.78, 0.78)), "command_change_prob": 0.3},
+    "stones": {"terrain": "stones", "terrain_difficulty": (0.3, 0.7),
+               "command_range": ((0.2, 0.5), (-0.05, 0.05), (-0.1, 0.1))},
+    "gaps": {"terrain": "gaps", "terrain_difficulty": (0.3, 0.7),
+             "command_range": ((0.2, 0.5), (-0.05, 0.05), (-0.1, 0.1))},
 }
+#: Suites off flat ground, left out of ``all`` (their observation has the height scan).
+TERRAIN_SUITES = ("stones", "gaps")
 
-__all__ = ["SUITES", "parse_env_kwargs", "resolve_suites", "suite_kwargs", "suite_scenario"]
+__all__ = ["SUITES", "TERRAIN_SUITES", "parse_env_kwargs", "resolve_suites", "suite_kwargs", "suite_scenario"]
 
 
 def resolve_suites(names) -> list[str]:
-    """Suite names (``all`` expanded), checked; unknown → ``ValueError`` naming it."""
+    """Suite names (``all`` expanded to the flat-ground suites), checked; unknown →
+    ``ValueError`` naming it."""
     out = []
     for name in names:
         if name == "all":
-            out += [s for s in SUITES if s not in out]
+            out += [s for s in SUITES if s not in out and s not in TERRAIN_SUITES]
         elif name in SUITES:
             if name not in out:
                 out.append(name)

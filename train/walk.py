@@ -3,6 +3,7 @@
 Example::
 
     solostep walk --planner mpc --command 0.3,0,0 --duration 20 --plot walk.png --json walk.json
+    solostep walk --terrain stones --terrain-difficulty 0.2 --terrain-seed 3 --plot stones.png
 """
 
 from __future__ import annotations
@@ -13,6 +14,8 @@ import os
 import sys
 
 from envs.controller import PLANNERS
+
+from .checks import check_choice, check_number
 
 
 def _triple(text: str) -> tuple[float, float, float]:
@@ -45,8 +48,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument("--scenario", metavar="SUITE:SEED", default=None,
                         help="replay the env scenario of that evaluation episode (command, command changes, "
-                             "friction, added mass, pushes, joint noise; duration = the episode's unless "
+                             "friction, added mass, pushes, joint noise, terrain; duration = the episode's unless "
                              "--duration is given); overrides --command/--friction/--push")
+    parser.add_argument("--terrain", default="flat", metavar="KIND",
+                        help="ground: flat (default), stones or gaps (envs/terrain.py); the robot starts on its "
+                             "platform, a foot in a pit is a fall")
+    parser.add_argument("--terrain-difficulty", type=float, default=0.5, metavar="D",
+                        help="terrain difficulty in [0, 1] (default 0.5; ignored on flat)")
+    parser.add_argument("--terrain-seed", type=int, default=None, metavar="S",
+                        help="seed of the terrain layout (default --seed)")
 
 
 def check_output_path(option: str, path: str) -> None:
@@ -66,6 +76,19 @@ def check_display() -> None:
         raise ValueError("--gui needs a display: DISPLAY is not set (run headless without --gui)")
 
 
+def make_walk_terrain(kind: str, difficulty: float, seed: int):
+    """The terrain of ``--terrain``/``--terrain-difficulty``/``--terrain-seed`` (``None`` for
+    flat); bad values → ``ValueError`` naming the option."""
+    from envs.terrain import KINDS, make_terrain
+
+    check_choice("--terrain", kind, KINDS)
+    if kind == "flat":
+        return None
+    check_number("--terrain-difficulty", difficulty, 0.0, 1.0)
+    check_number("--terrain-seed", seed, 0)
+    return make_terrain(kind, difficulty, seed)
+
+
 def run(args: argparse.Namespace) -> int:
     from envs.walking import run_walk
 
@@ -74,11 +97,15 @@ def run(args: argparse.Namespace) -> int:
             check_output_path(option, path)
     if args.gui:
         check_display()
-    kwargs = {"command": args.command, "friction": args.friction, "pushes": args.push}
+    terrain = make_walk_terrain(args.terrain, args.terrain_difficulty,
+                                args.seed if args.terrain_seed is None else args.terrain_seed)
+    kwargs = {"command": args.command, "friction": args.friction, "pushes": args.push, "terrain": terrain}
     duration = args.duration
     if args.scenario:
         from envs.walking import scenario_walk_kwargs
         from .suites import suite_scenario
+        if args.terrain != "flat":
+            raise ValueError("--terrain: a --scenario brings its own terrain (the suite's), leave --terrain out")
         scenario, seconds = suite_scenario(args.scenario)
         kwargs = scenario_walk_kwargs(scenario)
         duration = seconds if duration is None else duration
@@ -87,7 +114,9 @@ def run(args: argparse.Namespace) -> int:
         kwargs["command_changes"] = tuple(c for c in kwargs["command_changes"] if c[0] < duration)
         print(f"scenario {args.scenario}: command {tuple(round(c, 3) for c in scenario['command'])}, "
               f"{len(scenario['command_changes'])} command changes, {len(scenario['pushes'])} pushes, "
-              f"friction {scenario['friction']:.3f}, added mass {scenario['added_mass']:.3f} kg")
+              f"friction {scenario['friction']:.3f}, added mass {scenario['added_mass']:.3f} kg"
+              + (f", terrain {scenario['terrain']} (difficulty {scenario['terrain_difficulty']:.3f}, "
+                 f"seed {scenario['terrain_seed']})" if scenario.get("terrain") else ""))
     # run_walk checks the command, duration, friction and pushes before it simulates
     result = run_walk(planner=args.planner, duration=10.0 if duration is None else duration,
                       seed=args.seed, gui=args.gui, collision=args.collision, gait=args.gait,
@@ -106,8 +135,11 @@ def run(args: argparse.Namespace) -> int:
 
 def _print_summary(s: dict) -> None:
     fmt = lambda v: "-" if v is None else (f"{v:.4f}" if isinstance(v, float) else str(v))  # noqa: E731
-    status = f"FELL at {s['fall_time']:.2f} s" if s["fell"] else "no fall"
+    status = f"FELL at {s['fall_time']:.2f} s ({s['fall_cause']})" if s["fell"] else "no fall"
     print(f"{s['planner']} planner, command {tuple(s['command'])}, {s['duration']:.1f} s: {status}")
+    if s.get("terrain"):
+        t = s["terrain"]
+        print(f"  terrain {t['kind']}, difficulty {t['difficulty']:g}, seed {t['seed']}")
     print(f"  rmse (period-averaged, last half): vx {fmt(s['vx_rmse'])} m/s, vy {fmt(s['vy_rmse'])} m/s, "
           f"wz {fmt(s['wz_rmse'])} rad/s")
     if s["mean_velocity"] is not None:
