@@ -135,11 +135,17 @@ class WalkResult:
 def scenario_walk_kwargs(scenario: dict) -> dict:
     """:func:`run_walk` keyword arguments that replay an env scenario
     (``info["scenario"]`` of ``Solo12Footstep-v0``): command, command changes, friction,
-    added mass, pushes and joint noise."""
-    return {"command": tuple(scenario["command"]), "command_changes": tuple(scenario["command_changes"]),
-            "friction": float(scenario["friction"]), "added_mass": float(scenario["added_mass"]),
-            "pushes": tuple(tuple(p) for p in scenario["pushes"]),
-            "joint_noise": tuple(scenario["joint_noise"])}
+    added mass, pushes, joint noise and, off flat ground, the terrain."""
+    kwargs = {"command": tuple(scenario["command"]), "command_changes": tuple(scenario["command_changes"]),
+              "friction": float(scenario["friction"]), "added_mass": float(scenario["added_mass"]),
+              "pushes": tuple(tuple(p) for p in scenario["pushes"]),
+              "joint_noise": tuple(scenario["joint_noise"])}
+    if scenario.get("terrain") is not None:
+        from .terrain import make_terrain
+
+        kwargs["terrain"] = make_terrain(scenario["terrain"], scenario["terrain_difficulty"],
+                                         scenario["terrain_seed"])
+    return kwargs
 
 
 def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: float = 10.0,

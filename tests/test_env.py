@@ -84,7 +84,8 @@ def test_spaces_and_truncation_through_time_limit():
     e = gym.make("Solo12Footstep-v0", episode_seconds=0.5, max_episode_steps=-1)
     assert e.observation_space.shape == (67,) and e.observation_space.dtype == np.float32
     assert e.action_space == gym.spaces.Box(-1, 1, (8,), np.float32)
-    assert sum(s.stop - s.start for s in OBS_LAYOUT.values()) == 67
+    # every part but the height scan (appended off flat ground only, tests/test_env_terrain.py)
+    assert sum(s.stop - s.start for k, s in OBS_LAYOUT.items() if k != "height_scan") == 67
     obs, info = e.reset(seed=3)
     assert obs in e.observation_space
     steps = 0
@@ -361,14 +362,16 @@ def test_step_after_the_end_raises_until_reset():
 
 def test_parts_of_the_split_env():
     from envs.footstep import OBS_FIELDS, OBS_SIZE, Scenario
+    from envs.footstep.observation import TERRAIN_OBS_FIELDS, TERRAIN_OBS_SIZE
     from envs.footstep.gait_tables import GaitTables
     from mpc.gait import gait_contacts, make_gait
 
     # the layout is the table of sizes, contiguous, in the documented order
-    assert [name for name, _ in OBS_FIELDS] == list(OBS_LAYOUT)
+    assert [name for name, _ in OBS_FIELDS + TERRAIN_OBS_FIELDS] == list(OBS_LAYOUT)
     assert OBS_SIZE == 67 and OBS_LAYOUT["prev_action"] == slice(59, 67)
+    assert TERRAIN_OBS_SIZE == 167 and OBS_LAYOUT["height_scan"] == slice(67, 167)
     start = 0
-    for name, size in OBS_FIELDS:
+    for name, size in OBS_FIELDS + TERRAIN_OBS_FIELDS:
         assert OBS_LAYOUT[name] == slice(start, start + size)
         start += size
     # the scenario: a frozen record whose to_dict() is info["scenario"]

@@ -7,8 +7,14 @@
 | ``low-friction`` | ``friction_range=(0.4, 0.6)`` |
 | ``heavy`` | ``added_mass_range=(0.3, 0.8)`` kg (the controller is not told) |
 | ``wide`` | the Solo-12 command range of CaT (Constraints as Terminations): ``command_range=((-0.3, 1.0), (-0.5, 0.5), (-0.78, 0.78))``, re-drawn each second with probability 0.3 (``command_change_prob=0.3``) |
-| ``stones`` | ``terrain="stones"``, ``terrain_difficulty=(0.3, 0.7)`` (drawn per episode), forward commands ``command_range=((0.2, 0.5), (-0.05, 0.05), (-0.1, 0.1))`` |
-| ``gaps`` | ``terrain="gaps"``, ``terrain_difficulty=(0.3, 0.7)``, the same forward commands |
+| ``stones`` | ``terrain="stones"``, ``terrain_difficulty=(0.3, 0.7)`` (drawn per episode), forward commands ``command_range=((0.2, 0.5), (-0.05, 0.05), (-0.1, 0.1))``, ``track_nominal=False`` |
+| ``gaps`` | ``terrain="gaps"``, ``terrain_difficulty=(0.3, 0.7)``, the same forward commands, ``track_nominal=False`` |
+
+On a terrain a foothold is a place on a stone, so the terrain suites hold the world target
+chosen at the decision (``track_nominal=False``): with the default, the controller re-adds
+the offset to its re-computed heuristic foothold at every cycle of the swing and the foot
+lands centimetres from the chosen point (measured, stones d = 0.3, 0.3 m/s, 4 s, seeds
+0-3: ``heuristic-snap`` walked 3/4 with the target held, 0/4 without, like ``heuristic``).
 
 ``all`` means every flat-ground suite (``flat`` to ``wide``): the terrain suites
 (:data:`TERRAIN_SUITES`) add the height scan to the observation (167 entries instead of 67),
@@ -27,9 +33,9 @@ SUITES: dict[str, dict] = {
     "heavy": {"added_mass_range": (0.3, 0.8)},
     "wide": {"command_range": ((-0.3, 1.0), (-0.5, 0.5), (-0.78, 0.78)), "command_change_prob": 0.3},
     "stones": {"terrain": "stones", "terrain_difficulty": (0.3, 0.7),
-               "command_range": ((0.2, 0.5), (-0.05, 0.05), (-0.1, 0.1))},
+               "command_range": ((0.2, 0.5), (-0.05, 0.05), (-0.1, 0.1)), "track_nominal": False},
     "gaps": {"terrain": "gaps", "terrain_difficulty": (0.3, 0.7),
-             "command_range": ((0.2, 0.5), (-0.05, 0.05), (-0.1, 0.1))},
+             "command_range": ((0.2, 0.5), (-0.05, 0.05), (-0.1, 0.1)), "track_nominal": False},
 }
 #: Suites off flat ground, left out of ``all`` (their observation has the height scan).
 TERRAIN_SUITES = ("stones", "gaps")
