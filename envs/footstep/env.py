@@ -93,7 +93,9 @@ class Solo12FootstepEnv(gym.Env):
     the 1 kHz stance/swing leg control; the force MPC also plans with the policy's
     footholds. The robot must track a random velocity command
     ``(vx, vy, wz)`` (horizontal frame) without falling, under optional pushes, friction and
-    added-mass randomisation.
+    added-mass randomisation, on flat ground or on a seeded terrain (``terrain="stones"`` or
+    ``"gaps"``, :mod:`envs.terrain`: walkable tops at z = 0, pits 0.25 m deep between them)
+    drawn anew each episode.
 
     Two decision modes (``decision``):
 
@@ -145,9 +147,11 @@ class Solo12FootstepEnv(gym.Env):
     :meth:`nominal_footholds` and :meth:`settable_feet` (the feet the next action sets).
 
     ## Observation Space
-    The observation space is a `Box(low, high, (67,), float32)` (``low``/``high`` are ±1 or
-    0/1 where the entry is bounded, ±inf elsewhere); :data:`OBS_LAYOUT` maps names to slices.
-    Feet are ordered FL, FR, HL, HR; joints HAA, HFE, KFE per leg.
+    The observation space is a `Box(low, high, (67,), float32)` on flat ground and
+    `Box(low, high, (167,), float32)` on a terrain (the height scan appended) (``low``/``high``
+    are ±1, 0/1 or −1/0 where the entry is bounded, ±inf elsewhere); :data:`OBS_LAYOUT` maps
+    names to slices (``envs.footstep.observation.OBS_FIELDS`` and ``TERRAIN_OBS_FIELDS``:
+    the sizes they are derived from). Feet are ordered FL, FR, HL, HR; joints HAA, HFE, KFE per leg.
 
     | Num | Observation | Min | Max | Frame | Unit |
     |-----|-------------|-----|-----|-------|------|
@@ -163,6 +167,7 @@ class Solo12FootstepEnv(gym.Env):
     | 53–54 | gait phase ``(sin, cos)(2π·node/N)`` of the next MPC cycle | -1 | 1 | – | – |
     | 55–58 | feet of the next lift-off event (at the next MPC cycle or later) | 0 | 1 | – | – |
     | 59–66 | previous action (clipped; zeros after reset) | -1 | 1 | – | – |
+    | 67–166 | *terrain only* (``"height_scan"``): ground height / pit depth (0 on a top, −1 in a pit) on a 5 × 5 grid, 4 cm apart (±8 cm), centred on each foot's nominal foothold of the next decision (``info["nominal_footholds"]``); 25 per foot, feet in order, each foot's points x-major (x forward, then y left; ``observation.SCAN_OFFSETS``) | -1 | 0 | yaw-aligned base frame (grid), world (height) | pit depths |
 
     ## Rewards
     ``reward = Σ_k weight_k · term_k``; the weighted terms are in ``info["reward_terms"]``
@@ -198,13 +203,20 @@ class Solo12FootstepEnv(gym.Env):
     - ground friction ``U(friction_range)`` (``Solo12Sim.set_friction``);
     - added base mass ``U(added_mass_range)`` kg (the simulator is rebuilt when it changes;
       the controller is *not* told: its MPC keeps the nominal mass);
+    - on a terrain: its difficulty ``U(terrain_difficulty)`` (or the given number) and its
+      seed; the terrain is ``make_terrain(terrain, difficulty, seed)`` (:attr:`terrain`), the
+      robot starts on its platform, and the simulator is rebuilt with it (~0.1 s; a reset to
+      the same terrain restores the saved world instead). These two are drawn from their own
+      sub-stream and only off flat ground, so the other draws are those of flat ground with
+      the same seed;
     - pushes: the first after ``U(push_interval_range)`` s, then one every
       ``U(push_interval_range)`` s; horizontal impulse of magnitude ``U(push_impulse_range)``
       N·s in a uniformly random direction, applied to the base over one 1 ms tick (times on
       the 1 ms grid). No pushes when ``push_impulse_range == (0, 0)``.
 
     ``info["scenario"]`` records it all (initial command, command changes ``(t, vx, vy,
-    wz)``, friction, added mass, pushes ``(t, ix, iy)``, joint noise), a function of the seed
+    wz)``, friction, added mass, pushes ``(t, ix, iy)``, joint noise and, on a terrain only,
+    ``terrain``, ``terrain_difficulty``, ``terrain_seed``), a function of the seed
     only: it does not depend on the actions or on ``decision``, so evaluations can show that
     policies met identical scenarios (:class:`envs.footstep.scenario.Scenario`, also
     :attr:`scenario`). ``reset(options={"command": (vx, vy, wz)})`` overrides the initial
@@ -215,8 +227,10 @@ class Solo12FootstepEnv(gym.Env):
     ## Episode End
     ### Termination
     The robot falls (:func:`envs.walking.is_fallen`, checked every 10 ms of simulation): base
-    below 0.12 m, ``|roll|`` or ``|pitch|`` above 0.6 rad, or a non-foot link touching the
-    ground. The step stops at the fall.
+    below 0.12 m, ``|roll|`` or ``|pitch|`` above 0.6 rad, a non-foot link touching the
+    ground or, on a terrain, a foot in a pit: its sole more than 2 cm below the walkable tops
+    (``envs.walking.BELOW_GROUND``; more than the foot's 1.7 cm radius, so no edge carries it),
+    ``info["fall_cause"] == "pit"``, checked first. The step stops at the fall.
 
     ### Truncation
     At ``episode_seconds`` (default 10 s): the registered ``max_episode_steps`` is 62
@@ -250,6 +264,8 @@ class Solo12FootstepEnv(gym.Env):
     | ``tracking_sigma`` | (float, float) | ``(0.05, 0.1)`` | ``σ_lin`` ((m/s)²), ``σ_yaw`` ((rad/s)²) of the tracking terms, > 0 |
     | ``render_mode`` | str or None | ``None`` | ``"rgb_array"`` (320×240 headless camera following the robot, footholds drawn) or ``"human"`` (PyBullet GUI) |
     | ``controller_config`` | ControllerConfig or None | ``None`` | controller parameters (default ``ControllerConfig(force_params=None)``: the force MPC plans with the footstep MPC's cost, footholds fixed, see :class:`envs.controller.ControllerConfig`); ``planner`` must be ``"heuristic"`` and the gait must lift feet off |
+    | ``terrain`` | str | ``"flat"`` | ground: ``"flat"`` (the infinite plane; the observation has 67 entries), ``"stones"`` or ``"gaps"`` (:mod:`envs.terrain`, a new layout each episode; the height scan is appended) |
+    | ``terrain_difficulty`` | float or (min, max) | ``0.5`` | terrain difficulty in [0, 1], or a range within [0, 1] drawn from per episode; ignored on flat ground |
     | ``track_nominal`` | bool | ``True`` | the chosen offset of a foot in the air is re-applied, at every MPC cycle until its target locks, to the heuristic foothold re-computed from the measured state (the action stays *relative to the feedback reference* while the swing unfolds); ``False``: the world target is fixed at the decision |
 
     Invalid values raise ``ValueError`` naming the argument (``min > max`` included);
@@ -269,7 +285,10 @@ class Solo12FootstepEnv(gym.Env):
       first cycle uses node 0 without advancing); the ``info`` timings below are already
       those of the next cycle.
     - ``env.unwrapped.sim``: the :class:`~envs.sim.Solo12Sim` (``state()``, ``contacts()``,
-      ``foot_positions()``, ...); rebuilt on reset when the added mass changes.
+      ``foot_positions()``, ...); rebuilt on reset when the added mass or the terrain changes.
+    - ``env.unwrapped.terrain``: the episode's :class:`~envs.terrain.Terrain` (the flat one
+      on flat ground, whose ``regions`` and ``regions_near`` are ``None``): the walkable
+      regions for planners (:class:`agents.HeuristicSnapPolicy` snaps onto them).
     - In worker processes started by spawn or forkserver (SB3's ``SubprocVecEnv``), make
       the env as ``gym.make("envs:Solo12Footstep-v0")`` so that the worker imports the
       package that registers it.
@@ -283,9 +302,12 @@ class Solo12FootstepEnv(gym.Env):
       ``"t"`` simulated time; ``"scenario"``. ``step`` adds ``"reward_terms"``,
       ``"reward_raw"``, ``"action_clipped"``, ``"pushes_applied"`` (``(t, ix, iy)`` applied
       during the step), ``"fallen"``, ``"fall_cause"`` (:func:`envs.walking.fall_cause`:
-      ``"height"``, ``"roll"``, ``"pitch"``, ``"contact:<link>"``; ``None`` without a fall),
-      ``"torque_saturation"`` (fraction of joint-ticks of the step at the torque limit),
-      ``"decision_ticks"``.
+      ``"pit"`` (terrain only), ``"height"``, ``"roll"``, ``"pitch"``, ``"contact:<link>"``;
+      ``None`` without a fall), ``"torque_saturation"`` (fraction of joint-ticks of the step
+      at the torque limit), ``"decision_ticks"``; on a terrain only (flat ground's ``info``
+      is unchanged) also ``"feet_below_ground"`` (4,) bool, each foot's sole more than 2 cm
+      below the walkable tops in the state the step ends in, and
+      ``"feet_below_ground_ticks"`` (4,) int, how many of the step's ticks ended with it so.
 
     A planner policy computes world footholds and converts them::
 
