@@ -17,10 +17,12 @@ from .footstep import (
     OBS_LAYOUT,
     OBS_SIZE,
     Scenario,
+    TERRAIN_OBS_FIELDS,
+    TERRAIN_OBS_SIZE,
     Solo12FootstepEnv,
     check_command_option,
     sample_scenario,
 )
 
 __all__ = ["DECISIONS", "DEFAULT_REWARD_WEIGHTS", "OBS_FIELDS", "OBS_LAYOUT", "OBS_SIZE", "Scenario",
-           "Solo12FootstepEnv", "check_command_option", "sample_scenario"]
+           "Solo12FootstepEnv", "TERRAIN_OBS_FIELDS", "TERRAIN_OBS_SIZE", "check_command_option", "sample_scenario"]

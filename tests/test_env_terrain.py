@@ -285,3 +285,12 @@ def test_walk_terrain_bad_input_is_one_line_and_exit_2(argv, message, capsys):
     assert main(["walk", "--duration", "0.1", "--quiet"] + argv) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and message in err
+
+
+def test_collect_metadata_keeps_the_terrain_kind():
+    from train.collect import scenario_metadata
+
+    meta = scenario_metadata({"command": (0.3, 0.0, 0.0), "pushes": (), "terrain": "gaps",
+                              "terrain_difficulty": 0.4, "terrain_seed": 12})
+    assert meta["scenario/terrain"] == "gaps" and meta["scenario/terrain_difficulty"] == 0.4
+    assert meta["scenario/terrain_seed"] == 12 and meta["scenario/pushes"].shape == (0, 3)

@@ -389,10 +389,14 @@ def collection_entry(args, seeds) -> dict:
 
 def scenario_metadata(scenario: dict) -> dict:
     """An episode's scenario as HDF5 attributes (``scenario/<key>``; Minari's
-    ``get_episode_metadata`` gives them back as ``meta["scenario"][key]``)."""
+    ``get_episode_metadata`` gives them back as ``meta["scenario"][key]``): numbers as
+    float64 arrays, the terrain kind as a string."""
     width = {"pushes": 3, "command_changes": 4}
     out = {}
     for key, value in scenario.items():
+        if isinstance(value, str):
+            out[f"scenario/{key}"] = value
+            continue
         arr = np.asarray(value, dtype=np.float64)
         if key in width and arr.size == 0:
             arr = arr.reshape(0, width[key])
