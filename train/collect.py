@@ -59,7 +59,7 @@ import numpy as np
 from .checks import check_number
 from .distributed import WorkerDied, add_backend_args, backend_from_args, session
 from .jsonio import to_jsonable
-from .suites import make_env, parse_env_kwargs
+from .suites import SUITES, make_env, parse_env_kwargs
 
 ENV_ID = "envs:Solo12Footstep-v0"
 INFO_KEYS = {  # key -> (shape, dtype, fill of the final entry)
@@ -260,7 +260,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=int, default=10, help="episodes to collect (default 10)")
     parser.add_argument("--seed", type=int, default=0, help="lowest episode seed (default 0)")
     parser.add_argument("--suite", default="flat", metavar="SUITE",
-                        help="scenario suite of train/suites.py: flat, pushes, low-friction, heavy (default flat)")
+                        help=f"scenario suite of train/suites.py: {', '.join(SUITES)} (default flat)")
     parser.add_argument("--env-kwargs", default=None, metavar="JSON", help="env kwargs overriding the suite's")
     add_backend_args(parser, num_workers=True)
     parser.add_argument("--resume", action="store_true",
@@ -389,10 +389,14 @@ def collection_entry(args, seeds) -> dict:
 
 def scenario_metadata(scenario: dict) -> dict:
     """An episode's scenario as HDF5 attributes (``scenario/<key>``; Minari's
-    ``get_episode_metadata`` gives them back as ``meta["scenario"][key]``)."""
+    ``get_episode_metadata`` gives them back as ``meta["scenario"][key]``): numbers as
+    float64 arrays, the terrain kind as a string."""
     width = {"pushes": 3, "command_changes": 4}
     out = {}
     for key, value in scenario.items():
+        if isinstance(value, str):
+            out[f"scenario/{key}"] = value
+            continue
         arr = np.asarray(value, dtype=np.float64)
         if key in width and arr.size == 0:
             arr = arr.reshape(0, width[key])

@@ -24,15 +24,18 @@ from ..controller import COMMAND_LIMITS, ControllerConfig, LocomotionController
 from ..kinematics import Kinematics, yaw_from_quat
 from ..robot_model import STANDING_Q
 from ..sim import MAX_PUSH_IMPULSE, Solo12Sim
-from ..validation import check_range, check_scalar, check_vector
-from ..walking import fall_cause, is_fallen
+from ..terrain import KINDS as TERRAINS
+from ..terrain import Terrain
+from ..validation import check_range, check_scalar, check_vector, is_real_number
+from ..walking import fall_cause, feet_below_ground, is_fallen
 from .gait_tables import GaitTables
-from .observation import OBS_LAYOUT, build_observation, observation_space
+from .observation import OBS_LAYOUT, build_observation, height_scan, observation_space
 from .render import HumanView, render_rgb
 from .reward import DEFAULT_REWARD_WEIGHTS, check_reward_weights, raw_terms, weighted_reward
 from .scenario import Scenario, sample_scenario
 
-__all__ = ["DECISIONS", "DEFAULT_REWARD_WEIGHTS", "OBS_LAYOUT", "Solo12FootstepEnv", "check_command_option"]
+__all__ = ["DECISIONS", "DEFAULT_REWARD_WEIGHTS", "OBS_LAYOUT", "TERRAINS", "Solo12FootstepEnv", "check_command_option",
+           "check_terrain_difficulty"]
 
 #: Accepted values of ``decision``.
 DECISIONS = ("step", "cycle")
@@ -49,6 +52,19 @@ def check_command_option(value) -> np.ndarray:
     if np.any(np.abs(cmd) > np.array(COMMAND_LIMITS)):
         raise ValueError(f'options["command"] must be {what}, got {tuple(cmd.tolist())}')
     return cmd
+
+
+def check_terrain_difficulty(value) -> tuple[float, float]:
+    """``terrain_difficulty``: a number in [0, 1] (→ ``(d, d)``) or a ``(min, max)`` pair
+    within [0, 1], as a ``(min, max)`` tuple of floats."""
+    if is_real_number(value):
+        d = check_scalar("terrain_difficulty", value, 0.0, 1.0)
+        return d, d
+    try:
+        return check_range("terrain_difficulty", value, 0.0, 1.0)
+    except ValueError:
+        raise ValueError(f"terrain_difficulty must be a number in [0, 1] or a (min, max) pair within [0, 1] "
+                         f"(min <= max), got {value!r}") from None
 
 
 def _check_reset_options(options) -> np.ndarray | None:
@@ -77,7 +93,9 @@ class Solo12FootstepEnv(gym.Env):
     the 1 kHz stance/swing leg control; the force MPC also plans with the policy's
     footholds. The robot must track a random velocity command
     ``(vx, vy, wz)`` (horizontal frame) without falling, under optional pushes, friction and
-    added-mass randomisation.
+    added-mass randomisation, on flat ground or on a seeded terrain (``terrain="stones"`` or
+    ``"gaps"``, :mod:`envs.terrain`: walkable tops at z = 0, pits 0.25 m deep between them)
+    drawn anew each episode.
 
     Two decision modes (``decision``):
 
@@ -129,9 +147,11 @@ class Solo12FootstepEnv(gym.Env):
     :meth:`nominal_footholds` and :meth:`settable_feet` (the feet the next action sets).
 
     ## Observation Space
-    The observation space is a `Box(low, high, (67,), float32)` (``low``/``high`` are ±1 or
-    0/1 where the entry is bounded, ±inf elsewhere); :data:`OBS_LAYOUT` maps names to slices.
-    Feet are ordered FL, FR, HL, HR; joints HAA, HFE, KFE per leg.
+    The observation space is a `Box(low, high, (67,), float32)` on flat ground and
+    `Box(low, high, (167,), float32)` on a terrain (the height scan appended) (``low``/``high``
+    are ±1, 0/1 or −1/0 where the entry is bounded, ±inf elsewhere); :data:`OBS_LAYOUT` maps
+    names to slices (``envs.footstep.observation.OBS_FIELDS`` and ``TERRAIN_OBS_FIELDS``:
+    the sizes they are derived from). Feet are ordered FL, FR, HL, HR; joints HAA, HFE, KFE per leg.
 
     | Num | Observation | Min | Max | Frame | Unit |
     |-----|-------------|-----|-----|-------|------|
@@ -147,6 +167,7 @@ class Solo12FootstepEnv(gym.Env):
     | 53–54 | gait phase ``(sin, cos)(2π·node/N)`` of the next MPC cycle | -1 | 1 | – | – |
     | 55–58 | feet of the next lift-off event (at the next MPC cycle or later) | 0 | 1 | – | – |
     | 59–66 | previous action (clipped; zeros after reset) | -1 | 1 | – | – |
+    | 67–166 | *terrain only* (``"height_scan"``): ground height / pit depth (0 on a top, −1 in a pit) on a 5 × 5 grid, 4 cm apart (±8 cm), centred on each foot's nominal foothold of the next decision (``info["nominal_footholds"]``); 25 per foot, feet in order, each foot's points x-major (x forward, then y left; ``observation.SCAN_OFFSETS``) | -1 | 0 | yaw-aligned base frame (grid), world (height) | pit depths |
 
     ## Rewards
     ``reward = Σ_k weight_k · term_k``; the weighted terms are in ``info["reward_terms"]``
@@ -182,13 +203,20 @@ class Solo12FootstepEnv(gym.Env):
     - ground friction ``U(friction_range)`` (``Solo12Sim.set_friction``);
     - added base mass ``U(added_mass_range)`` kg (the simulator is rebuilt when it changes;
       the controller is *not* told: its MPC keeps the nominal mass);
+    - on a terrain: its difficulty ``U(terrain_difficulty)`` (or the given number) and its
+      seed; the terrain is ``make_terrain(terrain, difficulty, seed)`` (:attr:`terrain`), the
+      robot starts on its platform, and the simulator is rebuilt with it (~0.1 s; a reset to
+      the same terrain restores the saved world instead). These two are drawn from their own
+      sub-stream and only off flat ground, so the other draws are those of flat ground with
+      the same seed;
     - pushes: the first after ``U(push_interval_range)`` s, then one every
       ``U(push_interval_range)`` s; horizontal impulse of magnitude ``U(push_impulse_range)``
       N·s in a uniformly random direction, applied to the base over one 1 ms tick (times on
       the 1 ms grid). No pushes when ``push_impulse_range == (0, 0)``.
 
     ``info["scenario"]`` records it all (initial command, command changes ``(t, vx, vy,
-    wz)``, friction, added mass, pushes ``(t, ix, iy)``, joint noise), a function of the seed
+    wz)``, friction, added mass, pushes ``(t, ix, iy)``, joint noise and, on a terrain only,
+    ``terrain``, ``terrain_difficulty``, ``terrain_seed``), a function of the seed
     only: it does not depend on the actions or on ``decision``, so evaluations can show that
     policies met identical scenarios (:class:`envs.footstep.scenario.Scenario`, also
     :attr:`scenario`). ``reset(options={"command": (vx, vy, wz)})`` overrides the initial
@@ -199,8 +227,10 @@ class Solo12FootstepEnv(gym.Env):
     ## Episode End
     ### Termination
     The robot falls (:func:`envs.walking.is_fallen`, checked every 10 ms of simulation): base
-    below 0.12 m, ``|roll|`` or ``|pitch|`` above 0.6 rad, or a non-foot link touching the
-    ground. The step stops at the fall.
+    below 0.12 m, ``|roll|`` or ``|pitch|`` above 0.6 rad, a non-foot link touching the
+    ground or, on a terrain, a foot in a pit: its sole more than 2 cm below the walkable tops
+    (``envs.walking.BELOW_GROUND``; more than the foot's 1.7 cm radius, so no edge carries it),
+    ``info["fall_cause"] == "pit"``, checked first. The step stops at the fall.
 
     ### Truncation
     At ``episode_seconds`` (default 10 s): the registered ``max_episode_steps`` is 62
@@ -234,6 +264,8 @@ class Solo12FootstepEnv(gym.Env):
     | ``tracking_sigma`` | (float, float) | ``(0.05, 0.1)`` | ``σ_lin`` ((m/s)²), ``σ_yaw`` ((rad/s)²) of the tracking terms, > 0 |
     | ``render_mode`` | str or None | ``None`` | ``"rgb_array"`` (320×240 headless camera following the robot, footholds drawn) or ``"human"`` (PyBullet GUI) |
     | ``controller_config`` | ControllerConfig or None | ``None`` | controller parameters (default ``ControllerConfig(force_params=None)``: the force MPC plans with the footstep MPC's cost, footholds fixed, see :class:`envs.controller.ControllerConfig`); ``planner`` must be ``"heuristic"`` and the gait must lift feet off |
+    | ``terrain`` | str | ``"flat"`` | ground: ``"flat"`` (the infinite plane; the observation has 67 entries), ``"stones"`` or ``"gaps"`` (:mod:`envs.terrain`, a new layout each episode; the height scan is appended) |
+    | ``terrain_difficulty`` | float or (min, max) | ``0.5`` | terrain difficulty in [0, 1], or a range within [0, 1] drawn from per episode; ignored on flat ground |
     | ``track_nominal`` | bool | ``True`` | the chosen offset of a foot in the air is re-applied, at every MPC cycle until its target locks, to the heuristic foothold re-computed from the measured state (the action stays *relative to the feedback reference* while the swing unfolds); ``False``: the world target is fixed at the decision |
 
     Invalid values raise ``ValueError`` naming the argument (``min > max`` included);
@@ -253,7 +285,10 @@ class Solo12FootstepEnv(gym.Env):
       first cycle uses node 0 without advancing); the ``info`` timings below are already
       those of the next cycle.
     - ``env.unwrapped.sim``: the :class:`~envs.sim.Solo12Sim` (``state()``, ``contacts()``,
-      ``foot_positions()``, ...); rebuilt on reset when the added mass changes.
+      ``foot_positions()``, ...); rebuilt on reset when the added mass or the terrain changes.
+    - ``env.unwrapped.terrain``: the episode's :class:`~envs.terrain.Terrain` (the flat one
+      on flat ground, whose ``regions`` and ``regions_near`` are ``None``): the walkable
+      regions for planners (:class:`agents.HeuristicSnapPolicy` snaps onto them).
     - In worker processes started by spawn or forkserver (SB3's ``SubprocVecEnv``), make
       the env as ``gym.make("envs:Solo12Footstep-v0")`` so that the worker imports the
       package that registers it.
@@ -267,9 +302,12 @@ class Solo12FootstepEnv(gym.Env):
       ``"t"`` simulated time; ``"scenario"``. ``step`` adds ``"reward_terms"``,
       ``"reward_raw"``, ``"action_clipped"``, ``"pushes_applied"`` (``(t, ix, iy)`` applied
       during the step), ``"fallen"``, ``"fall_cause"`` (:func:`envs.walking.fall_cause`:
-      ``"height"``, ``"roll"``, ``"pitch"``, ``"contact:<link>"``; ``None`` without a fall),
-      ``"torque_saturation"`` (fraction of joint-ticks of the step at the torque limit),
-      ``"decision_ticks"``.
+      ``"pit"`` (terrain only), ``"height"``, ``"roll"``, ``"pitch"``, ``"contact:<link>"``;
+      ``None`` without a fall), ``"torque_saturation"`` (fraction of joint-ticks of the step
+      at the torque limit), ``"decision_ticks"``; on a terrain only (flat ground's ``info``
+      is unchanged) also ``"feet_below_ground"`` (4,) bool, each foot's sole more than 2 cm
+      below the walkable tops in the state the step ends in, and
+      ``"feet_below_ground_ticks"`` (4,) int, how many of the step's ticks ended with it so.
 
     A planner policy computes world footholds and converts them::
 
@@ -303,6 +341,8 @@ class Solo12FootstepEnv(gym.Env):
         render_mode: str | None = None,
         controller_config: ControllerConfig | None = None,
         track_nominal: bool = True,
+        terrain: str = "flat",
+        terrain_difficulty=0.5,
     ) -> None:
         self._sim: Solo12Sim | None = None  # first, so close() works if validation fails
         self.track_nominal = bool(track_nominal)
@@ -311,6 +351,10 @@ class Solo12FootstepEnv(gym.Env):
             raise ValueError(f"decision must be one of {DECISIONS}, got {decision!r}")
         if collision not in ("lean", "mesh"):
             raise ValueError(f"collision must be one of ('lean', 'mesh'), got {collision!r}")
+        if not isinstance(terrain, str) or terrain not in TERRAINS:
+            raise ValueError(f"terrain must be one of {TERRAINS}, got {terrain!r}")
+        self.terrain_kind = terrain
+        self.terrain_difficulty = check_terrain_difficulty(terrain_difficulty)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
                              f"got {render_mode!r}")
@@ -371,13 +415,14 @@ class Solo12FootstepEnv(gym.Env):
 
         # ---------------------------------------------------------------- spaces
         self.action_space = spaces.Box(-1.0, 1.0, shape=(8,), dtype=np.float32)
-        self.observation_space = observation_space()
+        self.observation_space = observation_space(terrain=terrain != "flat")
 
         # ---------------------------------------------------------------- runtime state
         self._kin_ctrl = Kinematics()   # shared by the per-episode controllers
         self._kin_obs = Kinematics()    # observation / nominal footholds
         self._ctrl: LocomotionController | None = None
-        self._sim_added_mass: float | None = None
+        self._sim_key: tuple | None = None   # (added mass, terrain) the simulator was built with
+        self._terrain: Terrain | None = None
         self._snapshot = -1
         self._ready = False
         self._ended: str | None = None   # why the episode ended ("terminated ..."), None while it runs
@@ -396,6 +441,14 @@ class Solo12FootstepEnv(gym.Env):
     def sim(self) -> Solo12Sim | None:
         """The :class:`~envs.sim.Solo12Sim` (rebuilt at reset when the added mass changes)."""
         return self._sim
+
+    @property
+    def terrain(self) -> Terrain | None:
+        """The episode's :class:`~envs.terrain.Terrain` (None before reset): the flat one on
+        flat ground (its ``regions`` are ``None``), else
+        ``make_terrain(terrain, scenario.terrain_difficulty, scenario.terrain_seed)``, what
+        planner policies read the walkable regions from."""
+        return self._terrain
 
     @property
     def scenario(self) -> Scenario | None:
@@ -424,9 +477,11 @@ class Solo12FootstepEnv(gym.Env):
             command_change_prob=self.command_change_prob, push_impulse_range=self.push_impulse_range,
             push_interval_range=self.push_interval_range, friction_range=self.friction_range,
             added_mass_range=self.added_mass_range, init_noise=self.init_noise, dt=self._dt,
-            episode_seconds=self.episode_seconds, command=command_override)
+            episode_seconds=self.episode_seconds, command=command_override, terrain=self.terrain_kind,
+            terrain_difficulty_range=self.terrain_difficulty)
         self._scenario = scen
-        self._build_or_restore_sim(scen.added_mass)
+        self._terrain = scen.make_terrain()
+        self._build_or_restore_sim(scen.added_mass, None if self._terrain.is_flat else self._terrain)
         sim = self._sim
         sim.set_friction(scen.friction)
         state = sim.reset(q=np.asarray(STANDING_Q) + np.asarray(scen.joint_noise))
@@ -457,19 +512,24 @@ class Solo12FootstepEnv(gym.Env):
             self._render_human()
         return self._observation(), self._decision_info()
 
-    def _build_or_restore_sim(self, added_mass: float) -> None:
-        if self._sim is not None and self._sim_added_mass == added_mass:
+    def _build_or_restore_sim(self, added_mass: float, terrain: Terrain | None) -> None:
+        key = (added_mass, terrain)
+        if self._sim is not None and self._sim_key == key:
             # Back to the saved just-built world: no contact caches or solver warm starts
             # from the previous episode, so a reset is as reproducible as a fresh env.
             p.restoreState(self._snapshot, physicsClientId=self._sim.client)
             return
         if self._sim is not None:
-            self._sim.close()  # the added mass is fixed at construction: rebuild
+            # The added mass is fixed at construction, and a new terrain body in the old
+            # world would not be that of a fresh env (body order, contact caches): rebuild.
+            # Closing the client drops the previous terrain body with it. Measured ~0.1 s a
+            # rebuild (a terrain is a new one each episode) against 5-10 s an episode.
+            self._sim.close()
             self._sim = None
         cfg = self.controller_config
         self._sim = Solo12Sim(gui=self.render_mode == "human", collision=self.collision, dt=cfg.dt,
-                              torque_limit=cfg.torque_limit, added_mass=added_mass)
-        self._sim_added_mass = added_mass
+                              torque_limit=cfg.torque_limit, added_mass=added_mass, terrain=terrain)
+        self._sim_key = key
         self._snapshot = p.saveState(physicsClientId=self._sim.client)
         self._human.forget_markers()
 
@@ -519,6 +579,12 @@ class Solo12FootstepEnv(gym.Env):
             torque_saturation=rec["torque_saturation"],
             decision_ticks=rec["ticks"],
         )
+        if not self._terrain.is_flat:
+            # In the state the decision ends in, and over the states after each of its ticks
+            # (the tick log holds the states before them: drop the first, add the last).
+            below = feet_below_ground(self._kin_obs.foot_pos[:, 2])
+            info.update(feet_below_ground=below,
+                        feet_below_ground_ticks=feet_below_ground(rec["foot_z"][1:]).sum(axis=0) + below)
         if self.render_mode == "human":
             self._render_human()
         return obs, reward, bool(fallen), bool(truncated), info
@@ -561,6 +627,7 @@ class Solo12FootstepEnv(gym.Env):
         tau_log = np.empty((n_ticks, 12))
         dq = np.empty((n_ticks, 12))
         cmd = np.empty((n_ticks, 3))
+        foot_z = np.empty((n_ticks, 4))
         applied = []
         state = self._state
         fallen = False
@@ -590,6 +657,7 @@ class Solo12FootstepEnv(gym.Env):
             tau_log[j] = tau
             dq[j] = state.dq
             cmd[j] = ctrl.current_command()
+            foot_z[j] = kin.foot_pos[:, 2]
             sim.step(tau)
             self._tick = tick + 1
             state = sim.state()
@@ -605,7 +673,7 @@ class Solo12FootstepEnv(gym.Env):
                 "torque_saturation": float(saturated.mean()) if n else 0.0,
                 "quat": quat[sl], "lin": lin[sl], "wz": wz[sl], "com_z": com_z[sl],
                 "foot_v": foot_v[sl], "stance": stance[sl], "power": np.abs(tau_log[sl] * dq[sl]).sum(axis=1),
-                "cmd": cmd[sl],
+                "cmd": cmd[sl], "foot_z": foot_z[sl],
                 "pushes": tuple(applied), "fallen": fallen, "ticks": n}
 
     # ======================================================================= decisions
@@ -755,8 +823,10 @@ class Solo12FootstepEnv(gym.Env):
     # ======================================================================= observation
     def _observation(self) -> np.ndarray:
         # self._kin_obs was updated on self._state by _prepare_decision
+        scan = None if self._terrain.is_flat else height_scan(self._terrain, self._nominal, self._yaw)
         return build_observation(self._state, self._kin_obs, self._command, self._sim.contacts().foot_contact,
-                                 self._k0, self._gait.N, self._gait.next_event[self._k0], self._prev_action)
+                                 self._k0, self._gait.N, self._gait.next_event[self._k0], self._prev_action,
+                                 scan=scan)
 
     def _decision_info(self) -> dict:
         ctrl = self._ctrl
