@@ -172,13 +172,17 @@ class HeuristicSnapPolicy(PlannerPolicy):
     correction at the decision, not a target the swing holds.
 
     :param env: a gym env or an in-process VecEnv.
-    :param margin: inward shrink of the regions (m), in [0, 0.05].
+    :param margin: inward shrink of the regions (m), in [0, 0.05]; ``None``: the margin the
+        MPC expert lands with (the env controller's ``mpc_params.m_region``), so both
+        baselines aim at the same safe area.
     """
 
-    def __init__(self, env, margin: float = 0.02):
+    def __init__(self, env, margin: float | None = None):
         super().__init__(env)
         from envs.validation import check_scalar
 
+        if margin is None:
+            margin = self._envs[0].controller_config.mpc_params.m_region
         self.margin = check_scalar("margin", margin, 0.0, 0.05)
 
     def _footholds(self, j, env):

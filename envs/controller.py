@@ -108,6 +108,10 @@ MPC_PLANNER_W_STATE = (20.0, 20.0, 40.0, 4.0, 5.0, 4.0, 0.675, 1.2, 2.0, 0.05, 0
 #: from the hip, and put a hind foot under the trunk's centre line, where it slipped and the
 #: trot rolled over its support diagonal.
 MPC_PLANNER_REACH = (0.15, 0.12, 0.04)
+#: Region margin of the footstep MPC on terrain (``MPCParams.m_region``): the foot's radius
+#: (1.7 cm) plus the landing error of the swing (up to ~2–3 cm off the target). With the
+#: bare 2 cm, feet landed at stone edges and slipped off (a hind shin on the edge).
+MPC_PLANNER_REGION_MARGIN = 0.04
 
 #: State weights of the heuristic planner's force MPC (``docs/robot.md``: z 400, yaw 100,
 #: roll/pitch 0.0625). Weighing roll/pitch 1–4 made it recover a 2 N·s forward push at
@@ -200,7 +204,7 @@ class ControllerConfig:
         sqp_fallback=True, w_state=FORCE_PLANNER_W_STATE))
     mpc_params: MPCParams = field(default_factory=lambda: MPCParams(
         w_state=MPC_PLANNER_W_STATE, w_shoulder=(0.9, 1.6), t_freeze=0.08, friction="constraint",
-        sqp_fallback=True, reach=MPC_PLANNER_REACH))
+        sqp_fallback=True, reach=MPC_PLANNER_REACH, m_region=MPC_PLANNER_REGION_MARGIN))
     mpc_iterations: int = 1
     shoulder_shift: bool = True
 

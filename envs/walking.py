@@ -192,10 +192,8 @@ def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: floa
                     added_mass=added_mass, terrain=terrain)
     try:
         kin = Kinematics()
-        # Hook for terrain-aware planning: the controller plans blind here. The mpc planner's
-        # foothold regions (terrain.regions_near around the base, FootstepMPC.solve(...,
-        # regions=...)) are to be handed to the controller at this point.
-        ctrl = LocomotionController(cfg, kin)
+        # The mpc planner lands on the terrain's walkable regions; the heuristic stays blind.
+        ctrl = LocomotionController(cfg, kin, terrain=terrain)
         if joint_noise is None:
             q0 = sim.reset().q + rng.uniform(-0.01, 0.01, 12)
         else:

@@ -487,7 +487,10 @@ class Solo12FootstepEnv(gym.Env):
         state = sim.reset(q=np.asarray(STANDING_Q) + np.asarray(scen.joint_noise))
         # A fresh controller per episode: its OSQP workspaces keep their state (iterates,
         # step size rho) across solves, so reusing them would make episodes depend on history.
-        self._ctrl = LocomotionController(self.controller_config, self._kin_ctrl)
+        # Its terrain is for planners that read it (MPCExpert's regions); the env's own
+        # heuristic planner stays blind.
+        self._ctrl = LocomotionController(self.controller_config, self._kin_ctrl,
+                                          terrain=None if self._terrain.is_flat else self._terrain)
         self._ctrl.reset(state)
         self._command = np.array(scen.command, dtype=float)
         self._ctrl.set_command(self._command, ramp=True)
