@@ -201,7 +201,8 @@ class MPCExpert(PlannerPolicy):
     the next cycle (:func:`agents.planning.decision_context`: x0, gait horizon, feet,
     anchor-corrected references, heuristic-shifted shoulders, ``feet_last`` = held targets
     when a swinging foot lands within ``t_freeze``) and takes, per foot, its first planned
-    landing. A failed solve (``plan.fallback``) falls back to the heuristic footholds.
+    landing. A failed solve (``plan.fallback``) falls back to the heuristic footholds (moved
+    onto the nearest walkable region on terrain, :func:`snap_to_regions`).
 
     :param env: gym env or in-process VecEnv.
     :param max_iterations: SQP iterations per decision; ``None``: 3 with
@@ -311,10 +312,10 @@ class MPCExpert(PlannerPolicy):
             first = self._first_landings(plan)
         self.solves += 1
         fallback = bool(plan.fallback)
-        heur = self._heuristic(env, ctx)
         if fallback:
             self.failures += 1
-            world = heur
+            # The heuristic footholds, on a walkable region where there is terrain.
+            world = snap_to_regions(env.terrain, self._heuristic(env, ctx), mpc.params.m_region)
         else:
             world = np.where(np.isfinite(first), first, env.nominal_footholds())
         record = {
