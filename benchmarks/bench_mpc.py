@@ -7,6 +7,8 @@ replayed through a fresh planner (so changes are compared on the same problems):
   footstep-optimising MPC, walking at 0.3 m/s and trotting in place: median wall time of
   the whole ``solve`` call, median OSQP time (``solve_time + update_time``; the update
   holds the re-factorisation after an ``Ax`` update) and the median of their ratio;
+* the footstep MPC's RTI on the same problems without its leg-reach rows
+  (``MPCParams.reach=None``, formulation §12): what the bound costs;
 * the converged SQP of the footstep MPC (``max_iterations=50``, warm-started as in the
   loop), at the loop's OSQP tolerances and at the cross-check's tight ones: median
   iterations, time and the fraction that converged;
@@ -59,6 +61,9 @@ def run(duration: float = 3.0) -> dict:
         for command, where in (((0.3, 0.0, 0.0), "walking 0.3 m/s"), ((0.0, 0.0, 0.0), "in place")):
             params, calls = record_problems(planner, command, duration)
             results[f"{label}, {where}"] = replay(params, calls)
+            if planner == "mpc":
+                # the same problems without the leg-reach rows (formulation §12): their cost
+                results[f"{label} without reach, {where}"] = replay(params, calls, reach=None)
             if planner == "mpc" and where.startswith("walking"):
                 stones = [dict(kw, regions=stone_regions(kw["x0"])) for kw in calls]
                 results[f"footstep MPC RTI with regions ({STONE_SIZE:g} m stones, {STONE_GAP:g} m gaps), {where}"] = \
