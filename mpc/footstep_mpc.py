@@ -37,6 +37,7 @@ from .gait import gait_contacts, landing_feet
 from .params import MPCParams
 from .references import yaw_rotation
 from .regions import RegionSet, prepare_regions, stack_regions
+from .rescue import solve_clarabel
 
 OSQP_INF = 1e30
 #: Extra weight of the region rows (and slack bounds) in this module's equilibration of
@@ -96,6 +97,7 @@ class Plan:
     setup_time: float             #: seconds of OSQP setup (first use of a gait pattern)
     wall_time: float              #: seconds of the whole call
     osqp_iterations: int = 0      #: ADMM iterations summed over the QPs
+    rescued_qps: int = 0          #: QPs of this call that OSQP left unsolved and Clarabel solved (``MPCParams.qp_rescue``)
     fallback: bool = False        #: True when the QP failed and the shifted previous plan is returned
     step_size: float = np.inf     #: max |Δz| of the last SQP iteration
     duals: tuple | None = None    #: (dynamics (N, 12), friction (N, 4, 6) or None) multipliers
@@ -515,7 +517,7 @@ class FootstepMPC:
         self._last: tuple | None = None              # the last QP (see last_qp)
         self._prev_region_y: tuple | None = None     # (A_reg, b_reg, multipliers) of the last call
         self._region_cache: tuple | None = None      # (key, RegionSet) of the last regions
-        self.stats = {"solves": 0, "failures": 0, "not_converged": 0}
+        self.stats = {"solves": 0, "failures": 0, "not_converged": 0, "rescued": 0}
 
     def reset(self) -> None:
         """Forget the previous plan (the next call starts cold); keep the workspaces."""
@@ -582,7 +584,7 @@ class FootstepMPC:
             z[pat.s0:] = np.maximum(np.einsum("mja,ma->mj", A_reg, target) - b_reg, 0.0).ravel() / pat.slack_scale
 
         solve_time = update_time = setup_time = 0.0
-        status, iterations, osqp_iter = "unsolved", 0, 0
+        status, iterations, osqp_iter, rescues = "unsolved", 0, 0, 0
         converged, ok, step = False, False, np.inf
         for iterations in range(1, max_iterations + 1):
             if pat.bilinear:
@@ -613,19 +615,38 @@ class FootstepMPC:
                 if pat.ns:
                     y_guess[pat.r0:] = self._region_dual_guess(pat, A_reg, b_reg)
                 pat.warm_start(x=z, y=y_guess)
-            res = pat.solver.solve(raise_error=False)   # the status is checked below
-            res_x, res_y = pat.unscale(res.x, res.y)
-            info = res.info
-            solve_time += info.solve_time + info.polish_time
-            if fresh:
-                setup_time += info.setup_time
-            else:
-                update_time += info.update_time
-            osqp_iter += info.iter
-            status = info.status
-            x_new = res_x
-            self._last = (pat, Px, Ax, q_it, l, u, x_new, res_y)
-            ok = info.status_val in _SOLVED and x_new is not None and np.isfinite(x_new.sum())
+            ok = False
+            if rescues == 0:
+                res = pat.solver.solve(raise_error=False)   # the status is checked below
+                res_x, res_y = pat.unscale(res.x, res.y)
+                info = res.info
+                solve_time += info.solve_time + info.polish_time
+                if fresh:
+                    setup_time += info.setup_time
+                else:
+                    update_time += info.update_time
+                osqp_iter += info.iter
+                status = info.status
+                x_new = res_x
+                self._last = (pat, Px, Ax, q_it, l, u, x_new, res_y)
+                ok = info.status_val in _SOLVED and x_new is not None and np.isfinite(x_new.sum())
+            if not ok and pat.ns and params.qp_rescue == "clarabel":
+                # A region QP that ADMM leaves unsolved: the same QP by interior point. The
+                # call's later SQP iterations go to Clarabel directly (ADMM, even started at
+                # the rescued solution, crawls again on the next linearisation); ADMM's
+                # workspace is moved to the solution for the next call.
+                rescued = solve_clarabel(sp.csc_matrix((Px, pat.P.indices, pat.P.indptr), shape=pat.P.shape), q_it,
+                                         sp.csc_matrix((Ax, pat.A.indices, pat.A.indptr), shape=pat.A.shape), l, u)
+                if rescued is not None:
+                    x_new, res_y, seconds = rescued
+                    solve_time += seconds
+                    pat.warm_start(x=x_new, y=res_y)
+                    if rescues == 0:
+                        status = f"solved by clarabel (osqp: {status})"
+                    self._last = (pat, Px, Ax, q_it, l, u, x_new, res_y)
+                    self.stats["rescued"] += 1
+                    rescues += 1
+                    ok = True
             if not ok:
                 break
             step = float(np.max(np.abs(x_new - z))) if z is not None else np.inf
@@ -654,7 +675,7 @@ class FootstepMPC:
             self._prev_z = z
         plan.iterations, plan.converged, plan.step_size = iterations, converged and ok, step
         plan.solve_time, plan.update_time, plan.setup_time = solve_time, update_time, setup_time
-        plan.osqp_iterations = osqp_iter
+        plan.osqp_iterations, plan.rescued_qps = osqp_iter, rescues
         plan.region_assignment = -np.ones((pat.S, 4), dtype=int)
         if pat.ns:
             plan.region_assignment[pat.ds, pat.di] = rset.index[assign]

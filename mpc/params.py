@@ -92,6 +92,13 @@ class MPCParams:
         (``docs/formulation.md`` §11: cost ``w_region·s`` per row), >= 0.
     :param m_region: margin (m) by which every foothold region is shrunk so that the whole
         foot (sphere of radius 0.0171 m) stands on it, >= 0.
+    :param qp_rescue: ``"clarabel"`` (default): a QP with foothold regions that OSQP leaves
+        unsolved (its iteration cap) is solved again by Clarabel's interior-point method, and
+        ADMM restarts from that solution; ``None``: such a QP fails like any other
+        (``fallback``). Where a region and the leg's reach box overlap only in a strip a few
+        cm wide, both rows are active with large multipliers and ADMM crawls (10⁴–10⁵
+        iterations) where Clarabel needs about 20 (``docs/formulation.md`` §11). QPs without
+        regions never take this path.
     """
 
     dt: float = 0.02
@@ -123,6 +130,7 @@ class MPCParams:
     reach_center: tuple | None = None
     w_region: float = 1e3
     m_region: float = 0.02
+    qp_rescue: Literal["clarabel"] | None = "clarabel"
 
     def __post_init__(self) -> None:
         inertia = np.asarray(self.inertia, dtype=float)
@@ -152,6 +160,8 @@ class MPCParams:
             raise ValueError("MPCParams.w_state and w_shoulder must be >= 0")
         if self.friction not in ("penalty", "constraint"):
             raise ValueError(f"MPCParams.friction must be 'penalty' or 'constraint', got {self.friction!r}")
+        if self.qp_rescue not in (None, "clarabel"):
+            raise ValueError(f"MPCParams.qp_rescue must be 'clarabel' or None, got {self.qp_rescue!r}")
         if self.osqp_warm_start not in ("workspace", "shifted"):
             raise ValueError(f"MPCParams.osqp_warm_start must be 'workspace' or 'shifted', got {self.osqp_warm_start!r}")
         if int(self.check_termination) < 1:

@@ -1,7 +1,7 @@
 """Foothold regions of the footstep MPC (``docs/formulation.md`` §11).
 
 Fast, no simulation: the QP with region rows satisfies its KKT conditions and agrees with
-a second QP solver (Clarabel, test extra); a landing in a gap moves onto its stone; one
+a second QP solver (Clarabel, the MPC's rescue solver); a landing in a gap moves onto its stone; one
 region covering the plane changes nothing; the freeze keeps a landing's region; bad input
 raises; an unreachable region is absorbed by the slack and reported; without regions the
 problem (pattern, cost, plan) is exactly the one before regions existed.
@@ -24,6 +24,7 @@ from mpc.gait import make_gait, roll_gait  # noqa: E402
 from mpc.params import MPCParams  # noqa: E402
 from mpc.references import build_reference  # noqa: E402
 from mpc.regions import point_polygon_distance, polygon_halfspaces, prepare_regions  # noqa: E402
+from mpc.rescue import solve_clarabel  # noqa: E402
 
 TROT = make_gait("trot")
 #: Tight OSQP (polished) for the checks against exact optima.
@@ -205,25 +206,10 @@ def test_kkt_conditions_hold(seed, friction):
 
 
 def clarabel_solve(qp):
-    """The same QP with Clarabel (interior point): ``l ≤ A·z ≤ u`` as equalities (l = u)
-    and one-sided rows ``A·z ≤ u``, ``−A·z ≤ −l`` for the finite bounds."""
-    clarabel = pytest.importorskip("clarabel", reason="clarabel (test extra) is not installed")
-    P, q, A, l, u = qp["P"], qp["q"], qp["A"].tocsr(), qp["l"], qp["u"]
-    big = 1e20
-    eq = l == u
-    up = ~eq & (u < big)
-    lo = ~eq & (l > -big)
-    A_cl = sp.vstack([A[eq], A[up], -A[lo]]).tocsc()
-    b_cl = np.concatenate([u[eq], u[up], -l[lo]])
-    cones = [clarabel.ZeroConeT(int(eq.sum())), clarabel.NonnegativeConeT(int(up.sum() + lo.sum()))]
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    settings.tol_gap_abs = settings.tol_gap_rel = 1e-10
-    settings.tol_feas = 1e-10
-    settings.max_iter = 500
-    sol = clarabel.DefaultSolver(sp.triu(P).tocsc(), q, A_cl, b_cl, cones, settings).solve()
-    assert str(sol.status) == "Solved", sol.status
-    return np.asarray(sol.x)
+    """The same QP with Clarabel (interior point, the MPC's rescue solver) at tight tolerances."""
+    out = solve_clarabel(qp["P"], qp["q"], qp["A"], qp["l"], qp["u"], max_iter=500, tol=1e-10)
+    assert out is not None, "Clarabel did not solve the QP"
+    return out[0]
 
 
 def qp_objective(qp, x):
@@ -235,7 +221,6 @@ def qp_objective(qp, x):
 @pytest.mark.parametrize("seed", SEEDS)
 def test_second_solver_agrees(seed, friction):
     """Clarabel on the assembled QP: objective to 1e-5 (relative), footholds to 0.1 mm."""
-    pytest.importorskip("clarabel", reason="clarabel (test extra) is not installed")
     params = MPCParams(friction=friction, **TIGHT)
     prob = random_problem(seed)
     # stones shifted so that several landings start in a gap: active rows and slacks
@@ -537,3 +522,79 @@ def test_polygon_halfspaces_bad_vertices(vertices):
 if __name__ == "__main__":      # pragma: no cover - regenerate the reference (see the test)
     REFERENCE.parent.mkdir(exist_ok=True)
     np.savez(REFERENCE, **_reference_plans(FootstepMPC, MPCParams))
+
+
+# ---------------------------------------------------------------------------------------
+# the rescue solver (MPCParams.qp_rescue)
+# ---------------------------------------------------------------------------------------
+#: An expert solve on stepping stones (stones suite, seed 100, d ≈ 0.66) that ADMM leaves at
+#: its 4 000-iteration cap: a stone and a leg's reach box overlap in a strip of a few cm,
+#: both rows active with multipliers of a few hundred (recorded with
+#: ``MPCExpert`` and the env's planner parameters).
+STALL_CASE = Path(__file__).with_name("data") / "mpc_region_stall_case.npz"
+
+
+def _stall_case(**overrides):
+    import json
+    d = np.load(STALL_CASE)
+    fields = json.loads(str(d["params_json"]))
+    fields = {k: tuple(tuple(x) if isinstance(x, list) else x for x in v) if isinstance(v, list) else v
+              for k, v in fields.items()}
+    params = MPCParams(**{**fields, **overrides})
+    regions = list(zip(d["regions_A"], d["regions_b"]))
+    feet_last = None if np.isnan(d["feet_last"]).all() else d["feet_last"]
+    args = (d["x0"], d["feet"], d["gait"], d["x_ref"], d["shoulders"])
+    return params, args, dict(feet_last=feet_last, max_iterations=int(d["max_iterations"]), regions=regions)
+
+
+def test_stalled_region_qp_is_rescued_by_clarabel():
+    """Without the rescue the recorded QP fails (ADMM at its cap, the plan a fallback); with
+    it the plan is the QP's optimum: every landing on its region, within reach, and the
+    last QP's solution the one Clarabel finds on its own to 1e-6 of the objective."""
+    params, args, kw = _stall_case(qp_rescue=None)
+    plan = FootstepMPC(params).solve(*args, **kw)
+    assert plan.fallback and "maximum iterations" in plan.status
+    assert plan.rescued_qps == 0
+
+    params, args, kw = _stall_case()
+    assert params.qp_rescue == "clarabel"          # the default
+    mpc = FootstepMPC(params)
+    plan = mpc.solve(*args, **kw)
+    assert not plan.fallback, plan.status
+    assert plan.status.startswith("solved by clarabel (osqp: maximum iterations")
+    assert plan.rescued_qps == kw["max_iterations"] and mpc.stats["rescued"] == plan.rescued_qps
+    assert plan.region_violation <= 1e-6
+    assert plan.reach_violation <= 1e-5
+    qp = mpc.last_qp()
+    A, x = qp["A"], qp["x"]
+    ax = A @ x
+    assert np.all(ax >= np.maximum(qp["l"], -1e20) - 1e-6) and np.all(ax <= np.minimum(qp["u"], 1e20) + 1e-6)
+    # stationarity with the returned multipliers (OSQP's sign convention)
+    P_full = qp["P"] + sp.triu(qp["P"], 1).T
+    assert np.max(np.abs(P_full @ x + qp["q"] + A.T @ qp["y"])) <= 1e-5
+    x_cl = clarabel_solve(qp)
+    f_rescued, f_cl = qp_objective(qp, x), qp_objective(qp, x_cl)
+    assert abs(f_rescued - f_cl) <= 1e-6 * abs(f_cl)
+
+
+def test_solve_clarabel_solution_and_multipliers():
+    """min ½(x² + y²) − x s.t. x + y = 1, 0.2 ≤ y ≤ 5: x = 0.8, y = 0.2; multipliers
+    0.2 (equality) and −0.4 (lower bound of y, negative as in OSQP)."""
+    P = sp.csc_matrix(np.eye(2))
+    q = np.array([-1.0, 0.0])
+    A = sp.csc_matrix(np.array([[1.0, 1.0], [0.0, 1.0]]))
+    z, y, seconds = solve_clarabel(P, q, A, np.array([1.0, 0.2]), np.array([1.0, 5.0]), tol=1e-10)
+    np.testing.assert_allclose(z, [0.8, 0.2], atol=1e-8)
+    np.testing.assert_allclose(y, [0.2, -0.4], atol=1e-7)
+    assert seconds >= 0.0
+
+
+def test_solve_clarabel_infeasible_gives_none():
+    P = sp.csc_matrix(np.eye(1))
+    A = sp.csc_matrix(np.array([[1.0], [1.0]]))
+    assert solve_clarabel(P, np.zeros(1), A, np.array([1.0, -1e30]), np.array([1e30, 0.0])) is None
+
+
+def test_qp_rescue_validation_names_field():
+    with pytest.raises(ValueError, match=r"MPCParams\.qp_rescue must be 'clarabel' or None"):
+        MPCParams(qp_rescue="proxsuite")
