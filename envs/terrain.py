@@ -10,8 +10,8 @@ PyBullet's ray tests) and plots (:meth:`Terrain.draw`). Build one with
 Geometry. Every walkable surface is an axis-aligned rectangle with its top at z = 0; between
 them are pits whose floor is at z = −:data:`PIT_DEPTH`. The robot starts on a solid platform
 around the origin (:data:`PLATFORM_HALF`), the terrain fills the field
-:data:`FIELD_X` × :data:`FIELD_Y` around it (8 m × 2 m: a 10 s episode at 0.5 m/s forward
-plus ±1 m of sideways drift); beyond the field is pit floor.
+:data:`FIELD_X` × :data:`FIELD_Y` around it (8 m × 6 m: a 10 s episode at 0.5 m/s forward,
+and the sideways drift of a curved walk); beyond the field is pit floor.
 
 * ``"flat"``: today's ground. No regions (``regions``, ``regions_near`` and ``halfspaces``
   return ``None``: the planners' "no foothold constraint"), ``height_at`` is 0 everywhere,
@@ -76,9 +76,12 @@ PIT_DEPTH = 0.25
 #: Smallest half sizes (x, y) of the start platform centred at the origin: the standing feet
 #: are at (±0.195, ±0.147), so 0.2 m of margin ahead/behind and ~0.2 m sideways.
 PLATFORM_HALF = (0.40, 0.35)
-#: x and y extent (m) of the field the terrain fills; outside it is pit floor.
+#: x and y extent (m) of the field the terrain fills; outside it is pit floor. Forward: a
+#: 10 s episode at 0.5 m/s. Sideways: the terrain suites' commands (vy ±0.05 m/s, wz
+#: ±0.1 rad/s) curve a 10 s walk at 0.5 m/s up to 2.3 m + 0.5 m off its start line (at
+#: ±1 m the expert walked off the field's side into the pit floor).
 FIELD_X = (-1.0, 7.0)
-FIELD_Y = (-1.0, 1.0)
+FIELD_Y = (-3.0, 3.0)
 #: Half size (m) of the pit floor square (the robot never gets that far).
 FLOOR_HALF = 50.0
 

@@ -52,6 +52,11 @@ REGION_ROW_WEIGHT = 30.0
 _RUIZ_ITERATIONS, _MIN_SCALING, _MAX_SCALING = 10, 1e-4, 1e4
 #: A plan whose region slack exceeds this (m) is flagged (``Plan.region_flagged``, §11).
 REGION_FLAG = 1e-3
+#: With the leg reach (§12), a landing's candidate regions are those that meet its
+#: reachable box inset by this much (m), and its guess is clipped into that inset box: a
+#: stone the leg reaches with room, not one that a far guess lies nearest to (§11,
+#: "Assignment"); a strip of overlap a few cm wide also stalls ADMM (``mpc.rescue``).
+REACH_ASSIGN_INSET = 0.02
 _SOLVED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 
 
@@ -574,7 +579,8 @@ class FootstepMPC:
             pat.P_vals[pat.P_slices["dp"]] = H_dp[pat.triu_nd]
         assign = A_reg = b_reg = None
         if pat.ns:
-            assign = self._assign_regions(pat, rset, target, freeze)
+            boxes = self._reach_boxes(pat, z, x_ref) if pat.reach else None
+            assign = self._assign_regions(pat, rset, target, freeze, boxes)
             A_reg, b_reg = rset.A_qp[assign], rset.b_qp[assign]              # (M, nr, 2), (M, nr)
             pat.A_vals[pat.A_slices["region_dp"]] = A_reg[pat.reg_m, :, pat.reg_a].ravel()
             u_reg = b_reg - np.einsum("mja,ma->mj", A_reg, feet[pat.di])
@@ -833,15 +839,54 @@ class FootstepMPC:
                 y[pat.n_dyn:pat.friction_end] = np.where((f_src >= 0)[:, None], y_f[np.maximum(f_src, 0)], 0.0).ravel()
         return y
 
-    def _assign_regions(self, pat: _Pattern, rset: RegionSet, target: np.ndarray, freeze: bool) -> np.ndarray:
+    @staticmethod
+    def _reach_boxes(pat: _Pattern, z, x_ref) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Where each landing's foot is within reach (§12) if the CoM follows the guess ``z``.
+
+        Landing ``m``'s box is the intersection, over its stance nodes ``k``, of its reach
+        box about the guessed ``X_k``, taken in the yaw frame of its first stance node.
+
+        :return: ``(centre (M, 2) world, half (M, 2), yaw (M,))``; a landing whose boxes do
+            not intersect gets the box between them with zero width along that axis.
+        """
+        M = pat.ds.size
+        first = np.full(M, pat.N)
+        np.minimum.at(first, pat.reach_landing, pat.reach_k)
+        yaw = x_ref[first, 5]
+        c, s = np.cos(yaw), np.sin(yaw)
+        com = z[:pat.nX].reshape(pat.N, 12)[pat.reach_k - 1, :2]           # X_k of each reach pair
+        cm, sm = c[pat.reach_landing], s[pat.reach_landing]
+        local = np.stack([cm * com[:, 0] + sm * com[:, 1], -sm * com[:, 0] + cm * com[:, 1]], axis=1)
+        centre = local + pat.reach_center                                   # (R, 2) yaw-frame boxes
+        lo = np.full((M, 2), -np.inf)
+        hi = np.full((M, 2), np.inf)
+        np.maximum.at(lo, pat.reach_landing, centre - pat.reach_half)
+        np.minimum.at(hi, pat.reach_landing, centre + pat.reach_half)
+        mid, half = 0.5 * (lo + hi), np.maximum(0.5 * (hi - lo), 0.0)
+        world = np.stack([c * mid[:, 0] - s * mid[:, 1], s * mid[:, 0] + c * mid[:, 1]], axis=1)
+        return world, half, yaw
+
+    def _assign_regions(self, pat: _Pattern, rset: RegionSet, target: np.ndarray, freeze: bool,
+                        boxes=None) -> np.ndarray:
         """Greedy region of every landing (``docs/formulation.md`` §11), (M,) into ``rset``.
 
         ``target`` holds the landings of the previous plan (shifted; its constrained
         footholds, see docs/formulation.md §11) or, without one, the shoulder reference. With
-        the freeze on, the landings of the first step node keep the region they had at the
-        previous call when it is still in ``rset`` (matched by its rows, so the caller may
-        pass a different list)."""
-        assign = rset.assign(target)
+        the leg reach, ``boxes`` (:meth:`_reach_boxes`): only regions that meet a landing's
+        box inset by :data:`REACH_ASSIGN_INSET` are candidates (all of them where none does),
+        and the guess is first clipped into that inset box. With the freeze on, the landings
+        of the first step node keep the region they had at the previous call when it is still
+        in ``rset`` (matched by its rows, so the caller may pass a different list)."""
+        allowed = None
+        if boxes is not None:
+            centre, half, yaw = boxes
+            inset = np.maximum(half - REACH_ASSIGN_INSET, 0.0)
+            allowed = rset.overlaps_boxes(centre, inset, yaw)
+            c, s = np.cos(yaw), np.sin(yaw)
+            d = target - centre
+            local = np.clip(np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1), -inset, inset)
+            target = centre + np.stack([c * local[:, 0] - s * local[:, 1], s * local[:, 0] + c * local[:, 1]], axis=1)
+        assign = rset.assign(target, allowed)
         prev = self._prev_pat
         if not (freeze and self._prev_assign is not None and prev is not None and self._prev_z is not None):
             return assign

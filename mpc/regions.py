@@ -177,18 +177,48 @@ class RegionSet:
             self._gram = self.A @ np.swapaxes(self.A, 1, 2)
         return _distances(points, self.A, self.b, self.vertices, self.vertex_ok, self._gram)
 
-    def assign(self, points: np.ndarray) -> np.ndarray:
+    def assign(self, points: np.ndarray, allowed: np.ndarray | None = None) -> np.ndarray:
         """Greedy assignment (``docs/formulation.md`` §11): for each point (n, 2) the region
         containing it (the deepest one when several do), else the nearest; (n,) indices
-        into this set."""
+        into this set.
+
+        :param allowed: (n, R) candidate regions per point (a point with none keeps all);
+            ``None``: every region.
+        """
         R, r = self.b.shape
         depth = -((points @ self.A.reshape(R * r, 2).T).reshape(-1, R, r) - self.b).max(axis=-1)
+        if allowed is not None:
+            allowed = allowed | ~allowed.any(axis=1, keepdims=True)
+            depth = np.where(allowed, depth, -np.inf)
         assign = np.argmax(depth, axis=1)
-        out = depth[np.arange(points.shape[0]), assign] < 0     # inside no region
+        out = depth[np.arange(points.shape[0]), assign] < 0     # inside no (candidate) region
         if out.any():                                           # distances only for those
             dist, _ = self.distances(points[out])
+            if allowed is not None:
+                dist = np.where(allowed[out], dist, np.inf)
             assign[out] = np.argmin(dist, axis=1)
         return assign
+
+    def overlaps_boxes(self, centre: np.ndarray, half: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+        """(M, R) True where box ``m`` (centre (M, 2), half sizes (M, 2) >= 0 along its
+        axes, rotated by ``yaw`` (M,)) meets region ``R`` (shrunk). Separating-axis test:
+        two convex polygons are disjoint iff the edge normals of one of them separate them."""
+        c, s = np.cos(yaw), np.sin(yaw)
+        axes = np.stack([np.stack([c, s], axis=1), np.stack([-s, c], axis=1)], axis=1)   # (M, 2, 2)
+        signs = np.array([[1.0, 1.0], [1.0, -1.0], [-1.0, -1.0], [-1.0, 1.0]])
+        corners = centre[:, None, :] + np.einsum("cj,mj,mja->mca", signs, half, axes)     # (M, 4, 2)
+        # region normals: the box lies beyond one of the region's edges
+        proj = np.einsum("mca,rja->mrjc", corners, self.A)                               # (M, R, r, 4)
+        apart = np.any(proj.min(axis=-1) > self.b[None] + GEOMETRY_TOL, axis=-1)
+        # box axes: the region's vertices all lie beyond one side of the box
+        pv = np.einsum("rpa,mja->mjrp", self.vertices, axes)                             # (M, 2, R, p)
+        ok = self.vertex_ok[None, None]
+        v_min = np.where(ok, pv, np.inf).min(axis=-1)
+        v_max = np.where(ok, pv, -np.inf).max(axis=-1)
+        mid = np.einsum("ma,mja->mj", centre, axes)[..., None]                          # (M, 2, 1)
+        apart |= np.any((v_min > mid + half[..., None] + GEOMETRY_TOL)
+                        | (v_max < mid - half[..., None] - GEOMETRY_TOL), axis=1)
+        return ~apart
 
     def matches(self, A: np.ndarray, b: np.ndarray, tol: float = 1e-12) -> np.ndarray:
         """(F, R) True where region ``f`` of the stacks ``A`` (F, r', 2), ``b`` (F, r') has
