@@ -33,16 +33,19 @@ radius 0.0171 m, a step reaches ~0.2 m, a trot step at 0.2–0.5 m/s is ~0.03–
 ========  ================================  =======  =======  =======
 kind      quantity (m)                      d = 0    d = 0.5  d = 1
 ========  ================================  =======  =======  =======
-stones    stone side                        0.20     0.14     0.08
-stones    gap between neighbours            0.02     0.07     0.12
-stones    position jitter (±, x and y)      0        0.015    0.03
+stones    stone side                        0.20     0.155    0.11
+stones    gap between neighbours            0.02     0.055    0.09
+stones    position jitter (±, x and y)      0        0.01     0.02
 gaps      strip depth along x               0.30     0.20     0.10
 gaps      gap width along x                 0.03     0.09     0.15
 gaps      jitter (±) of each depth, width   0        0.01     0.02
 ========  ================================  =======  =======  =======
 
 The jitter stays below half the gap (neighbouring stones never touch or overlap) and the
-widest gap (0.17 m at d = 1) below a step's reach.
+widest gap (0.15 m at d = 1, the strips') below a step's reach. The stone sizes are calibrated
+for the suites' U(0.3, 0.7) (see ``docs/results.md``): at 0.08 m stones with 0.12 m gaps (the
+first d = 1) no foothold the leg reaches lay on a stone once shrunk by the planner's 4 cm
+margin, and the expert fell from d ≈ 0.6 on.
 """
 
 from __future__ import annotations
@@ -86,9 +89,9 @@ FIELD_Y = (-3.0, 3.0)
 FLOOR_HALF = 50.0
 
 #: (value at d = 0, value at d = 1) of each difficulty-dependent size, interpolated linearly.
-STONE_SIDE = (0.20, 0.08)
-STONE_GAP = (0.02, 0.12)
-STONE_JITTER = (0.0, 0.03)
+STONE_SIDE = (0.20, 0.11)
+STONE_GAP = (0.02, 0.09)
+STONE_JITTER = (0.0, 0.02)
 STRIP_DEPTH = (0.30, 0.10)
 STRIP_GAP = (0.03, 0.15)
 STRIP_JITTER = (0.0, 0.02)

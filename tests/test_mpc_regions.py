@@ -527,10 +527,12 @@ if __name__ == "__main__":      # pragma: no cover - regenerate the reference (s
 # ---------------------------------------------------------------------------------------
 # the rescue solver (MPCParams.qp_rescue)
 # ---------------------------------------------------------------------------------------
-#: An expert solve on stepping stones (stones suite, seed 100, d ≈ 0.66) that ADMM leaves at
-#: its 4 000-iteration cap: a stone and a leg's reach box overlap in a strip of a few cm,
-#: both rows active with multipliers of a few hundred (recorded with
-#: ``MPCExpert`` and the env's planner parameters).
+#: An expert solve on stepping stones (stones suite, seed 100, d ≈ 0.66; recorded with
+#: ``MPCExpert`` and the env's planner parameters) that ADMM leaves at its 4 000-iteration
+#: cap: a stone and a leg's reach box overlap in a strip of a few cm, both rows active with
+#: multipliers of a few hundred. It stalled with the full list of stones before the
+#: assignment saw the reach; the two stones that the reach-aware assignment picks instead
+#: are left out of the recorded list, so that only thin overlaps remain.
 STALL_CASE = Path(__file__).with_name("data") / "mpc_region_stall_case.npz"
 
 
@@ -549,8 +551,9 @@ def _stall_case(**overrides):
 
 def test_stalled_region_qp_is_rescued_by_clarabel():
     """Without the rescue the recorded QP fails (ADMM at its cap, the plan a fallback); with
-    it the plan is the QP's optimum: every landing on its region, within reach, and the
-    last QP's solution the one Clarabel finds on its own to 1e-6 of the objective."""
+    it the plan is the QP's optimum: within reach, its region violation the optimal slack
+    (no stone of this list is within reach everywhere), and the last QP's solution the one
+    Clarabel finds on its own, to 1e-6 of the objective."""
     params, args, kw = _stall_case(qp_rescue=None)
     plan = FootstepMPC(params).solve(*args, **kw)
     assert plan.fallback and "maximum iterations" in plan.status
@@ -563,10 +566,11 @@ def test_stalled_region_qp_is_rescued_by_clarabel():
     assert not plan.fallback, plan.status
     assert plan.status.startswith("solved by clarabel (osqp: maximum iterations")
     assert plan.rescued_qps == kw["max_iterations"] and mpc.stats["rescued"] == plan.rescued_qps
-    assert plan.region_violation <= 1e-6
     assert plan.reach_violation <= 1e-5
     qp = mpc.last_qp()
     A, x = qp["A"], qp["x"]
+    pat = qp["pattern"]
+    assert plan.region_violation == pytest.approx(max(float(pat.slack_scale * x[pat.s0:].max()), 0.0), abs=1e-6)
     ax = A @ x
     assert np.all(ax >= np.maximum(qp["l"], -1e20) - 1e-6) and np.all(ax <= np.minimum(qp["u"], 1e20) + 1e-6)
     # stationarity with the returned multipliers (OSQP's sign convention)
@@ -598,3 +602,56 @@ def test_solve_clarabel_infeasible_gives_none():
 def test_qp_rescue_validation_names_field():
     with pytest.raises(ValueError, match=r"MPCParams\.qp_rescue must be 'clarabel' or None"):
         MPCParams(qp_rescue="proxsuite")
+
+
+def test_reach_aware_assignment_picks_a_stone_within_reach():
+    """The recorded case with its two reachable stones put back: the assignment takes them
+    (both lie beyond the stones nearest the guesses), OSQP solves without the rescue, and
+    every landing stands on its stone within reach."""
+    params, args, kw = _stall_case(qp_rescue=None)
+    d = np.load(STALL_CASE)
+    reachable = list(zip(d["reachable_A"], d["reachable_b"]))
+    regions = kw["regions"] + reachable
+    plan = FootstepMPC(params).solve(*args, **{**kw, "regions": regions})
+    assert not plan.fallback and plan.rescued_qps == 0, plan.status
+    landed = plan.region_assignment[plan.region_assignment >= 0]
+    assert set(landed.tolist()) <= {len(regions) - 2, len(regions) - 1}
+    assert plan.region_violation <= 1e-4
+    assert plan.reach_violation <= 1e-4
+
+
+def test_overlaps_boxes_agrees_with_sampling():
+    """Separating-axis test against dense sampling of random rotated boxes and squares: a
+    box with a sampled point inside a region overlaps it, and a region reported to overlap a
+    box comes within half a sampling cell of the box's samples."""
+    rng = np.random.default_rng(3)
+    regions = [square(rng.uniform(-0.5, 0.5, 2), rng.uniform(0.03, 0.1)) for _ in range(12)]
+    rset = prepare_regions(regions, 0.0)
+    M = 40
+    centre = rng.uniform(-0.6, 0.6, (M, 2))
+    half = rng.uniform(0.0, 0.15, (M, 2))
+    yaw = rng.uniform(-np.pi, np.pi, M)
+    over = rset.overlaps_boxes(centre, half, yaw)
+    u = np.linspace(-1.0, 1.0, 41)
+    grid = np.stack(np.meshgrid(u, u), axis=-1).reshape(-1, 2)
+    for m in range(M):
+        c, s = np.cos(yaw[m]), np.sin(yaw[m])
+        local = grid * half[m]
+        pts = centre[m] + np.stack([c * local[:, 0] - s * local[:, 1], s * local[:, 0] + c * local[:, 1]], axis=1)
+        dist, _ = rset.distances(pts)
+        hit = (dist <= 1e-12).any(axis=0)
+        assert np.all(over[m][hit]), m
+        # an overlapping region comes within half a grid cell's diagonal of some sample
+        cell = np.hypot(*(2.0 * half[m] / 40.0))
+        assert np.all(dist.min(axis=0)[over[m]] <= 0.5 * cell + 1e-12), m
+    assert over.any() and (~over).any()
+
+
+def test_assign_keeps_to_the_allowed_regions():
+    """A point inside region 0 but allowed only region 1 gets region 1; a point with no
+    allowed region keeps the plain rule (the region containing it)."""
+    rset = prepare_regions([square((0.0, 0.0), 0.1), square((0.5, 0.0), 0.1)], 0.0)
+    points = np.array([[0.0, 0.0], [0.01, 0.0]])
+    allowed = np.array([[False, True], [False, False]])
+    np.testing.assert_array_equal(rset.assign(points, allowed), [1, 0])
+    np.testing.assert_array_equal(rset.assign(points), [0, 0])

@@ -215,9 +215,9 @@ def test_regions_near_equals_brute_force(kind):
 
 
 def test_margin_drops_regions_too_small():
-    t = make_terrain("stones", 1.0, 0)  # 0.08 m stones
-    assert len(t.halfspaces(margin=0.039)) == len(t)
-    assert len(t.halfspaces(margin=0.041)) == 1  # only the platform is left
+    t = make_terrain("stones", 1.0, 0)  # 0.11 m stones
+    assert len(t.halfspaces(margin=0.054)) == len(t)
+    assert len(t.halfspaces(margin=0.056)) == 1  # only the platform is left
 
 
 # --------------------------------------------------------------------------- bad input

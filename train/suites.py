@@ -32,9 +32,12 @@ SUITES: dict[str, dict] = {
     "low-friction": {"friction_range": (0.4, 0.6)},
     "heavy": {"added_mass_range": (0.3, 0.8)},
     "wide": {"command_range": ((-0.3, 1.0), (-0.5, 0.5), (-0.78, 0.78)), "command_change_prob": 0.3},
-    "stones": {"terrain": "stones", "terrain_difficulty": (0.3, 0.7),
+    # Terrain: the action box (±action_scale about the nominal) holds the leg's reach box
+    # (MPC_PLANNER_REACH), so that every foothold the expert plans is an action; at the
+    # default 0.1 m the clip moved its landings off their stones.
+    "stones": {"terrain": "stones", "terrain_difficulty": (0.3, 0.7), "action_scale": 0.2,
                "command_range": ((0.2, 0.5), (-0.05, 0.05), (-0.1, 0.1)), "track_nominal": False},
-    "gaps": {"terrain": "gaps", "terrain_difficulty": (0.3, 0.7),
+    "gaps": {"terrain": "gaps", "terrain_difficulty": (0.3, 0.7), "action_scale": 0.2,
              "command_range": ((0.2, 0.5), (-0.05, 0.05), (-0.1, 0.1)), "track_nominal": False},
 }
 #: Suites off flat ground, left out of ``all`` (their observation has the height scan).
