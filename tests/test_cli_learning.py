@@ -165,6 +165,9 @@ def test_interrupted_collect_keeps_episodes(tmp_path):
     (["train", "bc", "--dataset-id", "solostep/missing-v0", "--root", "/tmp/solostep-no-datasets"], "missing-v0"),
     (["train", "ppo2"], "ppo2"),
     (["train", "dagger", "--env-kwargs", '{"nonsense": 1}'], "nonsense"),
+    (["train", "dagger", "--suite", "moon"], "unknown suite 'moon'"),
+    (["train", "ppo", "--suite", "moon"], "unknown suite 'moon'"),
+    (["train", "dagger", "--suite", "stones", "--env-kwargs", '{"terrain_difficulty": 1.5}'], "terrain_difficulty"),
 ])
 def test_bad_input_one_line_exit_2(argv, needle, capsys, tmp_path):
     rc = main(argv + (["--out", str(tmp_path / "o")] if argv[0] != "collect" else ["--root", str(tmp_path)]))

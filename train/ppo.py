@@ -442,9 +442,9 @@ def run(args: argparse.Namespace) -> int:
         ckpt = read_resume_checkpoint(resume, trust=bool(getattr(args, "trust_checkpoint", False)))
     cfg = resolve_config(args, resume_meta)
 
-    from .suites import make_env, parse_env_kwargs
+    from .suites import make_env, parse_env_kwargs, suite_kwargs
 
-    env_kwargs = parse_env_kwargs(args.env_kwargs)
+    env_kwargs = suite_kwargs(args.suite, parse_env_kwargs(args.env_kwargs))
     probe = make_env(env_kwargs)  # bad kwargs → one-line error before any worker starts
     max_decisions = int(probe.unwrapped.max_decisions)
     probe.close()
@@ -481,7 +481,7 @@ def run(args: argparse.Namespace) -> int:
             if residual_meta is not None:
                 (out / "residual.json").write_text(json.dumps(residual_meta))
             # written now (an interrupted run keeps it) and again with the final step count
-            config = {"algorithm": args.algorithm, "ppo": asdict(cfg), "env_kwargs": env_kwargs,
+            config = {"algorithm": args.algorithm, "ppo": asdict(cfg), "suite": args.suite, "env_kwargs": env_kwargs,
                       "max_decisions": max_decisions, "num_envs": args.num_envs, "seed": args.seed,
                       "timesteps": timesteps, "resume": str(resume) if resume else None, "start_timesteps": start,
                       "num_timesteps": None, "eval_seeds": eval_seeds, "residual": residual_meta,

@@ -116,8 +116,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="dagger episodes per round (default DAggerConfig: 5)")
     parser.add_argument("--beta-decay", type=float, default=None,
                         help="dagger: expert-execution probability decay per round (default DAggerConfig: 0.5)")
+    parser.add_argument("--suite", default="flat", metavar="SUITE",
+                        help="dagger/ppo/residual-ppo: scenario suite of train/suites.py to train on, e.g. "
+                             "stones (default flat: the env defaults)")
     parser.add_argument("--env-kwargs", default=None, metavar="JSON",
-                        help="dagger/ppo/residual-ppo: env kwargs (default: the env defaults)")
+                        help="dagger/ppo/residual-ppo: env kwargs overriding the suite's")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     add_backend_args(parser)   # dagger: the labelling episodes as Ray tasks; ppo: the envs as Ray actors
     from .ppo import add_arguments as add_ppo_arguments
@@ -138,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
 
     from agents.bc import BCConfig, BCPolicy, DAggerConfig, dagger
 
-    from .suites import make_env, parse_env_kwargs
+    from .suites import make_env, parse_env_kwargs, suite_kwargs
 
     torch.set_num_threads(1)
     if args.epochs is not None:
@@ -157,7 +160,7 @@ def run(args: argparse.Namespace) -> int:
         history = {"losses": losses, "labels": int(len(obs)), "episodes": int(n_eps)}
         config = {"algorithm": "bc", "dataset_id": args.dataset_id, "bc": asdict(bc_cfg)}
     else:
-        env_kwargs = parse_env_kwargs(args.env_kwargs)
+        env_kwargs = suite_kwargs(args.suite, parse_env_kwargs(args.env_kwargs))
         kw = {k: v for k, v in (("iterations", args.iterations),
                                 ("episodes_per_iteration", args.episodes_per_iteration),
                                 ("beta_decay", args.beta_decay)) if v is not None}
@@ -177,7 +180,7 @@ def run(args: argparse.Namespace) -> int:
         finally:
             env.close()
         history = {"rounds": rounds, "labels": rounds[-1]["labels"]}
-        config = {"algorithm": "dagger", "dataset_id": args.dataset_id, "env_kwargs": env_kwargs,
+        config = {"algorithm": "dagger", "dataset_id": args.dataset_id, "suite": args.suite, "env_kwargs": env_kwargs,
                   "dagger": asdict(dcfg), "backend": backend}
     writer.close()
     policy.save(out / "model.pt")
