@@ -1,0 +1,136 @@
+"""Success against terrain difficulty: policies on ``stones`` and ``gaps`` at fixed d.
+
+``python -m benchmarks.terrain_curve --difficulties 0.1 0.3 0.5 0.7 0.9 --episodes 20 --plot docs/terrain_curve.png``
+
+Every cell (suite, d, policy) runs the same seeds (``--seed`` … ``--seed + episodes − 1``)
+through :func:`train.evaluate.run_episodes`, with the suite's env kwargs and
+``terrain_difficulty`` fixed at d. So the policies of one column meet the same terrains
+and commands, and a cell equals ``solostep evaluate --policy P --suite S --env-kwargs
+'{"terrain_difficulty": d}'`` on those seeds. Learned policies come as ``--learned
+LABEL=PATH`` (a model.pt of ``solostep train bc|dagger``, or an SB3 zip; the kind is read
+from the checkpoint). It prints a Markdown table per suite (success and Wilson 95 %
+interval), and ``--plot`` draws success against d with the intervals.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from .common import bench_parser, write_json
+
+__all__ = ["curve", "main"]
+
+DEFAULT_POLICIES = ("zero", "heuristic", "heuristic-snap", "mpc")
+
+
+def curve(suites, difficulties, policies, episodes: int, seed: int, num_workers: int, progress: bool = True) -> dict:
+    """``{suite: {label: [cell per d]}}`` with ``cell = {"d", "success_rate", "success_ci95",
+    "episodes", "wall_s"}``; ``policies`` is a list of ``(label, name, checkpoint)``."""
+    from train.evaluate import aggregate, run_episodes
+    from train.suites import suite_kwargs
+
+    seeds = list(range(seed, seed + episodes))
+    out: dict = {}
+    for suite in suites:
+        out[suite] = {}
+        for label, name, checkpoint in policies:
+            cells = []
+            for d in difficulties:
+                spec = {"name": name, "env_kwargs": suite_kwargs(suite, {"terrain_difficulty": float(d)}),
+                        "checkpoint": checkpoint, "seed": seed}
+                t0 = time.perf_counter()
+                eps = run_episodes(spec, seeds, num_workers, progress=progress, desc=f"{label}/{suite}/d={d}")
+                agg = aggregate(eps, time.perf_counter() - t0)
+                cells.append({"d": float(d), "success_rate": agg["success_rate"], "success_ci95": agg["success_ci95"],
+                              "episodes": agg["episodes"], "wall_s": agg["wall_s"]})
+            out[suite][label] = cells
+    return out
+
+
+def table(result: dict, suite: str) -> str:
+    labels = list(result[suite])
+    ds = [c["d"] for c in result[suite][labels[0]]]
+    lines = ["| policy | " + " | ".join(f"d = {d:g}" for d in ds) + " |", "|---|" + "---|" * len(ds)]
+    for label in labels:
+        cells = [f"{c['success_rate']:.2f} [{c['success_ci95'][0]:.2f}, {c['success_ci95'][1]:.2f}]"
+                 for c in result[suite][label]]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def plot(result: dict, path: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    suites = list(result)
+    fig, axes = plt.subplots(1, len(suites), figsize=(5.5 * len(suites), 4), sharey=True, squeeze=False)
+    for ax, suite in zip(axes[0], suites):
+        for label, cells in result[suite].items():
+            d = np.array([c["d"] for c in cells])
+            p = np.array([c["success_rate"] for c in cells])
+            lo = np.array([c["success_ci95"][0] for c in cells])
+            hi = np.array([c["success_ci95"][1] for c in cells])
+            ax.errorbar(d, p, yerr=[p - lo, hi - p], marker="o", capsize=3, label=label)
+        n = result[suite][next(iter(result[suite]))][0]["episodes"]
+        ax.set(title=f"{suite} ({n} episodes per point)", xlabel="terrain difficulty d", ylim=(-0.03, 1.03))
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("success rate (Wilson 95 %)")
+    axes[0][-1].legend(loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from train.checks import check_number
+    from train.evaluate import POLICIES, check_policy, infer_policy
+    from train.suites import TERRAIN_SUITES
+
+    parser = bench_parser(__doc__)
+    parser.add_argument("--suite", nargs="+", default=list(TERRAIN_SUITES), choices=TERRAIN_SUITES)
+    parser.add_argument("--difficulties", nargs="+", type=float, default=[0.1, 0.3, 0.5, 0.7, 0.9])
+    parser.add_argument("--policy", nargs="*", default=list(DEFAULT_POLICIES), choices=POLICIES)
+    parser.add_argument("--learned", nargs="*", default=[], metavar="LABEL=PATH",
+                        help="learned policies: a label and its checkpoint (model.pt or SB3 zip)")
+    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--seed", type=int, default=0, help="first seed (episode j uses seed + j)")
+    parser.add_argument("--num-workers", type=int, default=2)
+    parser.add_argument("--plot", default=None, metavar="PATH", help="write the curve plot here (PNG)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    args = parser.parse_args(argv)
+    try:
+        check_number("--episodes", args.episodes, 1)
+        check_number("--num-workers", args.num_workers, 1)
+        for d in args.difficulties:
+            check_number("--difficulties", d, 0.0, 1.0)
+        policies = [(p, p, None) for p in args.policy]
+        for item in args.learned:
+            label, sep, path = item.partition("=")
+            if not sep or not label or not path:
+                raise ValueError(f"--learned takes LABEL=PATH, got {item!r}")
+            if not Path(path).is_file():
+                raise FileNotFoundError(f"--learned {label}: checkpoint not found: {path}")
+            kind = infer_policy(path)
+            check_policy(kind, path)
+            policies.append((label, kind, path))
+        if not policies:
+            raise ValueError("--policy and --learned name no policy")
+    except (ValueError, FileNotFoundError) as exc:
+        parser.exit(2, f"terrain_curve: error: {exc}\n")
+    result = curve(args.suite, args.difficulties, policies, args.episodes, args.seed, args.num_workers,
+                   progress=not args.quiet)
+    for suite in args.suite:
+        print(f"\n{suite}, seeds {args.seed}–{args.seed + args.episodes - 1}:\n")
+        print(table(result, suite))
+    if args.plot:
+        plot(result, args.plot)
+        print(f"\nplot written to {args.plot}")
+    write_json({"seed": args.seed, "episodes": args.episodes, "curve": result}, args.json)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
