@@ -505,11 +505,19 @@ class _HoldSignals:
         for sig, handler in self.old.items():
             signal.signal(sig, handler)
         if self.got is not None and exc_type is None:
-            raise KeyboardInterrupt(signal.Signals(self.got).name)
+            _LAST_STOP["signal"] = signal.Signals(self.got).name
+            raise KeyboardInterrupt(_LAST_STOP["signal"])
         return False
 
 
+#: The stop signal last turned into a ``KeyboardInterrupt`` by this module ("SIGTERM" or
+#: "SIGINT"), for the message: an interrupt raised inside ``ray.wait`` reaches the caller as
+#: a new, bare ``KeyboardInterrupt``, without the name it was raised with.
+_LAST_STOP: dict = {"signal": None}
+
+
 def _sigterm_to_interrupt(signum, frame):
+    _LAST_STOP["signal"] = "SIGTERM"
     raise KeyboardInterrupt("SIGTERM")
 
 
@@ -519,6 +527,7 @@ def run(args: argparse.Namespace) -> int:
     import threading
 
     main_thread = threading.current_thread() is threading.main_thread()
+    _LAST_STOP["signal"] = None
     old_term = signal.signal(signal.SIGTERM, _sigterm_to_interrupt) if main_thread else None
     try:
         return _collect(args)
@@ -631,7 +640,7 @@ def _collect_into(args: argparse.Namespace, env_kwargs: dict, env, standard: dic
         if isinstance(exc, WorkerDied):
             print(f"error: {exc}: {kept}", file=sys.stderr, flush=True)
             return 1
-        why = " by SIGTERM" if exc.args and exc.args[0] == "SIGTERM" else ""
+        why = " by SIGTERM" if "SIGTERM" in (exc.args[:1] + (_LAST_STOP["signal"],)) else ""
         print(f"interrupted{why}: {kept}", flush=True)
         return 130
     bar.close()
