@@ -35,7 +35,7 @@ import scipy.sparse as sp
 
 from .gait import gait_contacts, landing_feet
 from .params import MPCParams
-from .references import yaw_rotation
+from .references import rotate_xy, yaw_rotation
 from .regions import RegionSet, prepare_regions, stack_regions
 from .rescue import solve_clarabel
 
@@ -853,18 +853,14 @@ class FootstepMPC:
         first = np.full(M, pat.N)
         np.minimum.at(first, pat.reach_landing, pat.reach_k)
         yaw = x_ref[first, 5]
-        c, s = np.cos(yaw), np.sin(yaw)
         com = z[:pat.nX].reshape(pat.N, 12)[pat.reach_k - 1, :2]           # X_k of each reach pair
-        cm, sm = c[pat.reach_landing], s[pat.reach_landing]
-        local = np.stack([cm * com[:, 0] + sm * com[:, 1], -sm * com[:, 0] + cm * com[:, 1]], axis=1)
-        centre = local + pat.reach_center                                   # (R, 2) yaw-frame boxes
+        centre = rotate_xy(-yaw[pat.reach_landing], com) + pat.reach_center  # (R, 2) yaw-frame boxes
         lo = np.full((M, 2), -np.inf)
         hi = np.full((M, 2), np.inf)
         np.maximum.at(lo, pat.reach_landing, centre - pat.reach_half)
         np.minimum.at(hi, pat.reach_landing, centre + pat.reach_half)
         mid, half = 0.5 * (lo + hi), np.maximum(0.5 * (hi - lo), 0.0)
-        world = np.stack([c * mid[:, 0] - s * mid[:, 1], s * mid[:, 0] + c * mid[:, 1]], axis=1)
-        return world, half, yaw
+        return rotate_xy(yaw, mid), half, yaw
 
     def _assign_regions(self, pat: _Pattern, rset: RegionSet, target: np.ndarray, freeze: bool,
                         boxes=None) -> np.ndarray:
@@ -882,10 +878,7 @@ class FootstepMPC:
             centre, half, yaw = boxes
             inset = np.maximum(half - REACH_ASSIGN_INSET, 0.0)
             allowed = rset.overlaps_boxes(centre, inset, yaw)
-            c, s = np.cos(yaw), np.sin(yaw)
-            d = target - centre
-            local = np.clip(np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1), -inset, inset)
-            target = centre + np.stack([c * local[:, 0] - s * local[:, 1], s * local[:, 0] + c * local[:, 1]], axis=1)
+            target = centre + rotate_xy(yaw, np.clip(rotate_xy(-yaw, target - centre), -inset, inset))
         assign = rset.assign(target, allowed)
         prev = self._prev_pat
         if not (freeze and self._prev_assign is not None and prev is not None and self._prev_z is not None):
