@@ -7,17 +7,23 @@ import json
 import math
 import os
 import pickle
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
 
+from envs.footstep.observation import OBS_SIZE, SCAN_GRID, SCAN_OFFSETS, SCAN_SPACING, TERRAIN_OBS_SIZE
+
 from .policies import BasePolicy
 
 #: ``format`` entry of a :meth:`BCPolicy.save` file
 BC_FORMAT = "solostep-bc-v1"
+#: Accepted values of :attr:`BCConfig.head`.
+HEADS = ("auto", "mlp", "heatmap")
+#: Hidden widths per head when :attr:`BCConfig.hidden` is None.
+_DEFAULT_HIDDEN = {"mlp": (256, 256), "heatmap": (128, 128)}
 
 __all__ = ["BCConfig", "BCPolicy", "DAggerConfig", "dagger", "label_episode", "rollout_labels", "save_labels",
            "stack_labels"]
@@ -27,7 +33,8 @@ __all__ = ["BCConfig", "BCPolicy", "DAggerConfig", "dagger", "label_episode", "r
 class BCConfig:
     """Hyper-parameters of behaviour cloning.
 
-    :param hidden: hidden layer widths of the MLP (default two layers of 256).
+    :param hidden: hidden layer widths (default ``None``: two layers of 256 for the mlp head,
+        two of 128 for the heatmap head's cell network, which runs once per scan cell).
     :param activation: ``"tanh"`` or ``"relu"`` (default tanh, as SB3's MLP policies).
     :param lr: Adam learning rate (default 1e-3).
     :param weight_decay: Adam weight decay (default 0).
@@ -37,9 +44,16 @@ class BCConfig:
         decision applies (``settable``; ignored entries are 0 in expert data) when the mask
         is given (default True).
     :param seed: torch seed of the initialisation and the minibatch order (default 0).
+    :param head: ``"mlp"`` (one MLP ``obs → action``), ``"heatmap"`` (a foothold heatmap
+        over each foot's height-scan grid, :class:`_FootholdHeatmap`; needs the terrain
+        observation) or ``"auto"`` (default: heatmap when the observation has the height
+        scan, mlp on flat ground). The policy stores the resolved head.
+    :param action_scale: metres per action unit of the env the data comes from (its
+        ``action_scale``; default 0.1, the env default). The heatmap head places its grid
+        in action units with it; the mlp head ignores it.
     """
 
-    hidden: tuple = (256, 256)
+    hidden: tuple | None = None
     activation: str = "tanh"
     lr: float = 1e-3
     weight_decay: float = 0.0
@@ -47,11 +61,18 @@ class BCConfig:
     batch_size: int = 256
     masked_loss: bool = True
     seed: int = 0
+    head: str = "auto"
+    action_scale: float = 0.1
 
     def __post_init__(self):
-        self.hidden = tuple(int(h) for h in self.hidden)
+        if self.hidden is not None:
+            self.hidden = tuple(int(h) for h in self.hidden)
         if self.activation not in ("tanh", "relu"):
             raise ValueError(f"activation must be 'tanh' or 'relu', got {self.activation!r}")
+        if self.head not in HEADS:
+            raise ValueError(f"head must be one of {', '.join(map(repr, HEADS))}, got {self.head!r}")
+        if not (isinstance(self.action_scale, (int, float)) and 0.0 < self.action_scale <= 0.5):
+            raise ValueError(f"action_scale must be a number in (0, 0.5] (m), got {self.action_scale!r}")
         if self.epochs < 0 or self.batch_size < 1 or not self.lr > 0:
             raise ValueError("epochs must be >= 0, batch_size >= 1 and lr > 0")
 
@@ -61,25 +82,109 @@ class BCConfig:
         return cls(**{k: v for k, v in d.items() if k in known})
 
 
+def _activation(name: str) -> type[nn.Module]:
+    return nn.Tanh if name == "tanh" else nn.ReLU
+
+
+def _mlp(sizes, activation: str) -> nn.Sequential:
+    """Linear layers of ``sizes`` with ``activation`` between them (none after the last)."""
+    layers = []
+    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+        layers.append(nn.Linear(a, b))
+        if i < len(sizes) - 2:
+            layers.append(_activation(activation)())
+    return nn.Sequential(*layers)
+
+
 class _MLP(nn.Module):
+    """``obs → action``; the loss is the (masked) MSE."""
+
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple, activation: str):
         super().__init__()
-        act = nn.Tanh if activation == "tanh" else nn.ReLU
-        layers, d = [], obs_dim
-        for h in hidden:
-            layers += [nn.Linear(d, h), act()]
-            d = h
-        layers.append(nn.Linear(d, act_dim))
-        self.net = nn.Sequential(*layers)
+        self.net = _mlp((obs_dim, *hidden, act_dim), activation)
         self.register_buffer("obs_mean", torch.zeros(obs_dim))
         self.register_buffer("obs_std", torch.ones(obs_dim))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.net((obs - self.obs_mean) / self.obs_std)
 
+    def loss(self, obs: torch.Tensor, actions: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+        """Per-entry weighted squared errors ``(B, 8)``."""
+        return (self(obs) - actions) ** 2 * weights
+
+
+#: Each heatmap cell sees the 3 × 3 scan points around it (outside the scan counts as a pit).
+_PATCH = 3
+
+
+class _FootholdHeatmap(nn.Module):
+    """A foothold heatmap per foot over the points of its height scan (the grid of
+    ``envs.footstep.observation.SCAN_OFFSETS`` around the nominal foothold).
+
+    Regressing the offset (``_MLP``) averages the modes of a multi-modal choice (a stone
+    on the left or on the right), and the average lands in the pit between them. Here one
+    small network, shared by every cell of every foot, scores each grid cell ``k`` from
+    the foot's embedding (normalised proprioception and the foot's one-hot), the cell's
+    offset and the 3 × 3 scan patch around the cell, and predicts a fine correction
+    ``r_k`` within the cell; the action is the best cell's offset plus its correction.
+    Training: cross-entropy against a Gaussian soft target around the expert's offset
+    (σ = half the scan spacing) plus the squared error of the nearest cell's corrected
+    offset (in action units).
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple, activation: str, action_scale: float):
+        super().__init__()
+        if obs_dim != TERRAIN_OBS_SIZE or act_dim != 8:
+            raise ValueError(f"the heatmap head needs the terrain observation ({TERRAIN_OBS_SIZE},) and 8 actions, "
+                             f"got ({obs_dim},) and {act_dim}")
+        self.action_scale = float(action_scale)
+        embed = 64
+        self.trunk = _mlp((OBS_SIZE + 4, hidden[0] if hidden else embed, embed), activation)
+        self.trunk.append(_activation(activation)())
+        self.cell = _mlp((embed + 2 + _PATCH ** 2, *hidden, 3), activation)
+        self.register_buffer("obs_mean", torch.zeros(obs_dim))
+        self.register_buffer("obs_std", torch.ones(obs_dim))
+        self.register_buffer("grid", torch.as_tensor(SCAN_OFFSETS / self.action_scale, dtype=torch.float32))
+
+    def heatmap(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(logits (B, 4, G²), corrections (B, 4, G², 2))`` in action units."""
+        B, G2 = obs.shape[0], SCAN_GRID ** 2
+        proprio = (obs[:, :OBS_SIZE] - self.obs_mean[:OBS_SIZE]) / self.obs_std[:OBS_SIZE]
+        feet = torch.eye(4, dtype=obs.dtype).expand(B, 4, 4)
+        e = self.trunk(torch.cat([proprio[:, None].expand(B, 4, OBS_SIZE), feet], -1))        # (B, 4, embed)
+        scan = obs[:, OBS_SIZE:].reshape(B * 4, 1, SCAN_GRID, SCAN_GRID)
+        pad = _PATCH // 2
+        patch = nn.functional.unfold(nn.functional.pad(scan, (pad,) * 4, value=-1.0), _PATCH)  # (B·4, 9, G²)
+        patch = patch.transpose(1, 2).reshape(B, 4, G2, _PATCH ** 2)
+        where = (self.grid * (self.action_scale / (SCAN_SPACING * (SCAN_GRID // 2)))).expand(B, 4, G2, 2)
+        out = self.cell(torch.cat([e[:, :, None].expand(B, 4, G2, e.shape[-1]), where, patch], -1))
+        return out[..., 0], out[..., 1:] * (SCAN_SPACING / self.action_scale)
+
+    @staticmethod
+    def _pick(corrections: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+        return corrections.gather(2, k[..., None, None].expand(*k.shape, 1, 2)).squeeze(2)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        logits, corr = self.heatmap(obs)
+        k = logits.argmax(-1)
+        return (self.grid[k] + self._pick(corr, k)).reshape(obs.shape[0], 8)
+
+    def loss(self, obs: torch.Tensor, actions: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+        """Per-entry losses ``(B, 8)`` (each foot's loss on both of its entries, halved)."""
+        logits, corr = self.heatmap(obs)
+        y = actions.reshape(-1, 4, 2)
+        d2 = ((self.grid - y[:, :, None]) ** 2).sum(-1) * self.action_scale ** 2      # (B, 4, G²), m²
+        target = torch.softmax(-d2 / (2 * (SCAN_SPACING / 2) ** 2), -1)
+        ce = -(target * torch.log_softmax(logits, -1)).sum(-1)
+        k = d2.argmin(-1)
+        se = ((self.grid[k] + self._pick(corr, k) - y) ** 2).sum(-1)
+        return ((ce + se) / 2)[..., None].expand(-1, 4, 2).reshape(-1, 8) * weights
+
 
 class BCPolicy(BasePolicy):
-    """MLP policy ``obs → action`` with the observation normalisation stored in the model.
+    """Imitation policy ``obs → action`` with the observation normalisation stored in the
+    model: an MLP on flat ground, a foothold heatmap over the height scan on a terrain
+    (:attr:`BCConfig.head`).
 
     ``predict`` is SB3-compatible (single ``(67,)`` or batched ``(n, 67)``; actions clipped
     to ``[-1, 1]``). ``save(path)`` writes one data-only ``torch.save`` file with the weights,
@@ -88,10 +193,19 @@ class BCPolicy(BasePolicy):
     """
 
     def __init__(self, obs_dim: int, act_dim: int = 8, config: BCConfig | None = None):
-        self.config = config or BCConfig()
+        config = config or BCConfig()
         self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
-        torch.manual_seed(self.config.seed)
-        self.model = _MLP(self.obs_dim, self.act_dim, self.config.hidden, self.config.activation)
+        if config.head == "auto":
+            config = replace(config, head="heatmap" if self.obs_dim == TERRAIN_OBS_SIZE else "mlp")
+        if config.hidden is None:
+            config = replace(config, hidden=_DEFAULT_HIDDEN[config.head])
+        self.config = config
+        torch.manual_seed(config.seed)
+        if config.head == "heatmap":
+            self.model = _FootholdHeatmap(self.obs_dim, self.act_dim, config.hidden, config.activation,
+                                          config.action_scale)
+        else:
+            self.model = _MLP(self.obs_dim, self.act_dim, config.hidden, config.activation)
         self.model.eval()
 
     # ------------------------------------------------------------------ acting
@@ -143,7 +257,7 @@ class BCPolicy(BasePolicy):
             for start in range(0, len(X), cfg.batch_size):
                 idx = perm[start:start + cfg.batch_size]
                 w = W[idx]
-                err = (self.model(X[idx]) - Y[idx]) ** 2 * w
+                err = self.model.loss(X[idx], Y[idx], w)
                 loss = err.sum() / w.sum().clamp(min=1.0)
                 opt.zero_grad()
                 loss.backward()
@@ -202,7 +316,8 @@ class BCPolicy(BasePolicy):
                 raise ValueError(f"BC checkpoint {path}: {key!r} must be a{'' if kind is dict else ' positive'} "
                                  f"{kind.__name__}, got {blob[key]!r:.60}")
         try:
-            pol = cls(blob["obs_dim"], blob["act_dim"], BCConfig.from_dict(blob["config"]))
+            # files written before the heatmap head existed are mlp policies whatever their obs_dim
+            pol = cls(blob["obs_dim"], blob["act_dim"], BCConfig.from_dict({"head": "mlp", **blob["config"]}))
             pol.model.load_state_dict(blob["state_dict"])
         except (TypeError, ValueError, RuntimeError) as exc:
             raise ValueError(f"BC checkpoint {path}: bad config or weights: {_first_line(exc)}") from None

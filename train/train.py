@@ -35,7 +35,8 @@ ALGORITHMS = ("bc", "dagger", "ppo", "residual-ppo")
 
 
 def load_expert_data(dataset_id: str, root: str | None = None):
-    """``(obs (M, 67), actions (M, 8), settable (M, 4))`` of every step of a Minari dataset."""
+    """``(obs (M, 67), actions (M, 8), settable (M, 4), episodes, env_kwargs)`` of every step of a
+    Minari dataset (``env_kwargs``: those it was recorded with, ``{}`` if it has no env spec)."""
     if root:
         os.environ["MINARI_DATASETS_PATH"] = os.path.abspath(root)
     import minari
@@ -57,7 +58,24 @@ def load_expert_data(dataset_id: str, root: str | None = None):
         K.append(np.asarray(infos["settable"][:n], dtype=bool) if "settable" in infos else np.ones((n, 4), bool))
     if not O:
         raise ValueError(f"dataset {dataset_id!r} has no episodes")
-    return np.concatenate(O), np.concatenate(A), np.concatenate(K), ds.total_episodes
+    env_kwargs = dict(ds.spec.env_spec.kwargs or {}) if ds.spec.env_spec is not None else {}
+    return np.concatenate(O), np.concatenate(A), np.concatenate(K), ds.total_episodes, env_kwargs
+
+
+def check_same_task(dataset_id: str, data_kwargs: dict, env_kwargs: dict) -> None:
+    """Raise ``ValueError`` when a dataset's env kwargs give actions or observations of
+    another meaning than the training env's (terrain or action scale differ)."""
+    import inspect
+
+    from envs.footstep.env import Solo12FootstepEnv
+
+    params = inspect.signature(Solo12FootstepEnv.__init__).parameters
+    for key in ("terrain", "action_scale"):
+        default = params[key].default
+        ours, theirs = env_kwargs.get(key, default), data_kwargs.get(key, default)
+        if ours != theirs:
+            raise ValueError(f"dataset {dataset_id!r} was recorded with {key}={theirs!r}, the training env has "
+                             f"{key}={ours!r} (pick the --suite / --env-kwargs it was collected with)")
 
 
 _WORKER: dict = {}
@@ -109,6 +127,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="Minari dataset of expert rollouts (bc: required; dagger: optional initial data)")
     parser.add_argument("--root", default=None, metavar="DIR", help="datasets folder (default: Minari's)")
     parser.add_argument("--epochs", type=int, default=None, help="BC epochs (default: BCConfig.epochs = 100)")
+    parser.add_argument("--head", default=None, choices=("auto", "mlp", "heatmap"),
+                        help="bc/dagger network: mlp, heatmap (foothold heatmap over the height scan) or auto "
+                             "(default BCConfig: heatmap on a terrain, mlp on flat ground)")
     parser.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     parser.add_argument("--out", default=None, metavar="DIR", help="output folder (default out/<algorithm>)")
     parser.add_argument("--iterations", type=int, default=None, help="dagger rounds (default DAggerConfig: 4)")
@@ -146,13 +167,14 @@ def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(1)
     if args.epochs is not None:
         check_number("--epochs", args.epochs, 0)
-    bc_cfg = BCConfig(seed=args.seed, **({"epochs": args.epochs} if args.epochs is not None else {}))
+    bc_kw = {k: v for k, v in (("epochs", args.epochs), ("head", args.head)) if v is not None}
     out = Path(args.out or f"out/{args.algorithm}")
     t0 = time.perf_counter()
     if args.algorithm == "bc":
         if not args.dataset_id:
             raise ValueError("train bc needs --dataset-id")
-        obs, act, mask, n_eps = load_expert_data(args.dataset_id, args.root)
+        obs, act, mask, n_eps, data_kwargs = load_expert_data(args.dataset_id, args.root)
+        bc_cfg = BCConfig(seed=args.seed, action_scale=data_kwargs.get("action_scale", BCConfig.action_scale), **bc_kw)
         out.mkdir(parents=True, exist_ok=True)
         writer = SummaryWriter(str(out / "tb"))
         policy = BCPolicy(obs.shape[1], act.shape[1], bc_cfg)
@@ -164,12 +186,14 @@ def run(args: argparse.Namespace) -> int:
         kw = {k: v for k, v in (("iterations", args.iterations),
                                 ("episodes_per_iteration", args.episodes_per_iteration),
                                 ("beta_decay", args.beta_decay)) if v is not None}
-        dcfg = DAggerConfig(seed=args.seed, bc=bc_cfg, **kw)
         initial = None
         if args.dataset_id:
-            obs, act, mask, _ = load_expert_data(args.dataset_id, args.root)
+            obs, act, mask, _, data_kwargs = load_expert_data(args.dataset_id, args.root)
+            check_same_task(args.dataset_id, data_kwargs, env_kwargs)
             initial = (obs, act, mask)
         env = make_env(env_kwargs)
+        bc_cfg = BCConfig(seed=args.seed, action_scale=env.unwrapped.action_scale, **bc_kw)
+        dcfg = DAggerConfig(seed=args.seed, bc=bc_cfg, **kw)
         out.mkdir(parents=True, exist_ok=True)
         writer = SummaryWriter(str(out / "tb"))
         rollout = ray_rollout(env_kwargs, dcfg.seed, progress=not args.quiet) if backend == "ray" else None
