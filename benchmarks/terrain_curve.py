@@ -8,7 +8,8 @@ through :func:`train.evaluate.run_episodes`, with the suite's env kwargs and
 and commands, and a cell equals ``solostep evaluate --policy P --suite S --env-kwargs
 '{"terrain_difficulty": d}'`` on those seeds. Learned policies come as ``--learned
 LABEL=PATH`` (a model.pt of ``solostep train bc|dagger``, or an SB3 zip; the kind is read
-from the checkpoint). It prints a Markdown table per suite (success and Wilson 95 %
+from the checkpoint), or as ``LABEL=SUITE:PATH`` for a model trained on one suite (give
+one per suite under the same label: ``--learned dagger=stones:A.pt dagger=gaps:B.pt``). It prints a Markdown table per suite (success and Wilson 95 %
 interval), and ``--plot`` draws success against d with the intervals.
 """
 
@@ -26,7 +27,8 @@ DEFAULT_POLICIES = ("zero", "heuristic", "heuristic-snap", "mpc")
 
 def curve(suites, difficulties, policies, episodes: int, seed: int, num_workers: int, progress: bool = True) -> dict:
     """``{suite: {label: [cell per d]}}`` with ``cell = {"d", "success_rate", "success_ci95",
-    "episodes", "wall_s"}``; ``policies`` is a list of ``(label, name, checkpoint)``."""
+    "episodes", "wall_s"}``; ``policies`` is a list of ``(label, name, checkpoint)`` where
+    ``checkpoint`` is None, a path, or ``{suite: path}`` (the label runs on those suites only)."""
     from train.evaluate import aggregate, run_episodes
     from train.suites import suite_kwargs
 
@@ -35,6 +37,10 @@ def curve(suites, difficulties, policies, episodes: int, seed: int, num_workers:
     for suite in suites:
         out[suite] = {}
         for label, name, checkpoint in policies:
+            if isinstance(checkpoint, dict):
+                if suite not in checkpoint:
+                    continue
+                checkpoint = checkpoint[suite]
             cells = []
             for d in difficulties:
                 spec = {"name": name, "env_kwargs": suite_kwargs(suite, {"terrain_difficulty": float(d)}),
@@ -93,8 +99,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--suite", nargs="+", default=list(TERRAIN_SUITES), choices=TERRAIN_SUITES)
     parser.add_argument("--difficulties", nargs="+", type=float, default=[0.1, 0.3, 0.5, 0.7, 0.9])
     parser.add_argument("--policy", nargs="*", default=list(DEFAULT_POLICIES), choices=POLICIES)
-    parser.add_argument("--learned", nargs="*", default=[], metavar="LABEL=PATH",
-                        help="learned policies: a label and its checkpoint (model.pt or SB3 zip)")
+    parser.add_argument("--learned", nargs="*", default=[], metavar="LABEL=[SUITE:]PATH",
+                        help="learned policies: a label and its checkpoint (model.pt or SB3 zip), for every "
+                             "suite or, with SUITE:, for that suite only")
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--seed", type=int, default=0, help="first seed (episode j uses seed + j)")
     parser.add_argument("--num-workers", type=int, default=2)
@@ -107,15 +114,25 @@ def main(argv: list[str] | None = None) -> int:
         for d in args.difficulties:
             check_number("--difficulties", d, 0.0, 1.0)
         policies = [(p, p, None) for p in args.policy]
+        learned: dict = {}   # label -> (kind, path or {suite: path})
         for item in args.learned:
             label, sep, path = item.partition("=")
+            suite, colon, rest = path.partition(":")
+            suite, path = (suite, rest) if colon and suite in TERRAIN_SUITES else (None, path)
             if not sep or not label or not path:
-                raise ValueError(f"--learned takes LABEL=PATH, got {item!r}")
+                raise ValueError(f"--learned takes LABEL=PATH or LABEL=SUITE:PATH, got {item!r}")
             if not Path(path).is_file():
                 raise FileNotFoundError(f"--learned {label}: checkpoint not found: {path}")
             kind = infer_policy(path)
             check_policy(kind, path)
-            policies.append((label, kind, path))
+            if label in learned and (suite is None or not isinstance(learned[label][1], dict)
+                                     or suite in learned[label][1] or learned[label][0] != kind):
+                raise ValueError(f"--learned {label}: given twice (one path per suite, all of the same kind)")
+            if suite is None:
+                learned[label] = (kind, path)
+            else:
+                learned.setdefault(label, (kind, {}))[1][suite] = path
+        policies += [(label, kind, path) for label, (kind, path) in learned.items()]
         if not policies:
             raise ValueError("--policy and --learned name no policy")
     except (ValueError, FileNotFoundError) as exc:

@@ -30,6 +30,7 @@ def test_curve_cell_is_the_evaluate_cell(tmp_path, capsys):
     (["--difficulties", "1.5"], "--difficulties must be in [0, 1]"),
     (["--learned", "dagger"], "LABEL=PATH"),
     (["--learned", "d=/no/such/model.pt"], "checkpoint not found"),
+    (["--learned", "d=gaps:/no/such/model.pt"], "checkpoint not found: /no/such/model.pt"),
     (["--episodes", "0"], "--episodes"),
 ])
 def test_bad_input_exits_2(argv, needle, capsys):
@@ -38,3 +39,17 @@ def test_bad_input_exits_2(argv, needle, capsys):
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0], err
+
+
+def test_learned_per_suite_runs_on_its_suite_only(tmp_path):
+    from agents import BCConfig, BCPolicy
+    from envs.footstep.observation import TERRAIN_OBS_SIZE
+
+    model, js = tmp_path / "model.pt", tmp_path / "curve.json"
+    BCPolicy(TERRAIN_OBS_SIZE, 8, BCConfig(epochs=0, hidden=(8, 8), action_scale=0.2)).save(model)
+    assert terrain_curve.main(["--suite", "stones", "gaps", "--difficulties", "0.9", "--policy", "zero",
+                               "--learned", f"student=stones:{model}", "--episodes", "1", "--seed", "3",
+                               "--num-workers", "1", "--quiet", "--json", str(js)]) == 0
+    result = json.loads(js.read_text())["curve"]
+    assert set(result["stones"]) == {"zero", "student"} and set(result["gaps"]) == {"zero"}
+    assert result["stones"]["student"][0]["episodes"] == 1
