@@ -25,8 +25,8 @@ HEADS = ("auto", "mlp", "heatmap")
 #: Hidden widths per head when :attr:`BCConfig.hidden` is None.
 _DEFAULT_HIDDEN = {"mlp": (256, 256), "heatmap": (128, 128)}
 
-__all__ = ["BCConfig", "BCPolicy", "DAggerConfig", "dagger", "label_episode", "rollout_labels", "save_labels",
-           "stack_labels"]
+__all__ = ["BCConfig", "BCPolicy", "DAggerConfig", "dagger", "label_episode", "load_labels", "rollout_labels",
+           "save_labels", "stack_labels"]
 
 
 @dataclass
@@ -426,6 +426,32 @@ def save_labels(path, obs: np.ndarray, actions: np.ndarray, masks: np.ndarray) -
     tmp = path.with_name(path.name + ".tmp.npz")
     np.savez_compressed(tmp, obs=obs, actions=actions, masks=masks)
     os.replace(tmp, path)
+
+
+def load_labels(path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Read a :func:`save_labels` file back as ``(obs, actions, masks)`` (numpy arrays only:
+    ``allow_pickle=False``, so no code from the file runs).
+
+    :raises FileNotFoundError: no such file.
+    :raises ValueError: unreadable, or an array missing or of inconsistent shape (named).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"labels file not found: {path}")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {key: data[key] for key in ("obs", "actions", "masks") if key in data}
+    except Exception as exc:
+        raise ValueError(f"cannot read labels file {path}: {_first_line(exc)}") from None
+    for key in ("obs", "actions", "masks"):
+        if key not in arrays:
+            raise ValueError(f"labels file {path} lacks the array {key!r}")
+    obs, actions, masks = arrays["obs"], arrays["actions"], arrays["masks"]
+    n = len(obs)
+    if obs.ndim != 2 or actions.shape != (n, 8) or masks.shape != (n, 4):
+        raise ValueError(f"labels file {path}: obs (n, d), actions (n, 8) and masks (n, 4) expected, got "
+                         f"{obs.shape}, {actions.shape}, {masks.shape}")
+    return obs.astype(np.float32), actions.astype(np.float32), masks.astype(bool)
 
 
 def dagger(env, expert=None, config: DAggerConfig | None = None, initial=None, writer=None,

@@ -77,3 +77,20 @@ def test_dagger_refuses_a_dataset_of_another_task():
     with pytest.raises(ValueError, match="action_scale=0.2, the training env has action_scale=0.1"):
         check_same_task("d", {"action_scale": 0.2}, {})
 
+
+
+def test_labels_round_trip_and_bad_files(tmp_path):
+    from agents.bc import load_labels, save_labels
+
+    obs, act, mask = two_stone_data(5)
+    save_labels(tmp_path / "labels.npz", obs, act, mask)
+    for a, b in zip(load_labels(tmp_path / "labels.npz"), (obs, act, mask)):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(FileNotFoundError, match="labels file not found"):
+        load_labels(tmp_path / "none.npz")
+    np.savez(tmp_path / "short.npz", obs=obs, actions=act)
+    with pytest.raises(ValueError, match="lacks the array 'masks'"):
+        load_labels(tmp_path / "short.npz")
+    np.savez(tmp_path / "objects.npz", obs=np.array([{"a": 1}], dtype=object), actions=act, masks=mask)
+    with pytest.raises(ValueError, match="cannot read labels file"):
+        load_labels(tmp_path / "objects.npz")

@@ -62,9 +62,10 @@ def load_expert_data(dataset_id: str, root: str | None = None):
     return np.concatenate(O), np.concatenate(A), np.concatenate(K), ds.total_episodes, env_kwargs
 
 
-def check_same_task(dataset_id: str, data_kwargs: dict, env_kwargs: dict) -> None:
-    """Raise ``ValueError`` when a dataset's env kwargs give actions or observations of
-    another meaning than the training env's (terrain or action scale differ)."""
+def check_same_task(source: str, data_kwargs: dict, env_kwargs: dict) -> None:
+    """Raise ``ValueError`` when the env kwargs that data (``source``: a dataset id or a
+    labels file) was recorded with give actions or observations of another meaning than
+    the training env's (terrain or action scale differ)."""
     import inspect
 
     from envs.footstep.env import Solo12FootstepEnv
@@ -74,7 +75,7 @@ def check_same_task(dataset_id: str, data_kwargs: dict, env_kwargs: dict) -> Non
         default = params[key].default
         ours, theirs = env_kwargs.get(key, default), data_kwargs.get(key, default)
         if ours != theirs:
-            raise ValueError(f"dataset {dataset_id!r} was recorded with {key}={theirs!r}, the training env has "
+            raise ValueError(f"{source} was recorded with {key}={theirs!r}, the training env has "
                              f"{key}={ours!r} (pick the --suite / --env-kwargs it was collected with)")
 
 
@@ -135,8 +136,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--iterations", type=int, default=None, help="dagger rounds (default DAggerConfig: 4)")
     parser.add_argument("--episodes-per-iteration", type=int, default=None,
                         help="dagger episodes per round (default DAggerConfig: 5)")
+    parser.add_argument("--beta0", type=float, default=None,
+                        help="dagger: expert-execution probability of round 0 (default DAggerConfig: 1.0)")
     parser.add_argument("--beta-decay", type=float, default=None,
                         help="dagger: expert-execution probability decay per round (default DAggerConfig: 0.5)")
+    parser.add_argument("--initial-labels", default=None, metavar="NPZ",
+                        help="dagger: labels of an earlier run (its DIR/labels.npz) aggregated before round 0, "
+                             "after the --dataset-id data: continue a run with more rounds (give it another "
+                             "--seed, so that its episodes are new ones)")
     parser.add_argument("--suite", default="flat", metavar="SUITE",
                         help="dagger/ppo/residual-ppo: scenario suite of train/suites.py to train on, e.g. "
                              "stones (default flat: the env defaults)")
@@ -160,7 +167,7 @@ def run(args: argparse.Namespace) -> int:
     import torch
     from torch.utils.tensorboard import SummaryWriter
 
-    from agents.bc import BCConfig, BCPolicy, DAggerConfig, dagger
+    from agents.bc import BCConfig, BCPolicy, DAggerConfig, dagger, load_labels
 
     from .suites import make_env, parse_env_kwargs, suite_kwargs
 
@@ -185,12 +192,19 @@ def run(args: argparse.Namespace) -> int:
         env_kwargs = suite_kwargs(args.suite, parse_env_kwargs(args.env_kwargs))
         kw = {k: v for k, v in (("iterations", args.iterations),
                                 ("episodes_per_iteration", args.episodes_per_iteration),
-                                ("beta_decay", args.beta_decay)) if v is not None}
+                                ("beta0", args.beta0), ("beta_decay", args.beta_decay)) if v is not None}
         initial = None
         if args.dataset_id:
             obs, act, mask, _, data_kwargs = load_expert_data(args.dataset_id, args.root)
             check_same_task(args.dataset_id, data_kwargs, env_kwargs)
             initial = (obs, act, mask)
+        if args.initial_labels:
+            labels = load_labels(args.initial_labels)
+            run_config = Path(args.initial_labels).with_name("config.json")
+            if run_config.is_file():   # the run that wrote them: same terrain and action scale?
+                check_same_task(args.initial_labels, json.loads(run_config.read_text()).get("env_kwargs", {}),
+                                env_kwargs)
+            initial = labels if initial is None else tuple(np.concatenate(p) for p in zip(initial, labels))
         env = make_env(env_kwargs)
         bc_cfg = BCConfig(seed=args.seed, action_scale=env.unwrapped.action_scale, **bc_kw)
         dcfg = DAggerConfig(seed=args.seed, bc=bc_cfg, **kw)
@@ -204,7 +218,8 @@ def run(args: argparse.Namespace) -> int:
         finally:
             env.close()
         history = {"rounds": rounds, "labels": rounds[-1]["labels"]}
-        config = {"algorithm": "dagger", "dataset_id": args.dataset_id, "suite": args.suite, "env_kwargs": env_kwargs,
+        config = {"algorithm": "dagger", "dataset_id": args.dataset_id, "initial_labels": args.initial_labels,
+                  "suite": args.suite, "env_kwargs": env_kwargs,
                   "dagger": asdict(dcfg), "backend": backend}
     writer.close()
     policy.save(out / "model.pt")
