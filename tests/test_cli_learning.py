@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from train.cli import main
@@ -168,9 +169,24 @@ def test_interrupted_collect_keeps_episodes(tmp_path):
     (["train", "dagger", "--suite", "moon"], "unknown suite 'moon'"),
     (["train", "ppo", "--suite", "moon"], "unknown suite 'moon'"),
     (["train", "dagger", "--suite", "stones", "--env-kwargs", '{"terrain_difficulty": 1.5}'], "terrain_difficulty"),
+    (["train", "dagger", "--initial-labels", "/no/such/labels.npz"], "labels file not found: /no/such/labels.npz"),
+    (["train", "dagger", "--beta0", "1.5"], "beta0"),
 ])
 def test_bad_input_one_line_exit_2(argv, needle, capsys, tmp_path):
     rc = main(argv + (["--out", str(tmp_path / "o")] if argv[0] != "collect" else ["--root", str(tmp_path)]))
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2
     assert len(err) == 1 and "error:" in err[0] and needle in err[0], err
+
+
+def test_dagger_initial_labels_of_another_terrain_exit_2(tmp_path, capsys):
+    from agents.bc import save_labels
+
+    run = tmp_path / "stones_run"
+    save_labels(run / "labels.npz", np.zeros((3, 167), np.float32), np.zeros((3, 8), np.float32),
+                np.ones((3, 4), bool))
+    (run / "config.json").write_text(json.dumps({"env_kwargs": {"terrain": "stones", "action_scale": 0.2}}))
+    rc = main(["train", "dagger", "--initial-labels", str(run / "labels.npz"), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1
+    assert "recorded with terrain='stones', the training env has terrain='flat'" in err[0], err
