@@ -115,6 +115,8 @@ class _MLP(nn.Module):
 
 #: Each heatmap cell sees the 3 × 3 scan points around it (outside the scan counts as a pit).
 _PATCH = 3
+#: Half-width of the scan grid (m): its outermost points' offset.
+_SCAN_REACH = float(np.abs(SCAN_OFFSETS).max())
 
 
 class _FootholdHeatmap(nn.Module):
@@ -129,7 +131,8 @@ class _FootholdHeatmap(nn.Module):
     ``r_k`` within the cell; the action is the best cell's offset plus its correction.
     Training: cross-entropy against a Gaussian soft target around the expert's offset
     (σ = half the scan spacing) plus the squared error of the nearest cell's corrected
-    offset (in action units).
+    offset (in action units); a foot whose label lies beyond the grid by more than half a
+    cell (3–4 % of the expert's landings on ``stones``) is left out.
     """
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple, activation: str, action_scale: float):
@@ -178,7 +181,10 @@ class _FootholdHeatmap(nn.Module):
         ce = -(target * torch.log_softmax(logits, -1)).sum(-1)
         k = d2.argmin(-1)
         se = ((self.grid[k] + self._pick(corr, k) - y) ** 2).sum(-1)
-        return ((ce + se) / 2)[..., None].expand(-1, 4, 2).reshape(-1, 8) * weights
+        # a label off the grid by more than half a cell is no cell's choice: it is skipped
+        # (the student sees nothing there, and the correction would have to span it)
+        seen = (y.abs().amax(-1) * self.action_scale <= _SCAN_REACH + SCAN_SPACING / 2).to(ce.dtype)
+        return ((ce + se) * seen / 2)[..., None].expand(-1, 4, 2).reshape(-1, 8) * weights
 
 
 class BCPolicy(BasePolicy):

@@ -190,3 +190,23 @@ def test_dagger_initial_labels_of_another_terrain_exit_2(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1
     assert "recorded with terrain='stones', the training env has terrain='flat'" in err[0], err
+
+
+def test_bc_fits_dagger_labels_with_their_env(tmp_path):
+    """``train bc --initial-labels``: a DAgger run's aggregate refit with the action scale of
+    the run's env (config.json beside the labels), the heatmap head on the terrain scan."""
+    from agents import BCPolicy
+    from agents.bc import save_labels
+
+    rng = np.random.default_rng(0)
+    run = tmp_path / "run"
+    obs = rng.normal(size=(16, 167)).astype(np.float32)
+    obs[:, 67:] = -(rng.random((16, 100)) < 0.3).astype(np.float32)
+    save_labels(run / "labels.npz", obs, rng.uniform(-0.5, 0.5, (16, 8)).astype(np.float32), np.ones((16, 4), bool))
+    (run / "config.json").write_text(json.dumps({"env_kwargs": {"terrain": "stones", "action_scale": 0.2}}))
+    assert main(["train", "bc", "--initial-labels", str(run / "labels.npz"), "--epochs", "1", "--quiet",
+                 "--out", str(tmp_path / "bc")]) == 0
+    pol = BCPolicy.load(tmp_path / "bc" / "model.pt")
+    assert pol.config.head == "heatmap" and pol.config.action_scale == 0.2
+    config = json.loads((tmp_path / "bc" / "config.json").read_text())
+    assert config["env_kwargs"]["terrain"] == "stones" and config["initial_labels"] == str(run / "labels.npz")

@@ -1,5 +1,5 @@
 """Train policies: ``solostep train bc`` (behaviour cloning on a Minari dataset),
-``solostep train dagger`` (DAgger with the MPC expert as oracle), ``solostep train ppo`` and
+``solostep train dagger`` (DAgger with the MPC expert as oracle; ``--initial-labels`` continues a run, and ``train bc --initial-labels`` refits its aggregated labels), ``solostep train ppo`` and
 ``solostep train residual-ppo`` (Stable-Baselines3 PPO: see :mod:`train.ppo`).
 
 Examples::
@@ -79,6 +79,18 @@ def check_same_task(source: str, data_kwargs: dict, env_kwargs: dict) -> None:
                              f"{key}={ours!r} (pick the --suite / --env-kwargs it was collected with)")
 
 
+def labels_env_kwargs(path) -> dict:
+    """The env kwargs of the run that wrote a labels file (its ``config.json`` beside it,
+    as ``train dagger`` writes them), ``{}`` (the env defaults) without one."""
+    run_config = Path(path).with_name("config.json")
+    if not run_config.is_file():
+        return {}
+    try:
+        return dict(json.loads(run_config.read_text()).get("env_kwargs") or {})
+    except (ValueError, AttributeError, TypeError) as exc:
+        raise ValueError(f"cannot read {run_config} (the run of {path}): {exc}") from None
+
+
 _WORKER: dict = {}
 
 
@@ -141,9 +153,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--beta-decay", type=float, default=None,
                         help="dagger: expert-execution probability decay per round (default DAggerConfig: 0.5)")
     parser.add_argument("--initial-labels", default=None, metavar="NPZ",
-                        help="dagger: labels of an earlier run (its DIR/labels.npz) aggregated before round 0, "
-                             "after the --dataset-id data: continue a run with more rounds (give it another "
-                             "--seed, so that its episodes are new ones)")
+                        help="labels of an earlier dagger run (its DIR/labels.npz; its config.json beside it gives "
+                             "the env): dagger aggregates them before round 0, after the --dataset-id data, to "
+                             "continue a run with more rounds (give it another --seed, so that its episodes are "
+                             "new ones); bc fits them (with or instead of --dataset-id)")
     parser.add_argument("--suite", default="flat", metavar="SUITE",
                         help="dagger/ppo/residual-ppo: scenario suite of train/suites.py to train on, e.g. "
                              "stones (default flat: the env defaults)")
@@ -178,16 +191,27 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out or f"out/{args.algorithm}")
     t0 = time.perf_counter()
     if args.algorithm == "bc":
-        if not args.dataset_id:
-            raise ValueError("train bc needs --dataset-id")
-        obs, act, mask, n_eps, data_kwargs = load_expert_data(args.dataset_id, args.root)
+        if not args.dataset_id and not args.initial_labels:
+            raise ValueError("train bc needs --dataset-id or --initial-labels")
+        parts, n_eps, data_kwargs = [], 0, None
+        if args.dataset_id:
+            obs, act, mask, n_eps, data_kwargs = load_expert_data(args.dataset_id, args.root)
+            parts.append((obs, act, mask))
+        if args.initial_labels:
+            labels_kwargs = labels_env_kwargs(args.initial_labels)
+            if data_kwargs is not None:
+                check_same_task(args.initial_labels, labels_kwargs, data_kwargs)
+            data_kwargs = labels_kwargs
+            parts.append(load_labels(args.initial_labels))
+        obs, act, mask = (np.concatenate(p) for p in zip(*parts))
         bc_cfg = BCConfig(seed=args.seed, action_scale=data_kwargs.get("action_scale", BCConfig.action_scale), **bc_kw)
         out.mkdir(parents=True, exist_ok=True)
         writer = SummaryWriter(str(out / "tb"))
         policy = BCPolicy(obs.shape[1], act.shape[1], bc_cfg)
         losses = policy.fit(obs, act, mask, writer=writer, progress=not args.quiet, tag="bc")
         history = {"losses": losses, "labels": int(len(obs)), "episodes": int(n_eps)}
-        config = {"algorithm": "bc", "dataset_id": args.dataset_id, "bc": asdict(bc_cfg)}
+        config = {"algorithm": "bc", "dataset_id": args.dataset_id, "initial_labels": args.initial_labels,
+                  "env_kwargs": data_kwargs, "bc": asdict(bc_cfg)}
     else:
         env_kwargs = suite_kwargs(args.suite, parse_env_kwargs(args.env_kwargs))
         kw = {k: v for k, v in (("iterations", args.iterations),
@@ -200,10 +224,7 @@ def run(args: argparse.Namespace) -> int:
             initial = (obs, act, mask)
         if args.initial_labels:
             labels = load_labels(args.initial_labels)
-            run_config = Path(args.initial_labels).with_name("config.json")
-            if run_config.is_file():   # the run that wrote them: same terrain and action scale?
-                check_same_task(args.initial_labels, json.loads(run_config.read_text()).get("env_kwargs", {}),
-                                env_kwargs)
+            check_same_task(args.initial_labels, labels_env_kwargs(args.initial_labels), env_kwargs)
             initial = labels if initial is None else tuple(np.concatenate(p) for p in zip(initial, labels))
         env = make_env(env_kwargs)
         bc_cfg = BCConfig(seed=args.seed, action_scale=env.unwrapped.action_scale, **bc_kw)
