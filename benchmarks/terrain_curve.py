@@ -9,12 +9,16 @@ and commands, and a cell equals ``solostep evaluate --policy P --suite S --env-k
 '{"terrain_difficulty": d}'`` on those seeds. Learned policies come as ``--learned
 LABEL=PATH`` (a model.pt of ``solostep train bc|dagger``, or an SB3 zip; the kind is read
 from the checkpoint), or as ``LABEL=SUITE:PATH`` for a model trained on one suite (give
-one per suite under the same label: ``--learned dagger=stones:A.pt dagger=gaps:B.pt``). It prints a Markdown table per suite (success and Wilson 95 %
+one per suite under the same label: ``--learned dagger=stones:A.pt dagger=gaps:B.pt``).
+``--json`` is rewritten after every cell; ``--resume`` takes its cells over and runs the
+rest (a long curve survives an interruption). It prints a Markdown table per suite (success and Wilson 95 %
 interval), and ``--plot`` draws success against d with the intervals.
 """
 
 from __future__ import annotations
 
+import json
+import os
 import time
 from pathlib import Path
 
@@ -25,10 +29,17 @@ __all__ = ["curve", "main"]
 DEFAULT_POLICIES = ("zero", "heuristic", "heuristic-snap", "mpc")
 
 
-def curve(suites, difficulties, policies, episodes: int, seed: int, num_workers: int, progress: bool = True) -> dict:
+def curve(suites, difficulties, policies, episodes: int, seed: int, num_workers: int, progress: bool = True,
+          done: dict | None = None, on_cell=None) -> dict:
     """``{suite: {label: [cell per d]}}`` with ``cell = {"d", "success_rate", "success_ci95",
-    "episodes", "wall_s"}``; ``policies`` is a list of ``(label, name, checkpoint)`` where
-    ``checkpoint`` is None, a path, or ``{suite: path}`` (the label runs on those suites only)."""
+    "episodes", "wall_s", "policy", "checkpoint"}``; ``policies`` is a list of ``(label, name,
+    checkpoint)`` where ``checkpoint`` is None, a path, or ``{suite: path}`` (the label runs on
+    those suites only).
+
+    :param done: an earlier (partial) result of the same seeds and episodes: its cells of
+        the same suite, label, d, policy and checkpoint are taken over, not run again.
+    :param on_cell: called with the result so far after every cell that ran (to save it).
+    """
     from train.evaluate import aggregate, run_episodes
     from train.suites import suite_kwargs
 
@@ -41,17 +52,31 @@ def curve(suites, difficulties, policies, episodes: int, seed: int, num_workers:
                 if suite not in checkpoint:
                     continue
                 checkpoint = checkpoint[suite]
-            cells = []
+            earlier = {c["d"]: c for c in (done or {}).get(suite, {}).get(label, [])
+                       if c.get("policy") == name and c.get("checkpoint") == checkpoint}
+            cells = out[suite][label] = []
             for d in difficulties:
+                if float(d) in earlier:
+                    cells.append(earlier[float(d)])
+                    continue
                 spec = {"name": name, "env_kwargs": suite_kwargs(suite, {"terrain_difficulty": float(d)}),
                         "checkpoint": checkpoint, "seed": seed}
                 t0 = time.perf_counter()
                 eps = run_episodes(spec, seeds, num_workers, progress=progress, desc=f"{label}/{suite}/d={d}")
                 agg = aggregate(eps, time.perf_counter() - t0)
                 cells.append({"d": float(d), "success_rate": agg["success_rate"], "success_ci95": agg["success_ci95"],
-                              "episodes": agg["episodes"], "wall_s": agg["wall_s"]})
-            out[suite][label] = cells
+                              "episodes": agg["episodes"], "wall_s": agg["wall_s"], "policy": name,
+                              "checkpoint": checkpoint})
+                if on_cell is not None:
+                    on_cell(out)
     return out
+
+
+def _save(path: str, doc: dict) -> None:
+    """``write_json`` through a temporary file: an interrupted write keeps the last one."""
+    tmp = f"{path}.tmp"
+    write_json(doc, tmp)
+    os.replace(tmp, path)
 
 
 def table(result: dict, suite: str) -> str:
@@ -107,6 +132,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--num-workers", type=int, default=2)
     parser.add_argument("--plot", default=None, metavar="PATH", help="write the curve plot here (PNG)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    parser.add_argument("--resume", action="store_true",
+                        help="with --json: take over the cells already in that file (it is rewritten after every "
+                             "cell), run the others")
     args = parser.parse_args(argv)
     try:
         check_number("--episodes", args.episodes, 1)
@@ -135,18 +163,39 @@ def main(argv: list[str] | None = None) -> int:
         policies += [(label, kind, path) for label, (kind, path) in learned.items()]
         if not policies:
             raise ValueError("--policy and --learned name no policy")
+        done = _earlier(args) if args.resume else None
     except (ValueError, FileNotFoundError) as exc:
         parser.exit(2, f"terrain_curve: error: {exc}\n")
+    header = {"seed": args.seed, "episodes": args.episodes}
+    on_cell = (lambda partial: _save(args.json, {**header, "curve": partial})) if args.json else None
     result = curve(args.suite, args.difficulties, policies, args.episodes, args.seed, args.num_workers,
-                   progress=not args.quiet)
+                   progress=not args.quiet, done=done, on_cell=on_cell)
     for suite in args.suite:
         print(f"\n{suite}, seeds {args.seed}–{args.seed + args.episodes - 1}:\n")
         print(table(result, suite))
     if args.plot:
         plot(result, args.plot)
         print(f"\nplot written to {args.plot}")
-    write_json({"seed": args.seed, "episodes": args.episodes, "curve": result}, args.json)
+    if args.json:
+        _save(args.json, {**header, "curve": result})
     return 0
+
+
+def _earlier(args) -> dict | None:
+    """The cells of ``--json`` for ``--resume`` (None if the file does not exist yet)."""
+    if not args.json:
+        raise ValueError("--resume needs --json PATH (the file whose cells it takes over)")
+    if not Path(args.json).is_file():
+        return None
+    try:
+        doc = json.loads(Path(args.json).read_text())
+        curve_doc, seed, episodes = doc["curve"], doc["seed"], doc["episodes"]
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"--resume: cannot read {args.json}: {exc}") from None
+    if (seed, episodes) != (args.seed, args.episodes):
+        raise ValueError(f"--resume: {args.json} has --seed {seed} --episodes {episodes}, "
+                         f"not {args.seed} / {args.episodes}")
+    return curve_doc
 
 
 if __name__ == "__main__":

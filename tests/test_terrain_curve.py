@@ -53,3 +53,23 @@ def test_learned_per_suite_runs_on_its_suite_only(tmp_path):
     result = json.loads(js.read_text())["curve"]
     assert set(result["stones"]) == {"zero", "student"} and set(result["gaps"]) == {"zero"}
     assert result["stones"]["student"][0]["episodes"] == 1
+
+
+def test_resume_takes_over_the_saved_cells(tmp_path, monkeypatch):
+    import train.evaluate
+
+    js = tmp_path / "curve.json"
+    argv = ["--suite", "stones", "--policy", "zero", "--episodes", "1", "--seed", "5", "--num-workers", "1",
+            "--quiet", "--json", str(js)]
+    assert terrain_curve.main(argv + ["--difficulties", "0.9"]) == 0
+    first = json.loads(js.read_text())["curve"]["stones"]["zero"][0]
+    calls = []
+    real = train.evaluate.run_episodes
+    monkeypatch.setattr(train.evaluate, "run_episodes", lambda spec, *a, **k: calls.append(spec) or real(spec, *a, **k))
+    assert terrain_curve.main(argv + ["--difficulties", "0.9", "0.8", "--resume"]) == 0
+    cells = json.loads(js.read_text())["curve"]["stones"]["zero"]
+    assert [c["d"] for c in cells] == [0.9, 0.8] and cells[0] == first
+    assert len(calls) == 1 and calls[0]["env_kwargs"]["terrain_difficulty"] == 0.8
+    with pytest.raises(SystemExit) as exc:   # other seeds: not the same cells
+        terrain_curve.main(argv[:6] + ["6"] + argv[7:] + ["--difficulties", "0.9", "--resume"])
+    assert exc.value.code == 2
