@@ -19,6 +19,11 @@ For every fall it records:
 | ``force_mpc_failures`` | fallbacks of the env controller's force MPC in the episode |
 | ``saturation`` | fraction of joint-ticks at the torque limit over the last two decisions |
 | ``command`` | the command in effect at the fall |
+| ``min_clearance`` | on a terrain: the smallest distance (m) of a chosen landing of the last two decisions from its stone's edge (NaN: one in a pit) |
+
+On a terrain every episode also counts its landings (the chosen footholds of the settable
+feet): how many lie in a pit and how many within ``NEAR_EDGE`` (2 cm) of an edge (the MPC
+expert keeps 4 cm, its region margin); the summary prints these shares over all episodes.
 
 ``--json PATH`` writes every fall and the summary. Episodes run in ``--num-workers``
 processes (:func:`train.evaluate.run_episodes`), so the figures are those of
@@ -37,7 +42,10 @@ from train.checks import check_number
 
 from .common import bench_parser, write_json
 
-__all__ = ["fall_episode", "main", "summarize"]
+__all__ = ["NEAR_EDGE", "fall_episode", "main", "summarize"]
+
+#: A landing this close (m) to its stone's edge counts as near the edge.
+NEAR_EDGE = 0.02
 
 
 def _push_before(pushes, t: float):
@@ -55,8 +63,10 @@ def fall_episode(env, policy, seed: int) -> dict:
     obs, info = env.reset(seed=int(seed))
     scenario = info["scenario"]
     before_fail = getattr(policy, "failures", 0)
-    recent = []          # (phase, vs_nominal, vs_command, saturation) of the last decisions
+    recent = []          # (phase, vs_nominal, vs_command, saturation, min clearance) of the last decisions
     total_clipped = 0
+    terrain = None if u.terrain.is_flat else u.terrain
+    landings = {"n": 0, "pit": 0, "near_edge": 0}
     while True:
         nominal, command_holds = u.nominal_footholds(), u.command_footholds()
         settable = u.settable_feet()
@@ -66,13 +76,19 @@ def fall_episode(env, policy, seed: int) -> dict:
         chosen = u.action_to_footholds(action)
         vs_nom = float(np.max(np.linalg.norm((chosen - nominal)[settable], axis=1), initial=0.0))
         vs_cmd = float(np.max(np.linalg.norm((chosen - command_holds)[settable], axis=1), initial=0.0))
+        clearance = terrain.edge_clearance(chosen[settable]) if terrain is not None else np.zeros(0)
+        landings["n"] += len(clearance)
+        landings["pit"] += int(np.isnan(clearance).sum())
+        landings["near_edge"] += int((clearance < NEAR_EDGE).sum())   # NaN compares False
+        lowest = float(np.min(np.where(np.isnan(clearance), -np.inf, clearance), initial=np.inf))
         obs, _, term, trunc, info = env.step(action)
         total_clipped = int(info["action_clipped_total"])
-        recent = (recent + [(phase, vs_nom, vs_cmd, info["torque_saturation"])])[-2:]
+        recent = (recent + [(phase, vs_nom, vs_cmd, info["torque_saturation"], lowest)])[-2:]
         if term or trunc:
             break
     failures = getattr(policy, "failures", 0) - before_fail
-    out = {"seed": int(seed), "success": not term, "mpc_failures": 0, "fall": None}
+    out = {"seed": int(seed), "success": not term, "mpc_failures": 0, "fall": None,
+           "landings": landings if terrain is not None else None}
     if term:
         record = getattr(policy, "last_record", None) or {}
         since, mag = _push_before(scenario["pushes"], info["t"])
@@ -87,6 +103,9 @@ def fall_episode(env, policy, seed: int) -> dict:
             "saturation": float(np.mean([r[3] for r in recent])),
             "command": [round(float(c), 3) for c in info["command_in_effect"]],
         }
+        if terrain is not None:
+            lowest = min(r[4] for r in recent)
+            out["fall"]["min_clearance"] = None if lowest == math.inf else (math.nan if lowest < 0 else lowest)
     return out
 
 
@@ -143,14 +162,21 @@ def main(argv: list[str] | None = None) -> dict:
     n = len(eps)
     print(f"{args.policy} on {args.suite}: {n - len(falls)}/{n} episodes without a fall "
           f"(seeds {seeds[0]}–{seeds[-1]})")
+    landings = None
+    if eps and eps[0].get("landings") is not None:
+        landings = {k: int(sum(e["landings"][k] for e in eps)) for k in ("n", "pit", "near_edge")}
+        total = max(landings["n"], 1)
+        print(f"landings: {landings['n']}, in a pit {landings['pit'] / total:.3f}, within {NEAR_EDGE * 100:g} cm "
+              f"of an edge {landings['near_edge'] / total:.3f}")
     if falls:
         print(_table(rows, ["cause", "falls", "mean_t", "within_1s_of_push", "saturation", "vs_nominal",
                             "vs_command", "clipped"]))
         print()
         print(_table(falls, ["seed", "t", "cause", "phase", "since_push", "push", "vs_nominal", "vs_command",
-                             "clipped", "force_mpc_failures", "saturation", "command"]))
+                             "clipped", "force_mpc_failures", "saturation", "command"]
+                     + (["min_clearance"] if landings is not None else [])))
     result = {"policy": args.policy, "suite": args.suite, "seeds": seeds, "episodes": n,
-              "falls": falls, "by_cause": rows}
+              "falls": falls, "by_cause": rows, "landings": landings}
     return write_json(result, args.json)
 
 

@@ -398,6 +398,21 @@ class Terrain:
         out = np.where(found, cand[np.arange(len(flat)), hit.argmax(axis=1)], -1)
         return out.reshape(pts.shape[:-1])
 
+    def edge_clearance(self, xy) -> np.ndarray:
+        """Distance (m) from each point to the nearest edge of the walkable rectangle it lies
+        in; NaN in a pit (and everywhere on flat ground, which has no edges).
+
+        :param xy: (..., 2) world points.
+        :returns: (...) float array.
+        """
+        pts = np.asarray(xy, dtype=float)
+        region = self.region_at(pts)
+        if self.is_flat:
+            return np.full(region.shape, np.nan)
+        rect = self._rects[np.maximum(region, 0)]                                     # (..., 4)
+        clearance = np.minimum(pts - rect[..., :2], rect[..., 2:] - pts).min(axis=-1)
+        return np.where(region >= 0, clearance, np.nan)
+
     def height_at(self, xy) -> np.ndarray:
         """Ground height under each point: 0 on a walkable region (edges included),
         −:data:`PIT_DEPTH` in a pit (what a downward ray test in PyBullet returns).

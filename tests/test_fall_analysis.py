@@ -40,3 +40,17 @@ def test_a_walk_without_falls_and_bad_input(capsys):
         main(["--episodes", "0"])
     assert exc.value.code == 2
     assert "--episodes" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_terrain_landings_are_counted():
+    env = Solo12FootstepEnv(episode_seconds=3.0, terrain="stones", terrain_difficulty=0.5, action_scale=0.2)
+    try:
+        out = fall_episode(env, ZeroPolicy(), seed=2)
+    finally:
+        env.close()
+    land = out["landings"]
+    assert land["n"] > 0 and 0 <= land["near_edge"] <= land["n"] and land["pit"] >= 1   # blind: into a gap
+    assert not out["success"] and out["fall"]["cause"] == "pit"
+    clearance = out["fall"]["min_clearance"]
+    assert clearance is not None and (np.isnan(clearance) or clearance >= 0.0)

@@ -145,6 +145,18 @@ def test_height_inside_regions_and_in_pits(kind):
 
 
 @pytest.mark.parametrize("kind", ROUGH)
+def test_edge_clearance(kind):
+    t = make_terrain(kind, 0.5, 3)
+    x0, y0, x1, y1 = t.rectangles[1]
+    inset = 0.3 * min(x1 - x0, y1 - y0)
+    pts = np.array([[x0 + inset, (y0 + y1) / 2], [(x0 + x1) / 2, y1 - inset / 2], [x0 - 0.005, (y0 + y1) / 2]])
+    clr = t.edge_clearance(pts)
+    np.testing.assert_allclose(clr[:2], [inset, inset / 2], atol=1e-12)
+    assert np.isnan(clr[2])                      # 5 mm off the edge: a pit (the gaps are wider)
+    assert np.all(np.isnan(make_terrain("flat").edge_clearance(np.zeros((2, 2)))))
+
+
+@pytest.mark.parametrize("kind", ROUGH)
 def test_height_agrees_with_pybullet_rays(kind, client):
     t = make_terrain(kind, 0.5, 4)
     body = t.build(client)
