@@ -51,6 +51,9 @@ class BCConfig:
     :param action_scale: metres per action unit of the env the data comes from (its
         ``action_scale``; default 0.1, the env default). The heatmap head places its grid
         in action units with it; the mlp head ignores it.
+    :param skip_off_grid: heatmap head: leave out of the loss each foot whose label lies
+        beyond the scan grid by more than half a cell (default False; measured on the
+        terrain suites: no gain, docs/results.md).
     """
 
     hidden: tuple | None = None
@@ -63,6 +66,7 @@ class BCConfig:
     seed: int = 0
     head: str = "auto"
     action_scale: float = 0.1
+    skip_off_grid: bool = False
 
     def __post_init__(self):
         if self.hidden is not None:
@@ -131,12 +135,14 @@ class _FootholdHeatmap(nn.Module):
     ``r_k`` within the cell; the action is the best cell's offset plus its correction.
     Training: cross-entropy against a Gaussian soft target around the expert's offset
     (σ = half the scan spacing) plus the squared error of the nearest cell's corrected
-    offset (in action units); a foot whose label lies beyond the grid by more than half a
-    cell (3–4 % of the expert's landings on ``stones``) is left out.
+    offset (in action units); with ``skip_off_grid`` a foot whose label lies beyond the grid
+    by more than half a cell (3–4 % of the expert's landings on ``stones``) is left out.
     """
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple, activation: str, action_scale: float):
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple, activation: str, action_scale: float,
+                 skip_off_grid: bool = False):
         super().__init__()
+        self.skip_off_grid = bool(skip_off_grid)
         if obs_dim != TERRAIN_OBS_SIZE or act_dim != 8:
             raise ValueError(f"the heatmap head needs the terrain observation ({TERRAIN_OBS_SIZE},) and 8 actions, "
                              f"got ({obs_dim},) and {act_dim}")
@@ -181,10 +187,10 @@ class _FootholdHeatmap(nn.Module):
         ce = -(target * torch.log_softmax(logits, -1)).sum(-1)
         k = d2.argmin(-1)
         se = ((self.grid[k] + self._pick(corr, k) - y) ** 2).sum(-1)
-        # a label off the grid by more than half a cell is no cell's choice: it is skipped
-        # (the student sees nothing there, and the correction would have to span it)
-        seen = (y.abs().amax(-1) * self.action_scale <= _SCAN_REACH + SCAN_SPACING / 2).to(ce.dtype)
-        return ((ce + se) * seen / 2)[..., None].expand(-1, 4, 2).reshape(-1, 8) * weights
+        loss = ce + se
+        if self.skip_off_grid:   # a label beyond the grid is no cell's choice (the correction would span it)
+            loss = loss * (y.abs().amax(-1) * self.action_scale <= _SCAN_REACH + SCAN_SPACING / 2).to(loss.dtype)
+        return (loss / 2)[..., None].expand(-1, 4, 2).reshape(-1, 8) * weights
 
 
 class BCPolicy(BasePolicy):
@@ -209,7 +215,7 @@ class BCPolicy(BasePolicy):
         torch.manual_seed(config.seed)
         if config.head == "heatmap":
             self.model = _FootholdHeatmap(self.obs_dim, self.act_dim, config.hidden, config.activation,
-                                          config.action_scale)
+                                          config.action_scale, config.skip_off_grid)
         else:
             self.model = _MLP(self.obs_dim, self.act_dim, config.hidden, config.activation)
         self.model.eval()

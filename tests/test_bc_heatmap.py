@@ -96,12 +96,14 @@ def test_labels_round_trip_and_bad_files(tmp_path):
         load_labels(tmp_path / "objects.npz")
 
 
-def test_labels_beyond_the_scan_grid_are_left_out():
+def test_skip_off_grid_leaves_labels_beyond_the_scan_grid_out():
     import torch
 
     obs, act, _ = two_stone_data(4)
     act[:, 0:2] = (0.2 / SCALE, 0.0)    # foot FL: 20 cm ahead, beyond the grid's 8 cm (+ 2 cm)
     act[:, 2:4] = (0.09 / SCALE, 0.0)   # foot FR: 9 cm, within half a cell of the last points
-    pol = BCPolicy(TERRAIN_OBS_SIZE, 8, BCConfig(epochs=0, hidden=(8, 8), action_scale=SCALE))
-    loss = pol.model.loss(torch.as_tensor(obs), torch.as_tensor(act), torch.ones(4, 8)).detach().numpy()
-    assert np.all(loss[:, 0:2] == 0.0) and np.all(loss[:, 2:] > 0.0)
+    for skip in (False, True):
+        pol = BCPolicy(TERRAIN_OBS_SIZE, 8, BCConfig(epochs=0, hidden=(8, 8), action_scale=SCALE, skip_off_grid=skip))
+        loss = pol.model.loss(torch.as_tensor(obs), torch.as_tensor(act), torch.ones(4, 8)).detach().numpy()
+        assert np.all(loss[:, 2:] > 0.0)
+        assert np.all(loss[:, 0:2] == 0.0) if skip else np.all(loss[:, 0:2] > 0.0)

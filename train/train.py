@@ -148,6 +148,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--iterations", type=int, default=None, help="dagger rounds (default DAggerConfig: 4)")
     parser.add_argument("--episodes-per-iteration", type=int, default=None,
                         help="dagger episodes per round (default DAggerConfig: 5)")
+    parser.add_argument("--skip-off-grid", action="store_true",
+                        help="bc/dagger heatmap head: leave labels beyond the scan grid out of the loss "
+                             "(BCConfig.skip_off_grid)")
     parser.add_argument("--beta0", type=float, default=None,
                         help="dagger: expert-execution probability of round 0 (default DAggerConfig: 1.0)")
     parser.add_argument("--beta-decay", type=float, default=None,
@@ -188,6 +191,7 @@ def run(args: argparse.Namespace) -> int:
     if args.epochs is not None:
         check_number("--epochs", args.epochs, 0)
     bc_kw = {k: v for k, v in (("epochs", args.epochs), ("head", args.head)) if v is not None}
+    bc_kw["skip_off_grid"] = args.skip_off_grid
     out = Path(args.out or f"out/{args.algorithm}")
     t0 = time.perf_counter()
     if args.algorithm == "bc":
