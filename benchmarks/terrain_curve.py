@@ -104,7 +104,8 @@ def plot(result: dict, path: str) -> None:
             p = np.array([c["success_rate"] for c in cells])
             lo = np.array([c["success_ci95"][0] for c in cells])
             hi = np.array([c["success_ci95"][1] for c in cells])
-            ax.errorbar(d, p, yerr=[p - lo, hi - p], marker="o", capsize=3, label=label)
+            # clipped: at a rate of 0 or 1 the Wilson bound equals it up to rounding
+            ax.errorbar(d, p, yerr=np.clip([p - lo, hi - p], 0.0, None), marker="o", capsize=3, label=label)
         n = result[suite][next(iter(result[suite]))][0]["episodes"]
         ax.set(title=f"{suite} ({n} episodes per point)", xlabel="terrain difficulty d", ylim=(-0.03, 1.03))
         ax.grid(alpha=0.3)

@@ -73,3 +73,10 @@ def test_resume_takes_over_the_saved_cells(tmp_path, monkeypatch):
     with pytest.raises(SystemExit) as exc:   # other seeds: not the same cells
         terrain_curve.main(argv[:6] + ["6"] + argv[7:] + ["--difficulties", "0.9", "--resume"])
     assert exc.value.code == 2
+
+
+def test_plot_takes_wilson_bounds_that_round_past_the_rate(tmp_path):
+    cell = {"d": 0.5, "success_rate": 1.0, "success_ci95": [0.72, 1.0 - 1e-16], "episodes": 10}
+    zero = {"d": 0.5, "success_rate": 0.0, "success_ci95": [1e-17, 0.28], "episodes": 10}
+    terrain_curve.plot({"stones": {"a": [cell], "b": [zero]}}, str(tmp_path / "p.png"))
+    assert (tmp_path / "p.png").stat().st_size > 1000
