@@ -165,7 +165,7 @@ class _FootholdHeatmap(nn.Module):
         pad = _PATCH // 2
         patch = nn.functional.unfold(nn.functional.pad(scan, (pad,) * 4, value=-1.0), _PATCH)  # (B·4, 9, G²)
         patch = patch.transpose(1, 2).reshape(B, 4, G2, _PATCH ** 2)
-        where = (self.grid * (self.action_scale / (SCAN_SPACING * (SCAN_GRID // 2)))).expand(B, 4, G2, 2)
+        where = (self.grid * (self.action_scale / _SCAN_REACH)).expand(B, 4, G2, 2)           # in [-1, 1]
         out = self.cell(torch.cat([e[:, :, None].expand(B, 4, G2, e.shape[-1]), where, patch], -1))
         return out[..., 0], out[..., 1:] * (SCAN_SPACING / self.action_scale)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 
 from train.jsonio import json_default
 
@@ -20,8 +21,11 @@ def bench_parser(doc: str) -> argparse.ArgumentParser:
 
 def write_json(result, path: str | None):
     """Write ``result`` to ``path`` (``--json``; ``None``: nothing) as indented JSON, numpy
-    values as plain numbers and lists; returns ``result``."""
+    values as plain numbers and lists; returns ``result``. The file is written beside and
+    renamed over ``path``, so an interrupted write leaves the previous file whole."""
     if path:
-        with open(path, "w", encoding="utf-8") as fh:
+        tmp = f"{path}.tmp"
+        with open(tmp, "w", encoding="utf-8") as fh:
             json.dump(result, fh, indent=2, default=json_default)
+        os.replace(tmp, path)
     return result

@@ -18,7 +18,6 @@ interval), and ``--plot`` draws success against d with the intervals.
 from __future__ import annotations
 
 import json
-import os
 import time
 from pathlib import Path
 
@@ -70,13 +69,6 @@ def curve(suites, difficulties, policies, episodes: int, seed: int, num_workers:
                 if on_cell is not None:
                     on_cell(out)
     return out
-
-
-def _save(path: str, doc: dict) -> None:
-    """``write_json`` through a temporary file: an interrupted write keeps the last one."""
-    tmp = f"{path}.tmp"
-    write_json(doc, tmp)
-    os.replace(tmp, path)
 
 
 def table(result: dict, suite: str) -> str:
@@ -168,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as exc:
         parser.exit(2, f"terrain_curve: error: {exc}\n")
     header = {"seed": args.seed, "episodes": args.episodes}
-    on_cell = (lambda partial: _save(args.json, {**header, "curve": partial})) if args.json else None
+    on_cell = (lambda partial: write_json({**header, "curve": partial}, args.json)) if args.json else None
     result = curve(args.suite, args.difficulties, policies, args.episodes, args.seed, args.num_workers,
                    progress=not args.quiet, done=done, on_cell=on_cell)
     for suite in args.suite:
@@ -177,8 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.plot:
         plot(result, args.plot)
         print(f"\nplot written to {args.plot}")
-    if args.json:
-        _save(args.json, {**header, "curve": result})
+    write_json({**header, "curve": result}, args.json)
     return 0
 
 

@@ -91,6 +91,28 @@ def labels_env_kwargs(path) -> dict:
         raise ValueError(f"cannot read {run_config} (the run of {path}): {exc}") from None
 
 
+def load_training_labels(args, env_kwargs: dict | None = None):
+    """The expert labels of ``--dataset-id`` and ``--initial-labels``, concatenated in that
+    order: ``((obs, actions, masks) or None, dataset episodes, env_kwargs)``. Each source is
+    checked (:func:`check_same_task`) against ``env_kwargs`` (dagger: the training env) or,
+    without it, against the first source; the kwargs returned are the last source's."""
+    from agents.bc import load_labels
+
+    sources, n_eps = [], 0          # (name, (obs, actions, masks), env kwargs recorded with it)
+    if args.dataset_id:
+        obs, act, mask, n_eps, kwargs = load_expert_data(args.dataset_id, args.root)
+        sources.append((args.dataset_id, (obs, act, mask), kwargs))
+    if args.initial_labels:
+        sources.append((args.initial_labels, load_labels(args.initial_labels), labels_env_kwargs(args.initial_labels)))
+    if not sources:
+        return None, 0, {}
+    reference = env_kwargs if env_kwargs is not None else sources[0][2]
+    for name, _, kwargs in sources:
+        check_same_task(name, kwargs, reference)
+    labels = tuple(np.concatenate(parts) for parts in zip(*(data for _, data, _ in sources)))
+    return labels, n_eps, sources[-1][2]
+
+
 _WORKER: dict = {}
 
 
@@ -183,7 +205,7 @@ def run(args: argparse.Namespace) -> int:
     import torch
     from torch.utils.tensorboard import SummaryWriter
 
-    from agents.bc import BCConfig, BCPolicy, DAggerConfig, dagger, load_labels
+    from agents.bc import BCConfig, BCPolicy, DAggerConfig, dagger
 
     from .suites import make_env, parse_env_kwargs, suite_kwargs
 
@@ -197,17 +219,7 @@ def run(args: argparse.Namespace) -> int:
     if args.algorithm == "bc":
         if not args.dataset_id and not args.initial_labels:
             raise ValueError("train bc needs --dataset-id or --initial-labels")
-        parts, n_eps, data_kwargs = [], 0, None
-        if args.dataset_id:
-            obs, act, mask, n_eps, data_kwargs = load_expert_data(args.dataset_id, args.root)
-            parts.append((obs, act, mask))
-        if args.initial_labels:
-            labels_kwargs = labels_env_kwargs(args.initial_labels)
-            if data_kwargs is not None:
-                check_same_task(args.initial_labels, labels_kwargs, data_kwargs)
-            data_kwargs = labels_kwargs
-            parts.append(load_labels(args.initial_labels))
-        obs, act, mask = (np.concatenate(p) for p in zip(*parts))
+        (obs, act, mask), n_eps, data_kwargs = load_training_labels(args)
         bc_cfg = BCConfig(seed=args.seed, action_scale=data_kwargs.get("action_scale", BCConfig.action_scale), **bc_kw)
         out.mkdir(parents=True, exist_ok=True)
         writer = SummaryWriter(str(out / "tb"))
@@ -221,15 +233,7 @@ def run(args: argparse.Namespace) -> int:
         kw = {k: v for k, v in (("iterations", args.iterations),
                                 ("episodes_per_iteration", args.episodes_per_iteration),
                                 ("beta0", args.beta0), ("beta_decay", args.beta_decay)) if v is not None}
-        initial = None
-        if args.dataset_id:
-            obs, act, mask, _, data_kwargs = load_expert_data(args.dataset_id, args.root)
-            check_same_task(args.dataset_id, data_kwargs, env_kwargs)
-            initial = (obs, act, mask)
-        if args.initial_labels:
-            labels = load_labels(args.initial_labels)
-            check_same_task(args.initial_labels, labels_env_kwargs(args.initial_labels), env_kwargs)
-            initial = labels if initial is None else tuple(np.concatenate(p) for p in zip(initial, labels))
+        initial, _, _ = load_training_labels(args, env_kwargs)
         env = make_env(env_kwargs)
         bc_cfg = BCConfig(seed=args.seed, action_scale=env.unwrapped.action_scale, **bc_kw)
         dcfg = DAggerConfig(seed=args.seed, bc=bc_cfg, **kw)
