@@ -29,9 +29,8 @@ crocoddyl = pytest.importorskip("crocoddyl")
 
 from tests.oracles.crocoddyl_reference import TERM_NAMES, build_problem, solve_reference, total_cost  # noqa: E402
 from mpc.footstep_mpc import FootstepMPC  # noqa: E402
-from mpc.gait import make_gait, roll_gait  # noqa: E402
 from mpc.params import MPCParams  # noqa: E402
-from mpc.references import build_reference  # noqa: E402
+from tests.problems import random_problem as shared_random_problem  # noqa: E402
 
 #: Tight OSQP: the problem is ill-conditioned (w_force 1e-4 against state weights up to 4).
 PARAMS = MPCParams(friction="penalty", eps_abs=1e-8, eps_rel=1e-8, polishing=True,
@@ -55,32 +54,13 @@ PHASES = np.random.default_rng(7).permutation(16)
 
 def random_problem(seed: int, gait_name: str = "trot", double_support: bool = False,
                    freeze: bool | None = None):
-    """A random problem around a random command.
-
-    Command ``vx ∈ ±0.6, vy ∈ ±0.3, wz ∈ ±0.6``; random start pose and yaw; ``x0`` = the
-    reference start perturbed (position 3 mm, rpy 0.02 rad, velocity 0.1 m/s, ω 0.2 rad/s,
-    all σ); feet = shoulders ± 2 cm (uniform); the gait rolled by ``PHASES[seed % 16]`` nodes;
+    """A random problem (:func:`tests.problems.random_problem`) of phase ``PHASES[seed % 16]``;
     ``feet_last`` (freeze active) on every other seed, alternating between the two blocks of
     16 seeds so that every phase is tried with and without the freeze, unless ``freeze``
-    says otherwise.
-    """
-    rng = np.random.default_rng(1000 + seed)
-    command = (rng.uniform(-0.6, 0.6), rng.uniform(-0.3, 0.3), rng.uniform(-0.6, 0.6))
-    gait = make_gait(gait_name, n_nodes=16, double_support=double_support)
-    for _ in range(int(PHASES[seed % 16])):
-        gait = roll_gait(gait)
-    p0 = np.array([rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), 0.216])
-    x_ref, shoulders = build_reference(p0, rng.uniform(-np.pi, np.pi), command)
-    x0 = x_ref[0].copy()
-    x0[0:3] += rng.normal(0.0, 0.003, 3)
-    x0[3:6] += rng.normal(0.0, 0.02, 3)
-    x0[6:9] += rng.normal(0.0, 0.1, 3)
-    x0[9:12] += rng.normal(0.0, 0.2, 3)
-    feet = shoulders[0] + rng.uniform(-0.02, 0.02, (4, 2))
+    says otherwise."""
     if freeze is None:
         freeze = bool((seed + seed // 16) % 2)
-    feet_last = feet + rng.uniform(-0.02, 0.02, (4, 2)) if freeze else None
-    return dict(x0=x0, feet=feet, gait=gait, x_ref=x_ref, shoulders=shoulders, feet_last=feet_last)
+    return shared_random_problem(1000 + seed, PHASES[seed % 16], freeze, gait_name, double_support)
 
 
 def rollout_states(params, prob, forces, footholds) -> np.ndarray:

@@ -25,6 +25,7 @@ from mpc.params import MPCParams  # noqa: E402
 from mpc.references import build_reference  # noqa: E402
 from mpc.regions import point_polygon_distance, polygon_halfspaces, prepare_regions  # noqa: E402
 from mpc.rescue import solve_clarabel  # noqa: E402
+from tests.problems import random_problem as shared_random_problem  # noqa: E402
 
 TROT = make_gait("trot")
 #: Tight OSQP (polished) for the checks against exact optima.
@@ -34,26 +35,9 @@ REFERENCE = Path(__file__).with_name("data") / "mpc_no_regions_reference.npz"
 
 
 def random_problem(seed: int, freeze: bool | None = None):
-    """A random trot problem (as in ``test_mpc_crosscheck.random_problem``): random command,
-    pose and phase, ``x0`` perturbed, feet ±2 cm off the shoulders, ``feet_last`` on odd
-    seeds (or as ``freeze`` says)."""
-    rng = np.random.default_rng(5000 + seed)
-    command = (rng.uniform(-0.6, 0.6), rng.uniform(-0.3, 0.3), rng.uniform(-0.6, 0.6))
-    gait = TROT
-    for _ in range(seed % 16):
-        gait = roll_gait(gait)
-    p0 = np.array([rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), 0.216])
-    x_ref, shoulders = build_reference(p0, rng.uniform(-np.pi, np.pi), command)
-    x0 = x_ref[0].copy()
-    x0[0:3] += rng.normal(0.0, 0.003, 3)
-    x0[3:6] += rng.normal(0.0, 0.02, 3)
-    x0[6:9] += rng.normal(0.0, 0.1, 3)
-    x0[9:12] += rng.normal(0.0, 0.2, 3)
-    feet = shoulders[0] + rng.uniform(-0.02, 0.02, (4, 2))
-    if freeze is None:
-        freeze = bool(seed % 2)
-    feet_last = feet + rng.uniform(-0.02, 0.02, (4, 2)) if freeze else None
-    return dict(x0=x0, feet=feet, gait=gait, x_ref=x_ref, shoulders=shoulders, feet_last=feet_last)
+    """A random trot problem (:func:`tests.problems.random_problem`) of phase ``seed % 16``,
+    with ``feet_last`` on odd seeds (or as ``freeze`` says)."""
+    return shared_random_problem(5000 + seed, seed % 16, bool(seed % 2) if freeze is None else freeze)
 
 
 def square(center, half: float):
