@@ -489,6 +489,13 @@ class _Pattern:
             D, E, c = self.scaling
             self.solver.warm_start(x=x / D, y=c * y / E)
 
+    def matrices(self, Px, Ax, q, l, u) -> tuple:
+        """``(P, q, A, l, u)`` of this pattern's QP with the values ``Px``, ``Ax`` (CSC, in
+        OSQP's order: ``P`` the upper triangle), unscaled: the form another solver takes."""
+        P = sp.csc_matrix((Px, self.P.indices, self.P.indptr), shape=self.P.shape)
+        A = sp.csc_matrix((Ax, self.A.indices, self.A.indptr), shape=self.A.shape)
+        return P, q, A, l, u
+
     def unscale(self, x, y):
         """OSQP's solution in the QP's own units."""
         if self.scaling is None or x is None or y is None:
@@ -641,8 +648,7 @@ class FootstepMPC:
                 # call's later SQP iterations go to Clarabel directly (ADMM, even started at
                 # the rescued solution, crawls again on the next linearisation); ADMM's
                 # workspace is moved to the solution for the next call.
-                rescued = solve_clarabel(sp.csc_matrix((Px, pat.P.indices, pat.P.indptr), shape=pat.P.shape), q_it,
-                                         sp.csc_matrix((Ax, pat.A.indices, pat.A.indptr), shape=pat.A.shape), l, u)
+                rescued = solve_clarabel(*pat.matrices(Px, Ax, q_it, l, u))
                 if rescued is not None:
                     x_new, res_y, seconds = rescued
                     solve_time += seconds
@@ -936,9 +942,8 @@ class FootstepMPC:
         if self._last is None:
             raise RuntimeError("no QP solved yet")
         pat, Px, Ax, q, l, u, x, y = self._last
-        P = sp.csc_matrix((Px, pat.P.indices, pat.P.indptr), shape=pat.P.shape)
-        A = sp.csc_matrix((Ax, pat.A.indices, pat.A.indptr), shape=pat.A.shape)
-        return dict(P=P, q=q.copy(), A=A, l=l.copy(), u=u.copy(), x=None if x is None else x.copy(),
+        P, q, A, l, u = pat.matrices(Px, Ax, q.copy(), l.copy(), u.copy())
+        return dict(P=P, q=q, A=A, l=l, u=u, x=None if x is None else x.copy(),
                     y=None if y is None else y.copy(), pattern=pat, scaling=pat.scaling)
 
     def _update_values(self, pat: _Pattern, q, x0, feet, P_lin, p_lin, f_lin, f_iter, R, Iw_inv, dt):
