@@ -12,8 +12,12 @@ def main() -> None:
         from benchmarks import bench_env
     except ImportError:
         return
+    from benchmarks import profile_env
+
     print("\n## Gymnasium env\n")
     bench_env.main([])
+    print("\n## Where the env's time goes\n")
+    profile_env.main([])
 
 
 if __name__ == "__main__":
