@@ -18,8 +18,13 @@ from envs.footstep.observation import OBS_SIZE, SCAN_GRID, SCAN_OFFSETS, SCAN_SP
 
 from .policies import BasePolicy
 
-#: ``format`` entry of a :meth:`BCPolicy.save` file
+#: ``format`` entry of a :meth:`BCPolicy.save` file of one network
 BC_FORMAT = "solostep-bc-v1"
+#: ``format`` entry of an ensemble's file (:attr:`BCConfig.ensemble` > 1: the state-dict keys
+#: are the members' under ``members.<i>.``); :meth:`BCPolicy.load` reads both formats
+BC_FORMAT_ENSEMBLE = "solostep-bc-v2"
+#: Largest accepted :attr:`BCConfig.ensemble`.
+MAX_ENSEMBLE = 32
 #: Accepted values of :attr:`BCConfig.head`.
 HEADS = ("auto", "mlp", "heatmap")
 #: Hidden widths per head when :attr:`BCConfig.hidden` is None.
@@ -54,6 +59,16 @@ class BCConfig:
     :param skip_off_grid: heatmap head: leave out of the loss each foot whose label lies
         beyond the scan grid by more than half a cell (default False; measured on the
         terrain suites: no gain, docs/results.md).
+    :param ensemble: number of networks fitted on the same data, member ``i`` with the seed
+        ``seed + i`` (its initialisation and minibatch order), in 1..:data:`MAX_ENSEMBLE`
+        (default 1: one network). The policy acts on the members' mean: the heatmap head
+        averages their cell logits (the argmax of the mean) and their corrections, the mlp
+        head their actions (:class:`_Ensemble`).
+    :param edge_margin: heatmap head, decode only: keep each landing this far (m) inside
+        the outermost walkable scan points of its stone, per axis, where a pit point lies
+        beyond them (the edge is between the two, on average half a spacing out), or at the
+        middle of a run too short for it (:func:`_keep_inside`; default 0: off). In
+        [0, ``SCAN_SPACING``]. The mlp head ignores it.
     """
 
     hidden: tuple | None = None
@@ -67,6 +82,8 @@ class BCConfig:
     head: str = "auto"
     action_scale: float = 0.1
     skip_off_grid: bool = False
+    ensemble: int = 1
+    edge_margin: float = 0.0
 
     def __post_init__(self):
         if self.hidden is not None:
@@ -77,6 +94,12 @@ class BCConfig:
             raise ValueError(f"head must be one of {', '.join(map(repr, HEADS))}, got {self.head!r}")
         if not (isinstance(self.action_scale, (int, float)) and 0.0 < self.action_scale <= 0.5):
             raise ValueError(f"action_scale must be a number in (0, 0.5] (m), got {self.action_scale!r}")
+        if (not isinstance(self.ensemble, int) or isinstance(self.ensemble, bool)
+                or not 1 <= self.ensemble <= MAX_ENSEMBLE):
+            raise ValueError(f"ensemble must be an integer in [1, {MAX_ENSEMBLE}], got {self.ensemble!r}")
+        if not (isinstance(self.edge_margin, (int, float)) and not isinstance(self.edge_margin, bool)
+                and 0.0 <= self.edge_margin <= SCAN_SPACING):
+            raise ValueError(f"edge_margin must be a number in [0, {SCAN_SPACING:g}] (m), got {self.edge_margin!r}")
         if self.epochs < 0 or self.batch_size < 1 or not self.lr > 0:
             raise ValueError("epochs must be >= 0, batch_size >= 1 and lr > 0")
 
@@ -123,6 +146,57 @@ _PATCH = 3
 _SCAN_REACH = float(np.abs(SCAN_OFFSETS).max())
 
 
+def _walkable_run(line: torch.Tensor, c: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The first and last index of the walkable run through index ``c`` of each scan line.
+
+    :param line: ``(..., G)`` bool, the walkable points of one row or column of a scan.
+    :param c: ``(...)`` long, an index into it (a walkable point).
+    :returns: ``(lo, hi)``, both ``(...)`` long: ``line[lo..hi]`` is walkable, and
+        ``lo - 1``, ``hi + 1`` are pit points or lie outside the scan.
+    """
+    G = line.shape[-1]
+    lo, hi = c.clone(), c.clone()
+    for _ in range(G - 1):
+        lo = lo - ((lo > 0) & line.gather(-1, (lo - 1).clamp(min=0)[..., None]).squeeze(-1)).long()
+        hi = hi + ((hi < G - 1) & line.gather(-1, (hi + 1).clamp(max=G - 1)[..., None]).squeeze(-1)).long()
+    return lo, hi
+
+
+def _keep_inside(p: torch.Tensor, walk: torch.Tensor, k: torch.Tensor, margin: float, spacing: float) -> torch.Tensor:
+    """Move each landing at least ``margin`` inside the walkable scan points of its cell's
+    stone, per axis (the edge-margin decode, :attr:`BCConfig.edge_margin`).
+
+    Along x, the run of walkable points through the chosen cell's row is ``[x_lo, x_hi]``;
+    where a pit point lies beyond ``x_lo`` (the edge is between them, on average half a
+    spacing out), the landing's x is kept ``≥ x_lo + margin``, and likewise below
+    ``x_hi - margin``; a run end at the scan's border bounds nothing. A run too short for
+    both bounds puts x at its middle. The same along y. A chosen cell in a pit is left as it is.
+
+    :param p: ``(B, 4, 2)`` landings (grid units: the ``grid`` buffer's).
+    :param walk: ``(B, 4, G, G)`` bool walkable scan points, x-major (``[..., i, j]`` is ``(x_i, y_j)``).
+    :param k: ``(B, 4)`` chosen cells, ``k = i·G + j``.
+    :param margin: in the units of ``p``.
+    :param spacing: the scan spacing in the units of ``p``.
+    :returns: ``(B, 4, 2)`` landings.
+    """
+    B, F, G, _ = walk.shape
+    i, j = k // G, k % G
+    rows = walk.gather(3, j[..., None, None].expand(B, F, G, 1)).squeeze(-1)   # (B, 4, G) along x at y_j
+    cols = walk.gather(2, i[..., None, None].expand(B, F, 1, G)).squeeze(2)    # (B, 4, G) along y at x_i
+    on = rows.gather(-1, i[..., None]).squeeze(-1)
+    out = []
+    for axis, (line, c) in enumerate(((rows, i), (cols, j))):
+        lo, hi = _walkable_run(line, c)
+        at = lambda n: (n.to(p.dtype) - (G - 1) / 2) * spacing
+        lower = torch.where(lo > 0, at(lo) + margin, torch.full_like(p[..., axis], -math.inf))
+        upper = torch.where(hi < G - 1, at(hi) - margin, torch.full_like(p[..., axis], math.inf))
+        short = lower > upper
+        middle = (at(lo) + at(hi)) / 2
+        lower, upper = torch.where(short, middle, lower), torch.where(short, middle, upper)
+        out.append(torch.where(on, torch.minimum(torch.maximum(p[..., axis], lower), upper), p[..., axis]))
+    return torch.stack(out, -1)
+
+
 class _FootholdHeatmap(nn.Module):
     """A foothold heatmap per foot over the points of its height scan (the grid of
     ``envs.footstep.observation.SCAN_OFFSETS`` around the nominal foothold).
@@ -137,12 +211,15 @@ class _FootholdHeatmap(nn.Module):
     (σ = half the scan spacing) plus the squared error of the nearest cell's corrected
     offset (in action units); with ``skip_off_grid`` a foot whose label lies beyond the grid
     by more than half a cell (3–4 % of the expert's landings on ``stones``) is left out.
+    With ``edge_margin`` > 0 (m) the decode keeps the landing that far inside the walkable
+    scan points of its stone (:func:`_keep_inside`); training does not use it.
     """
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple, activation: str, action_scale: float,
-                 skip_off_grid: bool = False):
+                 skip_off_grid: bool = False, edge_margin: float = 0.0):
         super().__init__()
         self.skip_off_grid = bool(skip_off_grid)
+        self.edge_margin = float(edge_margin)
         if obs_dim != TERRAIN_OBS_SIZE or act_dim != 8:
             raise ValueError(f"the heatmap head needs the terrain observation ({TERRAIN_OBS_SIZE},) and 8 actions, "
                              f"got ({obs_dim},) and {act_dim}")
@@ -173,10 +250,23 @@ class _FootholdHeatmap(nn.Module):
     def _pick(corrections: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
         return corrections.gather(2, k[..., None, None].expand(*k.shape, 1, 2)).squeeze(2)
 
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        logits, corr = self.heatmap(obs)
+    def decode(self, obs: torch.Tensor, logits: torch.Tensor, corrections: torch.Tensor) -> torch.Tensor:
+        """Actions ``(B, 8)``: the best cell's offset plus its correction, moved inside the
+        walkable points by ``edge_margin`` when it is > 0.
+
+        :param obs: ``(B, obs_dim)`` observations (their height scan).
+        :param logits: ``(B, 4, G²)`` cell logits.
+        :param corrections: ``(B, 4, G², 2)`` corrections in action units.
+        """
         k = logits.argmax(-1)
-        return (self.grid[k] + self._pick(corr, k)).reshape(obs.shape[0], 8)
+        p = self.grid[k] + self._pick(corrections, k)
+        if self.edge_margin > 0:
+            walk = obs[:, OBS_SIZE:].reshape(-1, 4, SCAN_GRID, SCAN_GRID) > -0.5   # walkable: 0, pit: -1
+            p = _keep_inside(p, walk, k, self.edge_margin / self.action_scale, SCAN_SPACING / self.action_scale)
+        return p.reshape(obs.shape[0], 8)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.decode(obs, *self.heatmap(obs))
 
     def loss(self, obs: torch.Tensor, actions: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
         """Per-entry losses ``(B, 8)`` (each foot's loss on both of its entries, halved)."""
@@ -191,6 +281,33 @@ class _FootholdHeatmap(nn.Module):
         if self.skip_off_grid:   # a label beyond the grid is no cell's choice (the correction would span it)
             loss = loss * (y.abs().amax(-1) * self.action_scale <= _SCAN_REACH + SCAN_SPACING / 2).to(loss.dtype)
         return (loss / 2)[..., None].expand(-1, 4, 2).reshape(-1, 8) * weights
+
+
+class _Ensemble(nn.Module):
+    """The mean of ``members`` fitted on the same data (:attr:`BCConfig.ensemble`).
+
+    Heatmap members: the cell logits and the corrections are averaged, and the action is the
+    best cell of the mean logits plus the mean correction there (a cell that only one member
+    likes does not win; the corrections of the chosen cell are averaged, not those of each
+    member's own best cell). Mlp members: the actions are averaged. Each member keeps its own
+    normalisation buffers (all set from the same data). Training is per member
+    (:meth:`BCPolicy.fit`), so member ``i`` is the single network of seed ``seed + i``.
+    """
+
+    def __init__(self, members: list[nn.Module]):
+        super().__init__()
+        self.members = nn.ModuleList(members)
+
+    def heatmap(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The members' mean ``(logits (B, 4, G²), corrections (B, 4, G², 2))``."""
+        maps = [m.heatmap(obs) for m in self.members]
+        return torch.stack([m[0] for m in maps]).mean(0), torch.stack([m[1] for m in maps]).mean(0)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        first = self.members[0]
+        if not isinstance(first, _FootholdHeatmap):
+            return torch.stack([m(obs) for m in self.members]).mean(0)
+        return first.decode(obs, *self.heatmap(obs))
 
 
 class BCPolicy(BasePolicy):
@@ -212,13 +329,23 @@ class BCPolicy(BasePolicy):
         if config.hidden is None:
             config = replace(config, hidden=_DEFAULT_HIDDEN[config.head])
         self.config = config
-        torch.manual_seed(config.seed)
-        if config.head == "heatmap":
-            self.model = _FootholdHeatmap(self.obs_dim, self.act_dim, config.hidden, config.activation,
-                                          config.action_scale, config.skip_off_grid)
-        else:
-            self.model = _MLP(self.obs_dim, self.act_dim, config.hidden, config.activation)
+        members = [self._network(config.seed + i) for i in range(config.ensemble)]
+        self.model = members[0] if len(members) == 1 else _Ensemble(members)
         self.model.eval()
+
+    def _network(self, seed: int) -> nn.Module:
+        """One network of the config's head, initialised from ``torch.manual_seed(seed)``."""
+        cfg = self.config
+        torch.manual_seed(seed)
+        if cfg.head == "heatmap":
+            return _FootholdHeatmap(self.obs_dim, self.act_dim, cfg.hidden, cfg.activation, cfg.action_scale,
+                                    cfg.skip_off_grid, cfg.edge_margin)
+        return _MLP(self.obs_dim, self.act_dim, cfg.hidden, cfg.activation)
+
+    @property
+    def members(self) -> list[nn.Module]:
+        """The fitted networks: ``[model]``, or an ensemble's members in seed order."""
+        return list(self.model.members) if isinstance(self.model, _Ensemble) else [self.model]
 
     # ------------------------------------------------------------------ acting
     def _act(self, obs, single):
@@ -232,8 +359,9 @@ class BCPolicy(BasePolicy):
         mean = obs.mean(axis=0)
         std = obs.std(axis=0)
         std = np.where(std < 1e-6, 1.0, std)   # constant entries (e.g. flags) pass through
-        self.model.obs_mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
-        self.model.obs_std.copy_(torch.as_tensor(std, dtype=torch.float32))
+        for net in self.members:
+            net.obs_mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
+            net.obs_std.copy_(torch.as_tensor(std, dtype=torch.float32))
 
     def fit(self, obs, actions, mask=None, writer=None, progress: bool = False, tag: str = "bc",
             global_step0: int = 0) -> list[float]:
@@ -254,22 +382,51 @@ class BCPolicy(BasePolicy):
         else:
             m = np.ones_like(actions)
         self.set_normalization(obs)
-        gen = torch.Generator().manual_seed(cfg.seed)
         X, Y, W = (torch.as_tensor(a) for a in (obs, actions, m))
-        opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        nets = self.members
+        per_member = []
+        for i, net in enumerate(nets):
+            name = tag if len(nets) == 1 else f"{tag}/member{i}"
+            per_member.append(self._fit_network(net, X, Y, W, cfg.seed + i, writer, progress, name, global_step0))
+        self.model.eval()
+        losses = np.mean(per_member, axis=0).tolist() if cfg.epochs else []
+        if writer is not None and len(nets) > 1:
+            for epoch, value in enumerate(losses):
+                writer.add_scalar(f"{tag}/loss", value, global_step0 + epoch)
+        return losses
+
+    def _fit_network(self, net: nn.Module, X: torch.Tensor, Y: torch.Tensor, W: torch.Tensor, seed: int,
+                     writer=None, progress: bool = False, tag: str = "bc", global_step0: int = 0) -> list[float]:
+        """Adam on one network's weighted loss, minibatches drawn from ``torch.Generator``
+        seeded with ``seed``.
+
+        :param net: a :class:`_MLP` or :class:`_FootholdHeatmap` (normalisation already set).
+        :param X: observations ``(M, obs_dim)``.
+        :param Y: actions ``(M, 8)``, clipped to [-1, 1].
+        :param W: per-entry weights ``(M, 8)`` (the mask).
+        :param seed: the minibatch order's seed.
+        :param writer: optional TensorBoard writer (``{tag}/loss`` per epoch).
+        :param progress: a tqdm bar per epoch.
+        :param tag: the bar's and the scalar's name.
+        :param global_step0: the first epoch's TensorBoard step.
+        :returns: the per-epoch mean loss per weighted entry.
+        """
+        cfg = self.config
+        gen = torch.Generator().manual_seed(seed)
+        opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         losses = []
         it = range(cfg.epochs)
         if progress:
             from tqdm import tqdm
             it = tqdm(it, desc=tag, unit="epoch")
-        self.model.train()
+        net.train()
         for epoch in it:
             perm = torch.randperm(len(X), generator=gen)
             total, count = 0.0, 0.0
             for start in range(0, len(X), cfg.batch_size):
                 idx = perm[start:start + cfg.batch_size]
                 w = W[idx]
-                err = self.model.loss(X[idx], Y[idx], w)
+                err = net.loss(X[idx], Y[idx], w)
                 loss = err.sum() / w.sum().clamp(min=1.0)
                 opt.zero_grad()
                 loss.backward()
@@ -281,7 +438,7 @@ class BCPolicy(BasePolicy):
                 writer.add_scalar(f"{tag}/loss", losses[-1], global_step0 + epoch)
             if progress:
                 it.set_postfix(loss=f"{losses[-1]:.4g}")
-        self.model.eval()
+        net.eval()
         return losses
 
     # ------------------------------------------------------------------ persistence
@@ -291,7 +448,8 @@ class BCPolicy(BasePolicy):
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         config = json.loads(json.dumps(asdict(self.config)))  # plain lists/numbers/strings
-        torch.save({"format": BC_FORMAT, "obs_dim": self.obs_dim, "act_dim": self.act_dim,
+        fmt = BC_FORMAT if self.config.ensemble == 1 else BC_FORMAT_ENSEMBLE
+        torch.save({"format": fmt, "obs_dim": self.obs_dim, "act_dim": self.act_dim,
                     "config": config, "state_dict": self.model.state_dict()}, path)
 
     @classmethod
@@ -319,8 +477,9 @@ class BCPolicy(BasePolicy):
                              f"--trust-checkpoint (trust=True) if you trust the file") from None
         except Exception as exc:
             raise ValueError(f"cannot read BC checkpoint {path}: {_first_line(exc)}") from None
-        if not isinstance(blob, dict) or blob.get("format") != BC_FORMAT:
-            raise ValueError(f"{path} is not a solostep BC checkpoint (no format {BC_FORMAT!r})")
+        if not isinstance(blob, dict) or blob.get("format") not in (BC_FORMAT, BC_FORMAT_ENSEMBLE):
+            raise ValueError(f"{path} is not a solostep BC checkpoint (no format {BC_FORMAT!r} "
+                             f"or {BC_FORMAT_ENSEMBLE!r})")
         for key, kind in (("obs_dim", int), ("act_dim", int), ("config", dict), ("state_dict", dict)):
             if key not in blob:
                 raise ValueError(f"BC checkpoint {path} lacks the key {key!r}")
@@ -330,6 +489,8 @@ class BCPolicy(BasePolicy):
         try:
             # files written before the heatmap head existed are mlp policies whatever their obs_dim
             pol = cls(blob["obs_dim"], blob["act_dim"], BCConfig.from_dict({"head": "mlp", **blob["config"]}))
+            if (blob["format"] == BC_FORMAT_ENSEMBLE) != (pol.config.ensemble > 1):
+                raise ValueError(f"format {blob['format']!r} does not match ensemble={pol.config.ensemble}")
             pol.model.load_state_dict(blob["state_dict"])
         except (TypeError, ValueError, RuntimeError) as exc:
             raise ValueError(f"BC checkpoint {path}: bad config or weights: {_first_line(exc)}") from None

@@ -107,3 +107,123 @@ def test_skip_off_grid_leaves_labels_beyond_the_scan_grid_out():
         loss = pol.model.loss(torch.as_tensor(obs), torch.as_tensor(act), torch.ones(4, 8)).detach().numpy()
         assert np.all(loss[:, 2:] > 0.0)
         assert np.all(loss[:, 0:2] == 0.0) if skip else np.all(loss[:, 0:2] > 0.0)
+
+
+# ------------------------------------------------------------------ ensembles (BCConfig.ensemble)
+def _fit(seed: int = 0, ensemble: int = 1, head: str = "heatmap", epochs: int = 2):
+    obs, act, mask = two_stone_data(96)
+    pol = BCPolicy(TERRAIN_OBS_SIZE, 8, BCConfig(epochs=epochs, hidden=(16, 16), batch_size=32, action_scale=SCALE,
+                                                 seed=seed, ensemble=ensemble, head=head))
+    pol.fit(obs, act, mask)
+    return pol, obs
+
+
+def test_ensemble_members_are_the_single_fits_of_their_seeds_bit_for_bit(tmp_path):
+    import torch
+
+    ens, obs = _fit(seed=5, ensemble=3)
+    for i, member in enumerate(ens.members):
+        single, _ = _fit(seed=5 + i)
+        assert list(single.model.state_dict()) == list(member.state_dict())   # K = 1 keeps the old keys
+        for key, value in single.model.state_dict().items():
+            assert torch.equal(value, member.state_dict()[key]), (i, key)
+    single.save(tmp_path / "one.pt")   # K = 1: the old format, the old file
+    assert torch.load(tmp_path / "one.pt", weights_only=True)["format"] == "solostep-bc-v1"
+
+
+def test_ensemble_acts_on_the_mean_of_the_members_logits_and_corrections(tmp_path):
+    import torch
+
+    ens, obs = _fit(seed=1, ensemble=3)
+    x = torch.as_tensor(obs)
+    with torch.no_grad():
+        maps = [m.heatmap(x) for m in ens.members]
+    logits = np.mean([m[0].numpy() for m in maps], axis=0)           # (B, 4, 25)
+    corr = np.mean([m[1].numpy() for m in maps], axis=0)             # (B, 4, 25, 2)
+    k = logits.argmax(-1)
+    grid = SCAN_OFFSETS / SCALE
+    expected = grid[k] + np.take_along_axis(corr, k[..., None, None], axis=2)[:, :, 0]
+    np.testing.assert_allclose(ens.predict(obs)[0], np.clip(expected.reshape(-1, 8), -1, 1), atol=1e-6)
+    # the members do not all agree (else the test would not tell the mean from one member)
+    assert any(not np.array_equal(m[0].argmax(-1).numpy(), k) for m in maps)
+
+    ens.save(tmp_path / "ens.pt")
+    assert torch.load(tmp_path / "ens.pt", weights_only=True)["format"] == "solostep-bc-v2"
+    back = BCPolicy.load(tmp_path / "ens.pt")
+    assert back.config == ens.config and back.config.ensemble == 3 and len(back.members) == 3
+    np.testing.assert_array_equal(back.predict(obs)[0], ens.predict(obs)[0])
+
+
+def test_mlp_ensemble_averages_the_actions(tmp_path):
+    ens, obs = _fit(ensemble=2, head="mlp")
+    singles = [_fit(seed=i, head="mlp")[0].predict(obs)[0] for i in range(2)]
+    np.testing.assert_allclose(ens.predict(obs)[0], np.clip(np.mean(singles, axis=0), -1, 1), atol=1e-6)
+    ens.save(tmp_path / "m.pt")
+    np.testing.assert_array_equal(BCPolicy.load(tmp_path / "m.pt").predict(obs)[0], ens.predict(obs)[0])
+
+
+def test_checkpoint_without_the_ensemble_field_loads_as_one_network(tmp_path):
+    import torch
+
+    pol, obs = _fit()
+    pol.save(tmp_path / "m.pt")
+    blob = torch.load(tmp_path / "m.pt", weights_only=True)
+    del blob["config"]["ensemble"]        # a file written before the field existed
+    torch.save(blob, tmp_path / "old.pt")
+    old = BCPolicy.load(tmp_path / "old.pt")
+    assert old.config.ensemble == 1
+    np.testing.assert_array_equal(old.predict(obs)[0], pol.predict(obs)[0])
+    blob["format"] = "solostep-bc-v2"      # an ensemble's format with one network's weights
+    torch.save(blob, tmp_path / "mixed.pt")
+    with pytest.raises(ValueError, match="does not match ensemble=1"):
+        BCPolicy.load(tmp_path / "mixed.pt")
+
+
+@pytest.mark.parametrize("value", [0, 33, 1.5, True, "2"])
+def test_bad_ensemble_is_one_line_naming_the_field_and_range(value):
+    with pytest.raises(ValueError, match=r"^ensemble must be an integer in \[1, 32\], got ") as exc:
+        BCConfig(ensemble=value)
+    assert "\n" not in str(exc.value)
+
+
+# ------------------------------------------------------------------ the edge-margin decode (BCConfig.edge_margin)
+def test_keep_inside_moves_a_landing_away_from_the_pit_side_only():
+    import torch
+
+    from agents.bc import _keep_inside
+
+    G = 5
+    walk = torch.zeros(2, 1, G, G, dtype=torch.bool)
+    walk[0, 0, 1:4, :] = True      # a stone over x_1..x_3 (pit at x_0 and x_4), every y up to the scan's border
+    walk[1, 0, 2, 1:3] = True      # a stone seen at (x_2, y_1), (x_2, y_2) only
+    p = torch.tensor([[[-1.0, 0.3]], [[0.4, -1.3]]])    # grid units: x_i = i - 2
+    k = torch.tensor([[1 * G + 2], [2 * G + 1]])
+    out = _keep_inside(p, walk, k, margin=0.5, spacing=1.0)
+    # x: kept 0.5 inside x_1 = -1 (pit beyond it); y: the run reaches the border, nothing bounds it
+    np.testing.assert_allclose(out[0, 0].numpy(), [-0.5, 0.3])
+    # x: one walkable point, bounded on both sides: its middle; y: run [y_1, y_2] = [-1, 0], too short: middle
+    np.testing.assert_allclose(out[1, 0].numpy(), [0.0, -0.5])
+    pit = torch.zeros(1, 1, G, G, dtype=torch.bool)      # a chosen cell in a pit is left alone
+    np.testing.assert_array_equal(_keep_inside(p[:1], pit, k[:1], 0.5, 1.0).numpy(), p[:1].numpy())
+
+
+def test_edge_margin_keeps_the_landings_off_the_stone_edge():
+    obs, act, mask = two_stone_data(512)
+    test_obs, _, _ = two_stone_data(64, seed=1)
+    cfg = dict(epochs=40, hidden=(32, 32), batch_size=128, action_scale=SCALE, seed=0, head="heatmap")
+    plain = BCPolicy(TERRAIN_OBS_SIZE, 8, BCConfig(**cfg))
+    plain.fit(obs, act, mask)
+    held = BCPolicy(TERRAIN_OBS_SIZE, 8, BCConfig(edge_margin=0.02, **cfg))
+    held.model.load_state_dict(plain.model.state_dict())       # the same network, another decode
+    y_plain = np.abs(plain.predict(test_obs)[0].reshape(-1, 4, 2)[..., 1] * SCALE)
+    y_held = np.abs(held.predict(test_obs)[0].reshape(-1, 4, 2)[..., 1] * SCALE)
+    # the walkable points are at |y| = 8 cm, the pit point inside them at 4 cm: landings at |y| >= 10 cm
+    assert np.all(y_held >= 0.10 - 1e-6)
+    assert np.all(y_held >= y_plain - 1e-6)
+    assert BCConfig().edge_margin == 0.0
+
+
+@pytest.mark.parametrize("value", [-0.01, 0.05, True, "0.02"])
+def test_bad_edge_margin_is_one_line_naming_the_field_and_range(value):
+    with pytest.raises(ValueError, match=r"^edge_margin must be a number in \[0, 0.04\] \(m\), got "):
+        BCConfig(edge_margin=value)

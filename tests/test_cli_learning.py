@@ -171,6 +171,9 @@ def test_interrupted_collect_keeps_episodes(tmp_path):
     (["train", "dagger", "--suite", "stones", "--env-kwargs", '{"terrain_difficulty": 1.5}'], "terrain_difficulty"),
     (["train", "dagger", "--initial-labels", "/no/such/labels.npz"], "labels file not found: /no/such/labels.npz"),
     (["train", "dagger", "--beta0", "1.5"], "beta0"),
+    (["train", "bc", "--initial-labels", "/no/such/labels.npz", "--ensemble", "0"], "--ensemble must be in [1, 32], got 0"),
+    (["train", "dagger", "--ensemble", "33"], "--ensemble must be in [1, 32], got 33"),
+    (["train", "dagger", "--edge-margin", "0.05"], "--edge-margin must be in [0, 0.04], got 0.05"),
 ])
 def test_bad_input_one_line_exit_2(argv, needle, capsys, tmp_path):
     rc = main(argv + (["--out", str(tmp_path / "o")] if argv[0] != "collect" else ["--root", str(tmp_path)]))
@@ -195,6 +198,8 @@ def test_dagger_initial_labels_of_another_terrain_exit_2(tmp_path, capsys):
 def test_bc_fits_dagger_labels_with_their_env(tmp_path):
     """``train bc --initial-labels``: a DAgger run's aggregate refit with the action scale of
     the run's env (config.json beside the labels), the heatmap head on the terrain scan."""
+    import torch
+
     from agents import BCPolicy
     from agents.bc import save_labels
 
@@ -207,6 +212,12 @@ def test_bc_fits_dagger_labels_with_their_env(tmp_path):
     assert main(["train", "bc", "--initial-labels", str(run / "labels.npz"), "--epochs", "1", "--quiet",
                  "--out", str(tmp_path / "bc")]) == 0
     pol = BCPolicy.load(tmp_path / "bc" / "model.pt")
-    assert pol.config.head == "heatmap" and pol.config.action_scale == 0.2
+    assert pol.config.head == "heatmap" and pol.config.action_scale == 0.2 and pol.config.ensemble == 1
+    assert main(["train", "bc", "--initial-labels", str(run / "labels.npz"), "--epochs", "1", "--quiet",
+                 "--ensemble", "2", "--out", str(tmp_path / "bc2")]) == 0
+    pair = BCPolicy.load(tmp_path / "bc2" / "model.pt")
+    assert pair.config.ensemble == 2 and len(pair.members) == 2
+    one = pol.model.state_dict()   # member 0 is the single fit of the same seed
+    assert all(torch.equal(v, pair.members[0].state_dict()[k]) for k, v in one.items())
     config = json.loads((tmp_path / "bc" / "config.json").read_text())
     assert config["env_kwargs"]["terrain"] == "stones" and config["initial_labels"] == str(run / "labels.npz")

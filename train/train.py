@@ -173,6 +173,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--skip-off-grid", action="store_true",
                         help="bc/dagger heatmap head: leave labels beyond the scan grid out of the loss "
                              "(BCConfig.skip_off_grid)")
+    parser.add_argument("--ensemble", type=int, default=None, metavar="K",
+                        help="bc/dagger: fit K networks on the same labels (seeds seed..seed+K-1) and act on "
+                             "their mean (the heatmap's mean cell logits and corrections; "
+                             "BCConfig.ensemble, default 1)")
+    parser.add_argument("--edge-margin", type=float, default=None, metavar="M",
+                        help="bc/dagger heatmap head, decode only: keep each landing M metres inside the "
+                             "outermost walkable scan points of its stone (BCConfig.edge_margin, default 0: off)")
     parser.add_argument("--beta0", type=float, default=None,
                         help="dagger: expert-execution probability of round 0 (default DAggerConfig: 1.0)")
     parser.add_argument("--beta-decay", type=float, default=None,
@@ -212,7 +219,14 @@ def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(1)
     if args.epochs is not None:
         check_number("--epochs", args.epochs, 0)
-    bc_kw = {k: v for k, v in (("epochs", args.epochs), ("head", args.head)) if v is not None}
+    if args.ensemble is not None:
+        from agents.bc import MAX_ENSEMBLE
+        check_number("--ensemble", args.ensemble, 1, MAX_ENSEMBLE)
+    if args.edge_margin is not None:
+        from envs.footstep.observation import SCAN_SPACING
+        check_number("--edge-margin", args.edge_margin, 0.0, SCAN_SPACING)
+    bc_kw = {k: v for k, v in (("epochs", args.epochs), ("head", args.head), ("ensemble", args.ensemble),
+                               ("edge_margin", args.edge_margin)) if v is not None}
     bc_kw["skip_off_grid"] = args.skip_off_grid
     out = Path(args.out or f"out/{args.algorithm}")
     t0 = time.perf_counter()
