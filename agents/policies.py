@@ -27,7 +27,7 @@ from mpc.footstep_mpc import FootstepMPC
 from .planning import decision_context, unwrap_envs
 
 __all__ = ["BasePolicy", "HeuristicPolicy", "HeuristicSnapPolicy", "MPCExpert", "NominalPolicy", "PlannerPolicy",
-           "RandomPolicy", "ZeroPolicy", "snap_to_regions"]
+           "RandomPolicy", "ScanSnapPolicy", "ZeroPolicy", "snap_to_regions"]
 
 
 class BasePolicy:
@@ -190,6 +190,44 @@ class HeuristicSnapPolicy(PlannerPolicy):
         heuristic = self._heuristic(env, ctx)
         world = snap_to_regions(env.terrain, heuristic, self.margin)
         return world, env.settable_feet(), {"footholds": world.copy(), "heuristic": heuristic}
+
+
+class ScanSnapPolicy(BasePolicy):
+    """The zero action (the blind heuristic foothold) moved by the height scan alone: onto
+    the walkable scan point nearest the nominal foothold, then ``margin`` inside the
+    walkable points of its stone, the decode of the heatmap students
+    (:attr:`agents.BCConfig.edge_margin`, :func:`agents.bc._keep_inside`). It sees what the
+    students see and decodes as they do, without a network: the ablation of what their
+    training adds. A foot whose scan has no walkable point keeps the nominal.
+
+    :param action_scale: metres per action unit of the env (its ``action_scale``, default 0.1).
+    :param margin: inward distance (m) in [0, ``SCAN_SPACING``]; default 0.02, the students'.
+    """
+
+    def __init__(self, action_scale: float = 0.1, margin: float = 0.02):
+        from envs.footstep.observation import SCAN_SPACING
+        from envs.validation import check_scalar
+
+        self.action_scale = check_scalar("action_scale", action_scale, 0.0, 0.5, lo_open=True)
+        self.margin = check_scalar("margin", margin, 0.0, SCAN_SPACING)
+
+    def _act(self, obs, single):
+        import torch
+
+        from envs.footstep.observation import OBS_SIZE, SCAN_GRID, SCAN_OFFSETS, SCAN_SPACING, TERRAIN_OBS_SIZE
+
+        from .bc import _keep_inside
+
+        if obs.shape[1] != TERRAIN_OBS_SIZE:
+            raise ValueError(f"scan-snap needs the terrain observation ({TERRAIN_OBS_SIZE},), got ({obs.shape[1]},)")
+        walk = obs[:, OBS_SIZE:].reshape(-1, 4, SCAN_GRID ** 2) > -0.5          # walkable: 0, pit: -1
+        dist2 = np.where(walk, (SCAN_OFFSETS ** 2).sum(axis=1), np.inf)           # (B, 4, G²)
+        k = dist2.argmin(axis=-1)
+        grid = SCAN_OFFSETS / self.action_scale
+        p = np.where(walk.any(axis=-1)[..., None], grid[k], 0.0)
+        p = _keep_inside(torch.as_tensor(p), torch.as_tensor(walk.reshape(-1, 4, SCAN_GRID, SCAN_GRID)),
+                        torch.as_tensor(k), self.margin / self.action_scale, SCAN_SPACING / self.action_scale)
+        return p.numpy().reshape(-1, 8)
 
 
 class MPCExpert(PlannerPolicy):

@@ -228,6 +228,40 @@ def test_heuristic_snap_steps_on_shrunk_regions_and_is_the_heuristic_on_flat():
         e.close()
 
 
+def _scan_obs(walkable: np.ndarray) -> np.ndarray:
+    """A terrain observation whose four scans are ``walkable`` (4, G²) bool (0 / -1)."""
+    obs = np.zeros(TERRAIN_OBS_SIZE, dtype=np.float32)
+    obs[OBS_LAYOUT["height_scan"]] = np.where(walkable, 0.0, -1.0).ravel()
+    return obs
+
+
+def test_scan_snap_moves_the_nominal_onto_walkable_scan_points_only():
+    from agents import ScanSnapPolicy
+    from envs.footstep.observation import SCAN_GRID, SCAN_SPACING
+
+    G = SCAN_GRID
+    x, y = SCAN_OFFSETS[:, 0], SCAN_OFFSETS[:, 1]
+    walk = np.ones((4, G * G), dtype=bool)
+    walk[1] = x > 0.01                    # FR: pit up to x = 0 (the nominal is in it), stone ahead
+    walk[2] = x < -0.01                   # HL: stone behind
+    walk[3] = False                       # HR: no walkable point
+    walk[0] = np.abs(y) < 0.05            # FL: on a 3-point-wide strip along x, at its middle
+    a = ScanSnapPolicy(action_scale=0.1, margin=0.02).predict(_scan_obs(walk))[0].reshape(4, 2) * 0.1
+    np.testing.assert_allclose(a[0], 0.0, atol=1e-7)                 # the nominal lies inside: unchanged
+    # FR: onto the first walkable point ahead (x = 0.04), then 2 cm inside the run's pit end
+    np.testing.assert_allclose(a[1], [SCAN_SPACING + 0.02, 0.0], atol=1e-6)
+    np.testing.assert_allclose(a[2], [-SCAN_SPACING - 0.02, 0.0], atol=1e-6)
+    np.testing.assert_allclose(a[3], 0.0, atol=1e-7)                 # nothing walkable: the nominal
+    batch = ScanSnapPolicy().predict(np.stack([_scan_obs(walk)] * 3))[0]
+    assert batch.shape == (3, 8) and np.allclose(batch, batch[0])
+    with pytest.raises(ValueError, match=r"terrain observation \(167,\)"):
+        ScanSnapPolicy().predict(np.zeros(67, dtype=np.float32))
+    with pytest.raises(ValueError, match="margin"):
+        ScanSnapPolicy(margin=0.5)
+    with pytest.raises(ValueError, match="action_scale"):
+        ScanSnapPolicy(action_scale=0.0)
+
+
 # --------------------------------------------------------------------------- suites, tools
 def test_terrain_suites():
     from train.suites import SUITES, TERRAIN_SUITES, resolve_suites, suite_kwargs, suite_scenario

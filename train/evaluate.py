@@ -63,7 +63,7 @@ from .distributed import add_backend_args, backend_from_args, session
 from .jsonio import json_default
 from .suites import SUITES, make_env, parse_env_kwargs, resolve_suites, suite_kwargs
 
-POLICIES = ("heuristic", "heuristic-snap", "mpc", "bc", "dagger", "ppo", "residual", "random", "zero", "nominal")
+POLICIES = ("heuristic", "heuristic-snap", "scan-snap", "mpc", "bc", "dagger", "ppo", "residual", "random", "zero", "nominal")
 METRICS = ("success_rate", "mean_episode_s", "vel_rmse", "yaw_rmse", "cost_of_transport",
            "foot_slip", "lin_vel_term", "mean_return", "mpc_failures", "wall_s")
 
@@ -176,6 +176,9 @@ def build(name: str, env_kwargs: dict, checkpoint: str | None = None, seed: int 
         if name == "heuristic-snap":
             from agents import HeuristicSnapPolicy
             return env, HeuristicSnapPolicy(env)
+        if name == "scan-snap":
+            from agents import ScanSnapPolicy
+            return env, ScanSnapPolicy(action_scale=env.unwrapped.action_scale)
         if name == "nominal":
             from agents import NominalPolicy
             return env, NominalPolicy(env)
