@@ -184,10 +184,13 @@ def _keep_inside(p: torch.Tensor, walk: torch.Tensor, k: torch.Tensor, margin: f
     rows = walk.gather(3, j[..., None, None].expand(B, F, G, 1)).squeeze(-1)   # (B, 4, G) along x at y_j
     cols = walk.gather(2, i[..., None, None].expand(B, F, 1, G)).squeeze(2)    # (B, 4, G) along y at x_i
     on = rows.gather(-1, i[..., None]).squeeze(-1)
+
+    def at(n: torch.Tensor) -> torch.Tensor:   # a scan index's coordinate
+        return (n.to(p.dtype) - (G - 1) / 2) * spacing
+
     out = []
     for axis, (line, c) in enumerate(((rows, i), (cols, j))):
         lo, hi = _walkable_run(line, c)
-        at = lambda n: (n.to(p.dtype) - (G - 1) / 2) * spacing
         lower = torch.where(lo > 0, at(lo) + margin, torch.full_like(p[..., axis], -math.inf))
         upper = torch.where(hi < G - 1, at(hi) - margin, torch.full_like(p[..., axis], math.inf))
         short = lower > upper
@@ -316,9 +319,11 @@ class BCPolicy(BasePolicy):
     (:attr:`BCConfig.head`).
 
     ``predict`` is SB3-compatible (single ``(67,)`` or batched ``(n, 67)``; actions clipped
-    to ``[-1, 1]``). ``save(path)`` writes one data-only ``torch.save`` file with the weights,
-    the normalisation and the config; ``BCPolicy.load(path)`` restores it exactly with
-    ``torch.load(weights_only=True)`` (no code from the file runs).
+    to ``[-1, 1]``). With :attr:`BCConfig.ensemble` > 1 the model is an :class:`_Ensemble`
+    of that many networks (:attr:`members`). ``save(path)`` writes one data-only
+    ``torch.save`` file with the weights, the normalisation and the config;
+    ``BCPolicy.load(path)`` restores it exactly with ``torch.load(weights_only=True)`` (no
+    code from the file runs).
     """
 
     def __init__(self, obs_dim: int, act_dim: int = 8, config: BCConfig | None = None):
