@@ -171,7 +171,8 @@ def test_interrupted_collect_keeps_episodes(tmp_path):
     (["train", "dagger", "--suite", "stones", "--env-kwargs", '{"terrain_difficulty": 1.5}'], "terrain_difficulty"),
     (["train", "dagger", "--initial-labels", "/no/such/labels.npz"], "labels file not found: /no/such/labels.npz"),
     (["train", "dagger", "--beta0", "1.5"], "beta0"),
-    (["train", "bc", "--initial-labels", "/no/such/labels.npz", "--ensemble", "0"], "--ensemble must be in [1, 32], got 0"),
+    (["train", "bc", "--initial-labels", "/no/such/labels.npz", "--ensemble", "0"],
+     "--ensemble must be in [1, 32], got 0"),
     (["train", "dagger", "--ensemble", "33"], "--ensemble must be in [1, 32], got 33"),
     (["train", "dagger", "--edge-margin", "0.05"], "--edge-margin must be in [0, 0.04], got 0.05"),
 ])
