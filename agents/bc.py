@@ -146,6 +146,12 @@ _PATCH = 3
 _SCAN_REACH = float(np.abs(SCAN_OFFSETS).max())
 
 
+def _walkable_points(obs):
+    """``(B, 4, G, G)`` bool: the walkable points of each foot's height scan in ``obs``
+    (``(B, TERRAIN_OBS_SIZE)``, numpy or torch), x-major (0 on a top, −1 in a pit)."""
+    return obs[:, OBS_SIZE:].reshape(-1, 4, SCAN_GRID, SCAN_GRID) > -0.5
+
+
 def _walkable_run(line: torch.Tensor, c: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """The first and last index of the walkable run through index ``c`` of each scan line.
 
@@ -264,8 +270,7 @@ class _FootholdHeatmap(nn.Module):
         k = logits.argmax(-1)
         p = self.grid[k] + self._pick(corrections, k)
         if self.edge_margin > 0:
-            walk = obs[:, OBS_SIZE:].reshape(-1, 4, SCAN_GRID, SCAN_GRID) > -0.5   # walkable: 0, pit: -1
-            p = _keep_inside(p, walk, k, self.edge_margin / self.action_scale, SCAN_SPACING / self.action_scale)
+            p = _keep_inside(p, _walkable_points(obs), k, self.edge_margin / self.action_scale, SCAN_SPACING / self.action_scale)
         return p.reshape(obs.shape[0], 8)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:

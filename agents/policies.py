@@ -214,19 +214,19 @@ class ScanSnapPolicy(BasePolicy):
     def _act(self, obs, single):
         import torch
 
-        from envs.footstep.observation import OBS_SIZE, SCAN_GRID, SCAN_OFFSETS, SCAN_SPACING, TERRAIN_OBS_SIZE
+        from envs.footstep.observation import SCAN_OFFSETS, SCAN_SPACING, TERRAIN_OBS_SIZE
 
-        from .bc import _keep_inside
+        from .bc import _keep_inside, _walkable_points
 
         if obs.shape[1] != TERRAIN_OBS_SIZE:
             raise ValueError(f"scan-snap needs the terrain observation ({TERRAIN_OBS_SIZE},), got ({obs.shape[1]},)")
-        walk = obs[:, OBS_SIZE:].reshape(-1, 4, SCAN_GRID ** 2) > -0.5          # walkable: 0, pit: -1
-        dist2 = np.where(walk, (SCAN_OFFSETS ** 2).sum(axis=1), np.inf)           # (B, 4, G²)
-        k = dist2.argmin(axis=-1)
+        walk = _walkable_points(obs)                                              # (B, 4, G, G)
+        flat = walk.reshape(*walk.shape[:2], -1)                                  # (B, 4, G²), x-major
+        k = np.where(flat, (SCAN_OFFSETS ** 2).sum(axis=1), np.inf).argmin(axis=-1)
         grid = SCAN_OFFSETS / self.action_scale
-        p = np.where(walk.any(axis=-1)[..., None], grid[k], 0.0)
-        p = _keep_inside(torch.as_tensor(p), torch.as_tensor(walk.reshape(-1, 4, SCAN_GRID, SCAN_GRID)),
-                        torch.as_tensor(k), self.margin / self.action_scale, SCAN_SPACING / self.action_scale)
+        p = np.where(flat.any(axis=-1)[..., None], grid[k], 0.0)
+        p = _keep_inside(torch.as_tensor(p), torch.as_tensor(walk), torch.as_tensor(k),
+                         self.margin / self.action_scale, SCAN_SPACING / self.action_scale)
         return p.numpy().reshape(-1, 8)
 
 
