@@ -80,7 +80,8 @@ def fall_episode(env, policy, seed: int) -> dict:
         landings["n"] += len(clearance)
         landings["pit"] += int(np.isnan(clearance).sum())
         landings["near_edge"] += int((clearance < NEAR_EDGE).sum())   # NaN compares False
-        lowest = float(np.min(np.where(np.isnan(clearance), -np.inf, clearance), initial=np.inf))
+        # NaN when a landing is in a pit; inf when no foot was settable
+        lowest = math.nan if np.isnan(clearance).any() else float(np.min(clearance, initial=np.inf))
         obs, _, term, trunc, info = env.step(action)
         total_clipped = int(info["action_clipped_total"])
         recent = (recent + [(phase, vs_nom, vs_cmd, info["torque_saturation"], lowest)])[-2:]
@@ -104,8 +105,9 @@ def fall_episode(env, policy, seed: int) -> dict:
             "command": [round(float(c), 3) for c in info["command_in_effect"]],
         }
         if terrain is not None:
-            lowest = min(r[4] for r in recent)
-            out["fall"]["min_clearance"] = None if lowest == math.inf else (math.nan if lowest < 0 else lowest)
+            lows = [r[4] for r in recent]
+            lowest = math.nan if any(math.isnan(v) for v in lows) else min(lows)
+            out["fall"]["min_clearance"] = None if lowest == math.inf else lowest
     return out
 
 

@@ -1,5 +1,7 @@
 """Train policies: ``solostep train bc`` (behaviour cloning on a Minari dataset),
-``solostep train dagger`` (DAgger with the MPC expert as oracle; ``--initial-labels`` continues a run, and ``train bc --initial-labels`` refits its aggregated labels), ``solostep train ppo`` and
+``solostep train dagger`` (DAgger with the MPC expert as oracle; ``--initial-labels``
+continues a run, and ``train bc --initial-labels`` refits its aggregated labels),
+``solostep train ppo`` and
 ``solostep train residual-ppo`` (Stable-Baselines3 PPO: see :mod:`train.ppo`).
 
 Examples::
