@@ -69,6 +69,12 @@ class BCConfig:
         beyond them (the edge is between the two, on average half a spacing out), or at the
         middle of a run too short for it (:func:`_keep_inside`; default 0: off). In
         [0, ``SCAN_SPACING``]. The mlp head ignores it.
+    :param walkable_cells: heatmap head, decode only: choose the best cell among those whose
+        scan point is walkable, when the foot's scan shows one (default False: the best cell
+        of all). Without it a student facing a scan of few walkable points can pick a pit
+        cell at the scan's border and correct outward, towards a stone it cannot see; the
+        expert's labels do that in under 1 % of landings (docs/results.md). The mlp head
+        ignores it.
     """
 
     hidden: tuple | None = None
@@ -84,6 +90,7 @@ class BCConfig:
     skip_off_grid: bool = False
     ensemble: int = 1
     edge_margin: float = 0.0
+    walkable_cells: bool = False
 
     def __post_init__(self):
         if self.hidden is not None:
@@ -100,6 +107,8 @@ class BCConfig:
         if not (isinstance(self.edge_margin, (int, float)) and not isinstance(self.edge_margin, bool)
                 and 0.0 <= self.edge_margin <= SCAN_SPACING):
             raise ValueError(f"edge_margin must be a number in [0, {SCAN_SPACING:g}] (m), got {self.edge_margin!r}")
+        if not isinstance(self.walkable_cells, bool):
+            raise ValueError(f"walkable_cells must be True or False, got {self.walkable_cells!r}")
         if self.epochs < 0 or self.batch_size < 1 or not self.lr > 0:
             raise ValueError("epochs must be >= 0, batch_size >= 1 and lr > 0")
 
@@ -221,14 +230,16 @@ class _FootholdHeatmap(nn.Module):
     offset (in action units); with ``skip_off_grid`` a foot whose label lies beyond the grid
     by more than half a cell (3–4 % of the expert's landings on ``stones``) is left out.
     With ``edge_margin`` > 0 (m) the decode keeps the landing that far inside the walkable
-    scan points of its stone (:func:`_keep_inside`); training does not use it.
+    scan points of its stone (:func:`_keep_inside`); with ``walkable_cells`` it chooses
+    among the walkable cells only (when there is one). Training uses neither.
     """
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple, activation: str, action_scale: float,
-                 skip_off_grid: bool = False, edge_margin: float = 0.0):
+                 skip_off_grid: bool = False, edge_margin: float = 0.0, walkable_cells: bool = False):
         super().__init__()
         self.skip_off_grid = bool(skip_off_grid)
         self.edge_margin = float(edge_margin)
+        self.walkable_cells = bool(walkable_cells)
         if obs_dim != TERRAIN_OBS_SIZE or act_dim != 8:
             raise ValueError(f"the heatmap head needs the terrain observation ({TERRAIN_OBS_SIZE},) and 8 actions, "
                              f"got ({obs_dim},) and {act_dim}")
@@ -260,17 +271,22 @@ class _FootholdHeatmap(nn.Module):
         return corrections.gather(2, k[..., None, None].expand(*k.shape, 1, 2)).squeeze(2)
 
     def decode(self, obs: torch.Tensor, logits: torch.Tensor, corrections: torch.Tensor) -> torch.Tensor:
-        """Actions ``(B, 8)``: the best cell's offset plus its correction, moved inside the
-        walkable points by ``edge_margin`` when it is > 0.
+        """Actions ``(B, 8)``: the best cell's offset plus its correction (the best walkable
+        cell with ``walkable_cells``), moved inside the walkable points by ``edge_margin``
+        when it is > 0.
 
         :param obs: ``(B, obs_dim)`` observations (their height scan).
         :param logits: ``(B, 4, G²)`` cell logits.
         :param corrections: ``(B, 4, G², 2)`` corrections in action units.
         """
+        walk = _walkable_points(obs)
+        if self.walkable_cells:
+            cells = walk.flatten(2)
+            logits = logits.masked_fill(~cells & cells.any(-1, keepdim=True), -math.inf)
         k = logits.argmax(-1)
         p = self.grid[k] + self._pick(corrections, k)
         if self.edge_margin > 0:
-            p = _keep_inside(p, _walkable_points(obs), k, self.edge_margin / self.action_scale, SCAN_SPACING / self.action_scale)
+            p = _keep_inside(p, walk, k, self.edge_margin / self.action_scale, SCAN_SPACING / self.action_scale)
         return p.reshape(obs.shape[0], 8)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
@@ -349,7 +365,7 @@ class BCPolicy(BasePolicy):
         torch.manual_seed(seed)
         if cfg.head == "heatmap":
             return _FootholdHeatmap(self.obs_dim, self.act_dim, cfg.hidden, cfg.activation, cfg.action_scale,
-                                    cfg.skip_off_grid, cfg.edge_margin)
+                                    cfg.skip_off_grid, cfg.edge_margin, cfg.walkable_cells)
         return _MLP(self.obs_dim, self.act_dim, cfg.hidden, cfg.activation)
 
     @property

@@ -227,3 +227,65 @@ def test_edge_margin_keeps_the_landings_off_the_stone_edge():
 def test_bad_edge_margin_is_one_line_naming_the_field_and_range(value):
     with pytest.raises(ValueError, match=r"^edge_margin must be a number in \[0, 0.04\] \(m\), got "):
         BCConfig(edge_margin=value)
+
+
+# ------------------------------------------------------------------ the walkable-cells decode (BCConfig.walkable_cells)
+def test_walkable_cells_never_choose_a_pit_cell_when_the_scan_shows_a_top():
+    import torch
+
+    from agents.bc import _FootholdHeatmap
+
+    net = _FootholdHeatmap(TERRAIN_OBS_SIZE, 8, (16, 16), "tanh", SCALE, walkable_cells=True)
+    G2 = len(SCAN_OFFSETS)
+    obs = torch.zeros(3, TERRAIN_OBS_SIZE)
+    scan = -torch.ones(3, 4, G2)
+    scan[0, :, 7] = 0.0            # one walkable point per foot
+    scan[1, :, [3, 21]] = 0.0      # two
+    # sample 2: no walkable point at all, the best cell of all stays the choice
+    obs[:, OBS_SIZE:] = scan.reshape(3, -1)
+    logits = torch.zeros(3, 4, G2)
+    logits[..., 12] = 5.0          # the network prefers the centre, a pit in every sample
+    logits[1, :, 21] = 1.0         # ... then cell 21 over cell 3
+    corrections = torch.zeros(3, 4, G2, 2)
+    p = net.decode(obs, logits, corrections).reshape(3, 4, 2) * SCALE
+    expect = torch.as_tensor(SCAN_OFFSETS, dtype=torch.float32)[[7, 21, 12]]
+    np.testing.assert_allclose(p.numpy(), expect[:, None].expand(3, 4, 2).numpy(), atol=1e-6)
+    plain = _FootholdHeatmap(TERRAIN_OBS_SIZE, 8, (16, 16), "tanh", SCALE)
+    np.testing.assert_allclose(plain.decode(obs, logits, corrections).reshape(3, 4, 2).numpy() * SCALE,
+                               np.broadcast_to(SCAN_OFFSETS[12], (3, 4, 2)), atol=1e-6)
+    assert BCConfig().walkable_cells is False
+
+
+def test_decode_options_do_not_change_the_fit():
+    obs, act, mask = two_stone_data(128)
+    cfg = dict(epochs=2, hidden=(16, 16), batch_size=64, action_scale=SCALE, seed=3, head="heatmap")
+    plain = BCPolicy(TERRAIN_OBS_SIZE, 8, BCConfig(**cfg))
+    decoded = BCPolicy(TERRAIN_OBS_SIZE, 8, BCConfig(edge_margin=0.02, walkable_cells=True, **cfg))
+    plain.fit(obs, act, mask)
+    decoded.fit(obs, act, mask)
+    a, b = plain.model.state_dict(), decoded.model.state_dict()
+    assert a.keys() == b.keys()
+    for key in a:
+        np.testing.assert_array_equal(a[key].numpy(), b[key].numpy(), err_msg=key)
+
+
+def test_walkable_cells_round_trips_and_old_files_load_without_it(tmp_path):
+    import torch
+
+    obs, act, mask = two_stone_data(64)
+    pol = BCPolicy(TERRAIN_OBS_SIZE, 8, BCConfig(epochs=1, hidden=(16, 16), action_scale=SCALE, walkable_cells=True))
+    pol.fit(obs, act, mask)
+    pol.save(tmp_path / "m.pt")
+    back = BCPolicy.load(tmp_path / "m.pt")
+    assert back.config.walkable_cells is True
+    np.testing.assert_array_equal(back.predict(obs)[0], pol.predict(obs)[0])
+    blob = torch.load(tmp_path / "m.pt", weights_only=True)
+    del blob["config"]["walkable_cells"]             # a file written before the field existed
+    torch.save(blob, tmp_path / "old.pt")
+    assert BCPolicy.load(tmp_path / "old.pt").config.walkable_cells is False
+
+
+@pytest.mark.parametrize("value", [1, "yes", None])
+def test_bad_walkable_cells_is_one_line_naming_the_field(value):
+    with pytest.raises(ValueError, match=r"^walkable_cells must be True or False, got "):
+        BCConfig(walkable_cells=value)

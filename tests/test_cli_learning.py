@@ -215,9 +215,10 @@ def test_bc_fits_dagger_labels_with_their_env(tmp_path):
     pol = BCPolicy.load(tmp_path / "bc" / "model.pt")
     assert pol.config.head == "heatmap" and pol.config.action_scale == 0.2 and pol.config.ensemble == 1
     assert main(["train", "bc", "--initial-labels", str(run / "labels.npz"), "--epochs", "1", "--quiet",
-                 "--ensemble", "2", "--out", str(tmp_path / "bc2")]) == 0
+                 "--ensemble", "2", "--edge-margin", "0.02", "--walkable-cells", "--out", str(tmp_path / "bc2")]) == 0
     pair = BCPolicy.load(tmp_path / "bc2" / "model.pt")
     assert pair.config.ensemble == 2 and len(pair.members) == 2
+    assert pair.config.edge_margin == 0.02 and pair.config.walkable_cells and not pol.config.walkable_cells
     one = pol.model.state_dict()   # member 0 is the single fit of the same seed
     assert all(torch.equal(v, pair.members[0].state_dict()[k]) for k, v in one.items())
     config = json.loads((tmp_path / "bc" / "config.json").read_text())

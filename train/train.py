@@ -182,6 +182,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--edge-margin", type=float, default=None, metavar="M",
                         help="bc/dagger heatmap head, decode only: keep each landing M metres inside the "
                              "outermost walkable scan points of its stone (BCConfig.edge_margin, default 0: off)")
+    parser.add_argument("--walkable-cells", action="store_true",
+                        help="bc/dagger heatmap head, decode only: choose among the walkable scan cells when a "
+                             "foot's scan shows one (BCConfig.walkable_cells)")
     parser.add_argument("--beta0", type=float, default=None,
                         help="dagger: expert-execution probability of round 0 (default DAggerConfig: 1.0)")
     parser.add_argument("--beta-decay", type=float, default=None,
@@ -230,6 +233,7 @@ def run(args: argparse.Namespace) -> int:
     bc_kw = {k: v for k, v in (("epochs", args.epochs), ("head", args.head), ("ensemble", args.ensemble),
                                ("edge_margin", args.edge_margin)) if v is not None}
     bc_kw["skip_off_grid"] = args.skip_off_grid
+    bc_kw["walkable_cells"] = args.walkable_cells
     out = Path(args.out or f"out/{args.algorithm}")
     t0 = time.perf_counter()
     if args.algorithm == "bc":
