@@ -223,3 +223,15 @@ def test_bc_fits_dagger_labels_with_their_env(tmp_path):
     assert all(torch.equal(v, pair.members[0].state_dict()[k]) for k, v in one.items())
     config = json.loads((tmp_path / "bc" / "config.json").read_text())
     assert config["env_kwargs"]["terrain"] == "stones" and config["initial_labels"] == str(run / "labels.npz")
+
+
+def test_head_choices_are_the_heads_of_agents_bc():
+    import argparse
+
+    from agents.bc import HEADS
+    from train.train import add_arguments
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    head = next(a for a in parser._actions if a.dest == "head")
+    assert tuple(head.choices) == HEADS

@@ -164,6 +164,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="Minari dataset of expert rollouts (bc: required; dagger: optional initial data)")
     parser.add_argument("--root", default=None, metavar="DIR", help="datasets folder (default: Minari's)")
     parser.add_argument("--epochs", type=int, default=None, help="BC epochs (default: BCConfig.epochs = 100)")
+    # agents.bc.HEADS, written out: importing it loads torch while the arguments are parsed
+    # (tests/test_cli_learning.py checks that the two agree)
     parser.add_argument("--head", default=None, choices=("auto", "mlp", "heatmap"),
                         help="bc/dagger network: mlp, heatmap (foothold heatmap over the height scan) or auto "
                              "(default BCConfig: heatmap on a terrain, mlp on flat ground)")
