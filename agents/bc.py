@@ -279,7 +279,7 @@ class _FootholdHeatmap(nn.Module):
         :param logits: ``(B, 4, G²)`` cell logits.
         :param corrections: ``(B, 4, G², 2)`` corrections in action units.
         """
-        walk = _walkable_points(obs)
+        walk = _walkable_points(obs) if self.walkable_cells or self.edge_margin > 0 else None
         if self.walkable_cells:
             cells = walk.flatten(2)
             logits = logits.masked_fill(~cells & cells.any(-1, keepdim=True), -math.inf)
