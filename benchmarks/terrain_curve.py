@@ -10,8 +10,9 @@ and commands, and a cell equals ``solostep evaluate --policy P --suite S --env-k
 LABEL=PATH`` (a model.pt of ``solostep train bc|dagger``, or an SB3 zip; the kind is read
 from the checkpoint), or as ``LABEL=SUITE:PATH`` for a model trained on one suite (give
 one per suite under the same label: ``--learned dagger=stones:A.pt dagger=gaps:B.pt``).
-``--json`` is rewritten after every cell; ``--resume`` takes its cells over and runs the
-rest (a long curve survives an interruption). It prints a Markdown table per suite (success and Wilson 95 %
+``--json`` is rewritten after every episode (the finished cells, and the episodes of the
+cell in progress); ``--resume`` takes them over and runs the rest (a long curve survives an
+interruption and loses at most the episodes that were running). It prints a Markdown table per suite (success and Wilson 95 %
 interval), and ``--plot`` draws success against d with the intervals.
 """
 
@@ -29,7 +30,7 @@ DEFAULT_POLICIES = ("zero", "heuristic", "heuristic-snap", "mpc")
 
 
 def curve(suites, difficulties, policies, episodes: int, seed: int, num_workers: int, progress: bool = True,
-          done: dict | None = None, on_cell=None) -> dict:
+          done: dict | None = None, running: dict | None = None, on_save=None) -> dict:
     """``{suite: {label: [cell per d]}}`` with ``cell = {"d", "success_rate", "success_ci95",
     "episodes", "wall_s", "policy", "checkpoint"}``; ``policies`` is a list of ``(label, name,
     checkpoint)`` where ``checkpoint`` is None, a path, or ``{suite: path}`` (the label runs on
@@ -37,7 +38,11 @@ def curve(suites, difficulties, policies, episodes: int, seed: int, num_workers:
 
     :param done: an earlier (partial) result of the same seeds and episodes: its cells of
         the same suite, label, d, policy and checkpoint are taken over, not run again.
-    :param on_cell: called with the result so far after every cell that ran (to save it).
+    :param running: the cell an earlier run stopped in, ``{"suite", "label", "policy",
+        "checkpoint", "d", "episodes": [episode results], "wall_s"}``: that cell runs only
+        the seeds it lacks (each episode depends on its seed alone).
+    :param on_save: called as ``on_save(result_so_far, running)`` after every episode
+        (``running`` as above, for the cell in progress) and every cell (``running`` None).
     """
     from train.evaluate import aggregate, run_episodes
     from train.suites import suite_kwargs
@@ -58,16 +63,30 @@ def curve(suites, difficulties, policies, episodes: int, seed: int, num_workers:
                 if float(d) in earlier:
                     cells.append(earlier[float(d)])
                     continue
+                key = {"suite": suite, "label": label, "policy": name, "checkpoint": checkpoint, "d": float(d)}
+                resumed = {}
+                if running is not None and all(running.get(k) == v for k, v in key.items()):
+                    resumed = {e["seed"]: e for e in running.get("episodes", []) if e["seed"] in seeds}
+                wall0 = float(running.get("wall_s", 0.0)) if resumed else 0.0
+                progress_doc = {**key, "episodes": list(resumed.values()), "wall_s": wall0}
+                t0 = time.perf_counter()
+
+                def saved(_index, res, progress_doc=progress_doc, wall0=wall0, t0=t0):
+                    progress_doc["episodes"].append(res)
+                    progress_doc["wall_s"] = wall0 + time.perf_counter() - t0
+                    on_save(out, progress_doc)
+
                 spec = {"name": name, "env_kwargs": suite_kwargs(suite, {"terrain_difficulty": float(d)}),
                         "checkpoint": checkpoint, "seed": seed}
-                t0 = time.perf_counter()
-                eps = run_episodes(spec, seeds, num_workers, progress=progress, desc=f"{label}/{suite}/d={d}")
-                agg = aggregate(eps, time.perf_counter() - t0)
+                eps = run_episodes(spec, [s for s in seeds if s not in resumed], num_workers, progress=progress,
+                                   desc=f"{label}/{suite}/d={d}", on_episode=saved if on_save else None)
+                by_seed = {**resumed, **{e["seed"]: e for e in eps}}
+                agg = aggregate([by_seed[s] for s in seeds], wall0 + time.perf_counter() - t0)
                 cells.append({"d": float(d), "success_rate": agg["success_rate"], "success_ci95": agg["success_ci95"],
                               "episodes": agg["episodes"], "wall_s": agg["wall_s"], "policy": name,
-                              "checkpoint": checkpoint})
-                if on_cell is not None:
-                    on_cell(out)
+                              "checkpoint": checkpoint, **({"resumed_episodes": len(resumed)} if resumed else {})})
+                if on_save is not None:
+                    on_save(out, None)
     return out
 
 
@@ -126,8 +145,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--plot", default=None, metavar="PATH", help="write the curve plot here (PNG)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     parser.add_argument("--resume", action="store_true",
-                        help="with --json: take over the cells already in that file (it is rewritten after every "
-                             "cell), run the others")
+                        help="with --json: take over the cells and episodes already in that file (it is rewritten "
+                             "after every episode), run the others")
     args = parser.parse_args(argv)
     try:
         check_number("--episodes", args.episodes, 1)
@@ -156,13 +175,14 @@ def main(argv: list[str] | None = None) -> int:
         policies += [(label, kind, path) for label, (kind, path) in learned.items()]
         if not policies:
             raise ValueError("--policy and --learned name no policy")
-        done = _earlier(args) if args.resume else None
+        done, running = _earlier(args) if args.resume else (None, None)
     except (ValueError, FileNotFoundError) as exc:
         parser.exit(2, f"terrain_curve: error: {exc}\n")
     header = {"seed": args.seed, "episodes": args.episodes}
-    on_cell = (lambda partial: write_json({**header, "curve": partial}, args.json)) if args.json else None
+    on_save = (lambda partial, cell: write_json({**header, "curve": partial, **({"running": cell} if cell else {})},
+                                                args.json)) if args.json else None
     result = curve(args.suite, args.difficulties, policies, args.episodes, args.seed, args.num_workers,
-                   progress=not args.quiet, done=done, on_cell=on_cell)
+                   progress=not args.quiet, done=done, running=running, on_save=on_save)
     for suite in args.suite:
         print(f"\n{suite}, seeds {args.seed}–{args.seed + args.episodes - 1}:\n")
         print(table(result, suite))
@@ -173,21 +193,25 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _earlier(args) -> dict | None:
-    """The cells of ``--json`` for ``--resume`` (None if the file does not exist yet)."""
+def _earlier(args) -> tuple[dict | None, dict | None]:
+    """The finished cells and the cell in progress of ``--json`` for ``--resume`` (None, None
+    if the file does not exist yet)."""
     if not args.json:
         raise ValueError("--resume needs --json PATH (the file whose cells it takes over)")
     if not Path(args.json).is_file():
-        return None
+        return None, None
     try:
         doc = json.loads(Path(args.json).read_text())
         curve_doc, seed, episodes = doc["curve"], doc["seed"], doc["episodes"]
-    except (ValueError, KeyError, TypeError) as exc:
+        running = doc.get("running")
+        if running is not None and not all(isinstance(e.get("seed"), int) for e in running["episodes"]):
+            raise ValueError("an episode of 'running' has no integer seed")
+    except (ValueError, KeyError, TypeError, AttributeError) as exc:
         raise ValueError(f"--resume: cannot read {args.json}: {exc}") from None
     if (seed, episodes) != (args.seed, args.episodes):
         raise ValueError(f"--resume: {args.json} has --seed {seed} --episodes {episodes}, "
                          f"not {args.seed} / {args.episodes}")
-    return curve_doc
+    return curve_doc, running
 
 
 if __name__ == "__main__":

@@ -80,3 +80,40 @@ def test_plot_takes_wilson_bounds_that_round_past_the_rate(tmp_path):
     zero = {"d": 0.5, "success_rate": 0.0, "success_ci95": [1e-17, 0.28], "episodes": 10}
     terrain_curve.plot({"stones": {"a": [cell], "b": [zero]}}, str(tmp_path / "p.png"))
     assert (tmp_path / "p.png").stat().st_size > 1000
+
+
+def test_resume_mid_cell_runs_only_the_missing_seeds(tmp_path, monkeypatch):
+    import train.evaluate
+    import train.suites
+
+    js = tmp_path / "curve.json"
+    argv = ["--suite", "stones", "--policy", "zero", "--episodes", "2", "--seed", "21", "--num-workers", "1",
+            "--quiet", "--json", str(js), "--difficulties", "0.9"]
+    real = train.evaluate.run_episodes
+
+    def stop_after_one(spec, seeds, *a, on_episode=None, **k):
+        def then_stop(i, res):
+            on_episode(i, res)
+            raise KeyboardInterrupt
+        return real(spec, seeds, *a, on_episode=then_stop, **k)
+
+    monkeypatch.setattr(train.evaluate, "run_episodes", stop_after_one)
+    with pytest.raises(KeyboardInterrupt):
+        terrain_curve.main(argv)
+    doc = json.loads(js.read_text())
+    assert doc["curve"] == {"stones": {"zero": []}}
+    assert [e["seed"] for e in doc["running"]["episodes"]] == [21] and doc["running"]["d"] == 0.9
+    first = doc["running"]["episodes"][0]
+
+    calls = []
+    monkeypatch.setattr(train.evaluate, "run_episodes",
+                        lambda spec, seeds, *a, **k: calls.append(list(seeds)) or real(spec, seeds, *a, **k))
+    assert terrain_curve.main(argv + ["--resume"]) == 0
+    doc = json.loads(js.read_text())
+    cell = doc["curve"]["stones"]["zero"][0]
+    assert calls == [[22]] and "running" not in doc
+    assert cell["episodes"] == 2 and cell["resumed_episodes"] == 1
+    again = real({"name": "zero", "env_kwargs": train.suites.suite_kwargs("stones", {"terrain_difficulty": 0.9}),
+                  "seed": 21}, [21, 22], 1, progress=False)
+    assert again[0]["return"] == first["return"] and again[0]["decisions"] == first["decisions"]
+    assert cell["success_rate"] == train.evaluate.aggregate(again, 0.0)["success_rate"]

@@ -299,7 +299,7 @@ def spec_episode(spec: dict, episode, seed: int) -> dict:
 
 
 def run_episodes(spec: dict, seeds: list, num_workers: int | None = 1, progress: bool = True, desc: str = "",
-                 episode=None, backend: str = "local") -> list:
+                 episode=None, backend: str = "local", on_episode=None) -> list:
     """Episodes of ``spec`` (kwargs of :func:`build`) for ``seeds``, in order.
 
     :param num_workers: ``backend="local"``: worker processes (``None``: 1); ``"ray"``:
@@ -310,6 +310,8 @@ def run_episodes(spec: dict, seeds: list, num_workers: int | None = 1, progress:
     :param backend: ``"local"`` (this machine's processes) or ``"ray"`` (Ray tasks, inside a
         :func:`train.distributed.session`); both run :func:`_worker_episode` per seed, so
         the results are the same.
+    :param on_episode: called as ``on_episode(index, result)`` when each episode finishes
+        (to save progress; the order of the calls is that of completion).
     """
     from tqdm import tqdm
 
@@ -322,6 +324,8 @@ def run_episodes(spec: dict, seeds: list, num_workers: int | None = 1, progress:
         for i, res in map_episodes(partial(spec_episode, spec, episode), seeds, desc=desc, progress=progress,
                                    max_in_flight=num_workers):
             out[i] = res
+            if on_episode is not None:
+                on_episode(i, res)
         return out
     num_workers = 1 if num_workers is None else num_workers
     bar = tqdm(total=len(seeds), desc=desc, unit="ep", disable=not progress, file=sys.stderr)
@@ -333,6 +337,8 @@ def run_episodes(spec: dict, seeds: list, num_workers: int | None = 1, progress:
             signal.signal(signal.SIGINT, signal.default_int_handler)
             for s in seeds:
                 out.append(_worker_episode(s))
+                if on_episode is not None:
+                    on_episode(len(out) - 1, out[-1])
                 bar.update(1)
         else:
             import multiprocessing as mp
@@ -340,6 +346,8 @@ def run_episodes(spec: dict, seeds: list, num_workers: int | None = 1, progress:
             with ctx.Pool(min(num_workers, len(seeds)), initializer=_worker_init, initargs=(spec, episode)) as pool:
                 for res in pool.imap(_worker_episode, seeds):
                     out.append(res)
+                    if on_episode is not None:
+                        on_episode(len(out) - 1, res)
                     bar.update(1)
     finally:
         bar.close()
