@@ -26,6 +26,12 @@ else a Ray instance started here), each a function of its seed: ``results.json``
 local one, wall times aside. On a cluster of several machines, ``--checkpoint`` must be
 readable at the same path on every node.
 
+Every finished episode is appended at once to ``<out>/episodes.partial.jsonl`` (removed
+when ``results.json`` is written), so an interrupted evaluation loses only the episodes that
+were running: ``--resume`` takes over the recorded episodes of the same policy, suite, env
+kwargs and checkpoint and runs the other seeds (each episode depends on its seed alone, so
+the result is that of an uninterrupted run, wall times aside).
+
 Metrics per policy and suite (means over episodes unless said otherwise):
 
 - ``success_rate`` and ``success_ci95`` (Wilson score interval, 95%);
@@ -49,6 +55,7 @@ import argparse
 import csv
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -459,6 +466,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="base policy of --policy residual (residual.json next to the checkpoint wins)")
     parser.add_argument("--residual-scale", type=float, default=0.3, help="residual scale (default 0.3)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    parser.add_argument("--resume", action="store_true",
+                        help=f"take over the episodes an interrupted run of the same settings recorded in "
+                             f"<out>/{PARTIAL_NAME}, run the others")
+
+
+#: the episodes of an evaluation in progress, one JSON line each (see the module docstring)
+PARTIAL_NAME = "episodes.partial.jsonl"
+
+
+def _partial_key(name: str, suite: str, spec: dict) -> str:
+    """What must match for a recorded episode to be taken over (the trust flag aside)."""
+    return json.dumps({"policy": name, "suite": suite, **{k: v for k, v in spec.items() if k != "trust"}},
+                      sort_keys=True, default=json_default)
+
+
+def read_partial(path: Path) -> dict:
+    """``{key: {seed: episode}}`` of an episodes file; a line cut by an interruption (the
+    last one) or not of this format is skipped."""
+    out: dict = {}
+    if not path.is_file():
+        return out
+    for line in path.read_text(encoding="utf-8").splitlines():
+        try:
+            rec = json.loads(line)
+            key, ep = rec["key"], rec["episode"]
+            out.setdefault(key, {})[int(ep["seed"])] = ep
+        except (ValueError, KeyError, TypeError):
+            continue
+    return out
 
 
 def parse_video_size(text: str) -> tuple[int, int]:
@@ -504,25 +540,50 @@ def _evaluate(args: argparse.Namespace, policies: list, suites: list, overrides:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     seeds = [args.seed + j for j in range(args.episodes)]
-    results, episodes = {}, {}
-    for name in policies:
-        results[name], episodes[name] = {}, {}
-        for suite in suites:
-            spec = {"name": name, "env_kwargs": suite_kwargs(suite, overrides), "checkpoint": args.checkpoint,
-                    "seed": args.seed, "residual_base": args.residual_base, "residual_scale": args.residual_scale,
-                    "trust": trust}
-            t0 = time.perf_counter()
-            eps = run_episodes(spec, seeds, args.num_workers, progress=not args.quiet, desc=f"{name}/{suite}",
-                               backend=backend)
-            results[name][suite] = aggregate(eps, time.perf_counter() - t0)
-            episodes[name][suite] = [{k: v for k, v in e.items() if k != "scenario"} for e in eps]
-            if args.video:
-                _video(spec, seeds[0], out / "videos" / f"{name}_{suite}.mp4", size=video_size, fps=video_fps)
+    partial_path = out / PARTIAL_NAME
+    resume = bool(getattr(args, "resume", False))
+    recorded = read_partial(partial_path) if resume else {}
+    if partial_path.is_file() and not resume:
+        print(f"{partial_path}: the episodes of an interrupted run are replaced (--resume takes them over)",
+              file=sys.stderr)
+    # resuming appends (the records stay for a later resume), after the line an interruption cut
+    cut = resume and partial_path.is_file() and not partial_path.read_bytes().endswith(b"\n")
+    with open(partial_path, "a" if resume else "w", encoding="utf-8") as partial:
+        if cut and partial_path.stat().st_size:
+            partial.write("\n")
+        results, episodes = {}, {}
+        for name in policies:
+            results[name], episodes[name] = {}, {}
+            for suite in suites:
+                spec = {"name": name, "env_kwargs": suite_kwargs(suite, overrides), "checkpoint": args.checkpoint,
+                        "seed": args.seed, "residual_base": args.residual_base, "residual_scale": args.residual_scale,
+                        "trust": trust}
+                key = _partial_key(name, suite, spec)
+                resumed = {s: e for s, e in recorded.get(key, {}).items() if s in seeds}
+
+                def record(_index, ep, key=key):
+                    partial.write(json.dumps({"key": key, "episode": ep}, default=json_default) + "\n")
+                    partial.flush()
+
+                if resumed:
+                    print(f"{name}/{suite}: {len(resumed)} of {len(seeds)} episodes taken over from {partial_path}")
+                t0 = time.perf_counter()
+                new = run_episodes(spec, [s for s in seeds if s not in resumed], args.num_workers,
+                                   progress=not args.quiet, desc=f"{name}/{suite}", backend=backend, on_episode=record)
+                by_seed = {**resumed, **{e["seed"]: e for e in new}}
+                eps = [by_seed[s] for s in seeds]
+                results[name][suite] = aggregate(eps, time.perf_counter() - t0)
+                episodes[name][suite] = [{k: v for k, v in e.items() if k != "scenario"} for e in eps]
+                if args.video:
+                    _video(spec, seeds[0], out / "videos" / f"{name}_{suite}.mp4", size=video_size, fps=video_fps)
     doc = {"seeds": seeds, "suites": {s: suite_kwargs(s, overrides) for s in suites},
            "results": results, "episodes": episodes}
     if residual is not None:
         doc["residual"] = residual
-    (out / "results.json").write_text(json.dumps(doc, indent=2, default=json_default))
+    tmp = out / "results.json.tmp"
+    tmp.write_text(json.dumps(doc, indent=2, default=json_default))
+    os.replace(tmp, out / "results.json")   # an interrupted write leaves the earlier file whole
+    partial_path.unlink()
     with open(out / "results.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["policy", "suite", "episodes", "success_rate", "success_ci95_lo", "success_ci95_hi"] + list(METRICS[1:]))
