@@ -32,7 +32,8 @@ DEFAULT_POLICIES = ("zero", "heuristic", "heuristic-snap", "mpc")
 def curve(suites, difficulties, policies, episodes: int, seed: int, num_workers: int, progress: bool = True,
           done: dict | None = None, running: dict | None = None, on_save=None) -> dict:
     """``{suite: {label: [cell per d]}}`` with ``cell = {"d", "success_rate", "success_ci95",
-    "episodes", "wall_s", "policy", "checkpoint"}``; ``policies`` is a list of ``(label, name,
+    "episodes", "wall_s", "policy", "checkpoint", "failed_seeds"}`` (the seeds that fell, for
+    paired comparisons within a column); ``policies`` is a list of ``(label, name,
     checkpoint)`` where ``checkpoint`` is None, a path, or ``{suite: path}`` (the label runs on
     those suites only).
 
@@ -84,7 +85,8 @@ def curve(suites, difficulties, policies, episodes: int, seed: int, num_workers:
                 agg = aggregate([by_seed[s] for s in seeds], wall0 + time.perf_counter() - t0)
                 cells.append({"d": float(d), "success_rate": agg["success_rate"], "success_ci95": agg["success_ci95"],
                               "episodes": agg["episodes"], "wall_s": agg["wall_s"], "policy": name,
-                              "checkpoint": checkpoint, **({"resumed_episodes": len(resumed)} if resumed else {})})
+                              "checkpoint": checkpoint, "failed_seeds": [s for s in seeds if not by_seed[s]["success"]],
+                              **({"resumed_episodes": len(resumed)} if resumed else {})})
                 if on_save is not None:
                     on_save(out, None)
     return out

@@ -21,7 +21,7 @@ def test_curve_cell_is_the_evaluate_cell(tmp_path, capsys):
     eps = run_episodes({"name": "zero", "env_kwargs": suite_kwargs("stones", {"terrain_difficulty": 0.9}), "seed": 11},
                        [11, 12], 1, progress=False)
     assert cell["success_rate"] == aggregate(eps, 0.0)["success_rate"] == 0.0   # blind on hard stones
-    assert cell["d"] == 0.9 and cell["episodes"] == 2
+    assert cell["d"] == 0.9 and cell["episodes"] == 2 and cell["failed_seeds"] == [11, 12]
     assert png.stat().st_size > 1000
     assert "| zero | 0.00 [" in capsys.readouterr().out
 
@@ -117,3 +117,4 @@ def test_resume_mid_cell_runs_only_the_missing_seeds(tmp_path, monkeypatch):
                   "seed": 21}, [21, 22], 1, progress=False)
     assert again[0]["return"] == first["return"] and again[0]["decisions"] == first["decisions"]
     assert cell["success_rate"] == train.evaluate.aggregate(again, 0.0)["success_rate"]
+    assert cell["failed_seeds"] == [e["seed"] for e in again if not e["success"]]
