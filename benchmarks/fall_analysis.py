@@ -20,6 +20,8 @@ For every fall it records:
 | ``saturation`` | fraction of joint-ticks at the torque limit over the last two decisions |
 | ``command`` | the command in effect at the fall |
 | ``min_clearance`` | on a terrain: the smallest distance (m) of a chosen landing of the last two decisions from its stone's edge (NaN: one in a pit) |
+| ``gap_width`` | on a terrain: the width (m) of the pit beside that landing (or under it), :meth:`envs.terrain.Terrain.gap_width` |
+| ``scan_saw_pit`` | on a terrain: whether the foot's height scan in the observation had a pit point within ``SCAN_NEAR`` (3 cm) of that landing |
 
 On a terrain every episode also counts its landings (the chosen footholds of the settable
 feet): how many lie in a pit and how many within ``NEAR_EDGE`` (2 cm) of an edge (the MPC
@@ -37,7 +39,9 @@ from collections import defaultdict
 
 import numpy as np
 
+from envs.footstep.observation import scan_points
 from envs.footstep_env import OBS_LAYOUT
+from envs.kinematics import yaw_from_quat
 from train.checks import check_number
 
 from .common import bench_parser, write_json
@@ -46,6 +50,9 @@ __all__ = ["NEAR_EDGE", "fall_episode", "main", "summarize"]
 
 #: A landing this close (m) to its stone's edge counts as near the edge.
 NEAR_EDGE = 0.02
+#: Scan points this close (m) to a landing count as showing its surroundings (the nearest
+#: points of the 4 cm scan grid lie within 2.8 cm of any point inside it).
+SCAN_NEAR = 0.03
 
 
 def _push_before(pushes, t: float):
@@ -63,7 +70,7 @@ def fall_episode(env, policy, seed: int) -> dict:
     obs, info = env.reset(seed=int(seed))
     scenario = info["scenario"]
     before_fail = getattr(policy, "failures", 0)
-    recent = []          # (phase, vs_nominal, vs_command, saturation, min clearance) of the last decisions
+    recent = []          # (phase, vs_nominal, vs_command, saturation, worst landing) of the last decisions
     total_clipped = 0
     terrain = None if u.terrain.is_flat else u.terrain
     landings = {"n": 0, "pit": 0, "near_edge": 0}
@@ -80,11 +87,10 @@ def fall_episode(env, policy, seed: int) -> dict:
         landings["n"] += len(clearance)
         landings["pit"] += int(np.isnan(clearance).sum())
         landings["near_edge"] += int((clearance < NEAR_EDGE).sum())   # NaN compares False
-        # NaN when a landing is in a pit; inf when no foot was settable
-        lowest = math.nan if np.isnan(clearance).any() else float(np.min(clearance, initial=np.inf))
+        worst = _worst_landing(terrain, obs, u, chosen, settable, clearance) if terrain is not None else None
         obs, _, term, trunc, info = env.step(action)
         total_clipped = int(info["action_clipped_total"])
-        recent = (recent + [(phase, vs_nom, vs_cmd, info["torque_saturation"], lowest)])[-2:]
+        recent = (recent + [(phase, vs_nom, vs_cmd, info["torque_saturation"], worst)])[-2:]
         if term or trunc:
             break
     failures = getattr(policy, "failures", 0) - before_fail
@@ -105,10 +111,28 @@ def fall_episode(env, policy, seed: int) -> dict:
             "command": [round(float(c), 3) for c in info["command_in_effect"]],
         }
         if terrain is not None:
-            lows = [r[4] for r in recent]
-            lowest = math.nan if any(math.isnan(v) for v in lows) else min(lows)
-            out["fall"]["min_clearance"] = None if lowest == math.inf else lowest
+            landed = [r[4] for r in recent if r[4] is not None]
+            # the landing in a pit (clearance NaN) first, else the one closest to an edge
+            worst = min(landed, key=lambda w: -1.0 if math.isnan(w["clearance"]) else w["clearance"], default=None)
+            out["fall"]["min_clearance"] = None if worst is None else worst["clearance"]
+            out["fall"]["gap_width"] = None if worst is None else worst["gap_width"]
+            out["fall"]["scan_saw_pit"] = None if worst is None else worst["scan_saw_pit"]
     return out
+
+
+def _worst_landing(terrain, obs, env, chosen, settable, clearance) -> dict | None:
+    """The settable foot's landing in a pit, else the one closest to an edge, with the width
+    of the pit there and whether the foot's scan (in ``obs``) showed a pit point near it."""
+    if not settable.any():
+        return None
+    feet = np.flatnonzero(settable)
+    k = int(np.argmin(np.where(np.isnan(clearance), -1.0, clearance)))
+    foot, xy = int(feet[k]), chosen[feet[k]]
+    points = scan_points(env.nominal_footholds(), yaw_from_quat(env.sim.state().base_quat))[foot]
+    pit = obs[OBS_LAYOUT["height_scan"]].reshape(4, -1)[foot] < -0.5
+    near = np.linalg.norm(points - xy, axis=1) < SCAN_NEAR
+    return {"clearance": float(clearance[k]), "gap_width": float(terrain.gap_width(xy[None])[0]),
+            "scan_saw_pit": bool(np.any(pit & near))}
 
 
 def summarize(falls: list[dict]) -> list[dict]:
@@ -176,7 +200,7 @@ def main(argv: list[str] | None = None) -> dict:
         print()
         print(_table(falls, ["seed", "t", "cause", "phase", "since_push", "push", "vs_nominal", "vs_command",
                              "clipped", "force_mpc_failures", "saturation", "command"]
-                     + (["min_clearance"] if landings is not None else [])))
+                     + (["min_clearance", "gap_width", "scan_saw_pit"] if landings is not None else [])))
     result = {"policy": args.policy, "suite": args.suite, "seeds": seeds, "episodes": n,
               "falls": falls, "by_cause": rows, "landings": landings}
     return write_json(result, args.json)

@@ -98,6 +98,8 @@ STRIP_JITTER = (0.0, 0.02)
 
 #: Edge of the square cells of the lookup grid behind ``height_at`` and ``regions_near`` (m).
 _CELL = 0.25
+#: unit directions +x, −x, +y, −y (the order of the rays of Terrain.gap_width)
+_AXES = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
 
 
 @dataclass(frozen=True, slots=True)
@@ -412,6 +414,45 @@ class Terrain:
         rect = self._rects[np.maximum(region, 0)]                                     # (..., 4)
         clearance = np.minimum(pts - rect[..., :2], rect[..., 2:] - pts).min(axis=-1)
         return np.where(region >= 0, clearance, np.nan)
+
+    def gap_width(self, xy) -> np.ndarray:
+        """Width (m) of the pit a foot at each point meets: on a walkable rectangle, the pit
+        beyond the rectangle's nearest edge, along that edge's normal through the point; in a
+        pit, the pit's extent through the point along x or along y, whichever is narrower.
+        ``inf`` where no walkable rectangle lies beyond; NaN everywhere on flat ground.
+
+        :param xy: (..., 2) world points.
+        :returns: (...) float array.
+        """
+        pts = np.asarray(xy, dtype=float)
+        region = self.region_at(pts)
+        if self.is_flat:
+            return np.full(region.shape, np.nan)
+        flat, own = pts.reshape(-1, 2), region.reshape(-1)
+        rows = np.arange(len(flat))
+        # directions +x, −x, +y, −y; from a stone, the ray starts on its nearest edge
+        rect = self._rects[np.maximum(own, 0)]
+        to_side = np.stack([rect[:, 2] - flat[:, 0], flat[:, 0] - rect[:, 0],
+                            rect[:, 3] - flat[:, 1], flat[:, 1] - rect[:, 1]], axis=1)
+        side = to_side.argmin(axis=1)
+        start = flat + np.where((own >= 0)[:, None], to_side[rows, side][:, None] * _AXES[side], 0.0)
+        ray = self._ray_to_walkable(start, own)                                        # (N, 4)
+        width = np.where(own >= 0, ray[rows, side],
+                         np.minimum(ray[:, 0] + ray[:, 1], ray[:, 2] + ray[:, 3]))
+        return width.reshape(region.shape)
+
+    def _ray_to_walkable(self, start: np.ndarray, own: np.ndarray) -> np.ndarray:
+        """(N, 4) distance from each start point along +x, −x, +y, −y to the nearest walkable
+        rectangle other than ``own`` (−1: none excluded) that the ray meets; inf if none."""
+        lo, hi = self._rects[None, :, :2], self._rects[None, :, 2:]
+        x, y = start[:, None, 0], start[:, None, 1]
+        other = np.arange(len(self._rects))[None, :] != own[:, None]
+        across_x = other & (lo[..., 1] <= y) & (y <= hi[..., 1])       # rectangles a ray along x meets
+        across_y = other & (lo[..., 0] <= x) & (x <= hi[..., 0])
+        return np.stack([np.where(across_x & (lo[..., 0] >= x), lo[..., 0] - x, np.inf).min(axis=1),
+                         np.where(across_x & (hi[..., 0] <= x), x - hi[..., 0], np.inf).min(axis=1),
+                         np.where(across_y & (lo[..., 1] >= y), lo[..., 1] - y, np.inf).min(axis=1),
+                         np.where(across_y & (hi[..., 1] <= y), y - hi[..., 1], np.inf).min(axis=1)], axis=1)
 
     def height_at(self, xy) -> np.ndarray:
         """Ground height under each point: 0 on a walkable region (edges included),

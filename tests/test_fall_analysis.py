@@ -54,3 +54,6 @@ def test_terrain_landings_are_counted():
     assert not out["success"] and out["fall"]["cause"] == "pit"
     clearance = out["fall"]["min_clearance"]
     assert clearance is not None and (np.isnan(clearance) or clearance >= 0.0)
+    # the pits between d = 0.5 stones are 3.5-7.5 cm wide (envs.terrain's table, jitter included)
+    assert 0.035 - 1e-9 <= out["fall"]["gap_width"] <= 0.075 + 1e-9
+    assert isinstance(out["fall"]["scan_saw_pit"], bool)

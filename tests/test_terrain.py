@@ -156,6 +156,36 @@ def test_edge_clearance(kind):
     assert np.all(np.isnan(make_terrain("flat").edge_clearance(np.zeros((2, 2)))))
 
 
+def _march(t: Terrain, start, direction, want_walkable: bool, step: float = 1e-5, limit: float = 0.4) -> float:
+    """Distance along ``direction`` to the first sample whose walkability is ``want_walkable``."""
+    s = np.arange(step, limit, step)
+    hit = (t.region_at(np.asarray(start) + s[:, None] * np.asarray(direction, float)) >= 0) == want_walkable
+    return float(s[np.argmax(hit)]) if hit.any() else math.inf
+
+
+@pytest.mark.parametrize("kind", ROUGH)
+def test_gap_width_equals_marching_across_the_pit(kind):
+    t = make_terrain(kind, 0.5, 6)
+    rng = np.random.default_rng(1)
+    for k in rng.choice(np.arange(1, len(t.rectangles)), 6, replace=False):
+        x0, y0, x1, y1 = t.rectangles[k]
+        y = rng.uniform(y0, y1)
+        on_stone = np.array([x1 - 0.004, y])              # 4 mm inside the right edge: that edge is the nearest
+        if min(x1 - x0, y1 - y0) < 0.02 or min(y - y0, y1 - y) < 0.004:
+            continue
+        want = _march(t, [x1, y], [1, 0], True)
+        in_pit = np.array([x1 + min(want, 0.4) / 2, y])   # halfway across that pit
+        got = t.gap_width(np.stack([on_stone, in_pit]))
+        assert got[0] == pytest.approx(want, abs=2e-5)
+        if kind == "gaps" and math.isfinite(want):         # a strip gap: x is the narrow way through it
+            assert got[1] == pytest.approx(want, abs=2e-5)
+        else:                                             # between stones: the narrower of x and y
+            across_y = _march(t, in_pit, [0, 1], True) + _march(t, in_pit, [0, -1], True)
+            assert got[1] == pytest.approx(min(want, across_y), abs=4e-5)
+    assert t.gap_width(np.zeros((2, 3, 2))).shape == (2, 3)
+    assert np.all(np.isnan(make_terrain("flat").gap_width(np.zeros((2, 2)))))
+
+
 @pytest.mark.parametrize("kind", ROUGH)
 def test_height_agrees_with_pybullet_rays(kind, client):
     t = make_terrain(kind, 0.5, 4)

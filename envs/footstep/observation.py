@@ -13,7 +13,8 @@ from gymnasium import spaces
 from mpc.references import rotate_xy
 
 __all__ = ["OBS_BOUNDS", "OBS_FIELDS", "OBS_LAYOUT", "OBS_SIZE", "SCAN_GRID", "SCAN_OFFSETS", "SCAN_SPACING",
-           "TERRAIN_OBS_FIELDS", "TERRAIN_OBS_SIZE", "build_observation", "height_scan", "observation_space"]
+           "TERRAIN_OBS_FIELDS", "TERRAIN_OBS_SIZE", "build_observation", "height_scan", "observation_space",
+           "scan_points"]
 
 #: ``(name, size)`` of the observation's parts, in order (the class docstring's table).
 OBS_FIELDS = (
@@ -77,6 +78,12 @@ def observation_space(terrain: bool = False) -> spaces.Box:
     return spaces.Box(low, high, dtype=np.float32)
 
 
+def scan_points(nominal, yaw: float) -> np.ndarray:
+    """(4, SCAN_GRID², 2) world xy of the height-scan points: :data:`SCAN_OFFSETS` turned by
+    ``yaw`` around each foot's nominal foothold (``nominal``: (4, 2))."""
+    return np.asarray(nominal, dtype=float)[:, None, :] + rotate_xy(yaw, SCAN_OFFSETS)
+
+
 def height_scan(terrain, nominal, yaw: float) -> np.ndarray:
     """The height scan: ``terrain.height_at`` on a :data:`SCAN_GRID` × :data:`SCAN_GRID`
     grid (:data:`SCAN_OFFSETS`, yaw-aligned) around each foot's nominal foothold, divided
@@ -88,8 +95,7 @@ def height_scan(terrain, nominal, yaw: float) -> np.ndarray:
     :returns: ``(4·SCAN_GRID²,)`` float64, foot-major, each foot's points in
         :data:`SCAN_OFFSETS` order.
     """
-    points = np.asarray(nominal, dtype=float)[:, None, :] + rotate_xy(yaw, SCAN_OFFSETS)  # (4, G², 2)
-    return (terrain.height_at(points) / terrain.pit_depth).reshape(-1)
+    return (terrain.height_at(scan_points(nominal, yaw)) / terrain.pit_depth).reshape(-1)
 
 
 def build_observation(state, kin, command, contacts, node: int, n_nodes: int, next_liftoff,
