@@ -411,9 +411,14 @@ class Terrain:
         region = self.region_at(pts)
         if self.is_flat:
             return np.full(region.shape, np.nan)
+        return np.where(region >= 0, self._to_sides(pts, region).min(axis=-1), np.nan)
+
+    def _to_sides(self, pts: np.ndarray, region: np.ndarray) -> np.ndarray:
+        """(..., 4) distances from each point to the sides of its region's rectangle, in the
+        order of ``_AXES`` (+x, −x, +y, −y sides); meaningless where ``region`` is −1."""
         rect = self._rects[np.maximum(region, 0)]                                     # (..., 4)
-        clearance = np.minimum(pts - rect[..., :2], rect[..., 2:] - pts).min(axis=-1)
-        return np.where(region >= 0, clearance, np.nan)
+        return np.stack([rect[..., 2] - pts[..., 0], pts[..., 0] - rect[..., 0],
+                         rect[..., 3] - pts[..., 1], pts[..., 1] - rect[..., 1]], axis=-1)
 
     def gap_width(self, xy) -> np.ndarray:
         """Width (m) of the pit a foot at each point meets: on a walkable rectangle, the pit
@@ -430,10 +435,8 @@ class Terrain:
             return np.full(region.shape, np.nan)
         flat, own = pts.reshape(-1, 2), region.reshape(-1)
         rows = np.arange(len(flat))
-        # directions +x, −x, +y, −y; from a stone, the ray starts on its nearest edge
-        rect = self._rects[np.maximum(own, 0)]
-        to_side = np.stack([rect[:, 2] - flat[:, 0], flat[:, 0] - rect[:, 0],
-                            rect[:, 3] - flat[:, 1], flat[:, 1] - rect[:, 1]], axis=1)
+        # from a stone, the ray starts on its nearest edge and leaves along that edge's normal
+        to_side = self._to_sides(flat, own)
         side = to_side.argmin(axis=1)
         start = flat + np.where((own >= 0)[:, None], to_side[rows, side][:, None] * _AXES[side], 0.0)
         ray = self._ray_to_walkable(start, own)                                        # (N, 4)
