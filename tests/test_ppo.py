@@ -139,6 +139,19 @@ def test_resume_continues_step_count(ppo_run, tmp_path, capsys):
     from train.checkpoints import VecNormStats
     assert VecNormStats.load(out / "model_vecnormalize.npz").obs_count > 64
 
+    # a run killed after a checkpoint, its model.zip an older one: --resume RUN takes the newest
+    import shutil
+
+    from train.ppo import newest_checkpoint
+    for name in ("model.zip", "model_vecnormalize.npz"):
+        shutil.copy(ppo_run / name, out / name)
+    assert newest_checkpoint(out) == (out / "checkpoints" / "rl_model_96_steps.zip", 96)
+    capsys.readouterr()
+    again = tmp_path / "again"
+    assert main(["train", "ppo", "--timesteps", "32", "--resume", str(out), "--out", str(again), *TINY]) == 0
+    assert f"continuing from {out / 'checkpoints' / 'rl_model_96_steps.zip'} (96 env steps)" in capsys.readouterr().out
+    assert _num_timesteps(again / "model.zip") == 128
+
 
 def test_log_std_and_target_kl_options():
     import argparse
@@ -273,6 +286,7 @@ def test_residual_starts_at_zero():
     (["train", "ppo", "--timesteps", "0"], "--timesteps must be > 0"),
     (["train", "residual-ppo", "--timesteps", "-5"], "--timesteps must be > 0"),
     (["train", "ppo", "--timesteps", "64", "--resume", "/nonexistent/model.zip"], "checkpoint not found"),
+    (["train", "ppo", "--timesteps", "64", "--resume", str(Path(__file__).parent)], "no model.zip or checkpoints"),
     (["train", "ppo", "--timesteps", "64", "--num-envs", "0"], "--num-envs"),
     (["train", "residual-ppo", "--timesteps", "64", "--critic-warmup", "-1"], "--critic-warmup must be >= 0"),
     (["train", "ppo", "--timesteps", "64", "--target-kl", "0"], "--target-kl must be > 0"),

@@ -44,7 +44,9 @@ otherwise the optimizer starts afresh and a printed note says so. An old checkpo
 only a pickled ``*_vecnormalize.pkl`` needs ``--trust-checkpoint`` (unpickling can run code).
 An interrupted run (Ctrl-C or SIGTERM) writes ``model.zip`` and its ``.npz`` statistics at
 the step it reached, ``config.json`` with ``"finished": false``, and exits with code 130;
-``--resume`` continues it.
+``--resume`` continues it. ``--resume RUN`` (the run folder) takes the zip with the most
+steps, ``model.zip`` or one of ``checkpoints/``: a run killed outright (no time to write
+``model.zip``) goes on from its last checkpoint.
 """
 
 from __future__ import annotations
@@ -338,7 +340,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "each, one CPU each; default 1)")
     g.add_argument("--resume", default=None, metavar="CHECKPOINT",
                    help="SB3 zip to continue (its <stem>_vecnormalize.npz statistics are loaded; the step "
-                        "count and the checkpoint's hyper-parameters continue; nothing is unpickled)")
+                        "count and the checkpoint's hyper-parameters continue; nothing is unpickled), or a "
+                        "run folder: its model.zip or checkpoints/ zip with the most steps")
     g.add_argument("--trust-checkpoint", action="store_true",
                    help="--resume: allow an old pickled <stem>_vecnormalize.pkl (unpickling can run code: "
                         "only for files you trust)")
@@ -431,6 +434,9 @@ def run(args: argparse.Namespace) -> int:
     residual = args.algorithm == "residual-ppo"
     resume = Path(args.resume) if args.resume else None
     resume_meta = ckpt = None
+    if resume is not None and resume.is_dir():
+        resume, steps = newest_checkpoint(resume)
+        print(f"--resume {args.resume}: continuing from {resume} ({steps} env steps)")
     if resume is not None:
         if not resume.is_file():
             raise FileNotFoundError(f"checkpoint not found: {resume}")
@@ -549,6 +555,43 @@ class ResumeCheckpoint:
     run_config_path: Path | None
 
 
+def checkpoint_steps(path: Path, data: dict, run_config: dict | None) -> int | None:
+    """Env steps a model zip was saved at: its plain ``num_timesteps`` (``data``), else the
+    ``_<N>_steps`` name, else the run's ``config.json`` when it names this zip; else None."""
+    from .checkpoints import steps_from_name
+
+    steps = data.get("num_timesteps")
+    if isinstance(steps, int) and not isinstance(steps, bool) and steps >= 0:
+        return steps
+    steps = steps_from_name(path)
+    if steps is None and run_config is not None and isinstance(run_config.get("num_timesteps"), int):
+        if Path(str(run_config.get("model", ""))).resolve() == Path(path).resolve():
+            steps = run_config["num_timesteps"]
+    return steps
+
+
+def newest_checkpoint(run: Path) -> tuple[Path, int]:
+    """The model zip of run folder ``run`` saved at the most env steps (``model.zip`` or
+    ``checkpoints/rl_model_<N>_steps.zip``) and that step count: what ``--resume RUN``
+    continues, so that a run killed between checkpoints goes on from the last one.
+
+    :raises FileNotFoundError: the folder holds no model zip of known step count.
+    """
+    from .checkpoints import find_run_config, read_sb3_zip
+
+    run_cfg = find_run_config(run / "model.zip")[1]
+    found = []
+    for zip_path in [run / "model.zip", *sorted((run / "checkpoints").glob("*_steps.zip"))]:
+        if zip_path.is_file():
+            steps = checkpoint_steps(zip_path, read_sb3_zip(zip_path).data, run_cfg)
+            if steps is not None:
+                found.append((steps, zip_path.name == "model.zip", zip_path))
+    if not found:
+        raise FileNotFoundError(f"--resume {run}: no model.zip or checkpoints/*_steps.zip of known step count")
+    steps, _, newest = max(found)
+    return newest, steps
+
+
 def read_resume_checkpoint(path: Path, trust: bool = False) -> ResumeCheckpoint:
     """Read the model zip, its statistics and its run's ``config.json`` safely.
 
@@ -596,7 +639,7 @@ def resume_model(ckpt: ResumeCheckpoint, cfg: PPOConfig, venv, residual: bool, a
     """
     import copy
 
-    from .checkpoints import net_arch_from_state_dict, steps_from_name
+    from .checkpoints import net_arch_from_state_dict
 
     path = ckpt.path
     where = f"checkpoint {path}"
@@ -646,12 +689,7 @@ def resume_model(ckpt: ResumeCheckpoint, cfg: PPOConfig, venv, residual: bool, a
             pass
     if not restored:
         print(f"note: the optimizer state of {path} could not be read safely; Adam starts afresh")
-    steps = data.get("num_timesteps")
-    if not (isinstance(steps, int) and not isinstance(steps, bool) and steps >= 0):
-        steps = steps_from_name(path)
-    if steps is None and ckpt.run_config is not None and isinstance(ckpt.run_config.get("num_timesteps"), int):
-        if Path(str(ckpt.run_config.get("model", ""))).resolve() == path.resolve():
-            steps = ckpt.run_config["num_timesteps"]
+    steps = checkpoint_steps(path, data, ckpt.run_config)
     if steps is None:
         print(f"note: the step count of {path} is unknown; counting from 0")
         steps = 0
