@@ -151,6 +151,13 @@ def test_resume_continues_step_count(ppo_run, tmp_path, capsys):
     assert main(["train", "ppo", "--timesteps", "32", "--resume", str(out), "--out", str(again), *TINY]) == 0
     assert f"continuing from {out / 'checkpoints' / 'rl_model_96_steps.zip'} (96 env steps)" in capsys.readouterr().out
     assert _num_timesteps(again / "model.zip") == 128
+    # the evaluation curve goes on across the resumes (SB3 alone would start it afresh each time)
+    first = np.load(ppo_run / "eval" / "evaluations.npz")["timesteps"].tolist()
+    assert np.load(out / "eval" / "evaluations.npz")["timesteps"].tolist() == first + [96]
+    assert np.load(again / "eval" / "evaluations.npz")["timesteps"].tolist() == first + [96, 128]
+    assert np.load(again / "eval" / "tracking.npz")["timesteps"].tolist() == first + [96, 128]
+    from train.ppo import eval_history   # resuming an earlier checkpoint drops the later evaluations
+    assert eval_history(again, 96)["timesteps"] == first + [96] and eval_history(tmp_path, 96) is None
 
 
 def test_log_std_and_target_kl_options():

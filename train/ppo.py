@@ -218,7 +218,32 @@ def make_vec_env(n: int, env_kwargs: dict, residual: bool, base: str, scale: flo
 
 
 # ============================================================================ callbacks
-def _callbacks(cfg: PPOConfig, out: Path, num_envs: int, eval_venv, residual_meta: dict | None):
+def eval_history(run: Path, upto: int) -> dict | None:
+    """The evaluations a run folder recorded up to env step ``upto`` (``eval/evaluations.npz``
+    and ``eval/tracking.npz``), for a resumed run to continue its curve: later entries belong
+    to steps the resumed checkpoint never reached and are dropped. None when there are none
+    or the files cannot be read (a note says so)."""
+    npz = run / "eval" / "evaluations.npz"
+    if not npz.is_file():
+        return None
+    try:
+        with np.load(npz, allow_pickle=False) as data:
+            keep = np.asarray(data["timesteps"]) <= upto
+            hist = {"timesteps": data["timesteps"][keep].tolist(), "results": data["results"][keep].tolist(),
+                    "ep_lengths": data["ep_lengths"][keep].tolist(), "tracking": None}
+        tracking = run / "eval" / "tracking.npz"
+        if tracking.is_file():
+            with np.load(tracking, allow_pickle=False) as data:
+                keep = np.asarray(data["timesteps"]) <= upto
+                hist["tracking"] = {k: data[k][keep].tolist() for k in ("timesteps", "lin_vel", "yaw_rate")}
+    except (OSError, ValueError, KeyError, IndexError) as exc:
+        print(f"note: the evaluations in {run / 'eval'} could not be read ({exc}); the curve starts afresh")
+        return None
+    return hist
+
+
+def _callbacks(cfg: PPOConfig, out: Path, num_envs: int, eval_venv, residual_meta: dict | None,
+               history: dict | None = None, history_is_here: bool = False):
     from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
     from .checkpoints import VecNormStats, stats_path
@@ -271,6 +296,14 @@ def _callbacks(cfg: PPOConfig, out: Path, num_envs: int, eval_venv, residual_met
             super()._on_training_start()
             self.eval_first = self.model.num_timesteps <= self.model.n_envs
             self.tracking = {"timesteps": [], "lin_vel": [], "yaw_rate": []}
+            if history is not None:   # a resumed run: its curve goes on (SB3 would start the files afresh)
+                self.evaluations_timesteps = list(history["timesteps"])
+                self.evaluations_results = [list(r) for r in history["results"]]
+                self.evaluations_length = [list(n) for n in history["ep_lengths"]]
+                if history["tracking"] is not None:
+                    self.tracking = {k: list(v) for k, v in history["tracking"].items()}
+                if history_is_here and self.evaluations_results:   # best/ holds that run's best so far
+                    self.best_mean_reward = float(max(np.mean(r) for r in self.evaluations_results))
 
         def evaluate_and_track(self) -> bool:
             n_before = len(self.evaluations_timesteps)
@@ -493,7 +526,16 @@ def run(args: argparse.Namespace) -> int:
                       "num_timesteps": None, "eval_seeds": eval_seeds, "residual": residual_meta,
                       "model": str(out / "model.zip"), "wall_s": None, "finished": False}
             _write_config(out, config)
-            callbacks = _callbacks(cfg, out, args.num_envs, eval_venv, residual_meta)
+            history, history_here = None, False
+            if resume is not None:
+                run_dir = ckpt.run_config_path.parent if ckpt.run_config_path is not None else resume.parent
+                history = eval_history(run_dir, start)
+                earlier_seeds = (ckpt.run_config or {}).get("eval_seeds")
+                if history is not None and earlier_seeds is not None and list(earlier_seeds) != eval_seeds:
+                    print(f"note: {run_dir} evaluated other episodes (eval_seeds); its curve is not continued")
+                    history = None
+                history_here = run_dir.resolve() == out.resolve()
+            callbacks = _callbacks(cfg, out, args.num_envs, eval_venv, residual_meta, history, history_here)
             interrupted, lost = False, None
             with _sigterm_as_interrupt():
                 try:
