@@ -46,7 +46,10 @@ An interrupted run (Ctrl-C or SIGTERM) writes ``model.zip`` and its ``.npz`` sta
 the step it reached, ``config.json`` with ``"finished": false``, and exits with code 130;
 ``--resume`` continues it. ``--resume RUN`` (the run folder) takes the zip with the most
 steps, ``model.zip`` or one of ``checkpoints/``: a run killed outright (no time to write
-``model.zip``) goes on from its last checkpoint.
+``model.zip``) goes on from its last checkpoint. A resumed run's ``eval/`` files start with
+the evaluations its checkpoint's run recorded up to that step (``train.curves`` then draws
+one curve across the sessions), and in the same folder ``best/`` is replaced only by a
+better evaluation.
 """
 
 from __future__ import annotations
