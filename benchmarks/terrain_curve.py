@@ -13,7 +13,8 @@ one per suite under the same label: ``--learned dagger=stones:A.pt dagger=gaps:B
 ``--json`` is rewritten after every episode (the finished cells, and the episodes of the
 cell in progress); ``--resume`` takes them over and runs the rest (a long curve survives an
 interruption and loses at most the episodes that were running). It prints a Markdown table per suite (success and Wilson 95 %
-interval), and ``--plot`` draws success against d with the intervals.
+interval), then every policy minus ``--paired-against`` (mpc) per d, paired on the seeds,
+and ``--plot`` draws success against d with the intervals.
 """
 
 from __future__ import annotations
@@ -93,14 +94,48 @@ def curve(suites, difficulties, policies, episodes: int, seed: int, num_workers:
 
 
 def table(result: dict, suite: str) -> str:
-    labels = list(result[suite])
-    ds = [c["d"] for c in result[suite][labels[0]]]
+    """Markdown table of success [Wilson 95 %] per label and d ("–": a cell not run yet)."""
+    rows = {label: {c["d"]: c for c in cells} for label, cells in result[suite].items()}
+    ds = sorted({d for row in rows.values() for d in row})
     lines = ["| policy | " + " | ".join(f"d = {d:g}" for d in ds) + " |", "|---|" + "---|" * len(ds)]
-    for label in labels:
-        cells = [f"{c['success_rate']:.2f} [{c['success_ci95'][0]:.2f}, {c['success_ci95'][1]:.2f}]"
-                 for c in result[suite][label]]
+    for label, row in rows.items():
+        cells = [f"{row[d]['success_rate']:.2f} [{row[d]['success_ci95'][0]:.2f}, {row[d]['success_ci95'][1]:.2f}]"
+                 if d in row else "–" for d in ds]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def paired_table(result: dict, suite: str, reference: str, seeds: list[int]) -> str | None:
+    """Markdown table of every other label minus ``reference`` per d, paired on ``seeds``
+    (:func:`train.pool.paired`: difference, Agresti–Min 95 % interval, exact McNemar p),
+    from the cells' ``failed_seeds``; "–" where a cell lacks them. None without
+    ``reference`` on ``suite`` or without a cell to pair."""
+    from train.pool import paired
+
+    cells = result[suite]
+    if reference not in cells:
+        return None
+    ref = {c["d"]: c for c in cells[reference]}
+    ds = [c["d"] for c in cells[reference]]
+    lines = [f"| policy − {reference} | " + " | ".join(f"d = {d:g}" for d in ds) + " |", "|---|" + "---|" * len(ds)]
+    any_pair = False
+    for label, row in cells.items():
+        if label == reference:
+            continue
+        by_d = {c["d"]: c for c in row}
+        out = []
+        for d in ds:
+            a, b = by_d.get(d), ref[d]
+            if a is None or "failed_seeds" not in a or "failed_seeds" not in b:
+                out.append("–")
+                continue
+            res = paired({s: s not in set(a["failed_seeds"]) for s in seeds},
+                         {s: s not in set(b["failed_seeds"]) for s in seeds})
+            lo, hi = res["diff_ci95"]
+            out.append(f"{res['diff']:+.2f} [{lo:+.2f}, {hi:+.2f}] p {res['mcnemar_p']:.2g}")
+            any_pair = True
+        lines.append(f"| {label} | " + " | ".join(out) + " |")
+    return "\n".join(lines) if any_pair else None
 
 
 def plot(result: dict, path: str) -> None:
@@ -146,10 +181,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--num-workers", type=int, default=2)
     parser.add_argument("--plot", default=None, metavar="PATH", help="write the curve plot here (PNG)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    parser.add_argument("--report", action="store_true",
+                        help="run nothing: print the tables (and --plot) of the cells in --json so far")
+    parser.add_argument("--paired-against", default="mpc", metavar="LABEL",
+                        help="also print every policy minus this one per d, paired on the seeds (default mpc)")
     parser.add_argument("--resume", action="store_true",
                         help="with --json: take over the cells and episodes already in that file (it is rewritten "
                              "after every episode), run the others")
     args = parser.parse_args(argv)
+    if args.report:
+        try:
+            doc = _read_curve(args.json)
+        except ValueError as exc:
+            parser.exit(2, f"terrain_curve: error: {exc}\n")
+        _report(doc["curve"], doc["seed"], doc["episodes"], args)
+        return 0
     try:
         check_number("--episodes", args.episodes, 1)
         check_number("--num-workers", args.num_workers, 1)
@@ -185,31 +231,58 @@ def main(argv: list[str] | None = None) -> int:
                                                 args.json)) if args.json else None
     result = curve(args.suite, args.difficulties, policies, args.episodes, args.seed, args.num_workers,
                    progress=not args.quiet, done=done, running=running, on_save=on_save)
-    for suite in args.suite:
-        print(f"\n{suite}, seeds {args.seed}–{args.seed + args.episodes - 1}:\n")
-        print(table(result, suite))
-    if args.plot:
-        plot(result, args.plot)
-        print(f"\nplot written to {args.plot}")
     write_json({**header, "curve": result}, args.json)
+    _report(result, args.seed, args.episodes, args)
     return 0
+
+
+def _report(result: dict, seed: int, episodes: int, args) -> None:
+    """The tables of ``result`` (success, then paired against ``--paired-against``) and the plot."""
+    seeds = list(range(seed, seed + episodes))
+    for suite in [s for s in result if any(result[s].values())]:
+        print(f"\n{suite}, seeds {seeds[0]}–{seeds[-1]}:\n")
+        print(table(result, suite))
+        pairs = paired_table(result, suite, args.paired_against, seeds)
+        if pairs is not None:
+            print(f"\n{suite}, paired on the same seeds (cells that recorded their falls):\n")
+            print(pairs)
+    if args.plot:
+        plot({s: {k: v for k, v in cells.items() if v} for s, cells in result.items() if any(cells.values())},
+             args.plot)
+        print(f"\nplot written to {args.plot}")
+
+
+def _read_curve(path: str | None) -> dict:
+    """The ``--json`` document (``seed``, ``episodes``, ``curve``, optional ``running``).
+
+    :raises ValueError: no path, a missing or unreadable file (one line naming it).
+    """
+    if not path:
+        raise ValueError("--resume and --report need --json PATH (the curve's file)")
+    try:
+        doc = json.loads(Path(path).read_text())
+        if not isinstance(doc["curve"], dict) or not isinstance(doc["seed"], int) or not isinstance(doc["episodes"], int):
+            raise TypeError("'curve' must be an object, 'seed' and 'episodes' integers")
+        running = doc.get("running")
+        if running is not None and not all(isinstance(e.get("seed"), int) for e in running["episodes"]):
+            raise ValueError("an episode of 'running' has no integer seed")
+    except FileNotFoundError:
+        raise ValueError(f"{path} does not exist") from None
+    except (ValueError, KeyError, TypeError, AttributeError) as exc:
+        raise ValueError(f"cannot read {path}: {exc}") from None
+    return doc
 
 
 def _earlier(args) -> tuple[dict | None, dict | None]:
     """The finished cells and the cell in progress of ``--json`` for ``--resume`` (None, None
     if the file does not exist yet)."""
-    if not args.json:
-        raise ValueError("--resume needs --json PATH (the file whose cells it takes over)")
-    if not Path(args.json).is_file():
+    if args.json and not Path(args.json).is_file():
         return None, None
     try:
-        doc = json.loads(Path(args.json).read_text())
-        curve_doc, seed, episodes = doc["curve"], doc["seed"], doc["episodes"]
-        running = doc.get("running")
-        if running is not None and not all(isinstance(e.get("seed"), int) for e in running["episodes"]):
-            raise ValueError("an episode of 'running' has no integer seed")
-    except (ValueError, KeyError, TypeError, AttributeError) as exc:
-        raise ValueError(f"--resume: cannot read {args.json}: {exc}") from None
+        doc = _read_curve(args.json)
+    except ValueError as exc:
+        raise ValueError(f"--resume: {exc}") from None
+    curve_doc, seed, episodes, running = doc["curve"], doc["seed"], doc["episodes"], doc.get("running")
     if (seed, episodes) != (args.seed, args.episodes):
         raise ValueError(f"--resume: {args.json} has --seed {seed} --episodes {episodes}, "
                          f"not {args.seed} / {args.episodes}")

@@ -118,3 +118,37 @@ def test_resume_mid_cell_runs_only_the_missing_seeds(tmp_path, monkeypatch):
     assert again[0]["return"] == first["return"] and again[0]["decisions"] == first["decisions"]
     assert cell["success_rate"] == train.evaluate.aggregate(again, 0.0)["success_rate"]
     assert cell["failed_seeds"] == [e["seed"] for e in again if not e["success"]]
+
+
+def test_paired_table_pairs_cells_on_their_failed_seeds():
+    def cell(d, failed=None):
+        c = {"d": d, "success_rate": 0.0, "success_ci95": [0.0, 1.0], "episodes": 4}
+        return c if failed is None else {**c, "failed_seeds": failed}
+
+    result = {"stones": {"mpc": [cell(0.1, [1]), cell(0.5, [])], "a": [cell(0.1, [2, 3]), cell(0.5)]}}
+    text = terrain_curve.paired_table(result, "stones", "mpc", [0, 1, 2, 3])
+    row = [line for line in text.splitlines() if line.startswith("| a |")][0]
+    # seed 1: a only; seeds 2, 3: mpc only -> (1 - 2) / 4, exact McNemar on 1 of 3 discordant pairs
+    assert row.startswith("| a | -0.25 [") and "p 1 |" in row and row.endswith("| – |")
+    assert terrain_curve.paired_table(result, "stones", "zero", [0, 1, 2, 3]) is None
+    assert terrain_curve.paired_table({"stones": {"mpc": [cell(0.1)], "a": [cell(0.1)]}}, "stones", "mpc", [0]) is None
+
+
+def test_report_prints_the_saved_cells_without_running(tmp_path, monkeypatch, capsys):
+    import train.evaluate
+
+    js, png = tmp_path / "curve.json", tmp_path / "curve.png"
+    cell = {"d": 0.3, "success_rate": 0.5, "success_ci95": [0.1, 0.9], "episodes": 2, "failed_seeds": [4]}
+    js.write_text(json.dumps({"seed": 3, "episodes": 2, "curve": {"stones": {"mpc": [{**cell, "failed_seeds": []}],
+                                                                             "a": [cell], "b": []}}}))
+    monkeypatch.setattr(train.evaluate, "run_episodes", lambda *a, **k: pytest.fail("--report ran episodes"))
+    assert terrain_curve.main(["--report", "--json", str(js), "--plot", str(png)]) == 0
+    out = capsys.readouterr().out
+    assert "| a | 0.50 [0.10, 0.90] |" in out and "| b | – |" in out and "| a | -0.50 [" in out
+    assert png.stat().st_size > 1000
+    for argv, needle in ((["--report"], "--json PATH"), (["--report", "--json", str(tmp_path / "no.json")], "no.json")):
+        with pytest.raises(SystemExit) as exc:
+            terrain_curve.main(argv)
+        assert exc.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and needle in err[0], err
