@@ -361,3 +361,12 @@ def test_signal_waits_for_a_save():
             os.kill(os.getpid(), signal.SIGTERM)
             import time
             time.sleep(1)
+
+
+def test_eval_history_of_a_cut_file_is_none(tmp_path, capsys):
+    from train.ppo import eval_history
+
+    (tmp_path / "eval").mkdir()
+    (tmp_path / "eval" / "evaluations.npz").write_bytes(b"PK\x03\x04" + b"\0" * 20)   # a write cut short
+    assert eval_history(tmp_path, 100) is None
+    assert "could not be read" in capsys.readouterr().out

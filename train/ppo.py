@@ -62,6 +62,7 @@ import signal
 import sys
 import threading
 import time
+import zipfile
 from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
 
@@ -239,7 +240,7 @@ def eval_history(run: Path, upto: int) -> dict | None:
             with np.load(tracking, allow_pickle=False) as data:
                 keep = np.asarray(data["timesteps"]) <= upto
                 hist["tracking"] = {k: data[k][keep].tolist() for k in ("timesteps", "lin_vel", "yaw_rate")}
-    except (OSError, ValueError, KeyError, IndexError) as exc:
+    except (OSError, EOFError, ValueError, KeyError, IndexError, zipfile.BadZipFile) as exc:  # e.g. a write cut short
         print(f"note: the evaluations in {run / 'eval'} could not be read ({exc}); the curve starts afresh")
         return None
     return hist
