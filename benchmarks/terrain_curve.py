@@ -80,13 +80,12 @@ def curve(suites, difficulties, policies, episodes: int, seed: int, num_workers:
 
                 spec = {"name": name, "env_kwargs": suite_kwargs(suite, {"terrain_difficulty": float(d)}),
                         "checkpoint": checkpoint, "seed": seed}
-                eps = run_episodes(spec, [s for s in seeds if s not in resumed], num_workers, progress=progress,
-                                   desc=f"{label}/{suite}/d={d}", on_episode=saved if on_save else None)
-                by_seed = {**resumed, **{e["seed"]: e for e in eps}}
-                agg = aggregate([by_seed[s] for s in seeds], wall0 + time.perf_counter() - t0)
+                eps = run_episodes(spec, seeds, num_workers, progress=progress, desc=f"{label}/{suite}/d={d}",
+                                   on_episode=saved if on_save else None, done=resumed)
+                agg = aggregate(eps, wall0 + time.perf_counter() - t0)
                 cells.append({"d": float(d), "success_rate": agg["success_rate"], "success_ci95": agg["success_ci95"],
                               "episodes": agg["episodes"], "wall_s": agg["wall_s"], "policy": name,
-                              "checkpoint": checkpoint, "failed_seeds": [s for s in seeds if not by_seed[s]["success"]],
+                              "checkpoint": checkpoint, "failed_seeds": [e["seed"] for e in eps if not e["success"]],
                               **({"resumed_episodes": len(resumed)} if resumed else {})})
                 if on_save is not None:
                     on_save(out, None)
@@ -129,8 +128,8 @@ def paired_table(result: dict, suite: str, reference: str, seeds: list[int]) -> 
             if a is None or "failed_seeds" not in a or "failed_seeds" not in b:
                 out.append("–")
                 continue
-            res = paired({s: s not in set(a["failed_seeds"]) for s in seeds},
-                         {s: s not in set(b["failed_seeds"]) for s in seeds})
+            fell_a, fell_b = set(a["failed_seeds"]), set(b["failed_seeds"])
+            res = paired({s: s not in fell_a for s in seeds}, {s: s not in fell_b for s in seeds})
             lo, hi = res["diff_ci95"]
             out.append(f"{res['diff']:+.2f} [{lo:+.2f}, {hi:+.2f}] p {res['mcnemar_p']:.2g}")
             any_pair = True

@@ -54,7 +54,8 @@ def test_interrupted_evaluation_resumes_to_the_same_results(tmp_path, monkeypatc
 
     calls = []
     monkeypatch.setattr(train.evaluate, "run_episodes",
-                        lambda spec, seeds, *a, **k: calls.append(list(seeds)) or real(spec, seeds, *a, **k))
+                        lambda spec, seeds, *a, **k: calls.append([s for s in seeds if s not in (k.get("done") or {})])
+                        or real(spec, seeds, *a, **k))
     assert main(_argv(out) + ["--resume"]) == 0
     assert calls == [[42], [40, 41, 42]]   # flat: the third seed only; pushes: all
     assert "2 of 3 episodes taken over" in capsys.readouterr().out

@@ -107,7 +107,8 @@ def test_resume_mid_cell_runs_only_the_missing_seeds(tmp_path, monkeypatch):
 
     calls = []
     monkeypatch.setattr(train.evaluate, "run_episodes",
-                        lambda spec, seeds, *a, **k: calls.append(list(seeds)) or real(spec, seeds, *a, **k))
+                        lambda spec, seeds, *a, **k: calls.append([s for s in seeds if s not in (k.get("done") or {})])
+                        or real(spec, seeds, *a, **k))
     assert terrain_curve.main(argv + ["--resume"]) == 0
     doc = json.loads(js.read_text())
     cell = doc["curve"]["stones"]["zero"][0]

@@ -306,7 +306,7 @@ def spec_episode(spec: dict, episode, seed: int) -> dict:
 
 
 def run_episodes(spec: dict, seeds: list, num_workers: int | None = 1, progress: bool = True, desc: str = "",
-                 episode=None, backend: str = "local", on_episode=None) -> list:
+                 episode=None, backend: str = "local", on_episode=None, done: dict | None = None) -> list:
     """Episodes of ``spec`` (kwargs of :func:`build`) for ``seeds``, in order.
 
     :param num_workers: ``backend="local"``: worker processes (``None``: 1); ``"ray"``:
@@ -317,9 +317,23 @@ def run_episodes(spec: dict, seeds: list, num_workers: int | None = 1, progress:
     :param backend: ``"local"`` (this machine's processes) or ``"ray"`` (Ray tasks, inside a
         :func:`train.distributed.session`); both run :func:`_worker_episode` per seed, so
         the results are the same.
-    :param on_episode: called as ``on_episode(index, result)`` when each episode finishes
-        (to save progress; the order of the calls is that of completion).
+    :param on_episode: called as ``on_episode(index, result)`` when each episode that runs
+        finishes (to save progress; the order of the calls is that of completion).
+    :param done: ``{seed: result}`` of episodes already run (an interrupted run's records):
+        taken as they are, and only the other seeds run (an episode depends on its seed
+        alone, so the list equals that of running them all).
     """
+    if not done:
+        return _run_seeds(spec, seeds, num_workers, progress, desc, episode, backend, on_episode)
+    todo = [s for s in seeds if s not in done]
+    ran = dict(zip(todo, _run_seeds(spec, todo, num_workers, progress, desc, episode, backend, on_episode)
+                   if todo else []))
+    return [done[s] if s in done else ran[s] for s in seeds]
+
+
+def _run_seeds(spec: dict, seeds: list, num_workers, progress: bool, desc: str, episode, backend: str,
+               on_episode) -> list:
+    """:func:`run_episodes` of every seed in ``seeds``, on ``backend``."""
     from tqdm import tqdm
 
     if backend == "ray":
@@ -497,6 +511,15 @@ def read_partial(path: Path) -> dict:
     return out
 
 
+def _ends_mid_line(path: Path) -> bool:
+    """Whether a non-empty file's last byte is not a newline (a record cut by a kill)."""
+    if not path.is_file() or path.stat().st_size == 0:
+        return False
+    with open(path, "rb") as fh:
+        fh.seek(-1, os.SEEK_END)
+        return fh.read(1) != b"\n"
+
+
 def parse_video_size(text: str) -> tuple[int, int]:
     """``"WxH"`` → ``(W, H)``, each in 16..4096; else ValueError naming ``--video-size``."""
     try:
@@ -547,9 +570,9 @@ def _evaluate(args: argparse.Namespace, policies: list, suites: list, overrides:
         print(f"{partial_path}: the episodes of an interrupted run are replaced (--resume takes them over)",
               file=sys.stderr)
     # resuming appends (the records stay for a later resume), after the line an interruption cut
-    cut = resume and partial_path.is_file() and not partial_path.read_bytes().endswith(b"\n")
+    cut = resume and _ends_mid_line(partial_path)
     with open(partial_path, "a" if resume else "w", encoding="utf-8") as partial:
-        if cut and partial_path.stat().st_size:
+        if cut:
             partial.write("\n")
         results, episodes = {}, {}
         for name in policies:
@@ -568,10 +591,8 @@ def _evaluate(args: argparse.Namespace, policies: list, suites: list, overrides:
                 if resumed:
                     print(f"{name}/{suite}: {len(resumed)} of {len(seeds)} episodes taken over from {partial_path}")
                 t0 = time.perf_counter()
-                new = run_episodes(spec, [s for s in seeds if s not in resumed], args.num_workers,
-                                   progress=not args.quiet, desc=f"{name}/{suite}", backend=backend, on_episode=record)
-                by_seed = {**resumed, **{e["seed"]: e for e in new}}
-                eps = [by_seed[s] for s in seeds]
+                eps = run_episodes(spec, seeds, args.num_workers, progress=not args.quiet, desc=f"{name}/{suite}",
+                                   backend=backend, on_episode=record, done=resumed)
                 results[name][suite] = aggregate(eps, time.perf_counter() - t0)
                 episodes[name][suite] = [{k: v for k, v in e.items() if k != "scenario"} for e in eps]
                 if args.video:
