@@ -87,7 +87,7 @@ def fall_episode(env, policy, seed: int) -> dict:
         landings["n"] += len(clearance)
         landings["pit"] += int(np.isnan(clearance).sum())
         landings["near_edge"] += int((clearance < NEAR_EDGE).sum())   # NaN compares False
-        worst = _worst_landing(terrain, obs, u, chosen, settable, clearance) if terrain is not None else None
+        worst = _worst_landing(obs, u, chosen, settable, clearance) if terrain is not None else None
         obs, _, term, trunc, info = env.step(action)
         total_clipped = int(info["action_clipped_total"])
         recent = (recent + [(phase, vs_nom, vs_cmd, info["torque_saturation"], worst)])[-2:]
@@ -115,14 +115,14 @@ def fall_episode(env, policy, seed: int) -> dict:
             # the landing in a pit (clearance NaN) first, else the one closest to an edge
             worst = min(landed, key=lambda w: -1.0 if math.isnan(w["clearance"]) else w["clearance"], default=None)
             out["fall"]["min_clearance"] = None if worst is None else worst["clearance"]
-            out["fall"]["gap_width"] = None if worst is None else worst["gap_width"]
+            out["fall"]["gap_width"] = None if worst is None else float(terrain.gap_width(worst["xy"][None])[0])
             out["fall"]["scan_saw_pit"] = None if worst is None else worst["scan_saw_pit"]
     return out
 
 
-def _worst_landing(terrain, obs, env, chosen, settable, clearance) -> dict | None:
-    """The settable foot's landing in a pit, else the one closest to an edge, with the width
-    of the pit there and whether the foot's scan (in ``obs``) showed a pit point near it."""
+def _worst_landing(obs, env, chosen, settable, clearance) -> dict | None:
+    """The settable foot's landing in a pit, else the one closest to an edge (``xy``, its
+    clearance), and whether the foot's scan (in ``obs``) showed a pit point near it."""
     if not settable.any():
         return None
     feet = np.flatnonzero(settable)
@@ -131,8 +131,7 @@ def _worst_landing(terrain, obs, env, chosen, settable, clearance) -> dict | Non
     points = scan_points(env.nominal_footholds(), yaw_from_quat(env.sim.state().base_quat))[foot]
     pit = obs[OBS_LAYOUT["height_scan"]].reshape(4, -1)[foot] < -0.5
     near = np.linalg.norm(points - xy, axis=1) < SCAN_NEAR
-    return {"clearance": float(clearance[k]), "gap_width": float(terrain.gap_width(xy[None])[0]),
-            "scan_saw_pit": bool(np.any(pit & near))}
+    return {"clearance": float(clearance[k]), "xy": xy, "scan_saw_pit": bool(np.any(pit & near))}
 
 
 def summarize(falls: list[dict]) -> list[dict]:
