@@ -12,9 +12,10 @@ from the checkpoint), or as ``LABEL=SUITE:PATH`` for a model trained on one suit
 one per suite under the same label: ``--learned dagger=stones:A.pt dagger=gaps:B.pt``).
 ``--json`` is rewritten after every episode (the finished cells, and the episodes of the
 cell in progress); ``--resume`` takes them over and runs the rest (a long curve survives an
-interruption and loses at most the episodes that were running). It prints a Markdown table per suite (success and Wilson 95 %
-interval), then every policy minus ``--paired-against`` (mpc) per d, paired on the seeds,
-and ``--plot`` draws success against d with the intervals.
+interruption and loses at most the episodes that were running); ``--report --merge A B …``
+gathers a curve run in parts into ``--json``. It prints a Markdown table per suite (success
+and Wilson 95 % interval), then every policy minus ``--paired-against`` (mpc) per d, paired
+on the seeds, and ``--plot`` draws success against d with the intervals.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from pathlib import Path
 
 from .common import bench_parser, write_json
 
-__all__ = ["curve", "main"]
+__all__ = ["curve", "main", "merge"]
 
 DEFAULT_POLICIES = ("zero", "heuristic", "heuristic-snap", "mpc")
 
@@ -182,15 +183,28 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     parser.add_argument("--report", action="store_true",
                         help="run nothing: print the tables (and --plot) of the cells in --json so far")
+    parser.add_argument("--merge", nargs="+", default=[], metavar="PATH",
+                        help="with --report: merge the cells of these curve files (same --seed and --episodes) "
+                             "into --json, a later file's cell replacing the same suite, label and d, and "
+                             "rewrite --json (a curve run in parts, on several machines or sessions)")
     parser.add_argument("--paired-against", default="mpc", metavar="LABEL",
                         help="also print every policy minus this one per d, paired on the seeds (default mpc)")
     parser.add_argument("--resume", action="store_true",
                         help="with --json: take over the cells and episodes already in that file (it is rewritten "
                              "after every episode), run the others")
     args = parser.parse_args(argv)
+    if args.merge and not args.report:
+        parser.exit(2, "terrain_curve: error: --merge needs --report\n")
     if args.report:
         try:
-            doc = _read_curve(args.json)
+            if args.merge:
+                if not args.json:
+                    _read_curve(None)   # the one-line error for a missing --json
+                first = {args.json: _read_curve(args.json)} if Path(args.json).is_file() else {}
+                doc = merge({**first, **{path: _read_curve(path) for path in args.merge}})
+                write_json(doc, args.json)
+            else:
+                doc = _read_curve(args.json)
         except ValueError as exc:
             parser.exit(2, f"terrain_curve: error: {exc}\n")
         _report(doc["curve"], doc["seed"], doc["episodes"], args)
@@ -249,6 +263,28 @@ def _report(result: dict, seed: int, episodes: int, args) -> None:
         plot({s: {k: v for k, v in cells.items() if v} for s, cells in result.items() if any(cells.values())},
              args.plot)
         print(f"\nplot written to {args.plot}")
+
+
+def merge(docs: dict[str, dict]) -> dict:
+    """One curve document from several (``{name: document}``, in order) of the same seeds and
+    episodes: for every suite and label the cells by d, a later document's cell replacing an
+    earlier one's (suites and labels in order of first appearance, cells sorted by d). A cell
+    in progress (``running``) is not carried: it is not finished.
+
+    :raises ValueError: a document's ``seed`` or ``episodes`` differ from the first's (naming it).
+    """
+    seed, episodes = next(iter(docs.values()))["seed"], next(iter(docs.values()))["episodes"]
+    rows: dict = {}
+    for name, doc in docs.items():
+        if (doc["seed"], doc["episodes"]) != (seed, episodes):
+            raise ValueError(f"--merge: {name} has --seed {doc['seed']} --episodes {doc['episodes']}, "
+                             f"not {seed} / {episodes}")
+        for suite, labels in doc["curve"].items():
+            for label, cells in labels.items():
+                rows.setdefault(suite, {}).setdefault(label, {}).update({c["d"]: c for c in cells})
+    return {"seed": seed, "episodes": episodes,
+            "curve": {suite: {label: [row[d] for d in sorted(row)] for label, row in labels.items()}
+                      for suite, labels in rows.items()}}
 
 
 def _read_curve(path: str | None) -> dict:

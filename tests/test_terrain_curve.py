@@ -153,3 +153,37 @@ def test_report_prints_the_saved_cells_without_running(tmp_path, monkeypatch, ca
         assert exc.value.code == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and needle in err[0], err
+
+
+def test_report_merges_a_curve_run_in_parts(tmp_path, monkeypatch, capsys):
+    import train.evaluate
+
+    def cell(d, rate):
+        return {"d": d, "success_rate": rate, "success_ci95": [rate / 2, 1.0], "episodes": 2}
+
+    a, b, merged = tmp_path / "a.json", tmp_path / "b.json", tmp_path / "merged.json"
+    a.write_text(json.dumps({"seed": 3, "episodes": 2, "curve": {"stones": {"mpc": [cell(0.5, 0.5), cell(0.1, 1.0)],
+                                                                             "zero": [cell(0.1, 0.0)]}}}))
+    b.write_text(json.dumps({"seed": 3, "episodes": 2, "running": {"episodes": []},
+                             "curve": {"stones": {"mpc": [cell(0.5, 1.0)]}, "gaps": {"mpc": [cell(0.3, 0.5)]}}}))
+    monkeypatch.setattr(train.evaluate, "run_episodes", lambda *a, **k: pytest.fail("--report ran episodes"))
+    assert terrain_curve.main(["--report", "--json", str(merged), "--merge", str(a), str(b)]) == 0
+    doc = json.loads(merged.read_text())
+    assert (doc["seed"], doc["episodes"]) == (3, 2) and "running" not in doc
+    # b's cell replaces a's at d = 0.5; cells sorted by d; a's other cells and b's other suite kept
+    assert [(c["d"], c["success_rate"]) for c in doc["curve"]["stones"]["mpc"]] == [(0.1, 1.0), (0.5, 1.0)]
+    assert list(doc["curve"]) == ["stones", "gaps"] and list(doc["curve"]["stones"]) == ["mpc", "zero"]
+    assert "| mpc | 1.00 [0.50, 1.00] | 1.00 [0.50, 1.00] |" in capsys.readouterr().out
+    # merging again into the merged file keeps it (the --json file is the first part)
+    assert terrain_curve.main(["--report", "--json", str(merged), "--merge", str(b)]) == 0
+    assert json.loads(merged.read_text()) == doc
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({"seed": 3, "episodes": 5, "curve": {}}))
+    for argv, needle in ((["--report", "--json", str(merged), "--merge", str(other)], "other.json has --seed 3 --episodes 5"),
+                         (["--json", str(merged), "--merge", str(a)], "--merge needs --report"),
+                         (["--report", "--merge", str(a)], "--json PATH")):
+        with pytest.raises(SystemExit) as exc:
+            terrain_curve.main(argv)
+        assert exc.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and needle in err[0], err
