@@ -64,6 +64,7 @@ def test_ppo_outputs_and_evaluate(ppo_run, tmp_path):
     env.close()
     # evaluated at the first step (initial policy), then every 32 steps
     assert np.load(ppo_run / "eval" / "evaluations.npz")["timesteps"].tolist() == [1, 32, 64]
+    assert not list((ppo_run / "eval").glob("*.writing*"))   # SB3's side file is renamed after each write
     # the tracking terms of the same evaluations: means of per-decision averages of exp(-e²/σ)
     tracking = np.load(ppo_run / "eval" / "tracking.npz")
     assert tracking["timesteps"].tolist() == [1, 32, 64]
@@ -370,3 +371,30 @@ def test_eval_history_of_a_cut_file_is_none(tmp_path, capsys):
     (tmp_path / "eval" / "evaluations.npz").write_bytes(b"PK\x03\x04" + b"\0" * 20)   # a write cut short
     assert eval_history(tmp_path, 100) is None
     assert "could not be read" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_an_evaluation_write_cut_short_keeps_the_last_whole_curve(tmp_path, monkeypatch):
+    """SB3 writes its evaluations in place; here that write goes to a side file renamed over
+    eval/evaluations.npz, so an interruption in the third write keeps the first two."""
+    import stable_baselines3.common.callbacks as sb3_callbacks
+
+    calls = []
+
+    class NumpyCutOnThirdSave:
+        def __getattr__(self, name):
+            return getattr(np, name)
+
+        @staticmethod
+        def savez(path, **arrays):
+            calls.append(path)
+            if len(calls) == 3:
+                Path(f"{path}.npz").write_bytes(b"PK\x03\x04" + b"\0" * 20)
+                raise KeyboardInterrupt
+            np.savez(path, **arrays)
+
+    monkeypatch.setattr(sb3_callbacks, "np", NumpyCutOnThirdSave())
+    out = tmp_path / "cut"
+    assert main(["train", "ppo", "--timesteps", "64", "--out", str(out), *TINY]) == 130
+    assert len(calls) == 3 and all(path.endswith("evaluations.writing") for path in calls)
+    assert np.load(out / "eval" / "evaluations.npz")["timesteps"].tolist() == [1, 32]

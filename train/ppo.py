@@ -311,7 +311,10 @@ def _callbacks(cfg: PPOConfig, out: Path, num_envs: int, eval_venv, residual_met
 
         def evaluate_and_track(self) -> bool:
             n_before = len(self.evaluations_timesteps)
-            keep_going = super()._on_step()
+            keep_going = super()._on_step()   # SB3 writes log_path (evaluations.writing.npz) in place
+            if len(self.evaluations_timesteps) > n_before:
+                # renamed over evaluations.npz: an interruption in SB3's write keeps the last whole file
+                os.replace(f"{self.log_path}.npz", out / "eval" / "evaluations.npz")
             raw_terms = self.eval_env.env_method("take_raw_terms")[0] if len(self.evaluations_timesteps) > n_before else []
             if raw_terms:
                 lin_vel, yaw_rate = np.mean(raw_terms, axis=0)
@@ -364,6 +367,7 @@ def _callbacks(cfg: PPOConfig, out: Path, num_envs: int, eval_venv, residual_met
     ev = FixedSetEval(eval_venv, n_eval_episodes=cfg.eval_episodes, eval_freq=max(cfg.eval_every // num_envs, 1),
                       best_model_save_path=None, log_path=str(out / "eval"), deterministic=True,
                       callback_on_new_best=SaveBest(), verbose=0)
+    ev.log_path = str(out / "eval" / "evaluations.writing")   # np.savez adds .npz; renamed after each write
     return [ckpt, ev, CriticWarmup()]
 
 
