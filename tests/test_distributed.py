@@ -202,18 +202,29 @@ def test_collect_interrupted_on_ray_keeps_episodes_and_resumes(cluster, tmp_path
     SIGTERM after the first written episode: exit 130, the written episodes kept, the pending
     tasks cancelled, and ``--resume`` goes on with new seeds."""
     ds_id = "solostep/ray-int-v0"
-    cmd = [sys.executable, "-m", "train.collect", "--dataset-id", ds_id, "--episodes", "20", "--env-kwargs", TINY,
-           "--root", str(tmp_path), "--backend", "ray", "--quiet"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, env={**os.environ, "RAY_ADDRESS": cluster.address},
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline, line = time.monotonic() + 180, ""
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if line.startswith("episode 1 written") or not line:
-            break
-    assert line.startswith("episode 1 written"), proc.stderr.read()
-    proc.send_signal(signal.SIGTERM)
-    out, err = proc.communicate(timeout=60)
+
+    def interrupted_run(root):
+        cmd = [sys.executable, "-m", "train.collect", "--dataset-id", ds_id, "--episodes", "20", "--env-kwargs", TINY,
+               "--root", str(root), "--backend", "ray", "--quiet"]
+        proc = subprocess.Popen(cmd, cwd=ROOT, env={**os.environ, "RAY_ADDRESS": cluster.address},
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline, line = time.monotonic() + 180, ""
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if line.startswith("episode 1 written") or not line:
+                break
+        assert line.startswith("episode 1 written"), proc.stderr.read()
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)
+        return proc, out, err
+
+    proc, out, err = interrupted_run(tmp_path)
+    if proc.returncode != 130 and "discovered a bug in Ray" in err:
+        # Ray 2.60's core worker can abort on its own check while the driver cancels its
+        # pending tasks (seen once in a full run, "Tried to complete task that was not
+        # pending"); that is Ray's, not this package's: the run is repeated once, in full
+        tmp_path = tmp_path / "again"
+        proc, out, err = interrupted_run(tmp_path)
     assert proc.returncode == 130, err
     assert "interrupted by SIGTERM" in out and "Traceback" not in err
     ds = _load(tmp_path, ds_id)

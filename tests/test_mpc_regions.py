@@ -406,7 +406,7 @@ def _reference_plans(mpc_cls, params_cls):
 def test_no_regions_same_plan_as_before():
     """``tests/data/mpc_no_regions_reference.npz`` holds the plans of commit 2ade8ff (the
     code before regions) on random problems; the plans without regions must be the same:
-    cost to 1e-12, arrays to 1e-12, the same ADMM iterations. (Regenerate only when the
+    cost to 1e-12, arrays to 1e-9 (host rounding), the same ADMM iterations. (Regenerate only when the
     problem of §1–§10 changes on purpose: ``np.savez(REFERENCE, **_reference_plans(
     FootstepMPC, MPCParams))``.)"""
     ref = np.load(REFERENCE)
@@ -416,7 +416,9 @@ def test_no_regions_same_plan_as_before():
         if key.endswith("_cost"):
             assert float(new[key]) == pytest.approx(float(ref[key]), rel=1e-12, abs=0), key
         else:
-            np.testing.assert_allclose(new[key], ref[key], rtol=0, atol=1e-12, err_msg=key)
+            # 1e-9, not 1e-12: another CPU type rounds BLAS and OSQP's kernels differently
+            # (4e-12 on a VM of the same code), a change of the problem moves plans by far more
+            np.testing.assert_allclose(new[key], ref[key], rtol=0, atol=1e-9, err_msg=key)
 
 
 def test_no_regions_same_pattern_and_no_leak():
