@@ -132,22 +132,28 @@ def test_evaluate_residual_checkpoint_and_video(tmp_path):
     assert (tmp_path / "ev" / "videos" / "residual_flat.mp4").stat().st_size > 0
 
 
-@pytest.mark.slow
-def test_interrupted_collect_keeps_episodes(tmp_path):
-    cmd = [sys.executable, "-m", "train.collect", "--dataset-id", "solostep/int-v0", "--episodes", "30",
-           "--env-kwargs", TINY, "--root", str(tmp_path), "--quiet"]
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 120
-    line = ""
-    while time.time() < deadline:
+def interrupt_after_first_episode(cmd: list, env: dict, sig: int, wait_s: float) -> tuple[int, str, str]:
+    """Run a ``collect`` command line (``env`` added to the environment), send ``sig`` once
+    it has written its first episode (within ``wait_s``); ``(returncode, stdout, stderr)``."""
+    proc = subprocess.Popen(cmd, cwd=ROOT, env={**os.environ, **env}, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    deadline, line = time.monotonic() + wait_s, ""
+    while time.monotonic() < deadline:
         line = proc.stdout.readline()
         if line.startswith("episode 1 written") or not line:
             break
     assert line.startswith("episode 1 written"), proc.stderr.read()
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(sig)
     out, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
+    return proc.returncode, out, err
+
+
+@pytest.mark.slow
+def test_interrupted_collect_keeps_episodes(tmp_path):
+    cmd = [sys.executable, "-m", "train.collect", "--dataset-id", "solostep/int-v0", "--episodes", "30",
+           "--env-kwargs", TINY, "--root", str(tmp_path), "--quiet"]
+    returncode, out, err = interrupt_after_first_episode(cmd, {"PYTHONPATH": str(ROOT)}, signal.SIGINT, wait_s=120)
+    assert returncode == 130, err
     assert "Traceback" not in err
     ds = _load(tmp_path, "solostep/int-v0")
     assert 1 <= ds.total_episodes < 30

@@ -25,7 +25,7 @@ import pytest
 # read when ray is imported, and inherited by the node processes started below)
 os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 
-from tests.test_cli_learning import ROOT, TINY, _load  # noqa: E402
+from tests.test_cli_learning import ROOT, TINY, _load, interrupt_after_first_episode  # noqa: E402
 from train import distributed  # noqa: E402
 from train.cli import main  # noqa: E402
 from train.evaluate import run_episodes, spec_episode  # noqa: E402
@@ -206,26 +206,16 @@ def test_collect_interrupted_on_ray_keeps_episodes_and_resumes(cluster, tmp_path
     def interrupted_run(root):
         cmd = [sys.executable, "-m", "train.collect", "--dataset-id", ds_id, "--episodes", "20", "--env-kwargs", TINY,
                "--root", str(root), "--backend", "ray", "--quiet"]
-        proc = subprocess.Popen(cmd, cwd=ROOT, env={**os.environ, "RAY_ADDRESS": cluster.address},
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        deadline, line = time.monotonic() + 180, ""
-        while time.monotonic() < deadline:
-            line = proc.stdout.readline()
-            if line.startswith("episode 1 written") or not line:
-                break
-        assert line.startswith("episode 1 written"), proc.stderr.read()
-        proc.send_signal(signal.SIGTERM)
-        out, err = proc.communicate(timeout=60)
-        return proc, out, err
+        return interrupt_after_first_episode(cmd, {"RAY_ADDRESS": cluster.address}, signal.SIGTERM, wait_s=180)
 
-    proc, out, err = interrupted_run(tmp_path)
-    if proc.returncode != 130 and "discovered a bug in Ray" in err:
+    returncode, out, err = interrupted_run(tmp_path)
+    if returncode != 130 and "discovered a bug in Ray" in err:
         # Ray 2.60's core worker can abort on its own check while the driver cancels its
         # pending tasks (seen once in a full run, "Tried to complete task that was not
         # pending"); that is Ray's, not this package's: the run is repeated once, in full
         tmp_path = tmp_path / "again"
-        proc, out, err = interrupted_run(tmp_path)
-    assert proc.returncode == 130, err
+        returncode, out, err = interrupted_run(tmp_path)
+    assert returncode == 130, err
     assert "interrupted by SIGTERM" in out and "Traceback" not in err
     ds = _load(tmp_path, ds_id)
     kept = sorted(int(m["seed"]) for m in ds.storage.get_episode_metadata(range(ds.total_episodes)))
