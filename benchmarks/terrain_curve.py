@@ -34,8 +34,10 @@ DEFAULT_POLICIES = ("zero", "heuristic", "heuristic-snap", "mpc")
 def curve(suites, difficulties, policies, episodes: int, seed: int, num_workers: int, progress: bool = True,
           done: dict | None = None, running: dict | None = None, on_save=None) -> dict:
     """``{suite: {label: [cell per d]}}`` with ``cell = {"d", "success_rate", "success_ci95",
-    "episodes", "wall_s", "policy", "checkpoint", "failed_seeds"}`` (the seeds that fell, for
-    paired comparisons within a column); ``policies`` is a list of ``(label, name,
+    "episodes", "wall_s", "policy", "checkpoint", "failed_seeds", "provenance"}`` (the seeds
+    that fell, for paired comparisons within a column; the code, packages and host that ran
+    the cell, :func:`train.provenance.provenance`: cells merged from several runs keep their
+    own); ``policies`` is a list of ``(label, name,
     checkpoint)`` where ``checkpoint`` is None, a path, or ``{suite: path}`` (the label runs on
     those suites only).
 
@@ -48,6 +50,7 @@ def curve(suites, difficulties, policies, episodes: int, seed: int, num_workers:
         (``running`` as above, for the cell in progress) and every cell (``running`` None).
     """
     from train.evaluate import aggregate, run_episodes
+    from train.provenance import provenance
     from train.suites import suite_kwargs
 
     seeds = list(range(seed, seed + episodes))
@@ -87,7 +90,8 @@ def curve(suites, difficulties, policies, episodes: int, seed: int, num_workers:
                 cells.append({"d": float(d), "success_rate": agg["success_rate"], "success_ci95": agg["success_ci95"],
                               "episodes": agg["episodes"], "wall_s": agg["wall_s"], "policy": name,
                               "checkpoint": checkpoint, "failed_seeds": [e["seed"] for e in eps if not e["success"]],
-                              **({"resumed_episodes": len(resumed)} if resumed else {})})
+                              **({"resumed_episodes": len(resumed)} if resumed else {}),
+                              "provenance": provenance()})
                 if on_save is not None:
                     on_save(out, None)
     return out

@@ -88,6 +88,7 @@ def test_train_bc_then_evaluate(dataset, tmp_path):
                 assert math.isfinite(m[key]), (pol, suite, key)
             assert 0 < m["lin_vel_term"] <= 1, (pol, suite)
     assert (ev / "results.csv").read_text().count("\n") == 5 and (ev / "metrics.png").is_file()
+    assert doc["provenance"]["host"]["cpu"] and any(r.startswith("torch==") for r in doc["provenance"]["requirements"])
 
 
 @pytest.mark.slow

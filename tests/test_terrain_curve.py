@@ -22,6 +22,7 @@ def test_curve_cell_is_the_evaluate_cell(tmp_path, capsys):
                        [11, 12], 1, progress=False)
     assert cell["success_rate"] == aggregate(eps, 0.0)["success_rate"] == 0.0   # blind on hard stones
     assert cell["d"] == 0.9 and cell["episodes"] == 2 and cell["failed_seeds"] == [11, 12]
+    assert cell["provenance"]["code"].startswith("solostep==") or "/tree/" in cell["provenance"]["code"]
     assert png.stat().st_size > 1000
     assert "| zero | 0.00 [" in capsys.readouterr().out
 

@@ -49,7 +49,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import functools
 import os
 import sys
 import time
@@ -59,6 +58,7 @@ import numpy as np
 from .checks import check_number
 from .distributed import WorkerDied, add_backend_args, backend_from_args, session
 from .jsonio import to_jsonable
+from .provenance import code_permalink, git, package_version, requirements
 from .suites import SUITES, make_env, parse_env_kwargs
 
 ENV_ID = "envs:Solo12Footstep-v0"
@@ -274,64 +274,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 # ------------------------------------------------------------------------------ provenance
-#: packages needed to rebuild the env and rerun the expert (pinned to the installed versions)
-REQUIREMENT_NAMES = ("solostep", "numpy", "scipy", "pybullet", "example-robot-data", "pin", "osqp",
-                     "gymnasium", "minari")
 ALGORITHM_NAME = "MPCExpert (footstep-optimising MPC)"
-
-
-def _git(*argv: str) -> str | None:
-    import subprocess
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[1]
-    try:
-        out = subprocess.run(["git", "-C", str(root), *argv], capture_output=True, text=True, timeout=10)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return out.stdout.strip() if out.returncode == 0 else None
-
-
-@functools.lru_cache(maxsize=None)
-def package_version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("solostep")
-    except PackageNotFoundError:
-        return "unknown"
-
-
-@functools.lru_cache(maxsize=None)
-def code_permalink() -> str:
-    """The code that collects: ``<repo URL>/tree/<commit>`` or ``solostep==<version> git <commit>``
-    (``+ uncommitted changes`` when the checkout differs from it); ``solostep==<version>``
-    outside a git checkout."""
-    from pathlib import Path
-
-    plain = f"solostep=={package_version()}"
-    top = _git("rev-parse", "--show-toplevel")
-    sha = _git("rev-parse", "HEAD")
-    if not top or not sha or Path(top).resolve() != Path(__file__).resolve().parents[1]:
-        return plain
-    url = (_git("remote", "get-url", "origin") or "").removesuffix(".git")
-    if url.startswith("git@github.com:"):
-        url = "https://github.com/" + url[len("git@github.com:"):]
-    link = f"{url}/tree/{sha}" if url.startswith("https://") else f"{plain} git {sha}"
-    return link + (" + uncommitted changes" if _git("status", "--porcelain", "--untracked-files=no") else "")
-
-
-def requirements() -> list[str]:
-    """``name==version`` of :data:`REQUIREMENT_NAMES` as installed."""
-    from importlib.metadata import PackageNotFoundError, version
-
-    out = []
-    for name in REQUIREMENT_NAMES:
-        try:
-            out.append(f"{name}=={version(name)}")
-        except PackageNotFoundError:
-            pass
-    return out
 
 
 def expert_parameters(expert) -> dict:
@@ -357,8 +300,8 @@ def dataset_metadata(args, env, expert) -> tuple[dict, dict]:
 
     version = package_version()
     kwargs = _norm(env.spec.kwargs)
-    author = args.author or _git("config", "user.name") or getpass.getuser()
-    email = args.author_email or _git("config", "user.email")
+    author = args.author or git("config", "user.name") or getpass.getuser()
+    email = args.author_email or git("config", "user.email")
     standard = {
         "algorithm_name": ALGORITHM_NAME,
         "author": {author},

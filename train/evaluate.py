@@ -30,7 +30,9 @@ Every finished episode is appended at once to ``<out>/episodes.partial.jsonl`` (
 when ``results.json`` is written), so an interrupted evaluation loses only the episodes that
 were running: ``--resume`` takes over the recorded episodes of the same policy, suite, env
 kwargs and checkpoint and runs the other seeds (each episode depends on its seed alone, so
-the result is that of an uninterrupted run, wall times aside).
+the result is that of an uninterrupted run, wall times aside). ``results.json`` also records
+its ``"provenance"``: the code (commit), the installed packages and the host (CPU model, torch's
+instruction set; :mod:`train.provenance`), so that results of two machines can be compared.
 
 Metrics per policy and suite (means over episodes unless said otherwise):
 
@@ -68,6 +70,7 @@ from mpc.references import rotate_xy
 from .checks import check_choice, check_number
 from .distributed import add_backend_args, backend_from_args, session
 from .jsonio import json_default
+from .provenance import provenance
 from .suites import SUITES, make_env, parse_env_kwargs, resolve_suites, suite_kwargs
 
 POLICIES = ("heuristic", "heuristic-snap", "scan-snap", "mpc", "bc", "dagger", "ppo", "residual", "random", "zero", "nominal")
@@ -598,7 +601,7 @@ def _evaluate(args: argparse.Namespace, policies: list, suites: list, overrides:
                 if args.video:
                     _video(spec, seeds[0], out / "videos" / f"{name}_{suite}.mp4", size=video_size, fps=video_fps)
     doc = {"seeds": seeds, "suites": {s: suite_kwargs(s, overrides) for s in suites},
-           "results": results, "episodes": episodes}
+           "results": results, "episodes": episodes, "provenance": provenance()}
     if residual is not None:
         doc["residual"] = residual
     tmp = out / "results.json.tmp"

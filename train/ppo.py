@@ -71,6 +71,7 @@ import numpy as np
 from .checks import check_choice, check_number
 from .distributed import WorkerDied, backend_from_args, session
 from .jsonio import json_default
+from .provenance import provenance
 
 ALGORITHMS = ("ppo", "residual-ppo")
 BASES = ("mpc", "heuristic")
@@ -532,7 +533,8 @@ def run(args: argparse.Namespace) -> int:
                       "max_decisions": max_decisions, "num_envs": args.num_envs, "seed": args.seed,
                       "timesteps": timesteps, "resume": str(resume) if resume else None, "start_timesteps": start,
                       "num_timesteps": None, "eval_seeds": eval_seeds, "residual": residual_meta,
-                      "model": str(out / "model.zip"), "wall_s": None, "finished": False}
+                      "model": str(out / "model.zip"), "wall_s": None, "finished": False,
+                      "backend": backend, "provenance": provenance()}
             _write_config(out, config)
             history, history_here = None, False
             if resume is not None:

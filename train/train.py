@@ -32,6 +32,7 @@ import numpy as np
 from .checks import check_number
 from .distributed import add_backend_args, backend_from_args, session
 from .jsonio import json_default
+from .provenance import provenance
 
 ALGORITHMS = ("bc", "dagger", "ppo", "residual-ppo")
 
@@ -275,6 +276,7 @@ def run(args: argparse.Namespace) -> int:
     writer.close()
     policy.save(out / "model.pt")
     config["wall_s"] = time.perf_counter() - t0
+    config["provenance"] = provenance()
     (out / "config.json").write_text(json.dumps(config, indent=2, default=json_default))
     (out / "history.json").write_text(json.dumps(history, indent=2))
     print(f"{args.algorithm}: {history['labels']} expert labels, model written to {out / 'model.pt'} "
