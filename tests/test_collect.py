@@ -222,6 +222,7 @@ def test_resume_fixes_lagging_counts_and_fills_old_metadata(dataset, tmp_path, c
     meta = ds.storage.metadata
     assert meta["author"] and meta["code_permalink"] and meta["requirements"]
     assert len(meta["solostep"]["collections"]) == 1
+    assert meta["solostep"]["collections"][0]["host"]["cpu"]
     assert all("friction" in m["scenario"] for m in ds.storage.get_episode_metadata(range(3)))
 
 

@@ -22,7 +22,7 @@ The dataset explains itself: Minari's ``algorithm_name``, ``description``, ``aut
 ``code_permalink`` (git commit of this checkout, or ``solostep==<version>``) and
 ``requirements`` (``name==version`` of the packages the env and the expert need) in
 ``dataset.storage.metadata``, and under its ``"solostep"`` key the suite, env kwargs,
-expert parameters and one entry per collection run (date, code, requirements). Each
+expert parameters and one entry per collection run (date, code, requirements, host). Each
 episode's metadata (``dataset.storage.get_episode_metadata``) holds its ``seed`` and
 ``scenario`` (``info["scenario"]`` at reset: command, command changes, friction, added
 mass, pushes, joint noise).
@@ -58,7 +58,7 @@ import numpy as np
 from .checks import check_number
 from .distributed import WorkerDied, add_backend_args, backend_from_args, session
 from .jsonio import to_jsonable
-from .provenance import code_permalink, git, package_version, requirements
+from .provenance import code_permalink, git, host, package_version, requirements
 from .suites import SUITES, make_env, parse_env_kwargs
 
 ENV_ID = "envs:Solo12Footstep-v0"
@@ -327,7 +327,7 @@ def collection_entry(args, seeds) -> dict:
     return {"started": datetime.now(timezone.utc).isoformat(timespec="seconds"),
             "solostep": package_version(), "code_permalink": code_permalink(),
             "requirements": requirements(), "first_seed": int(args.seed), "episodes_asked": len(seeds),
-            "backend": getattr(args, "backend", "local") or "local"}
+            "backend": getattr(args, "backend", "local") or "local", "host": dict(host())}
 
 
 def scenario_metadata(scenario: dict) -> dict:
