@@ -6,9 +6,10 @@ from train.evaluate import wilson
 from train.pool import main, pool
 
 
-def _results(path, successes, suite="flat", seed0=0):
+def _results(path, successes, suite="flat", seed0=0, returns=None):
     path.mkdir(parents=True)
-    eps = [{"seed": seed0 + i, "success": s} for i, s in enumerate(successes)]
+    returns = [60.0 + 20.0 * s for s in successes] if returns is None else returns
+    eps = [{"seed": seed0 + i, "success": s, "return": r} for i, (s, r) in enumerate(zip(successes, returns))]
     (path / "results.json").write_text(json.dumps({"episodes": {"bc": {suite: eps}}}))
     return str(path)
 
@@ -102,3 +103,29 @@ def test_mcnemar_p_is_the_exact_binomial_test():
             m = a_only + b_only
             tail = sum(math.comb(m, k) for k in range(min(a_only, b_only) + 1)) / 2 ** m if m else 0.5
             assert r["mcnemar_p"] == pytest.approx(min(1.0, 2 * tail), rel=1e-12)
+
+
+def test_paired_metric_is_the_mean_per_seed_difference(tmp_path, capsys):
+    from scipy.stats import ttest_rel
+
+    from train.pool import outcomes, paired_metric
+
+    # both always succeed (McNemar cannot tell them apart); a's return is higher on 4 of 5 seeds
+    ra, rb = [80.0, 82.0, 79.0, 85.0, 81.0], [79.0, 80.0, 79.5, 81.0, 80.0]
+    a = _results(tmp_path / "a", [True] * 5, returns=ra)
+    b = _results(tmp_path / "b", [True] * 5, returns=rb)
+    m = paired_metric(outcomes([a], "flat", "return"), outcomes([b], "flat", "return"))
+    diffs = [x - y for x, y in zip(ra, rb)]
+    assert m["episodes"] == 5 and m["a_higher"] == 4
+    assert m["diff"] == pytest.approx(sum(diffs) / 5) and m["mean_a"] == pytest.approx(sum(ra) / 5)
+    lo, hi = m["diff_ci95"]
+    ci = ttest_rel(ra, rb).confidence_interval(0.95)           # scipy's paired t interval
+    assert (lo, hi) == pytest.approx((ci.low, ci.high))
+    assert main(["--group", "a", a, "--group", "b", b, "--paired", "a", "b", "--json", str(tmp_path / "p.json")]) == 0
+    out = capsys.readouterr().out
+    assert "paired a − b, return: 81.4 vs 79.9, difference +1.5" in out and "higher on 4 of 5 seeds" in out
+    assert json.loads((tmp_path / "p.json").read_text())["paired"]["metrics"]["return"]["a_higher"] == 4
+    assert main(["--group", "a", a, "--group", "b", b, "--paired", "a", "b", "--paired-metric", "nope"]) == 2
+    assert "--paired-metric 'nope': not an episode key" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="fewer than two"):
+        paired_metric({0: 1.0}, {0: 2.0})

@@ -13,7 +13,9 @@ the pooled count, and the per-run rates are listed beside it. Each ``DIR`` is an
 ``--paired A B`` also compares groups ``A`` and ``B`` episode by episode on the seeds they
 share (every policy meets the same scenario for the same seed, so a paired comparison is
 far tighter than two independent intervals): the discordant counts, the difference of
-success rates with its 95 % Agresti–Min interval, and the exact McNemar p-value.
+success rates with its 95 % Agresti–Min interval, and the exact McNemar p-value; then, for
+each ``--paired-metric`` (default ``return``), the mean per-seed difference of that episode
+number with its 95 % t interval (what separates policies whose success is the same).
 """
 
 from __future__ import annotations
@@ -66,19 +68,24 @@ def pool(dirs: list[str], suite: str) -> dict:
             "runs": runs}
 
 
-def outcomes(dirs: list[str], suite: str) -> dict[int, bool]:
-    """``{seed: success}`` of the ``suite`` episodes in ``dirs`` (one episode per seed).
+def outcomes(dirs: list[str], suite: str, key: str = "success") -> dict[int, float | bool]:
+    """``{seed: episode[key]}`` of the ``suite`` episodes in ``dirs`` (one episode per seed;
+    ``key="success"``: booleans, else the episode's number, e.g. ``"return"``).
 
-    :raises ValueError: a seed met twice (several runs or policies: pair one run at a time).
+    :raises ValueError: a seed met twice (several runs or policies: pair one run at a time),
+        or an episode without ``key``.
     """
-    seen: dict[int, bool] = {}
+    seen: dict[int, float | bool] = {}
     for d in dirs:
         for eps in _episodes(d, suite).values():
             for e in eps:
                 if int(e["seed"]) in seen:
                     raise ValueError(f"seed {e['seed']} appears twice in {', '.join(dirs)}; --paired needs "
                                      "one episode per seed in each group (DIR:POLICY picks one policy)")
-                seen[int(e["seed"])] = bool(e["success"])
+                if key not in e:
+                    raise ValueError(f"--paired-metric {key!r}: not an episode key in {d}; "
+                                     f"keys: {', '.join(k for k in e if k != 'seed')}")
+                seen[int(e["seed"])] = bool(e[key]) if key == "success" else float(e[key])
     return seen
 
 
@@ -106,6 +113,29 @@ def paired(a: dict[int, bool], b: dict[int, bool]) -> dict:
             "mcnemar_p": min(1.0, p_value)}
 
 
+def paired_metric(a: dict[int, float], b: dict[int, float]) -> dict:
+    """Paired difference of a per-episode number (``a − b`` seed by seed) on the shared seeds:
+    where success saturates (both near 1.0), the return or the tracking error still tells
+    policies apart, and pairing removes the scenario-to-scenario spread.
+
+    :returns: ``{"episodes", "mean_a", "mean_b", "diff", "diff_ci95", "a_higher"}``: the mean
+        difference with its 95 % Student-t interval, and the seeds on which ``a`` is higher.
+    :raises ValueError: fewer than two shared seeds.
+    """
+    from scipy.stats import t as student_t
+
+    seeds = sorted(set(a) & set(b))
+    n = len(seeds)
+    if n < 2:
+        raise ValueError("--paired: the two groups share fewer than two seeds")
+    d = [a[s] - b[s] for s in seeds]
+    mean = sum(d) / n
+    sd = math.sqrt(sum((x - mean) ** 2 for x in d) / (n - 1))
+    half = float(student_t.ppf(0.975, n - 1)) * sd / math.sqrt(n)
+    return {"episodes": n, "mean_a": sum(a[s] for s in seeds) / n, "mean_b": sum(b[s] for s in seeds) / n,
+            "diff": mean, "diff_ci95": [mean - half, mean + half], "a_higher": sum(x > 0 for x in d)}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--group", nargs="+", action="append", required=True, metavar=("NAME", "DIR"),
@@ -113,6 +143,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--suite", default="flat", help="suite to pool (default flat)")
     parser.add_argument("--paired", nargs=2, default=None, metavar=("A", "B"),
                         help="also compare groups A and B episode by episode on their shared seeds")
+    parser.add_argument("--paired-metric", nargs="+", default=["return"], metavar="KEY",
+                        help="with --paired: also the paired mean difference of these per-episode numbers "
+                             "(results.json episode keys: return, vel_mse, yaw_mse, foot_slip, energy, ...; "
+                             "default return)")
     parser.add_argument("--json", default=None, metavar="PATH", help="also write the pooled figures")
     args = parser.parse_args(argv)
     out = {}
@@ -146,7 +180,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\npaired {name_a} − {name_b} on {cmp['episodes']} shared seeds: {name_a} only "
               f"{cmp['a_only']}, {name_b} only {cmp['b_only']}; success difference {cmp['diff']:+.3f} "
               f"[{lo:+.2f}, {hi:+.2f}], exact McNemar p = {cmp['mcnemar_p']:.3f}")
-        out["paired"] = {"a": name_a, "b": name_b, **cmp}
+        out["paired"] = {"a": name_a, "b": name_b, **cmp, "metrics": {}}
+        for key in args.paired_metric:
+            try:
+                m = paired_metric(outcomes(groups[name_a], args.suite, key), outcomes(groups[name_b], args.suite, key))
+            except ValueError as exc:
+                print(f"train.pool: error: {exc}", file=sys.stderr)
+                return 2
+            lo, hi = m["diff_ci95"]
+            print(f"paired {name_a} − {name_b}, {key}: {m['mean_a']:.4g} vs {m['mean_b']:.4g}, difference "
+                  f"{m['diff']:+.4g} [{lo:+.4g}, {hi:+.4g}] (95 % t), {name_a} higher on {m['a_higher']} "
+                  f"of {m['episodes']} seeds")
+            out["paired"]["metrics"][key] = m
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))
     return 0
