@@ -1,7 +1,7 @@
 """PPO training throughput (env steps per second): SubprocVecEnv and the Ray VecEnv at 1 and 2 env workers, and on a two-node Ray cluster.
 
 ``python -m benchmarks.bench_ppo [--algorithm ppo|residual-ppo] [--steps N] [--repeats R]
-[--backends local,ray,cluster] [--json PATH]`` builds the same vectorised env as ``solostep
+[--backends local,ray,cluster] [--episode-seconds S] [--json PATH]`` builds the same vectorised env as ``solostep
 train`` (:func:`train.ppo.make_vec_env`; VecNormalize obs + reward), runs ``R`` (default 3)
 short ``PPO.learn`` calls of ``N`` (default 128) env steps each (n_steps = N / workers: one
 rollout + one update of 1 epoch), and prints the median env steps/s of each setting:
@@ -17,7 +17,9 @@ Ray instance, and a budget: the env steps/s, and the hours that 10⁶ and 10⁷ 
 with N workers, from the Ray per-worker rate and the 2-worker scaling efficiency (beyond 2
 workers an extrapolation: this machine has 2 cores). Env construction and worker start-up are
 excluded (timed from the first ``learn`` on an already built model); the rollout+update wall
-time is included. Env: ``episode_seconds=1.0`` (frequent resets, as in training).
+time is included. Env: the env's defaults, as ``solostep train ppo`` trains (10 s episodes of
+62 decisions); ``--episode-seconds 1`` weighs resets and the first decisions of an episode
+(≈ 1.5× the cost of later ones, measured here) as short episodes would.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import statistics
 import time
 
 from benchmarks.common import bench_parser, write_json
+from train.checks import check_number
 
 SETTINGS = ("local", "ray", "cluster")
 #: worker counts of the budget table
@@ -37,7 +40,8 @@ MB = 1024 ** 2
 def measure(num_envs: int, algorithm: str = "ppo", steps: int = 128, repeats: int = 3,
             env_kwargs: dict | None = None, backend: str = "local") -> list[float]:
     """Env steps/s of ``repeats`` ``learn(steps)`` calls with ``num_envs`` workers
-    (``backend="ray"``: Ray env actors, inside a connected Ray session)."""
+    (``backend="ray"``: Ray env actors, inside a connected Ray session) on the env made with
+    ``env_kwargs`` (None: its defaults)."""
     import torch
     from stable_baselines3.common.vec_env import VecNormalize
 
@@ -47,7 +51,7 @@ def measure(num_envs: int, algorithm: str = "ppo", steps: int = 128, repeats: in
     residual = algorithm == "residual-ppo"
     n_steps = max(steps // num_envs, 2)
     cfg = PPOConfig(n_steps=n_steps, batch_size=n_steps * num_envs, n_epochs=1)
-    venv = VecNormalize(make_vec_env(num_envs, env_kwargs or {"episode_seconds": 1.0}, residual,
+    venv = VecNormalize(make_vec_env(num_envs, env_kwargs or {}, residual,
                                      cfg.residual_base, cfg.residual_scale, seed=0, backend=backend))
     rates = []
     try:
@@ -94,16 +98,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--algorithm", default="ppo", choices=("ppo", "residual-ppo"))
     parser.add_argument("--steps", type=int, default=128, help="env steps per timed learn call (default 128)")
     parser.add_argument("--repeats", type=int, default=3, help="timed learn calls per worker count (default 3)")
+    parser.add_argument("--episode-seconds", type=float, default=None, metavar="S",
+                        help="episode length of the env (default: the env's, 10 s, as training uses)")
     parser.add_argument("--backends", default=",".join(SETTINGS), metavar="LIST",
                         help=f"settings to measure, of {', '.join(SETTINGS)} (default all)")
     args = parser.parse_args(argv)
+    try:
+        env_kwargs = {} if args.episode_seconds is None else {
+            "episode_seconds": check_number("--episode-seconds", args.episode_seconds, 0, lo_open=True)}
+    except ValueError as exc:
+        parser.error(str(exc))
     settings = [s for s in args.backends.split(",") if s]
     unknown = [s for s in settings if s not in SETTINGS]
     if unknown:
         parser.error(f"--backends: unknown {', '.join(unknown)}; known: {', '.join(SETTINGS)}")
     # the one-machine cluster stays on the loopback address (Ray's switch, read at import)
     os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
-    doc: dict = {"algorithm": args.algorithm, "steps": args.steps, "repeats": args.repeats,
+    doc: dict = {"algorithm": args.algorithm, "steps": args.steps, "repeats": args.repeats, "env_kwargs": env_kwargs,
                  "cpu_count": os.cpu_count()}
 
     def report(name: str, n: int, rates: list[float]) -> dict:
@@ -112,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
         return _entry(rates)
 
     if "local" in settings:  # the keys of the earlier output: workers, ratio_2_over_1
-        doc["workers"] = {str(n): report("local", n, measure(n, args.algorithm, args.steps, args.repeats))
+        doc["workers"] = {str(n): report("local", n, measure(n, args.algorithm, args.steps, args.repeats, env_kwargs))
                           for n in (1, 2)}
         doc["ratio_2_over_1"] = doc["workers"]["2"]["median_steps_per_s"] / doc["workers"]["1"]["median_steps_per_s"]
         print(f"local: ratio 2 workers / 1 worker: {doc['ratio_2_over_1']:.2f}x")
@@ -120,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
         from train.distributed import session
 
         with session("ray", None, num_cpus=2):
-            ray_workers = {str(n): report("ray", n, measure(n, args.algorithm, args.steps, args.repeats,
+            ray_workers = {str(n): report("ray", n, measure(n, args.algorithm, args.steps, args.repeats, env_kwargs,
                                                             backend="ray")) for n in (1, 2)}
         ratio = ray_workers["2"]["median_steps_per_s"] / ray_workers["1"]["median_steps_per_s"]
         doc["ray"] = {"workers": ray_workers, "ratio_2_over_1": ratio}
@@ -134,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             ray.init(address=cluster.address, log_to_driver=False, logging_level=logging.ERROR)
             doc["cluster"] = {"nodes": 2, "workers": {"2": report("cluster (2 nodes)", 2, measure(
-                2, args.algorithm, args.steps, args.repeats, backend="ray"))}}
+                2, args.algorithm, args.steps, args.repeats, env_kwargs, backend="ray"))}}
         finally:
             ray.shutdown()
             cluster.shutdown()
