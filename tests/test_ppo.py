@@ -75,6 +75,17 @@ def test_ppo_outputs_and_evaluate(ppo_run, tmp_path):
 
 
 @pytest.mark.slow
+def test_ppo_prints_one_line_per_evaluation(tmp_path, capsys):
+    """Without --quiet a run logged to a file shows its progress: one line per evaluation."""
+    loud = [a for a in TINY if a != "--quiet"]
+    assert main(["train", "ppo", "--timesteps", "64", "--out", str(tmp_path / "run"), *loud]) == 0
+    lines = [line for line in capsys.readouterr().out.splitlines() if "eval return" in line]
+    assert [line.split(" env steps:")[0] for line in lines] == ["ppo: 1", "ppo: 32", "ppo: 64"]
+    assert all("length 6 decisions (1 episodes)" in line and line.endswith("env steps/s") for line in lines)
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["provenance"]["host"]["cpu"]
+
+
+@pytest.mark.slow
 def test_residual_outputs_and_evaluate(residual_run, tmp_path):
     meta = json.loads((residual_run / "residual.json").read_text())
     assert meta == {"base": "mpc", "scale": 0.3}

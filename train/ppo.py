@@ -29,6 +29,10 @@ Output folder ``DIR``:
   same evaluations' mean raw ``lin_vel`` / ``yaw_rate`` tracking terms), TensorBoard logs
   in ``tb/``.
 
+Without ``--quiet`` a progress bar runs on a terminal, and every evaluation prints one line
+(env steps, the evaluation return, episode length, env steps/s so far), which is what a run
+logged to a file shows.
+
 Every zip loads with ``solostep evaluate --checkpoint PATH`` (the kind, ppo or residual, is
 read from the run's ``config.json``). ``--resume CHECKPOINT`` trains ``--timesteps`` *more*
 steps (``reset_num_timesteps=False``: the step count, TensorBoard x-axis and checkpoint
@@ -62,6 +66,7 @@ import signal
 import sys
 import threading
 import time
+import warnings
 import zipfile
 from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
@@ -248,7 +253,7 @@ def eval_history(run: Path, upto: int) -> dict | None:
 
 
 def _callbacks(cfg: PPOConfig, out: Path, num_envs: int, eval_venv, residual_meta: dict | None,
-               history: dict | None = None, history_is_here: bool = False):
+               history: dict | None = None, history_is_here: bool = False, log=None):
     from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
     from .checkpoints import VecNormStats, stats_path
@@ -300,6 +305,7 @@ def _callbacks(cfg: PPOConfig, out: Path, num_envs: int, eval_venv, residual_met
         def _on_training_start(self) -> None:
             super()._on_training_start()
             self.eval_first = self.model.num_timesteps <= self.model.n_envs
+            self.t_start, self.start_steps = time.perf_counter(), self.model.num_timesteps
             self.tracking = {"timesteps": [], "lin_vel": [], "yaw_rate": []}
             if history is not None:   # a resumed run: its curve goes on (SB3 would start the files afresh)
                 self.evaluations_timesteps = list(history["timesteps"])
@@ -316,6 +322,13 @@ def _callbacks(cfg: PPOConfig, out: Path, num_envs: int, eval_venv, residual_met
             if len(self.evaluations_timesteps) > n_before:
                 # renamed over evaluations.npz: an interruption in SB3's write keeps the last whole file
                 os.replace(f"{self.log_path}.npz", out / "eval" / "evaluations.npz")
+            if log is not None and len(self.evaluations_timesteps) > n_before:
+                # one line per evaluation: a run logged to a file shows its progress (the
+                # progress bar draws on a terminal only)
+                returns, lengths = self.evaluations_results[-1], self.evaluations_length[-1]
+                rate = (self.num_timesteps - self.start_steps) / max(time.perf_counter() - self.t_start, 1e-9)
+                log(f"{self.num_timesteps} env steps: eval return {np.mean(returns):.1f} ± {np.std(returns):.1f}, "
+                    f"length {np.mean(lengths):.0f} decisions ({len(returns)} episodes); {rate:.1f} env steps/s")
             raw_terms = self.eval_env.env_method("take_raw_terms")[0] if len(self.evaluations_timesteps) > n_before else []
             if raw_terms:
                 lin_vel, yaw_rate = np.mean(raw_terms, axis=0)
@@ -545,12 +558,16 @@ def run(args: argparse.Namespace) -> int:
                     print(f"note: {run_dir} evaluated other episodes (eval_seeds); its curve is not continued")
                     history = None
                 history_here = run_dir.resolve() == out.resolve()
-            callbacks = _callbacks(cfg, out, args.num_envs, eval_venv, residual_meta, history, history_here)
+            callbacks = _callbacks(cfg, out, args.num_envs, eval_venv, residual_meta, history, history_here,
+                                   log=None if args.quiet else lambda line: print(f"{args.algorithm}: {line}", flush=True))
             interrupted, lost = False, None
             with _sigterm_as_interrupt():
                 try:
-                    model.learn(total_timesteps=timesteps, callback=callbacks, reset_num_timesteps=resume is None,
-                                tb_log_name=args.algorithm, progress_bar=not args.quiet)
+                    with warnings.catch_warnings():
+                        # SB3's progress bar is tqdm.rich, which warns that it is experimental
+                        warnings.filterwarnings("ignore", message="rich is experimental")
+                        model.learn(total_timesteps=timesteps, callback=callbacks, reset_num_timesteps=resume is None,
+                                    tb_log_name=args.algorithm, progress_bar=not args.quiet)
                 except KeyboardInterrupt:  # Ctrl-C or SIGTERM: keep what was trained since the last checkpoint
                     interrupted = True
                 except WorkerDied as exc:  # a Ray env actor or its node gone: the same, and say so
