@@ -105,7 +105,8 @@ class PPOConfig:
     field's ``metadata["help"]``.
 
     One env step is one footstep decision (0.16 s simulated with ``decision="step"``, 62
-    per 10 s episode); the env runs at ~19 steps/s per CPU core (MPC base: about the same).
+    per 10 s episode); PPO ran at 34–41 env steps/s per worker on the VM of
+    2026-12-20 (``python -m benchmarks.bench_ppo``; an earlier VM was 3.6× slower).
     """
 
     n_steps: int = _option(256, "rollout steps per env per update", lo=0, lo_open=True)
