@@ -171,8 +171,13 @@ def main(argv: list[str] | None = None) -> int:
                   f"known: {', '.join(groups)}", file=sys.stderr)
             return 2
         name_a, name_b = args.paired
+
+        def compared(key: str):
+            return outcomes(groups[name_a], args.suite, key), outcomes(groups[name_b], args.suite, key)
+
         try:
-            cmp = paired(outcomes(groups[name_a], args.suite), outcomes(groups[name_b], args.suite))
+            cmp = paired(*compared("success"))
+            metrics = {key: paired_metric(*compared(key)) for key in args.paired_metric}
         except ValueError as exc:
             print(f"train.pool: error: {exc}", file=sys.stderr)
             return 2
@@ -180,18 +185,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\npaired {name_a} − {name_b} on {cmp['episodes']} shared seeds: {name_a} only "
               f"{cmp['a_only']}, {name_b} only {cmp['b_only']}; success difference {cmp['diff']:+.3f} "
               f"[{lo:+.2f}, {hi:+.2f}], exact McNemar p = {cmp['mcnemar_p']:.3f}")
-        out["paired"] = {"a": name_a, "b": name_b, **cmp, "metrics": {}}
-        for key in args.paired_metric:
-            try:
-                m = paired_metric(outcomes(groups[name_a], args.suite, key), outcomes(groups[name_b], args.suite, key))
-            except ValueError as exc:
-                print(f"train.pool: error: {exc}", file=sys.stderr)
-                return 2
+        for key, m in metrics.items():
             lo, hi = m["diff_ci95"]
             print(f"paired {name_a} − {name_b}, {key}: {m['mean_a']:.4g} vs {m['mean_b']:.4g}, difference "
                   f"{m['diff']:+.4g} [{lo:+.4g}, {hi:+.4g}] (95 % t), {name_a} higher on {m['a_higher']} "
                   f"of {m['episodes']} seeds")
-            out["paired"]["metrics"][key] = m
+        out["paired"] = {"a": name_a, "b": name_b, **cmp, "metrics": metrics}
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))
     return 0
