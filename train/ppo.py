@@ -320,17 +320,18 @@ def _callbacks(cfg: PPOConfig, out: Path, num_envs: int, eval_venv, residual_met
         def evaluate_and_track(self) -> bool:
             n_before = len(self.evaluations_timesteps)
             keep_going = super()._on_step()   # SB3 writes log_path (evaluations.writing.npz) in place
-            if len(self.evaluations_timesteps) > n_before:
+            evaluated = len(self.evaluations_timesteps) > n_before
+            if evaluated:
                 # renamed over evaluations.npz: an interruption in SB3's write keeps the last whole file
                 os.replace(f"{self.log_path}.npz", out / "eval" / "evaluations.npz")
-            if log is not None and len(self.evaluations_timesteps) > n_before:
+            if log is not None and evaluated:
                 # one line per evaluation: a run logged to a file shows its progress (the
                 # progress bar draws on a terminal only)
                 returns, lengths = self.evaluations_results[-1], self.evaluations_length[-1]
                 rate = (self.num_timesteps - self.start_steps) / max(time.perf_counter() - self.t_start, 1e-9)
                 log(f"{self.num_timesteps} env steps: eval return {np.mean(returns):.1f} ± {np.std(returns):.1f}, "
                     f"length {np.mean(lengths):.0f} decisions ({len(returns)} episodes); {rate:.1f} env steps/s")
-            raw_terms = self.eval_env.env_method("take_raw_terms")[0] if len(self.evaluations_timesteps) > n_before else []
+            raw_terms = self.eval_env.env_method("take_raw_terms")[0] if evaluated else []
             if raw_terms:
                 lin_vel, yaw_rate = np.mean(raw_terms, axis=0)
                 for key, value in (("timesteps", self.num_timesteps), ("lin_vel", lin_vel), ("yaw_rate", yaw_rate)):
