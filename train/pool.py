@@ -122,18 +122,20 @@ def paired_metric(a: dict[int, float], b: dict[int, float]) -> dict:
         difference with its 95 % Student-t interval, and the seeds on which ``a`` is higher.
     :raises ValueError: fewer than two shared seeds.
     """
-    from scipy.stats import t as student_t
+    import warnings
+
+    from scipy.stats import ttest_rel
 
     seeds = sorted(set(a) & set(b))
     n = len(seeds)
     if n < 2:
         raise ValueError("--paired: the two groups share fewer than two seeds")
-    d = [a[s] - b[s] for s in seeds]
-    mean = sum(d) / n
-    sd = math.sqrt(sum((x - mean) ** 2 for x in d) / (n - 1))
-    half = float(student_t.ppf(0.975, n - 1)) * sd / math.sqrt(n)
-    return {"episodes": n, "mean_a": sum(a[s] for s in seeds) / n, "mean_b": sum(b[s] for s in seeds) / n,
-            "diff": mean, "diff_ci95": [mean - half, mean + half], "a_higher": sum(x > 0 for x in d)}
+    va, vb = [a[s] for s in seeds], [b[s] for s in seeds]
+    with warnings.catch_warnings():   # equal differences on every seed: scipy warns, the interval is exact
+        warnings.simplefilter("ignore", RuntimeWarning)
+        ci = ttest_rel(va, vb).confidence_interval(0.95)
+    return {"episodes": n, "mean_a": sum(va) / n, "mean_b": sum(vb) / n, "diff": (sum(va) - sum(vb)) / n,
+            "diff_ci95": [float(ci.low), float(ci.high)], "a_higher": sum(x > y for x, y in zip(va, vb))}
 
 
 def main(argv: list[str] | None = None) -> int:
