@@ -23,7 +23,12 @@ The task-space PD for swing legs (rather than IK + joint PD) was chosen because 
 IK and its stiffness is the same in every leg configuration; QRW's ``Kp = 300 N/m``,
 ``Kd = 8 N·s/m`` tracked the swing to a few millimetres at walking speeds, but let the hind
 feet lag at 1.0 m/s, hence 600 / 12 (``docs/robot.md``). Torques beyond the limit are
-scaled per leg (:func:`scale_to_limit`), not clipped per joint.
+scaled per leg, not clipped per joint: each leg's ``Jᵀf`` is shrunk by the largest factor
+in [0, 1] that brings its three joints within the limit, gravity compensation kept, so the
+foot force keeps its direction (friction cone, moment balance), where a per-joint clip
+bends it (a 2 N·s push then topples the trot). A leg whose gravity torque alone exceeds
+the limit is clipped. This arithmetic, like the kinematics, is one compiled call a tick
+(``envs._native.leg_torques``; numpy spent ≈ 20 µs a tick on it in call overheads).
 """
 
 from __future__ import annotations
@@ -41,6 +46,7 @@ from mpc.params import MPCParams
 from mpc.references import build_reference, reference_unchecked, rotate_xy
 from mpc.swing import SwingTrajectory
 
+from ._native import leg_torques
 from .kinematics import Kinematics, rpy_from_quats
 from .sim import SimState
 
@@ -71,22 +77,6 @@ def _feet_xy(name: str, value) -> np.ndarray:
     if xy.shape != (4, 2) or not np.all(np.isfinite(xy)):
         raise ValueError(f"{name} must be a finite (4, 2) array, got shape {xy.shape}")
     return xy
-
-
-def scale_to_limit(tau: np.ndarray, gravity: np.ndarray, lim: float) -> np.ndarray:
-    """Joint torques ``(12,)`` within ``±lim``: each leg's task-space part ``tau − gravity``
-    (``Jᵀf``) is shrunk by the largest factor in [0, 1] that brings its three joints within
-    the limit, gravity compensation kept. The foot force keeps its direction (friction cone,
-    moment balance), where per-joint clipping bends it (a 2 N·s push then topples the trot).
-    A leg whose gravity torque alone exceeds the limit is left to the caller's clip."""
-    g = gravity.reshape(4, 3)
-    a = tau.reshape(4, 3) - g
-    mag = np.abs(a)
-    room = lim - np.sign(a) * g                       # |s·a + g| <= lim  <=>  s·|a| <= room
-    ratio = np.divide(room, mag, out=np.full((4, 3), np.inf), where=mag > 1e-12)
-    s = np.minimum(ratio.min(axis=1), 1.0)
-    np.maximum(s, 0.0, out=s)                         # clip to [0, 1] without np.clip's overhead
-    return (s[:, None] * a + g).reshape(12)
 
 
 #: State weights of the footstep MPC (``planner="mpc"``, the env's expert, and in the env
@@ -444,16 +434,11 @@ class LocomotionController:
                 self.stats.faults += 1
             return np.clip(-cfg.kd_damp * np.nan_to_num(state.dq), -cfg.torque_limit, cfg.torque_limit)
         kin = self.kin
-        force = (cfg.kp_swing * (self._node_swing_pos[j] - kin.foot_pos)
-                 + cfg.kd_swing * (self._node_swing_vel[j] - kin.foot_vel))
-        # Stance rows take the MPC force (negated and masked once per cycle, see _mpc_cycle).
-        np.copyto(force, self._stance_force_cmd, where=self._stance_rows)
-        tau = np.matmul(force[:, None, :], kin.leg_jacobians).reshape(12) + kin.gravity  # Jᵢᵀ fᵢ per leg
-        lim = cfg.torque_limit
-        if np.abs(tau).max() > lim:
-            tau = scale_to_limit(tau, kin.gravity, lim)
-        # maximum/minimum in place: same values as np.clip, a fraction of its call overhead.
-        return np.minimum(np.maximum(tau, -lim, out=tau), lim, out=tau)
+        # Stance rows take the MPC force (negated once per cycle, see _mpc_cycle), swing rows
+        # the PD on this tick's swing reference; then Jᵢᵀfᵢ + g per leg, scaled to the limit.
+        return leg_torques(kin.foot_pos, kin.foot_vel, kin.leg_jacobians, kin.gravity,
+                           self._node_swing_pos[j], self._node_swing_vel[j], self._stance_force_cmd,
+                           self.stance, cfg.kp_swing, cfg.kd_swing, cfg.torque_limit)
 
     # ------------------------------------------------------------------ internals
     def _reset_state(self) -> None:
@@ -477,9 +462,8 @@ class LocomotionController:
         self.planned_log = []   # (time, foot, xy) of every cycle's target of a swinging foot
 
     def _set_stance_cmd(self) -> None:
-        """Per-cycle operands of the 1 kHz stance rows: ``-stance_forces`` and the mask."""
+        """Per-cycle operand of the 1 kHz stance rows: ``-stance_forces``."""
         self._stance_force_cmd = -self.stance_forces
-        self._stance_rows = self.stance[:, None]
 
     def _update_kinematics(self, s: SimState) -> None:
         self.kin.update(s.base_pos, s.base_quat, s.q, s.base_lin_vel, s.base_ang_vel, s.dq)

@@ -1,26 +1,25 @@
-"""Pinocchio kinematics of Solo-12 for the controllers: one batched pass per control step.
+"""Kinematics of Solo-12 for the controllers: one compiled call per control step.
 
 :meth:`Kinematics.update` takes the simulator's state (world-frame base velocities, as
 PyBullet reports them) and fills foot positions/velocities, per-leg foot Jacobians, joint
-gravity torques and the CoM with five pinocchio calls:
+gravity torques and the CoM. The robot's numbers (joint placements and axes, link masses
+and centres of mass, foot frames, gravity) are read once from the pinocchio model of the
+URDF into a flat vector (:func:`native_model`); each update is then one call of
+``envs._native.kinematics`` (C), which runs the four serial legs of the free-floating base:
 
-1. ``computeJointJacobians`` (forward kinematics of the joints + all joint Jacobians),
-2. ``updateFramePlacement`` × 4 (the foot frames only),
-3. ``getFrameJacobian`` × 4 (LOCAL_WORLD_ALIGNED; the foot velocity is then ``J v``, no
-   second kinematic pass with velocities; the base rotation is read off its angular block),
-4. ``computeGeneralizedGravity``,
-5. ``centerOfMass`` without its own kinematic pass (reuses the placements of step 1).
+* foot positions by forward kinematics, leg Jacobians ``∂p_foot/∂q_leg = z_k × (p_foot − p_k)``
+  (world-aligned, what pinocchio's ``getFrameJacobian(LOCAL_WORLD_ALIGNED)`` gives),
+* foot velocities ``v_base + ω × (p_foot − p_base) + J_leg q̇_leg``,
+* gravity torques ``g_k = −z_k · ((c_sub − p_k) × m_sub g)`` of the bodies below joint k
+  (pinocchio's ``computeGeneralizedGravity``, joint rows),
+* the CoM of all bodies.
 
-Measured here (2-core VM, pin 4.1.0, Python 3.11): the pinocchio calls themselves take
-≈ 7 µs; the rest is Python glue, and reading ``data.oMf``/``data.oMi`` through their
-wrappers (≈ 2.5 µs an element) cost more than the calls. Placing only the feet with
-``updateFramePlacement`` (which returns the placement) and taking the base rotation from a
-Jacobian cut the update by ≈ 30 % (old and new code alternated in one session: medians
-127 → 90 µs on a loaded machine). ``python -m benchmarks.bench_sim`` prints the current figure.
-
-Pinocchio's free-flyer velocity is expressed in the LOCAL base frame, so world base
-velocities are rotated by Rᵀ first; its configuration quaternion is x, y, z, w like
-PyBullet's.
+Why not pinocchio per tick: its calls take ≈ 7 µs, but the Python around them (the foot
+placements and Jacobians read through its wrappers, the numpy glue on 3×3 blocks) cost
+≈ 20 µs a tick on a quiet machine, 12 % of an env step (``python -m benchmarks.profile_env``
+before this change). The compiled call returns the same numbers to rounding; the tests
+compare it with pinocchio on random states (``tests/test_kinematics.py``), and pinocchio
+still places the frames that are read once (:meth:`_base_frame_positions`).
 """
 
 from __future__ import annotations
@@ -30,15 +29,10 @@ import math
 import numpy as np
 import pinocchio as pin
 
+from envs import _native
 from envs.robot_model import FOOT_NAMES, LEG_NAMES, STANDING_Q, stock_urdf_path
 
-__all__ = ["Kinematics", "quat_to_matrix", "rpy_from_quat", "rpy_from_quats", "yaw_from_quat"]
-
-_LEGS = np.arange(4)
-# Flat indices into the (4, 3, 18) foot Jacobians of each leg's own joint columns
-# 6+3i .. 8+3i (the block diagonal of (4, 3, 4, 3)): one take() instead of fancy indexing.
-_LEG_BLOCKS = np.arange(4 * 3 * 18).reshape(4, 3, 18)[:, :, 6:].reshape(4, 3, 4, 3)[_LEGS, :, _LEGS, :]
-
+__all__ = ["Kinematics", "native_model", "quat_to_matrix", "rpy_from_quat", "rpy_from_quats", "yaw_from_quat"]
 
 def _yaw(x, y, z, w, atan2):
     return atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
@@ -96,6 +90,45 @@ def quat_to_matrix(quat_xyzw: np.ndarray) -> np.ndarray:
     )
 
 
+_AXES = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
+
+
+def native_model(model: "pin.Model", foot_frame_ids: list[int]) -> np.ndarray:
+    """The flat float64 vector of ``envs._native.kinematics`` from a pinocchio model of
+    Solo-12: gravity (3), base mass and CoM (1 + 3), then per leg three joints (placement
+    rotation row-major 9, translation 3, axis index 1, mass 1, CoM 3) and the foot frame's
+    translation in the knee's frame (3).
+
+    :param model: a free-flyer pinocchio model whose joints 2–13 are four legs of three
+        revolute joints about a frame axis (HAA, HFE, KFE), each the child of the previous
+        (the first of the base), in the feet's order.
+    :param foot_frame_ids: the four foot frames, each attached to its leg's last joint.
+    :raises ValueError: if the model has another shape.
+    """
+    parts = [model.gravity.linear, [model.inertias[1].mass], model.inertias[1].lever]
+    for leg, fid in enumerate(foot_frame_ids):
+        joints = [2 + 3 * leg + k for k in range(3)]
+        for k, jid in enumerate(joints):
+            kind = model.joints[jid].shortname()
+            parent = model.parents[jid]
+            if kind not in _AXES or parent != (1 if k == 0 else joints[k - 1]):
+                raise ValueError(f"joint {model.names[jid]} is {kind} with parent {parent}: "
+                                 "expected four serial legs of revolute joints about frame axes")
+            placement, inertia = model.jointPlacements[jid], model.inertias[jid]
+            parts += [placement.rotation.reshape(9), placement.translation, [_AXES[kind]],
+                      [inertia.mass], inertia.lever]
+        frame = model.frames[fid]
+        if frame.parentJoint != joints[-1]:
+            raise ValueError(f"foot frame {frame.name} hangs from joint {frame.parentJoint}, "
+                             f"expected {joints[-1]}")
+        parts.append(frame.placement.translation)
+    vector = np.concatenate([np.asarray(v, dtype=float).reshape(-1) for v in parts])
+    if vector.size != _native.MODEL_SIZE:
+        raise ValueError(f"model vector has {vector.size} values, expected {_native.MODEL_SIZE}")
+    vector.setflags(write=False)
+    return vector
+
+
 class Kinematics:
     """Foot kinematics, leg Jacobians, gravity torques and CoM of Solo-12 (pinocchio).
 
@@ -107,8 +140,6 @@ class Kinematics:
     * ``foot_pos`` (4, 3) foot frame positions,
     * ``foot_vel`` (4, 3) foot frame linear velocities,
     * ``leg_jacobians`` (4, 3, 3) ∂foot_pos/∂(leg's HAA, HFE, KFE), world-aligned,
-    * ``foot_jacobians`` (4, 3, 18) full translational Jacobians (columns: base linear and
-      angular velocity in the base frame, then the 12 joints),
     * ``gravity`` (12,) joint torques that balance gravity, g(q)[6:],
     * ``com`` (3,) centre of mass,
     * ``rotation`` (3, 3) base orientation, ``base_pos`` (3,).
@@ -123,12 +154,9 @@ class Kinematics:
         if any(fid >= self.model.nframes for fid in self.foot_frame_ids):
             raise ValueError(f"URDF lacks one of the foot frames {FOOT_NAMES}")
         self.total_mass = float(pin.computeTotalMass(self.model))
-        self._q = pin.neutral(self.model)
-        self._v = np.zeros(self.model.nv)
-        self._lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        self._model_vector = native_model(self.model, self.foot_frame_ids)
         self.foot_pos = np.zeros((4, 3))
         self.foot_vel = np.zeros((4, 3))
-        self.foot_jacobians = np.zeros((4, 3, 18))
         self.leg_jacobians = np.zeros((4, 3, 3))
         self.gravity = np.zeros(12)
         self.com = np.zeros(3)
@@ -165,35 +193,9 @@ class Kinematics:
         :param base_ang_vel_world: (3,) base angular velocity, world frame.
         :param dq: (12,) joint velocities.
         """
-        model, data, cfg, vel = self.model, self.data, self._q, self._v
-        cfg[:3] = base_pos
-        cfg[3:7] = base_quat_xyzw
-        cfg[7:] = q
-        pin.computeJointJacobians(model, data, cfg)  # also places every joint (oMi)
-        # Only the four foot frames are placed (updateFramePlacement returns the placement:
-        # cheaper than placing every frame and indexing data.oMf from Python).
-        place, jac_fn, lwa, fids = pin.updateFramePlacement, pin.getFrameJacobian, self._lwa, self.foot_frame_ids
-        pos = np.array([place(model, data, fid).translation for fid in fids])
-        # Four feet (not joints); list + one np.array beats item assignment here.
-        jac6 = np.array([jac_fn(model, data, fid, lwa) for fid in fids])
-        # The free flyer's angular columns of a world-aligned Jacobian are the base rotation
-        # R itself (R·I): no data.oMi[1] read, whose Python wrapper costs more than the rest.
-        rot = jac6[0, 3:6, 3:6]
-        # Free-flyer velocity is in the base frame: v_local = Rᵀ v_world (= v_worldᵀ R).
-        vel[:3] = base_lin_vel_world @ rot
-        vel[3:6] = base_ang_vel_world @ rot
-        vel[6:] = dq
-        jac = jac6[:, :3]
-        self.leg_jacobians = jac.take(_LEG_BLOCKS)
-        self.foot_jacobians = jac
-        self.foot_pos = pos
-        self.foot_vel = jac @ vel
-        # centerOfMass without its own kinematic pass (reuses the placements above); it
-        # must run before computeGeneralizedGravity, which rewrites the same buffers.
-        self.com = pin.centerOfMass(model, data, pin.KinematicLevel.POSITION, False).copy()
-        self.gravity = pin.computeGeneralizedGravity(model, data, cfg)[6:].copy()
-        self.rotation = rot
-        self.base_pos = cfg[:3].copy()
+        (self.foot_pos, self.foot_vel, self.leg_jacobians, self.gravity, self.com, self.rotation,
+         self.base_pos) = _native.kinematics(self._model_vector, base_pos, base_quat_xyzw, q,
+                                             base_lin_vel_world, base_ang_vel_world, dq)
 
     def foot_pos_base(self) -> np.ndarray:
         """(4, 3) foot positions relative to the base, in the base frame (after update)."""

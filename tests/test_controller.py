@@ -199,18 +199,60 @@ def test_foothold_offsets_ride_on_the_heuristic_every_cycle():
         ctrl.set_foothold_offsets(np.zeros((4, 3)))
 
 
+def _leg_torques_numpy(foot_pos, foot_vel, jac, g, pos_ref, vel_ref, stance_force, stance, kp, kd, lim):
+    """The control law in numpy, as it read before it was compiled: the test's reference."""
+    force = kp * (pos_ref - foot_pos) + kd * (vel_ref - foot_vel)
+    force[stance] = stance_force[stance]
+    a = np.einsum("li,lij->lj", force, jac)
+    tau = (a + g.reshape(4, 3)).reshape(12)
+    if np.abs(tau).max() > lim:
+        gl = g.reshape(4, 3)
+        room = lim - np.sign(a) * gl
+        ratio = np.divide(room, np.abs(a), out=np.full((4, 3), np.inf), where=np.abs(a) > 1e-12)
+        s = np.clip(ratio.min(axis=1), 0.0, 1.0)
+        tau = (s[:, None] * a + gl).reshape(12)
+    return np.clip(tau, -lim, lim)
+
+
+def test_leg_torques_equal_the_numpy_control_law():
+    """The compiled 1 kHz control law gives the numpy one's torques (swing PD, stance force,
+    Jᵀf + g, per-leg scaling, clip) to rounding, on random legs half of which saturate."""
+    from envs._native import leg_torques
+
+    rng = np.random.default_rng(5)
+    saturated = 0
+    for _ in range(200):
+        foot_pos, foot_vel = rng.normal(size=(4, 3)), rng.normal(size=(4, 3))
+        args = [foot_pos, foot_vel, rng.normal(size=(4, 3, 3)) * 0.2, rng.uniform(-0.5, 0.5, 12),
+                foot_pos + rng.normal(size=(4, 3)) * 0.01, foot_vel + rng.normal(size=(4, 3)) * 0.1,
+                rng.normal(size=(4, 3)) * 6, rng.random(4) < 0.5]
+        gains = (600.0, 12.0, 2.7)
+        expected = _leg_torques_numpy(*args, *gains)
+        saturated += np.abs(expected).max() >= 2.7 - 1e-12
+        np.testing.assert_allclose(leg_torques(*args, *gains), expected, rtol=0, atol=1e-12)
+    assert 50 < saturated < 190
+    tau = leg_torques(*args[:3], np.full(12, np.nan), *args[4:], *gains)
+    assert np.isnan(tau).all()                      # a NaN passes for the simulator to refuse
+    with pytest.raises(ValueError, match="gravity must have 12 values, got 3"):
+        leg_torques(*args[:3], np.zeros(3), *args[4:], *gains)
+
+
 def test_saturating_legs_keep_their_force_direction():
     """A leg whose Jᵀf + g(q) exceeds the torque limit is scaled as a whole (gravity kept),
     not clipped joint by joint: its task-space torque keeps its direction, and every joint is
     within the limit with the most saturated one at it."""
-    from envs.controller import scale_to_limit
+    from envs._native import leg_torques
 
     rng = np.random.default_rng(3)
     lim = 2.7
+    eye = np.broadcast_to(np.eye(3), (4, 3, 3))
+    zeros = np.zeros((4, 3))
+    stance = np.ones(4, dtype=bool)
     for _ in range(50):
         g = rng.uniform(-0.5, 0.5, 12)
         a = rng.uniform(-6.0, 6.0, 12)
-        tau = scale_to_limit(a + g, g, lim)
+        # All legs in stance with identity Jacobians: Jᵀf is the force itself.
+        tau = leg_torques(zeros, zeros, eye, g, zeros, zeros, a.reshape(4, 3), stance, 600.0, 12.0, lim)
         assert np.all(np.abs(tau) <= lim + 1e-12)
         for leg in range(4):
             sl = slice(3 * leg, 3 * leg + 3)

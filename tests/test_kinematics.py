@@ -1,4 +1,4 @@
-"""Pinocchio kinematics against PyBullet and finite differences."""
+"""The compiled kinematics against pinocchio, PyBullet and finite differences."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from envs.kinematics import Kinematics, quat_to_matrix
+from envs.kinematics import Kinematics, native_model, quat_to_matrix
 from envs.robot_model import (
     FOOT_RADIUS,
     STANDING_BASE_HEIGHT,
@@ -42,6 +42,43 @@ def _random_state(rng: np.random.Generator) -> dict:
 
 def _update(kin: Kinematics, s) -> None:
     kin.update(s.base_pos, s.base_quat, s.q, s.base_lin_vel, s.base_ang_vel, s.dq)
+
+
+def test_update_equals_pinocchio_at_random_states(kin):
+    """Every output equals pinocchio's own algorithms (the reference of the compiled update):
+    frame placements and LOCAL_WORLD_ALIGNED frame Jacobians of the feet, generalized
+    gravity, CoM, base rotation."""
+    model, data = kin.model, kin.model.createData()
+    lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    rng = np.random.default_rng(11)
+    for _ in range(100):
+        s = _random_state(rng)
+        kin.update(s["base_pos"], s["base_quat"], s["q"], s["base_lin_vel"], s["base_ang_vel"], s["dq"])
+        cfg = np.concatenate([s["base_pos"], s["base_quat"], s["q"]])
+        rot = quat_to_matrix(s["base_quat"])
+        v = np.concatenate([rot.T @ s["base_lin_vel"], rot.T @ s["base_ang_vel"], s["dq"]])
+        pin.computeJointJacobians(model, data, cfg)
+        pin.updateFramePlacements(model, data)
+        jac = np.array([pin.getFrameJacobian(model, data, f, lwa)[:3] for f in kin.foot_frame_ids])
+        np.testing.assert_allclose(kin.foot_pos, [data.oMf[f].translation for f in kin.foot_frame_ids],
+                                   rtol=0, atol=1e-14)
+        np.testing.assert_allclose(kin.foot_vel, jac @ v, rtol=0, atol=1e-12)
+        for leg in range(4):
+            np.testing.assert_allclose(kin.leg_jacobians[leg], jac[leg, :, 6 + 3 * leg:9 + 3 * leg],
+                                       rtol=0, atol=1e-14)
+        np.testing.assert_allclose(kin.gravity, pin.computeGeneralizedGravity(model, data, cfg)[6:],
+                                   rtol=0, atol=1e-13)
+        np.testing.assert_allclose(kin.com, pin.centerOfMass(model, data, cfg), rtol=0, atol=1e-14)
+        np.testing.assert_allclose(kin.rotation, rot, rtol=0, atol=1e-14)
+        np.testing.assert_array_equal(kin.base_pos, s["base_pos"])
+
+
+def test_model_of_another_shape_is_refused(kin):
+    with pytest.raises(ValueError, match="foot frame FR_FOOT hangs from joint 7, expected 4"):
+        native_model(kin.model, kin.foot_frame_ids[1:] + kin.foot_frame_ids[:1])
+    s = _random_state(np.random.default_rng(0))
+    with pytest.raises(ValueError, match="q must have 12 values, got 11"):
+        kin.update(s["base_pos"], s["base_quat"], s["q"][:11], s["base_lin_vel"], s["base_ang_vel"], s["dq"])
 
 
 def test_feet_match_pybullet_at_random_states(kin, sim):
