@@ -13,7 +13,7 @@ over ``--repeats`` rounds (this machine's speed drifts; shares drift less than t
 | ``torque command`` | :meth:`envs.sim.Solo12Sim.step` around it: the torque checks and ``setJointMotorControlArray`` |
 | ``state read`` | :meth:`envs.sim.Solo12Sim.state`: base and joint states from PyBullet |
 | ``kinematics`` | :meth:`envs.kinematics.Kinematics.update` (pinocchio), every tick and every preview |
-| ``osqp`` | ``osqp.OSQP.solve`` + ``update`` (the KKT refactorisation after the matrix values change) |
+| ``osqp`` | OSQP's compiled solve and update (the KKT refactorisation after the matrix values change), called from ``_Pattern.solve`` / ``update`` |
 | ``mpc (python)`` | :meth:`mpc.FootstepMPC.solve` around OSQP: checks, matrix values, extraction |
 | ``mpc cycle (python)`` | the controller's MPC cycle around the solve: schedule, references, footholds, swing |
 | ``control law`` | the controller's 1 kHz tick around them: swing PD, Jᵀf, torque limits |
@@ -42,8 +42,8 @@ COMPONENTS = (
     ("torque command", "envs.sim:Solo12Sim", "step"),
     ("state read", "envs.sim:Solo12Sim", "state"),
     ("kinematics", "envs.kinematics:Kinematics", "update"),
-    ("osqp", "osqp:OSQP", "solve"),
-    ("osqp", "osqp:OSQP", "update"),
+    ("osqp", "mpc.footstep_mpc:_Pattern", "solve"),
+    ("osqp", "mpc.footstep_mpc:_Pattern", "update"),
     ("mpc (python)", "mpc.footstep_mpc:FootstepMPC", "solve"),
     ("mpc cycle (python)", "envs.controller:LocomotionController", "_mpc_cycle"),
     ("control law", "envs.controller:LocomotionController", "step"),

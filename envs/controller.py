@@ -28,7 +28,7 @@ in [0, 1] that brings its three joints within the limit, gravity compensation ke
 foot force keeps its direction (friction cone, moment balance), where a per-joint clip
 bends it (a 2 N·s push then topples the trot). A leg whose gravity torque alone exceeds
 the limit is clipped. This arithmetic, like the kinematics, is one compiled call a tick
-(``envs._native.leg_torques``; numpy spent ≈ 20 µs a tick on it in call overheads).
+(``mpc._native.leg_torques``; numpy spent ≈ 20 µs a tick on it in call overheads).
 """
 
 from __future__ import annotations
@@ -41,22 +41,23 @@ import numpy as np
 
 from mpc.footstep_mpc import FootstepMPC, Plan, gait_structure
 from mpc.gait import GAIT_NAMES, GaitSchedule, make_gait
+from mpc._native import leg_torques
 from mpc.heuristic import footholds_unchecked, heuristic_footholds
 from mpc.params import MPCParams
 from mpc.references import build_reference, reference_unchecked, rotate_xy
 from mpc.swing import SwingTrajectory
 
-from ._native import leg_torques
-from .kinematics import Kinematics, rpy_from_quats
+from .kinematics import Kinematics, rpy_from_quat
 from .sim import SimState
 
 PLANNERS = ("heuristic", "mpc")
 
 
 def quat_to_rpy(q: np.ndarray) -> np.ndarray:
-    """Roll, pitch, yaw (ZYX) of a quaternion x, y, z, w, as a (3,) array (numpy's
-    arithmetic, as in the MPC state; :func:`envs.kinematics.rpy_from_quat` uses ``math``)."""
-    return np.concatenate(rpy_from_quats(np.reshape(q, (1, 4))))
+    """Roll, pitch, yaw (ZYX) of a quaternion x, y, z, w, as a (3,) array (the MPC state's;
+    :func:`envs.kinematics.rpy_from_quat` on Python floats: a fifth of numpy's cost on one
+    quaternion)."""
+    return np.array(rpy_from_quat(q))
 
 
 def check_command(command) -> np.ndarray:

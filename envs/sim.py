@@ -32,7 +32,7 @@ from envs.validation import check_scalar
 if TYPE_CHECKING:
     from envs.terrain import Terrain
 
-__all__ = ["Contacts", "SimState", "Solo12Sim"]
+__all__ = ["STATE_SLICES", "Contacts", "SimState", "Solo12Sim"]
 
 #: Largest push (N·s) accepted by :meth:`Solo12Sim.apply_push` (≈ 8 m/s on 2.5 kg).
 MAX_PUSH_IMPULSE = 20.0
@@ -41,6 +41,11 @@ _N_LINKS = 16
 # Map PyBullet link index (+1, so the base -1 maps to 0) to the foot slot, -1 for non-feet.
 _FOOT_SLOT = np.full(_N_LINKS + 1, -1, dtype=int)
 _FOOT_SLOT[np.asarray(FOOT_LINKS) + 1] = np.arange(4)
+
+
+#: Where each :class:`SimState` field lies in ``SimState.vector``.
+STATE_SLICES = {"base_pos": slice(0, 3), "base_quat": slice(3, 7), "base_lin_vel": slice(7, 10),
+                "base_ang_vel": slice(10, 13), "q": slice(13, 25), "dq": slice(25, 37)}
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,6 +59,10 @@ class SimState:
     q: np.ndarray  #: (12,) joint positions (rad)
     dq: np.ndarray  #: (12,) joint velocities (rad/s)
     t: float  #: simulated time since the last reset (s)
+    #: (37,) all of the above but ``t`` in one array, of which the fields are views: base
+    #: position, quaternion, linear and angular velocity, joint positions and velocities
+    #: (:data:`STATE_SLICES`; one copy logs a whole state)
+    vector: np.ndarray
 
 
 @dataclass(frozen=True, slots=True)
@@ -314,14 +323,13 @@ class Solo12Sim:
         if cid < 0:
             raise RuntimeError("Solo12Sim is closed")
         lim = self._torque_limit
-        # maximum/minimum: the values of np.clip (NaN kept) without its call overhead
-        tau = np.minimum(np.maximum(np.asarray(tau, dtype=float), -lim), lim)
-        if tau.shape != (12,):
-            raise ValueError(f"tau must have shape (12,), got {tau.shape}")
-        # After the clip only NaN can be non-finite, and the sum of 12 bounded values is
-        # finite unless one is NaN: one scalar test instead of isfinite + all.
-        if not math.isfinite(tau.sum()):
-            raise ValueError("tau must be finite")  # NaN would silently poison the solver
+        tau = np.asarray(tau, dtype=float)
+        # The common case, already within the limit (the controller clips), is checked on
+        # Python floats: a fraction of numpy's per-call cost on 12 values. min/max can skip a
+        # NaN, the sum cannot (and a NaN would silently poison the solver).
+        forces = tau.tolist() if tau.shape == (12,) else None
+        if forces is None or not (-lim <= min(forces) and max(forces) <= lim and math.isfinite(sum(forces))):
+            forces = self._clipped_torques(tau)
         if self._pending_force is not None:
             # External forces are cleared by PyBullet after each stepSimulation, so a push
             # is a force impulse/dt during exactly this step.
@@ -336,10 +344,20 @@ class Solo12Sim:
             )
             self._pending_force = None
         p.setJointMotorControlArray(
-            self._robot, ACTUATED_JOINTS, p.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=cid
+            self._robot, ACTUATED_JOINTS, p.TORQUE_CONTROL, forces=forces, physicsClientId=cid
         )
         p.stepSimulation(physicsClientId=cid)
         self._t += self._dt
+
+    def _clipped_torques(self, tau) -> list:
+        """``tau`` clipped to ±``torque_limit`` as a list; a wrong shape or a NaN raises."""
+        lim = self._torque_limit
+        tau = np.clip(tau, -lim, lim)
+        if tau.shape != (12,):
+            raise ValueError(f"tau must have shape (12,), got {tau.shape}")
+        if not np.all(np.isfinite(tau)):
+            raise ValueError("tau must be finite")
+        return tau.tolist()
 
     def apply_push(self, impulse) -> None:
         """Push the base with a world-frame impulse spread over the next :meth:`step`.
@@ -387,8 +405,10 @@ class Solo12Sim:
         # One array built from the concatenated tuples, handed out as views: one conversion
         # per tick instead of six (the state is read every physics step).
         flat = np.array(pos + quat + lin + ang + q + dq)
-        return SimState(base_pos=flat[0:3], base_quat=flat[3:7], base_lin_vel=flat[7:10],
-                        base_ang_vel=flat[10:13], q=flat[13:25], dq=flat[25:37], t=self._t)
+        sl = STATE_SLICES
+        return SimState(base_pos=flat[sl["base_pos"]], base_quat=flat[sl["base_quat"]],
+                        base_lin_vel=flat[sl["base_lin_vel"]], base_ang_vel=flat[sl["base_ang_vel"]],
+                        q=flat[sl["q"]], dq=flat[sl["dq"]], t=self._t, vector=flat)
 
     def _foot_link_states(self) -> list:
         cid = self._check_open()

@@ -1,6 +1,11 @@
 """solostep.mpc: the footstep-optimising MPC and force MPC, gait schedule, references,
 heuristic footholds, swing trajectories, foothold regions."""
 
+try:
+    from . import _native  # the compiled kernels (mpc/_native.c), built by the install
+except ImportError as exc:  # pragma: no cover - a source tree nobody built
+    raise ImportError("mpc._native, the compiled kernels of mpc/_native.c, is not built: run "
+                      "`make install` or `pip install -e .` (needs a C compiler and Python headers)") from exc
 from .footstep_mpc import FootstepMPC, Plan
 from .gait import (
     GAIT_NAMES,

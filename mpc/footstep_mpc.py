@@ -458,7 +458,7 @@ class _Pattern:
         self.solver.setup(P, q, A, l, u, verbose=False,
                           eps_abs=p.eps_abs, eps_rel=p.eps_rel, polishing=p.polishing,
                           max_iter=int(p.max_osqp_iter), warm_starting=True,
-                          check_termination=int(p.check_termination),
+                          check_termination=int(p.check_termination), rho=float(p.rho),
                           # a fixed interval keeps the iterations (and results) deterministic;
                           # OSQP's default adapts rho on a wall-clock criterion
                           adaptive_rho_interval=25, **extra)
@@ -468,19 +468,32 @@ class _Pattern:
         inf_l, inf_u = l <= -OSQP_INF, u >= OSQP_INF          # infinite bounds stay infinite
         return c * D * q, np.where(inf_l, l, E * l), np.where(inf_u, u, E * u)
 
+    # OSQP's Python interface (``osqp.OSQP``) around its compiled solver costs ≈ 60 µs a cycle:
+    # ``update`` looks a constant up through importlib twice and keeps a copy of the problem
+    # for derivatives; ``solve`` copies every field of the info into a namespace. The three
+    # calls below go to the compiled solver (``osqp.OSQP._solver``, what the interface
+    # itself calls) with the same arguments; tests/test_mpc.py checks that the two paths give
+    # the same solutions and iterations, and the OSQP version is pinned (constraints.txt).
+    # Bounds are already within ±OSQP_INF, which equals OSQP's infinity (1e30): the clip the
+    # interface applies to l and u changes nothing here.
+
     def update(self, q, l, u, Ax, Px=None) -> None:
-        """``solver.update`` with this pattern's scaling (none without regions)."""
-        if self.scaling is None:
-            if Px is None:
-                self.solver.update(q=q, l=l, u=u, Ax=Ax)
-            else:
-                self.solver.update(q=q, l=l, u=u, Px=Px, Ax=Ax)
-            return
-        q, l, u = self._scale_vectors(q, l, u)
-        if Px is None:
-            self.solver.update(q=q, l=l, u=u, Ax=Ax * self.A_fac)
-        else:
-            self.solver.update(q=q, l=l, u=u, Px=Px * self.P_fac, Ax=Ax * self.A_fac)
+        """``solver.update(q=, l=, u=, Ax=[, Px=])`` with this pattern's scaling (none
+        without regions)."""
+        if self.scaling is not None:
+            q, l, u = self._scale_vectors(q, l, u)
+            Ax = Ax * self.A_fac
+            Px = None if Px is None else Px * self.P_fac
+        ext = self.solver._solver
+        ext.update_data_vec(q=q, l=l, u=u)
+        ext.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
+
+    def solve(self):
+        """``(x, y, info)`` of one OSQP solve (``x``/``y`` scaled as OSQP sees the problem:
+        :meth:`unscale` them; ``info`` OSQP's own info object)."""
+        ext = self.solver._solver
+        ext.solve()
+        return ext.solution.x, ext.solution.y, ext.info
 
     def warm_start(self, x, y) -> None:
         if self.scaling is None:
@@ -630,9 +643,8 @@ class FootstepMPC:
                 pat.warm_start(x=z, y=y_guess)
             ok = False
             if rescues == 0:
-                res = pat.solver.solve(raise_error=False)   # the status is checked below
-                res_x, res_y = pat.unscale(res.x, res.y)
-                info = res.info
+                res_x, res_y, info = pat.solve()                 # the status is checked below
+                res_x, res_y = pat.unscale(res_x, res_y)
                 solve_time += info.solve_time + info.polish_time
                 if fresh:
                     setup_time += info.setup_time

@@ -16,7 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .references import SOLO12_HEIGHT, SOLO12_SHOULDERS, arc_displacement, rotate_xy
+from . import _native
+from .references import SOLO12_HEIGHT, SOLO12_SHOULDERS
 
 __all__ = ["footholds_unchecked", "heuristic_footholds"]
 
@@ -99,15 +100,8 @@ def heuristic_footholds(
 def footholds_unchecked(base, yaw, v, wz, cmd, sh, ts, tr, height, k, max_offset, g) -> np.ndarray:
     """:func:`heuristic_footholds` on validated inputs: float arrays ``base (2|3,)``,
     ``v (2|3,)``, ``cmd (3,)``, ``sh (4, 2)``, ``ts (4,)``, ``tr (..., 4)`` (the controller
-    calls it directly once its inputs are known to be valid)."""
-    v_h = rotate_xy(-float(yaw), v[:2])  # measured velocity, horizontal frame
-    v_cmd = cmd[:2]
-    w_cmd = cmd[2]
-    cross = np.array([v_h[1] * w_cmd, -v_h[0] * w_cmd])  # (v × ω_cmd)_xy, ω_cmd = (0, 0, w_cmd)
-    offset = (0.5 * ts)[:, None] * v_h + k * (v_h - v_cmd) + 0.5 * np.sqrt(height / g) * cross
-    offset = np.clip(offset, -max_offset, max_offset)
-    local = sh + offset  # (4, 2) horizontal frame at touchdown
-    # Base motion over the remaining swing at the measured constant twist (horizontal frame now).
-    disp = arc_displacement(0.0, v_h, float(wz), tr)  # (..., 4, 2)
-    local = disp + rotate_xy(float(wz) * tr, local)
-    return base[:2] + rotate_xy(float(yaw), local)
+    calls it directly once its inputs are known to be valid). One compiled call
+    (``mpc/_native.c``: the formula of the module docstring per foot and touchdown; numpy
+    spent ≈ 85 µs on its ~30 small operations)."""
+    return _native.footholds(base, float(yaw), v, float(wz), cmd, sh, ts, tr, float(height), float(k),
+                             float(max_offset), float(g))

@@ -64,6 +64,13 @@ class MPCParams:
         ``python -m benchmarks.bench_mpc``); RTI and fixed budgets are unaffected.
     :param check_termination: ADMM iterations between OSQP's termination checks, >= 1
         (OSQP's default 25 lets a QP that converged at 30 run to 50).
+    :param rho: OSQP's initial ADMM step size ``rho``, > 0 (adapted every 25 iterations from
+        there). 0.5 rather than OSQP's 0.1: in the env's trot (ADMM iterations, which do not
+        depend on the machine) the force QP took 67 → 51 on average with the zero action
+        (seeds 101–104; 90th percentile 150 → 95, worst 405 → 230) and 75 → 62 under the
+        expert (seeds 101–102), whose footstep solves took 50 → 44 (worst 985 → 280); the env
+        steps 5 % faster. 0.3 gave the same means but made the slowest SQP of the crocoddyl
+        cross-check (bounding, seed 0, no freeze term: 390 SQP iterations at 0.1) need 714.
     :param polishing: OSQP solution polishing.
     :param max_osqp_iter: OSQP iteration cap per QP.
     :param sqp_tol: SQP stops when the largest change of the primal iterate is below this.
@@ -121,6 +128,7 @@ class MPCParams:
     eps_abs: float = 1e-5
     eps_rel: float = 1e-4
     check_termination: int = 5
+    rho: float = 0.5
     polishing: bool = False
     max_osqp_iter: int = 4000
     sqp_tol: float = 1e-6
@@ -164,6 +172,8 @@ class MPCParams:
             raise ValueError(f"MPCParams.qp_rescue must be 'clarabel' or None, got {self.qp_rescue!r}")
         if self.osqp_warm_start not in ("workspace", "shifted"):
             raise ValueError(f"MPCParams.osqp_warm_start must be 'workspace' or 'shifted', got {self.osqp_warm_start!r}")
+        if not (np.isfinite(self.rho) and self.rho > 0):
+            raise ValueError(f"MPCParams.rho must be a finite value > 0, got {self.rho}")
         if int(self.check_termination) < 1:
             raise ValueError(f"MPCParams.check_termination must be >= 1, got {self.check_termination}")
         if self.reach is not None:

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import _native
+
 __all__ = [
     "SOLO12_HEIGHT",
     "SOLO12_SHOULDERS",
@@ -145,17 +147,6 @@ def build_reference(
 def reference_unchecked(p0, yaw0, cmd, n, dt, height, sh, v_shift_gain):
     """:func:`build_reference` on validated inputs: float arrays ``p0 (2|3,)``,
     ``cmd (3,)``, ``sh (4, 2)`` and an int ``n`` (the controller calls it directly once
-    its inputs are known to be valid)."""
-    vx, vy, wz = cmd
-    t = np.arange(n + 1) * float(dt)
-    yaw = float(yaw0) + wz * t
-    xy = p0[:2] + arc_displacement(float(yaw0), np.array([vx, vy]), wz, t)
-    v_xy = rotate_xy(yaw, np.array([vx, vy]))
-    x_ref = np.zeros((n + 1, 12))
-    x_ref[:, 0:2] = xy
-    x_ref[:, 2] = height
-    x_ref[:, 5] = yaw
-    x_ref[:, 6:8] = v_xy
-    x_ref[:, 11] = wz
-    shoulders = xy[:, None, :] + rotate_xy(yaw[:, None], sh[None, :, :]) + v_shift_gain * v_xy[:, None, :]
-    return x_ref, shoulders
+    its inputs are known to be valid). One compiled call (``mpc/_native.c``, the same
+    formulas node by node: numpy spent ≈ 75 µs a cycle on their ~25 small operations)."""
+    return _native.reference(p0, float(yaw0), cmd, int(n), float(dt), float(height), sh, float(v_shift_gain))

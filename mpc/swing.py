@@ -11,14 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import _native
+
 __all__ = ["SwingTrajectory"]
 
 _N = 4
-#: Quintic with zero final velocity/acceleration: [c3, c4, c5]·τ^(3,4,5) = K @ [Δp, v0·τ, a0·τ²].
-_K_QUINTIC = 0.5 * np.array([[20.0, -12.0, -3.0], [-30.0, 16.0, 3.0], [12.0, -6.0, -1.0]])
-_POW_345 = np.array([3.0, 4.0, 5.0])[None, :, None]
-#: Derivative of the coefficient vector: (D c)_j = (j+1)·c_(j+1).
-_D_POLY = np.diag(np.arange(1.0, 6.0), k=1)
 
 
 def _arr(value, shape: tuple[int, ...], name: str) -> np.ndarray:
@@ -65,8 +62,6 @@ class SwingTrajectory:
         self.target = np.zeros((_N, 2))
         self.z_ground = np.zeros(_N)
         self.planned = np.zeros(_N, dtype=bool)
-        self._powers = np.arange(6, dtype=float)
-        self._update_cache()
 
     def replan(
         self,
@@ -112,37 +107,16 @@ class SwingTrajectory:
                 raise ValueError(f"foot_radius must be a finite value >= 0, got {foot_radius}")
             self.foot_radius = float(foot_radius)
 
-        tau = np.maximum(T - te, 0.0)
-        short = tau < self.min_remaining
-        ts = np.where(short, 1.0, tau)[:, None, None]  # safe divisor
-        # c3..c5 = K @ [d, v0·τ, a0·τ²] / τ^(3,4,5)  (zero final velocity and acceleration)
-        rhs = np.stack((pf - p0, v0 * ts[:, 0], a0 * ts[:, 0] ** 2), axis=1)  # (4, 3, 2)
-        c = np.empty((_N, 6, 2))
-        c[:, 0] = p0
-        c[:, 1] = v0
-        c[:, 2] = 0.5 * a0
-        c[:, 3:] = np.matmul(_K_QUINTIC, rhs) / ts ** _POW_345
-        c[short] = 0.0
-        c[short, 0] = pf[short]
-
+        # One compiled call (mpc/_native.c): c3..c5 = K·[Δp, v0·τ, a0·τ²]/τ^(3,4,5) per foot,
+        # the foot put on the target where τ < min_remaining (no 1/τ⁵ blow-up).
+        c, tau = _native.swing_fit(te, T, p0, v0, a0, pf, self.min_remaining)
         self.coeffs[m] = c[m]
         self.t0[m] = te[m]
-        self.tau[m] = np.where(short, 0.0, tau)[m]
+        self.tau[m] = tau[m]
         self.t_total[m] = T[m]
         self.target[m] = pf[m]
         self.z_ground[m] = zg[m]
         self.planned |= m
-        self._update_cache()
-
-    def _update_cache(self) -> None:
-        """Derived arrays used by :meth:`evaluate` (unplanned feet give zeros)."""
-        c = np.where(self.planned[:, None, None], self.coeffs, 0.0)
-        dc = np.matmul(_D_POLY, c)
-        self._stacked = np.concatenate((c, dc, np.matmul(_D_POLY, dc)), axis=2)  # (4, 6, 6): pos | vel | acc
-        ok = self.planned & (self.t_total > 0)
-        self._T_safe = np.where(ok, self.t_total, 1.0)
-        self._kz = np.where(ok, 64.0 * self.apex / self._T_safe**6, 0.0)
-        self._z_offset = np.where(self.planned, self.z_ground + self.foot_radius, 0.0)
 
     def evaluate(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Position, velocity and acceleration of all feet at swing times ``t``.
@@ -154,19 +128,8 @@ class SwingTrajectory:
             ``(M, 4)`` for M instants at once (the controller evaluates a whole MPC node).
         :returns: ``pos``, ``vel``, ``acc``, each ``(4, 3)`` (or ``(M, 4, 3)``).
         """
-        t = np.asarray(t, dtype=float)
-        s = np.minimum(np.maximum(t - self.t0, 0.0), self.tau)
-        # one batched product gives xy position, velocity and acceleration
-        xy = np.einsum("...fj,fjk->...fk", s[..., None] ** self._powers, self._stacked)
-        T = self._T_safe
-        tz = np.minimum(np.maximum(t, 0.0), T)
-        u = tz * (T - tz)  # z = h·u³/(T/2)⁶ = k·u³
-        du = T - 2.0 * tz
-        k = self._kz
-        u2 = u * u
-        out = np.empty((3,) + xy.shape[:-1] + (3,))
-        out[..., :2] = np.moveaxis(xy.reshape(xy.shape[:-1] + (3, 2)), -2, 0)
-        out[0, ..., 2] = self._z_offset + k * u2 * u
-        out[1, ..., 2] = 3.0 * k * u2 * du
-        out[2, ..., 2] = 6.0 * k * u * (du * du - u)
-        return out[0], out[1], out[2]
+        # One compiled call (mpc/_native.c; numpy spent ≈ 45 µs on the ~20 small operations of
+        # the same arithmetic): xy by Horner on the quintic in the clipped local time,
+        # z = z0 + k·u³ with u = t(T − t) on the clipped swing time, k = h/(T/2)⁶.
+        return _native.swing_evaluate(self.coeffs, self.t0, self.tau, self.t_total, self.z_ground,
+                                      self.planned, self.apex, self.foot_radius, t)

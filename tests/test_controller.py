@@ -75,18 +75,20 @@ def test_stand_static_gait_drift():
 def test_osqp_failure_uses_fallback_and_is_counted(monkeypatch):
     import mpc.footstep_mpc as fm
 
+    from tests.test_mpc import _info_copy
+
     calls = {"n": 0}
-    original = fm.osqp.OSQP.solve
+    original = fm._Pattern.solve
 
-    def flaky(self, *args, **kwargs):
+    def flaky(self):
         calls["n"] += 1
-        res = original(self, *args, **kwargs)
+        x, y, info = original(self)
         if calls["n"] % 7 == 0:          # every 7th QP "fails"
-            res.info.status_val = fm.osqp.SolverStatus.OSQP_MAX_ITER_REACHED
-            res.info.status = "maximum iterations reached"
-        return res
+            info = _info_copy(info, status_val=fm.osqp.SolverStatus.OSQP_MAX_ITER_REACHED,
+                              status="maximum iterations reached")
+        return x, y, info
 
-    monkeypatch.setattr(fm.osqp.OSQP, "solve", flaky)
+    monkeypatch.setattr(fm._Pattern, "solve", flaky)
     s = run_walk(planner="heuristic", command=(0.2, 0, 0), duration=2.0).summary
     assert s["mpc_failures"] == pytest.approx(s["mpc_solves"] / 7, abs=1)
     assert not s["fell"]
@@ -217,7 +219,7 @@ def _leg_torques_numpy(foot_pos, foot_vel, jac, g, pos_ref, vel_ref, stance_forc
 def test_leg_torques_equal_the_numpy_control_law():
     """The compiled 1 kHz control law gives the numpy one's torques (swing PD, stance force,
     Jᵀf + g, per-leg scaling, clip) to rounding, on random legs half of which saturate."""
-    from envs._native import leg_torques
+    from mpc._native import leg_torques
 
     rng = np.random.default_rng(5)
     saturated = 0
@@ -241,7 +243,7 @@ def test_saturating_legs_keep_their_force_direction():
     """A leg whose Jᵀf + g(q) exceeds the torque limit is scaled as a whole (gravity kept),
     not clipped joint by joint: its task-space torque keeps its direction, and every joint is
     within the limit with the most saturated one at it."""
-    from envs._native import leg_torques
+    from mpc._native import leg_torques
 
     rng = np.random.default_rng(3)
     lim = 2.7

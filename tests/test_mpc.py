@@ -374,20 +374,28 @@ def test_forced_failure_cold_fallback(mode):
     assert plan2.fallback and mpc.stats["failures"] == 2
 
 
+def _info_copy(info, **changes):
+    """OSQP's info as a namespace, with some fields changed (the compiled object is read-only)."""
+    from types import SimpleNamespace
+
+    fields = ("status", "status_val", "iter", "setup_time", "solve_time", "update_time", "polish_time")
+    return SimpleNamespace(**{k: getattr(info, k) for k in fields} | changes)
+
+
 def _break_osqp(monkeypatch, how):
     """Make every OSQP solve fail: status 'maximum iterations reached', or NaN solution."""
-    real_solve = osqp.OSQP.solve
+    import mpc.footstep_mpc as fm
 
-    def broken(self, *args, **kwargs):
-        res = real_solve(self, *args, **kwargs)
+    real_solve = fm._Pattern.solve
+
+    def broken(self):
+        x, y, info = real_solve(self)
         if how == "status":
-            res.info.status_val = osqp.SolverStatus.OSQP_MAX_ITER_REACHED
-            res.info.status = "maximum iterations reached (forced)"
-        else:
-            res.x = np.full_like(res.x, np.nan)
-        return res
+            return x, y, _info_copy(info, status_val=osqp.SolverStatus.OSQP_MAX_ITER_REACHED,
+                                    status="maximum iterations reached (forced)")
+        return np.full_like(x, np.nan), y, info
 
-    monkeypatch.setattr(osqp.OSQP, "solve", broken)
+    monkeypatch.setattr(fm._Pattern, "solve", broken)
 
 
 @pytest.mark.parametrize("mode", MODES)
@@ -513,3 +521,47 @@ def test_non_converged_sqp_falls_back_and_is_counted():
     np.testing.assert_allclose(plan.forces[:-1], first.forces[1:] * plan.contacts[:-1, :, None])
     kept = FootstepMPC(params.replace(sqp_fallback=False)).solve(x0, sh[0], gait, x_ref, sh, max_iterations=3)
     assert not kept.fallback and not kept.converged
+
+
+def test_direct_osqp_calls_equal_the_osqp_interface(monkeypatch):
+    """``_Pattern.update`` / ``solve`` call OSQP's compiled solver directly (the interface's
+    overhead is ≈ 60 µs a cycle); through ``osqp.OSQP.update`` / ``solve`` the same sequence of
+    warm-started solves (a nudged problem each time, both friction modes, footstep RTI and
+    force MPC) gives bit-identical plans and ADMM iterations."""
+    import mpc.footstep_mpc as fm
+
+    def interface_update(self, q, l, u, Ax, Px=None):
+        if self.scaling is not None:
+            q, l, u = self._scale_vectors(q, l, u)
+            Ax = Ax * self.A_fac
+            Px = None if Px is None else Px * self.P_fac
+        kwargs = dict(q=q, l=l, u=u, Ax=Ax) if Px is None else dict(q=q, l=l, u=u, Ax=Ax, Px=Px)
+        self.solver.update(**kwargs)
+
+    def interface_solve(self):
+        res = self.solver.solve(raise_error=False)
+        return res.x, res.y, res.info
+
+    def run(optimize, mode):
+        planner = FootstepMPC(MPCParams(friction=mode, optimize_footsteps=optimize))
+        prob = rest_problem((0.3, 0.1, 0.2))
+        plans = []
+        for k in range(6):
+            prob = _nudged(prob, 0.01 * (k + 1))
+            holds = None if optimize else np.broadcast_to(prob["feet"], (len(gait_structure(prob["gait"])[1]), 4, 2))
+            plans.append(planner.solve(prob["x0"], prob["feet"], prob["gait"], prob["x_ref"],
+                                       prob["shoulders"], footholds=holds))
+        return plans
+
+    for optimize in (True, False):
+        for mode in MODES:
+            direct = run(optimize, mode)
+            with monkeypatch.context() as m:
+                m.setattr(fm._Pattern, "update", interface_update)
+                m.setattr(fm._Pattern, "solve", interface_solve)
+                via_interface = run(optimize, mode)
+            for a, b in zip(direct, via_interface):
+                assert a.osqp_iterations == b.osqp_iterations > 0
+                np.testing.assert_array_equal(a.forces, b.forces)
+                np.testing.assert_array_equal(a.states, b.states)
+                np.testing.assert_array_equal(a.footholds, b.footholds)

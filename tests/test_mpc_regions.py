@@ -389,7 +389,9 @@ def _reference_plans(mpc_cls, params_cls):
     out = {}
     for friction in ("penalty", "constraint"):
         for it in (1, 3):
-            mpc = mpc_cls(params_cls(friction=friction))
+            # rho 0.1, OSQP's default, with which the reference was recorded (the problem is
+            # what this guards; a different rho moves plans within the solver tolerance)
+            mpc = mpc_cls(params_cls(friction=friction, rho=0.1))
             for seed in range(8):
                 prob = random_problem(seed)
                 plan = mpc.solve(prob["x0"], prob["feet"], prob["gait"], prob["x_ref"], prob["shoulders"],
@@ -406,7 +408,7 @@ def _reference_plans(mpc_cls, params_cls):
 def test_no_regions_same_plan_as_before():
     """``tests/data/mpc_no_regions_reference.npz`` holds the plans of commit 2ade8ff (the
     code before regions) on random problems; the plans without regions must be the same:
-    cost to 1e-12, arrays to 1e-9 (host rounding), the same ADMM iterations. (Regenerate only when the
+    cost to 1e-10, arrays to 1e-9 (host rounding), the same ADMM iterations. (Regenerate only when the
     problem of §1–§10 changes on purpose: ``np.savez(REFERENCE, **_reference_plans(
     FootstepMPC, MPCParams))``.)"""
     ref = np.load(REFERENCE)
@@ -414,7 +416,9 @@ def test_no_regions_same_plan_as_before():
     assert set(ref.files) == set(new)
     for key in ref.files:
         if key.endswith("_cost"):
-            assert float(new[key]) == pytest.approx(float(ref[key]), rel=1e-12, abs=0), key
+            # 1e-10: the references (x_ref, shoulders) are built in C since (mpc/_native.c),
+            # equal to numpy's to the last bit or two, which moves costs by ~3e-12
+            assert float(new[key]) == pytest.approx(float(ref[key]), rel=1e-10, abs=0), key
         else:
             # 1e-9, not 1e-12: another CPU type rounds BLAS and OSQP's kernels differently
             # (4e-12 on a VM of the same code), a change of the problem moves plans by far more

@@ -141,6 +141,21 @@ def test_bad_constructor_arguments(kwargs, field):
         Solo12Sim(**kwargs)
 
 
+def test_step_applies_torques_clipped_to_the_limit():
+    """Torques beyond ±torque_limit act as the limit: two sims, one given 10× the limit and
+    one the limit itself, stay bit-identical; a list is accepted like an array."""
+    with Solo12Sim(torque_limit=2.0) as a, Solo12Sim(torque_limit=2.0) as b:
+        a.reset(), b.reset()
+        sign = np.tile([1.0, -1.0, 1.0], 4)
+        for _ in range(20):
+            a.step(20.0 * sign)
+            b.step((2.0 * sign).tolist())
+        sa, sb = a.state(), b.state()
+        np.testing.assert_array_equal(sa.q, sb.q)
+        np.testing.assert_array_equal(sa.dq, sb.dq)
+        assert np.abs(sa.q - b.reset().q).max() > 1e-3   # the torques did move the joints
+
+
 def test_bad_call_arguments(sim):
     with pytest.raises(ValueError, match="impulse"):
         sim.apply_push([math.nan, 0.0])
@@ -154,6 +169,14 @@ def test_bad_call_arguments(sim):
         sim.step(np.zeros(11))
     with pytest.raises(ValueError, match="tau"):
         sim.step(np.full(12, math.nan))
+    for bad in (np.zeros((1, 12)), np.zeros((4, 3)), [0.0] * 13):
+        with pytest.raises(ValueError, match=r"tau must have shape \(12,\)"):
+            sim.step(bad)
+    for i in (0, 5, 11):                               # a NaN anywhere, beside in-range values
+        tau = np.zeros(12)
+        tau[i] = math.nan
+        with pytest.raises(ValueError, match="tau must be finite"):
+            sim.step(tau)
     with pytest.raises(ValueError, match="base_quat"):
         sim.reset(base_quat=(0, 0, 0, 0))
     with pytest.raises(ValueError, match="q"):

@@ -23,7 +23,7 @@ from .. import DEFAULT_EPISODE_SECONDS
 from ..controller import COMMAND_LIMITS, ControllerConfig, LocomotionController
 from ..kinematics import Kinematics, yaw_from_quat
 from ..robot_model import STANDING_Q
-from ..sim import MAX_PUSH_IMPULSE, Solo12Sim
+from ..sim import MAX_PUSH_IMPULSE, STATE_SLICES, Solo12Sim
 from ..terrain import KINDS as TERRAINS
 from ..terrain import Terrain
 from ..validation import check_range, check_scalar, check_vector, is_real_number
@@ -621,14 +621,11 @@ class Solo12FootstepEnv(gym.Env):
             return int(round(events[i][0] / dt)) if i < len(events) else never
 
         next_push, next_change = tick_of(pushes, self._push_idx), tick_of(changes, self._change_idx)
-        quat = np.empty((n_ticks, 4))
-        lin = np.empty((n_ticks, 3))
-        wz = np.empty(n_ticks)
+        states = np.empty((n_ticks, 37))       # SimState.vector of each tick (one copy)
         com_z = np.empty(n_ticks)
         foot_v = np.empty((n_ticks, 4, 2))
         stance = np.empty((n_ticks, 4), dtype=bool)
         tau_log = np.empty((n_ticks, 12))
-        dq = np.empty((n_ticks, 12))
         cmd = np.empty((n_ticks, 3))
         foot_z = np.empty((n_ticks, 4))
         applied = []
@@ -651,14 +648,11 @@ class Solo12FootstepEnv(gym.Env):
             tau = ctrl.step(state)
             j = n - 1
             kin = ctrl.kin
-            quat[j] = state.base_quat
-            lin[j] = state.base_lin_vel
-            wz[j] = state.base_ang_vel[2]
+            states[j] = state.vector
             com_z[j] = kin.com[2]
             foot_v[j] = kin.foot_vel[:, :2]
             stance[j] = ctrl.stance
             tau_log[j] = tau
-            dq[j] = state.dq
             cmd[j] = ctrl.current_command()
             foot_z[j] = kin.foot_pos[:, 2]
             sim.step(tau)
@@ -672,10 +666,13 @@ class Solo12FootstepEnv(gym.Env):
         self._state = state
         sl = slice(0, n)
         saturated = np.abs(tau_log[sl]) >= self.controller_config.torque_limit - 1e-9
+        states = states[sl]
+        dq = states[:, STATE_SLICES["dq"]]
         return {"fall_cause": fall_cause(sim, state.base_pos, state.base_quat) if fallen else None,
                 "torque_saturation": float(saturated.mean()) if n else 0.0,
-                "quat": quat[sl], "lin": lin[sl], "wz": wz[sl], "com_z": com_z[sl],
-                "foot_v": foot_v[sl], "stance": stance[sl], "power": np.abs(tau_log[sl] * dq[sl]).sum(axis=1),
+                "quat": states[:, STATE_SLICES["base_quat"]], "lin": states[:, STATE_SLICES["base_lin_vel"]],
+                "wz": states[:, STATE_SLICES["base_ang_vel"].start + 2], "com_z": com_z[sl],
+                "foot_v": foot_v[sl], "stance": stance[sl], "power": np.abs(tau_log[sl] * dq).sum(axis=1),
                 "cmd": cmd[sl], "foot_z": foot_z[sl],
                 "pushes": tuple(applied), "fallen": fallen, "ticks": n}
 
