@@ -428,8 +428,10 @@ class LocomotionController:
             self._update_kinematics(state)
         self.tick += 1
         self.time = self.tick * cfg.dt
-        # NaN fails every comparison, so one max() catches both a NaN and a runaway joint.
-        if self.fault or not (np.abs(state.dq).max() <= cfg.fault_joint_speed):
+        # On Python floats (a third of numpy's cost on 12 values); max() can skip a NaN, the
+        # sum cannot, so the test catches both a NaN and a runaway joint.
+        dq = state.dq.tolist()
+        if self.fault or not (max(map(abs, dq)) <= cfg.fault_joint_speed and math.isfinite(sum(dq))):
             if not self.fault:
                 self.fault = True
                 self.stats.faults += 1

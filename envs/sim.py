@@ -28,6 +28,7 @@ from envs.robot_model import (
     urdf_path,
 )
 from envs.validation import check_scalar
+from mpc._native import state_vector
 
 if TYPE_CHECKING:
     from envs.terrain import Terrain
@@ -400,11 +401,9 @@ class Solo12Sim:
         robot = self._robot
         pos, quat = p.getBasePositionAndOrientation(robot, physicsClientId=cid)
         lin, ang = p.getBaseVelocity(robot, physicsClientId=cid)
-        # zip(*) transposes the per-joint tuples in C, no Python loop per joint.
-        q, dq, _, _ = zip(*p.getJointStates(robot, ACTUATED_JOINTS, physicsClientId=cid))
-        # One array built from the concatenated tuples, handed out as views: one conversion
-        # per tick instead of six (the state is read every physics step).
-        flat = np.array(pos + quat + lin + ang + q + dq)
+        # PyBullet's tuples straight into one array (compiled, mpc/_native.c), handed out as
+        # views: the state is read every physics step.
+        flat = state_vector(pos, quat, lin, ang, p.getJointStates(robot, ACTUATED_JOINTS, physicsClientId=cid))
         sl = STATE_SLICES
         return SimState(base_pos=flat[sl["base_pos"]], base_quat=flat[sl["base_quat"]],
                         base_lin_vel=flat[sl["base_lin_vel"]], base_ang_vel=flat[sl["base_ang_vel"]],

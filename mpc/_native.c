@@ -15,6 +15,8 @@
  *   swing_evaluate(coeffs, t0, tau, t_total, z_ground, planned, apex, foot_radius, t)
  *       -> (pos, vel, acc)   (mpc.swing.SwingTrajectory: its fit and the references of a
  *       whole MPC node)
+ *   state_vector(base_pos, base_quat, lin_vel, ang_vel, joint_states) -> (37,)
+ *       (envs.sim.Solo12Sim.state: PyBullet's tuples as one array)
  *
  * `model` is the flat float64 vector that envs.kinematics.Kinematics builds from the
  * pinocchio model at construction (layout below): the robot's numbers come from the URDF
@@ -438,7 +440,8 @@ static PyObject *footholds(PyObject *self, PyObject *const *args, Py_ssize_t nar
  *   -> (coeffs (4, 6, 2), tau (4,)): per foot the quintic x(s) = sum_j c_j s^j from the
  * current position, velocity and acceleration to the target with zero final velocity and
  * acceleration over the remaining tau = T - t; below min_remaining the foot is put on the
- * target (c_0 = target, tau = 0), which keeps 1/tau^5 out. */
+ * target (c_0 = target, tau = 0), which keeps 1/tau^5 out. A non-finite input raises
+ * ValueError naming it. */
 static PyObject *swing_fit(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     static const char *const names[] = {"t_elapsed", "t_total", "pos0", "vel0", "acc0", "target"};
     static const npy_intp sizes[] = {4, 4, 8, 8, 8, 8};
@@ -451,6 +454,15 @@ static PyObject *swing_fit(PyObject *self, PyObject *const *args, Py_ssize_t nar
     double min_remaining = PyFloat_AsDouble(args[6]);
     if (PyErr_Occurred()) return NULL;
     if (parse_arrays(args, in, types, sizes, names, 6) < 0) return NULL;
+    for (int i = 0; i < 6; i++) {
+        const double *x = DATA(in[i]);
+        for (npy_intp k = 0; k < sizes[i]; k++)
+            if (!isfinite(x[k])) {
+                PyErr_Format(PyExc_ValueError, "%s must be finite", names[i]);
+                release(in, 6);
+                return NULL;
+            }
+    }
     const double *te = DATA(in[0]), *T = DATA(in[1]), *p0 = DATA(in[2]), *v0 = DATA(in[3]);
     const double *a0 = DATA(in[4]), *pf = DATA(in[5]);
     npy_intp dc[3] = {4, 6, 2}, dt[1] = {4};
@@ -573,6 +585,76 @@ static PyObject *swing_evaluate(PyObject *self, PyObject *const *args, Py_ssize_
     return Py_BuildValue("(NNN)", out[0], out[1], out[2]);
 }
 
+/* ----------------------------------------------------------------------- simulator state */
+/* state_vector(base_pos, base_quat, lin_vel, ang_vel, joint_states) -> (37,): PyBullet's
+ * tuples (getBasePositionAndOrientation, getBaseVelocity, getJointStates: per joint
+ * (q, dq, reaction, torque)) as one float array [pos 3, quat 4, lin 3, ang 3, q 12, dq 12] */
+static int floats_into(PyObject *seq, Py_ssize_t n, double *out, const char *name) {
+    PyObject *fast = PySequence_Fast(seq, name);
+    if (fast == NULL) return -1;
+    if (PySequence_Fast_GET_SIZE(fast) != n) {
+        PyErr_Format(PyExc_ValueError, "%s must have %zd values, got %zd", name, n, PySequence_Fast_GET_SIZE(fast));
+        Py_DECREF(fast);
+        return -1;
+    }
+    PyObject **items = PySequence_Fast_ITEMS(fast);
+    for (Py_ssize_t i = 0; i < n; i++) {
+        out[i] = PyFloat_AsDouble(items[i]);
+        if (out[i] == -1.0 && PyErr_Occurred()) {
+            Py_DECREF(fast);
+            return -1;
+        }
+    }
+    Py_DECREF(fast);
+    return 0;
+}
+
+static PyObject *state_vector(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 5) {
+        PyErr_Format(PyExc_TypeError, "state_vector() takes 5 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    npy_intp d[1] = {37};
+    PyArrayObject *out = (PyArrayObject *)PyArray_SimpleNew(1, d, NPY_DOUBLE);
+    if (out == NULL) return NULL;
+    double *v = PyArray_DATA(out);
+    static const char *const names[] = {"base_pos", "base_quat", "lin_vel", "ang_vel"};
+    static const Py_ssize_t sizes[] = {3, 4, 3, 3};
+    double *at = v;
+    for (int i = 0; i < 4; i++) {
+        if (floats_into(args[i], sizes[i], at, names[i]) < 0) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        at += sizes[i];
+    }
+    PyObject *joints = PySequence_Fast(args[4], "joint_states");
+    if (joints == NULL || PySequence_Fast_GET_SIZE(joints) != 12) {
+        if (joints != NULL) PyErr_SetString(PyExc_ValueError, "joint_states must have 12 entries");
+        Py_XDECREF(joints);
+        Py_DECREF(out);
+        return NULL;
+    }
+    PyObject **items = PySequence_Fast_ITEMS(joints);
+    for (int j = 0; j < 12; j++) {
+        PyObject *js = items[j];
+        if (!PyTuple_Check(js) || PyTuple_GET_SIZE(js) < 2) {
+            PyErr_SetString(PyExc_ValueError, "joint_states entries must be (q, dq, ...) tuples");
+            Py_DECREF(joints);
+            Py_DECREF(out);
+            return NULL;
+        }
+        v[13 + j] = PyFloat_AsDouble(PyTuple_GET_ITEM(js, 0));
+        v[25 + j] = PyFloat_AsDouble(PyTuple_GET_ITEM(js, 1));
+    }
+    Py_DECREF(joints);
+    if (PyErr_Occurred()) {
+        Py_DECREF(out);
+        return NULL;
+    }
+    return (PyObject *)out;
+}
+
 static PyMethodDef methods[] = {
     {"kinematics", (PyCFunction)(void (*)(void))kinematics, METH_FASTCALL,
      "kinematics(model, base_pos, base_quat, q, base_lin_vel, base_ang_vel, dq) -> "
@@ -584,6 +666,8 @@ static PyMethodDef methods[] = {
      "reference(p0, yaw0, cmd, n, dt, height, shoulders, v_shift_gain) -> (x_ref (n+1, 12), shoulders (n+1, 4, 2))"},
     {"footholds", (PyCFunction)(void (*)(void))footholds, METH_FASTCALL,
      "footholds(base, yaw, v, wz, cmd, shoulders, t_stance, t_remaining, height, k, max_offset, g) -> (..., 4, 2)"},
+    {"state_vector", (PyCFunction)(void (*)(void))state_vector, METH_FASTCALL,
+     "state_vector(base_pos, base_quat, lin_vel, ang_vel, joint_states) -> (37,)"},
     {"swing_fit", (PyCFunction)(void (*)(void))swing_fit, METH_FASTCALL,
      "swing_fit(t_elapsed, t_total, pos0, vel0, acc0, target, min_remaining) -> (coeffs (4, 6, 2), tau (4,))"},
     {"swing_evaluate", (PyCFunction)(void (*)(void))swing_evaluate, METH_FASTCALL,

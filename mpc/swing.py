@@ -19,14 +19,14 @@ _N = 4
 
 
 def _arr(value, shape: tuple[int, ...], name: str) -> np.ndarray:
+    """``value`` as a float array of ``shape`` (broadcast if it must be); finiteness is
+    checked by the fit itself (``mpc._native.swing_fit``), one pass in C."""
     arr = np.asarray(value, dtype=float)
     if arr.shape != shape:
         try:
             arr = np.broadcast_to(arr, shape)
         except ValueError as exc:
             raise ValueError(f"{name} must have shape {shape} (or broadcast to it), got {arr.shape}") from exc
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{name} must be finite")
     return arr
 
 
@@ -98,18 +98,20 @@ class SwingTrajectory:
         a0 = _arr(acc0, (_N, 2), "acc0")
         pf = _arr(target, (_N, 2), "target")
         zg = _arr(z0, (_N,), "z0")
+        if not np.isfinite(zg).all():
+            raise ValueError("z0 must be finite")
         if (te < 0).any() and (te[m] < 0).any():
             raise ValueError(f"t_elapsed must be >= 0, got {te.tolist()}")
         if (T <= 0).any() and (T[m] <= 0).any():
             raise ValueError(f"t_total must be > 0 for the replanned feet, got {T.tolist()}")
-        if foot_radius is not None:
-            if not np.isfinite(foot_radius) or foot_radius < 0:
-                raise ValueError(f"foot_radius must be a finite value >= 0, got {foot_radius}")
-            self.foot_radius = float(foot_radius)
+        if foot_radius is not None and (not np.isfinite(foot_radius) or foot_radius < 0):
+            raise ValueError(f"foot_radius must be a finite value >= 0, got {foot_radius}")
 
         # One compiled call (mpc/_native.c): c3..c5 = K·[Δp, v0·τ, a0·τ²]/τ^(3,4,5) per foot,
         # the foot put on the target where τ < min_remaining (no 1/τ⁵ blow-up).
         c, tau = _native.swing_fit(te, T, p0, v0, a0, pf, self.min_remaining)
+        if foot_radius is not None:
+            self.foot_radius = float(foot_radius)
         self.coeffs[m] = c[m]
         self.t0[m] = te[m]
         self.tau[m] = tau[m]

@@ -266,3 +266,34 @@ def test_saturating_legs_keep_their_force_direction():
                 assert np.abs(tau[sl]).max() == pytest.approx(lim)
             else:
                 assert s == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("joint", [0, 7, 11])
+@pytest.mark.parametrize("bad", ["nan", "fast"])
+def test_a_bad_joint_state_latches_pure_damping(joint, bad):
+    """A NaN joint velocity anywhere, or a joint faster than ``fault_joint_speed``, switches
+    the controller to ``τ = −Kd_damp·q̇`` (NaN as 0) for good, counted once."""
+    import dataclasses
+
+    from envs.kinematics import Kinematics
+    from envs.sim import Solo12Sim
+
+    cfg = ControllerConfig()
+    with Solo12Sim() as sim:
+        state = sim.reset()
+        ctrl = LocomotionController(cfg, Kinematics())
+        ctrl.reset(state)
+        for _ in range(30):                            # walking normally first
+            tau = ctrl.step(state)
+            sim.step(tau)
+            state = sim.state()
+        assert not ctrl.fault and np.abs(tau).max() > 0.1
+        dq = state.dq.copy()
+        dq[joint] = np.nan if bad == "nan" else 1.01 * cfg.fault_joint_speed
+        tau = ctrl.step(dataclasses.replace(state, dq=dq))
+        assert ctrl.fault and ctrl.stats.faults == 1
+        expected = np.clip(-cfg.kd_damp * np.nan_to_num(dq), -cfg.torque_limit, cfg.torque_limit)
+        np.testing.assert_array_equal(tau, expected)
+        tau = ctrl.step(state)                         # latched: a sane state stays damped
+        np.testing.assert_array_equal(tau, np.clip(-cfg.kd_damp * state.dq, -cfg.torque_limit, cfg.torque_limit))
+        assert ctrl.stats.faults == 1

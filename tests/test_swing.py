@@ -143,5 +143,15 @@ def test_errors():
         sw.replan(np.zeros(4), T, np.zeros((4, 3)), v0, a0, pf, ALL)
     with pytest.raises(ValueError, match=r"t_elapsed must be >= 0"):
         sw.replan(-np.ones(4), T, p0, v0, a0, pf, ALL)
+    before = sw.coeffs.copy()
+    for k, name in enumerate(("pos0", "vel0", "acc0", "target")):
+        args = [p0.copy(), v0.copy(), a0.copy(), pf.copy()]
+        args[k][2, 1] = np.nan
+        with pytest.raises(ValueError, match=f"{name} must be finite"):
+            sw.replan(np.zeros(4), T, *args, ALL, foot_radius=0.01)
+    with pytest.raises(ValueError, match="z0 must be finite"):
+        sw.replan(np.zeros(4), T, p0, v0, a0, pf, ALL, z0=np.inf)
+    np.testing.assert_array_equal(sw.coeffs, before)          # a refused replan changes nothing
+    assert sw.foot_radius == 0.0
     # a masked-out foot may carry junk timing
     sw.replan(np.array([0, -1, 0, 0.0]), np.array([0.16, 0, 0.16, 0.16]), p0, v0, a0, pf, np.array([1, 0, 1, 1], bool))

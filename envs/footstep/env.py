@@ -623,11 +623,11 @@ class Solo12FootstepEnv(gym.Env):
         next_push, next_change = tick_of(pushes, self._push_idx), tick_of(changes, self._change_idx)
         states = np.empty((n_ticks, 37))       # SimState.vector of each tick (one copy)
         com_z = np.empty(n_ticks)
-        foot_v = np.empty((n_ticks, 4, 2))
+        foot_vel = np.empty((n_ticks, 4, 3))   # whole rows: no per-tick slicing
         stance = np.empty((n_ticks, 4), dtype=bool)
         tau_log = np.empty((n_ticks, 12))
         cmd = np.empty((n_ticks, 3))
-        foot_z = np.empty((n_ticks, 4))
+        foot_pos = np.empty((n_ticks, 4, 3))
         applied = []
         state = self._state
         fallen = False
@@ -650,11 +650,11 @@ class Solo12FootstepEnv(gym.Env):
             kin = ctrl.kin
             states[j] = state.vector
             com_z[j] = kin.com[2]
-            foot_v[j] = kin.foot_vel[:, :2]
+            foot_vel[j] = kin.foot_vel
             stance[j] = ctrl.stance
             tau_log[j] = tau
             cmd[j] = ctrl.current_command()
-            foot_z[j] = kin.foot_pos[:, 2]
+            foot_pos[j] = kin.foot_pos
             sim.step(tau)
             self._tick = tick + 1
             state = sim.state()
@@ -672,8 +672,8 @@ class Solo12FootstepEnv(gym.Env):
                 "torque_saturation": float(saturated.mean()) if n else 0.0,
                 "quat": states[:, STATE_SLICES["base_quat"]], "lin": states[:, STATE_SLICES["base_lin_vel"]],
                 "wz": states[:, STATE_SLICES["base_ang_vel"].start + 2], "com_z": com_z[sl],
-                "foot_v": foot_v[sl], "stance": stance[sl], "power": np.abs(tau_log[sl] * dq).sum(axis=1),
-                "cmd": cmd[sl], "foot_z": foot_z[sl],
+                "foot_v": foot_vel[sl, :, :2], "stance": stance[sl], "power": np.abs(tau_log[sl] * dq).sum(axis=1),
+                "cmd": cmd[sl], "foot_z": foot_pos[sl, :, 2],
                 "pushes": tuple(applied), "fallen": fallen, "ticks": n}
 
     # ======================================================================= decisions
