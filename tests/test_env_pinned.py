@@ -36,16 +36,20 @@ CASES = (
 HOST_REL = 1e-5
 
 #: name -> (sum of observations, sum of rewards, sha256 of everything). Re-pinned for the
-#: per-core speed work (foot kinematics read off the frame Jacobians, OSQP eps_rel 1e-4 with
-#: termination checks every 5 iterations for the unified-cost MPCs); before, the split env
-#: had given the same bits as the pre-split env module (1aea2f0) run beside it in one process.
+#: compiled kernels of mpc/_native.c (kinematics, leg torques, references, heuristic
+#: footholds, swing: equal to the numpy code to the last bits) and OSQP's rho 0.5 (the QPs'
+#: solutions move within the solver tolerance); the observation sums moved by < 1e-5
+#: relative with the kernels alone. Before: the per-core speed work of an earlier session
+#: (foot kinematics read off the frame Jacobians, OSQP eps_rel 1e-4 with termination checks
+#: every 5 iterations); before that, the split env had given the same bits as the pre-split
+#: env module (1aea2f0) run beside it in one process.
 PINNED = {
-    'zero-seed3': (-18.625178582897206, 6.750900960447084, '7427807f6d6ac36e8701f3d820fb1c2bec4147d836aaba0f86e5167c111af09f'),
-    'random-seed3': (-21.097834749205504, 5.885398078956693, '501303235002e748c06c84cc0464b6aaf397cf37dd2d0fc05745427f545bbedf'),
-    'zero-seed11-pushes': (-132.12572341941996, 9.362725096427376, '1bcc8efa8095ec1f3f2332d28e99931b91a43756eff37043386f192e31e1ad18'),
-    'random-seed11-pushes': (-81.07744306351742, 8.335016459451687, 'f0a17d37be2c080a6d1eea73020481afad3a3ed75c1a71d4cb9e0156c0d6e32a'),
-    'random-seed3-cycle': (63.377794753478156, 7.590646367860636, '032fde835d690711aaa8590368e539f2f041d6d4807daa284b8ac4ed447ce8e1'),
-    'zero-seed11-falls': (-65.70148755889386, 0.16574972508078023, '8cea3e4ffc429302764cff7074ef938ad9b0f41565fd82cd3ae9d58bd2117bf2'),
+    'zero-seed3': (-31.368493725294684, 6.55385756058264, 'c5a697662b434b415b5e07c9a44a7d1b12bfbfea66908e9899e4f1c97fc754cd'),
+    'random-seed3': (-18.33093449077569, 6.165645210782119, '5dc2394164366fac45f64132dedf6eeb7ed9a47cac34097664d9056f2c34b56b'),
+    'zero-seed11-pushes': (-115.78155882447027, 9.461392024913689, '03fe624607ec067b81b1b3a941aeef8ee827b85dd4285b79579c23a615a10266'),
+    'random-seed11-pushes': (-94.51016826579871, 7.803423730553024, '98ad4efa186a596e91123a3e6e52e5f113f4bc8d54e12641d2f17ebb4fa6ea85'),
+    'random-seed3-cycle': (63.26225171722763, 7.570455032465288, '618213486e5639e7f0555862991f5587d4a9eae33e29225b24c9abfa04dd4bc3'),
+    'zero-seed11-falls': (-70.50885857170215, 0.1581286188764306, '6c7fa81c175d66ebc9014af06c2ef55403087143083f7333e8daaa2b10ec3eda'),
 }
 
 
