@@ -16,9 +16,10 @@ from envs.footstep_env import Solo12FootstepEnv
 from envs.terrain import PLATFORM_HALF, make_terrain
 
 ZERO = np.zeros(8, dtype=np.float32)
-#: both front feet 0.1 m ahead of the nominal: on gaps at high difficulty FR misses the
-#: first strip (measured: the 6th decision, FR in the pit)
-FRONT_FORWARD = np.array([1, 0, 1, 0, 0, 0, 0, 0], dtype=np.float32)
+#: both front feet 0.07 m ahead of the nominal: on gaps at high difficulty FL misses the
+#: next strip (measured: the 7th decision, FL in the pit, as at 0.06 and 0.08 m; at the box
+#: edge, 0.1 m, FR's shin catches the strip's far edge one decision earlier, a "contact" fall)
+FRONT_FORWARD = np.array([0.7, 0, 0.7, 0, 0, 0, 0, 0], dtype=np.float32)
 
 
 def _scenario_without_terrain(scen: dict) -> dict:
