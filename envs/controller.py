@@ -44,7 +44,7 @@ from mpc.gait import GAIT_NAMES, GaitSchedule, make_gait
 from mpc._native import leg_torques
 from mpc.heuristic import footholds_unchecked, heuristic_footholds
 from mpc.params import MPCParams
-from mpc.references import build_reference, reference_unchecked, rotate_xy
+from mpc.references import build_reference, reference_unchecked
 from mpc.swing import SwingTrajectory
 
 from .kinematics import Kinematics, rpy_from_quat
@@ -382,7 +382,7 @@ class LocomotionController:
             controller's stays as the 1 kHz loop left it.
         """
         cfg = self.config
-        kin.update(state.base_pos, state.base_quat, state.q, state.base_lin_vel, state.base_ang_vel, state.dq)
+        kin.update_vector(state.vector)
         sched = copy.deepcopy(self.schedule)
         if self.tick > 0:
             sched.advance()
@@ -469,17 +469,17 @@ class LocomotionController:
         self._stance_force_cmd = -self.stance_forces
 
     def _update_kinematics(self, s: SimState) -> None:
-        self.kin.update(s.base_pos, s.base_quat, s.q, s.base_lin_vel, s.base_ang_vel, s.dq)
+        self.kin.update_vector(s.vector)
 
     def _mpc_cycle(self, state: SimState) -> None:
         cfg, kin, sched = self.config, self.kin, self.schedule
         if self.tick > 0:
             sched.advance()
         self._update_kinematics(state)
-        rpy = quat_to_rpy(state.base_quat)
-        x0 = np.concatenate([kin.com, rpy, state.base_lin_vel, state.base_ang_vel])
+        roll, pitch, yaw = rpy_from_quat(state.base_quat)
+        x0 = np.concatenate([kin.com, (roll, pitch, yaw), state.base_lin_vel, state.base_ang_vel])
         self.x0 = x0
-        if np.max(np.abs(rpy[:2])) > cfg.fault_tilt and not self.fault:
+        if max(abs(roll), abs(pitch)) > cfg.fault_tilt and not self.fault:
             self.fault = True
             self.stats.faults += 1
         contacts = sched.contacts_now()
@@ -644,14 +644,15 @@ class LocomotionController:
         if steps:
             # Touchdown times: the feet now in the air land at their own time (first step),
             # the later landings at their step node.
-            t_rem = np.array([np.full(4, k * cfg.mpc_dt) for k, _ in steps])
+            t_rem = np.repeat(np.array([k * cfg.mpc_dt for k, _ in steps])[:, None], 4, axis=1)
             t_rem[0] = np.where(swinging & (ttd > 0), ttd, t_rem[0])
             holds = self._footholds(x0, cmd, sched.stance_duration(), t_rem)
             first = steps[0][1] & swinging
             if self._external_targets is not None:      # footholds chosen outside (the env)
                 holds[0] = np.where(first[:, None], self._external_targets, holds[0])
             elif self._external_offsets is not None:    # offsets on the heuristic (the env)
-                moved = holds[0] + rotate_xy(x0[5], self._external_offsets)
+                c, s = math.cos(x0[5]), math.sin(x0[5])
+                moved = holds[0] + self._external_offsets @ np.array([[c, s], [-s, c]])   # R(yaw)·offset
                 holds[0] = np.where(first[:, None], moved, holds[0])
             new_targets[first] = holds[0, first]
             # A locked target is where the foot lands, whatever the planner says now; the force

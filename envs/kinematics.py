@@ -192,10 +192,24 @@ class Kinematics:
         :param base_lin_vel_world: (3,) base linear velocity, world frame.
         :param base_ang_vel_world: (3,) base angular velocity, world frame.
         :param dq: (12,) joint velocities.
+        :raises ValueError: naming a part of the wrong size.
         """
+        parts = []
+        for name, value, size in (("base_pos", base_pos, 3), ("base_quat", base_quat_xyzw, 4),
+                                  ("base_lin_vel", base_lin_vel_world, 3), ("base_ang_vel", base_ang_vel_world, 3),
+                                  ("q", q, 12), ("dq", dq, 12)):
+            arr = np.asarray(value, dtype=float).reshape(-1)
+            if arr.size != size:
+                raise ValueError(f"{name} must have {size} values, got {arr.size}")
+            parts.append(arr)
+        self.update_vector(np.concatenate(parts))
+
+    def update_vector(self, state_vector: np.ndarray) -> None:
+        """:meth:`update` from one (37,) array in :attr:`envs.sim.SimState.vector`'s layout
+        (base position, quaternion, linear and angular velocity, joint positions and
+        velocities): the controller's call every tick, one compiled call."""
         (self.foot_pos, self.foot_vel, self.leg_jacobians, self.gravity, self.com, self.rotation,
-         self.base_pos) = _native.kinematics(self._model_vector, base_pos, base_quat_xyzw, q,
-                                             base_lin_vel_world, base_ang_vel_world, dq)
+         self.base_pos) = _native.kinematics(self._model_vector, state_vector)
 
     def foot_pos_base(self) -> np.ndarray:
         """(4, 3) foot positions relative to the base, in the base frame (after update)."""

@@ -44,26 +44,53 @@ _FOOT_SLOT = np.full(_N_LINKS + 1, -1, dtype=int)
 _FOOT_SLOT[np.asarray(FOOT_LINKS) + 1] = np.arange(4)
 
 
-#: Where each :class:`SimState` field lies in ``SimState.vector``.
-STATE_SLICES = {"base_pos": slice(0, 3), "base_quat": slice(3, 7), "base_lin_vel": slice(7, 10),
-                "base_ang_vel": slice(10, 13), "q": slice(13, 25), "dq": slice(25, 37)}
+_POS, _QUAT, _LIN, _ANG, _Q, _DQ = (slice(0, 3), slice(3, 7), slice(7, 10), slice(10, 13),
+                                    slice(13, 25), slice(25, 37))
+#: Where each named part of a :class:`SimState` lies in ``SimState.vector``.
+STATE_SLICES = {"base_pos": _POS, "base_quat": _QUAT, "base_lin_vel": _LIN, "base_ang_vel": _ANG,
+                "q": _Q, "dq": _DQ}
 
 
 @dataclass(frozen=True, slots=True)
 class SimState:
-    """Robot state read from the simulator (world frame unless stated)."""
+    """Robot state read from the simulator (world frame unless stated): one (37,) array and
+    the time. The named parts are views of ``vector`` (:data:`STATE_SLICES`), taken when
+    read: building the state every physics step then costs two fields, not eight."""
 
-    base_pos: np.ndarray  #: (3,) base link position (m)
-    base_quat: np.ndarray  #: (4,) base orientation, x y z w
-    base_lin_vel: np.ndarray  #: (3,) base linear velocity, world frame (m/s)
-    base_ang_vel: np.ndarray  #: (3,) base angular velocity, world frame (rad/s)
-    q: np.ndarray  #: (12,) joint positions (rad)
-    dq: np.ndarray  #: (12,) joint velocities (rad/s)
-    t: float  #: simulated time since the last reset (s)
-    #: (37,) all of the above but ``t`` in one array, of which the fields are views: base
-    #: position, quaternion, linear and angular velocity, joint positions and velocities
-    #: (:data:`STATE_SLICES`; one copy logs a whole state)
+    #: (37,) base position, quaternion, linear and angular velocity, joint positions and
+    #: velocities (:data:`STATE_SLICES`; one copy logs a whole state)
     vector: np.ndarray
+    t: float  #: simulated time since the last reset (s)
+
+    @property
+    def base_pos(self) -> np.ndarray:
+        """(3,) base link position (m)."""
+        return self.vector[_POS]
+
+    @property
+    def base_quat(self) -> np.ndarray:
+        """(4,) base orientation, x y z w."""
+        return self.vector[_QUAT]
+
+    @property
+    def base_lin_vel(self) -> np.ndarray:
+        """(3,) base linear velocity, world frame (m/s)."""
+        return self.vector[_LIN]
+
+    @property
+    def base_ang_vel(self) -> np.ndarray:
+        """(3,) base angular velocity, world frame (rad/s)."""
+        return self.vector[_ANG]
+
+    @property
+    def q(self) -> np.ndarray:
+        """(12,) joint positions (rad)."""
+        return self.vector[_Q]
+
+    @property
+    def dq(self) -> np.ndarray:
+        """(12,) joint velocities (rad/s)."""
+        return self.vector[_DQ]
 
 
 @dataclass(frozen=True, slots=True)
@@ -404,10 +431,7 @@ class Solo12Sim:
         # PyBullet's tuples straight into one array (compiled, mpc/_native.c), handed out as
         # views: the state is read every physics step.
         flat = state_vector(pos, quat, lin, ang, p.getJointStates(robot, ACTUATED_JOINTS, physicsClientId=cid))
-        sl = STATE_SLICES
-        return SimState(base_pos=flat[sl["base_pos"]], base_quat=flat[sl["base_quat"]],
-                        base_lin_vel=flat[sl["base_lin_vel"]], base_ang_vel=flat[sl["base_ang_vel"]],
-                        q=flat[sl["q"]], dq=flat[sl["dq"]], t=self._t, vector=flat)
+        return SimState(flat, self._t)
 
     def _foot_link_states(self) -> list:
         cid = self._check_open()

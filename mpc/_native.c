@@ -2,7 +2,7 @@
  *
  * Each function is one Python call where numpy took dozens of small ones:
  *
- *   kinematics(model, base_pos, base_quat, q, base_lin_vel, base_ang_vel, dq)
+ *   kinematics(model, state (37,): SimState.vector's layout)
  *       -> (foot_pos (4,3), foot_vel (4,3), leg_jacobians (4,3,3), gravity (12,),
  *           com (3,), rotation (3,3), base_pos (3,))
  *   leg_torques(foot_pos, foot_vel, leg_jacobians, gravity, pos_ref, vel_ref,
@@ -105,17 +105,19 @@ static void release(PyArrayObject **arrs, int count) {
 
 /* ------------------------------------------------------------------------- kinematics */
 static PyObject *kinematics(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
-    static const char *const names[] = {"model", "base_pos", "base_quat", "q", "base_lin_vel", "base_ang_vel", "dq"};
-    static const npy_intp sizes[] = {MODEL_SIZE, 3, 4, 12, 3, 3, 12};
-    static const int types[] = {NPY_DOUBLE, NPY_DOUBLE, NPY_DOUBLE, NPY_DOUBLE, NPY_DOUBLE, NPY_DOUBLE, NPY_DOUBLE};
-    PyArrayObject *in[7];
-    if (nargs != 7) {
-        PyErr_Format(PyExc_TypeError, "kinematics() takes 7 arguments (%zd given)", nargs);
+    static const char *const names[] = {"model", "state"};
+    static const npy_intp sizes[] = {MODEL_SIZE, 37};
+    static const int types[] = {NPY_DOUBLE, NPY_DOUBLE};
+    PyArrayObject *in[2];
+    if (nargs != 2) {
+        PyErr_Format(PyExc_TypeError, "kinematics() takes 2 arguments (%zd given)", nargs);
         return NULL;
     }
-    if (parse_arrays(args, in, types, sizes, names, 7) < 0) return NULL;
-    const double *model = DATA(in[0]), *pb = DATA(in[1]), *quat = DATA(in[2]), *q = DATA(in[3]);
-    const double *vb = DATA(in[4]), *wb = DATA(in[5]), *dq = DATA(in[6]);
+    if (parse_arrays(args, in, types, sizes, names, 2) < 0) return NULL;
+    /* the state in SimState.vector's layout: base pos 3, quat 4 (x y z w), linear and
+     * angular velocity 3 + 3 (world), joint positions 12, joint velocities 12 */
+    const double *model = DATA(in[0]), *st = DATA(in[1]);
+    const double *pb = st, *quat = st + 3, *vb = st + 7, *wb = st + 10, *q = st + 13, *dq = st + 25;
 
     npy_intp d43[2] = {4, 3}, d433[3] = {4, 3, 3}, d12[1] = {12}, d3[1] = {3}, d33[2] = {3, 3};
     PyArrayObject *out[7] = {
@@ -126,7 +128,7 @@ static PyObject *kinematics(PyObject *self, PyObject *const *args, Py_ssize_t na
     for (int i = 0; i < 7; i++) {
         if (out[i] == NULL) {
             for (int k = 0; k < 7; k++) Py_XDECREF(out[k]);
-            release(in, 7);
+            release(in, 2);
             return NULL;
         }
     }
@@ -199,7 +201,7 @@ static PyObject *kinematics(PyObject *self, PyObject *const *args, Py_ssize_t na
         for (int i = 0; i < 3; i++) mc_total[i] += mc_sub[i];
     }
     for (int i = 0; i < 3; i++) com[i] = mc_total[i] / mass_total;
-    release(in, 7);
+    release(in, 2);
     return Py_BuildValue("(NNNNNNN)", out[0], out[1], out[2], out[3], out[4], out[5], out[6]);
 }
 
@@ -657,7 +659,7 @@ static PyObject *state_vector(PyObject *self, PyObject *const *args, Py_ssize_t 
 
 static PyMethodDef methods[] = {
     {"kinematics", (PyCFunction)(void (*)(void))kinematics, METH_FASTCALL,
-     "kinematics(model, base_pos, base_quat, q, base_lin_vel, base_ang_vel, dq) -> "
+     "kinematics(model, state (37,)) -> "
      "(foot_pos, foot_vel, leg_jacobians, gravity, com, rotation, base_pos)"},
     {"leg_torques", (PyCFunction)(void (*)(void))leg_torques, METH_FASTCALL,
      "leg_torques(foot_pos, foot_vel, leg_jacobians, gravity, pos_ref, vel_ref, stance_force, "

@@ -273,10 +273,8 @@ def test_saturating_legs_keep_their_force_direction():
 def test_a_bad_joint_state_latches_pure_damping(joint, bad):
     """A NaN joint velocity anywhere, or a joint faster than ``fault_joint_speed``, switches
     the controller to ``τ = −Kd_damp·q̇`` (NaN as 0) for good, counted once."""
-    import dataclasses
-
     from envs.kinematics import Kinematics
-    from envs.sim import Solo12Sim
+    from envs.sim import SimState, Solo12Sim
 
     cfg = ControllerConfig()
     with Solo12Sim() as sim:
@@ -288,9 +286,10 @@ def test_a_bad_joint_state_latches_pure_damping(joint, bad):
             sim.step(tau)
             state = sim.state()
         assert not ctrl.fault and np.abs(tau).max() > 0.1
-        dq = state.dq.copy()
-        dq[joint] = np.nan if bad == "nan" else 1.01 * cfg.fault_joint_speed
-        tau = ctrl.step(dataclasses.replace(state, dq=dq))
+        bad_state = SimState(state.vector.copy(), state.t)
+        bad_state.dq[joint] = np.nan if bad == "nan" else 1.01 * cfg.fault_joint_speed
+        dq = bad_state.dq
+        tau = ctrl.step(bad_state)
         assert ctrl.fault and ctrl.stats.faults == 1
         expected = np.clip(-cfg.kd_damp * np.nan_to_num(dq), -cfg.torque_limit, cfg.torque_limit)
         np.testing.assert_array_equal(tau, expected)
