@@ -12,7 +12,7 @@ over ``--repeats`` rounds (this machine's speed drifts; shares drift less than t
 | ``physics`` | ``pybullet.stepSimulation`` |
 | ``torque command`` | :meth:`envs.sim.Solo12Sim.step` around it: the torque checks and ``setJointMotorControlArray`` |
 | ``state read`` | :meth:`envs.sim.Solo12Sim.state`: base and joint states from PyBullet |
-| ``kinematics`` | :meth:`envs.kinematics.Kinematics.update` (pinocchio), every tick and every preview |
+| ``kinematics`` | :meth:`envs.kinematics.Kinematics.update_vector` (compiled; via ``update`` too), every tick and every preview |
 | ``osqp`` | OSQP's compiled solve and update (the KKT refactorisation after the matrix values change), called from ``_Pattern.solve`` / ``update`` |
 | ``mpc (python)`` | :meth:`mpc.FootstepMPC.solve` around OSQP: checks, matrix values, extraction |
 | ``mpc cycle (python)`` | the controller's MPC cycle around the solve: schedule, references, footholds, swing |
@@ -42,6 +42,7 @@ COMPONENTS = (
     ("torque command", "envs.sim:Solo12Sim", "step"),
     ("state read", "envs.sim:Solo12Sim", "state"),
     ("kinematics", "envs.kinematics:Kinematics", "update"),
+    ("kinematics", "envs.kinematics:Kinematics", "update_vector"),
     ("osqp", "mpc.footstep_mpc:_Pattern", "solve"),
     ("osqp", "mpc.footstep_mpc:_Pattern", "update"),
     ("mpc (python)", "mpc.footstep_mpc:FootstepMPC", "solve"),
