@@ -1,4 +1,4 @@
-/* mpc._native: the numeric kernels of the control stack in C (the 1 kHz tick, swing references).
+/* mpc._native: the numeric kernels of the control stack in C (the 1 kHz tick and the MPC cycle).
  *
  * Each function is one Python call where numpy took dozens of small ones:
  *
@@ -24,10 +24,16 @@
  * serial legs of three revolute joints, each about one axis of its own frame; that tree is
  * all this code handles, and Kinematics checks the model has that shape.
  *
- * Why C: in numpy the same arithmetic costs ~40 us a tick in call overheads on 3x3
- * blocks (profile in docs/results.md); here it is well under 1 us. The results equal
+ * Why C: numpy spent most of these functions' time in per-call overheads on 3- to
+ * 36-element arrays (kinematics and control law ~40 us a tick, references, footholds and
+ * swing ~200 us a cycle; docs/results.md, "Env throughput per core"); each kernel takes
+ * 0.3-2 us. Each Python caller keeps its signature and argument checks. The results equal
  * pinocchio's computeJointJacobians / getFrameJacobian / computeGeneralizedGravity /
- * centerOfMass to rounding (tests/test_kinematics.py).
+ * centerOfMass (tests/test_kinematics.py) and the numpy formulas they replaced (tests of
+ * the controller, references, heuristic and swing) to rounding. The kernels do not check
+ * finiteness (the callers do, except swing_fit, which names a non-finite input itself) and
+ * let a NaN through (leg_torques' clip is written with comparisons so that the simulator
+ * sees it and refuses it).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
