@@ -39,12 +39,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from mpc._native import leg_torques
 from mpc.footstep_mpc import FootstepMPC, Plan, gait_structure
 from mpc.gait import GAIT_NAMES, GaitSchedule, make_gait
-from mpc._native import leg_torques
 from mpc.heuristic import footholds_unchecked, heuristic_footholds
 from mpc.params import MPCParams
-from mpc.references import build_reference, reference_unchecked
+from mpc.references import build_reference, reference_unchecked, rotate_xy
 from mpc.swing import SwingTrajectory
 
 from .kinematics import Kinematics, rpy_from_quat
@@ -651,8 +651,7 @@ class LocomotionController:
             if self._external_targets is not None:      # footholds chosen outside (the env)
                 holds[0] = np.where(first[:, None], self._external_targets, holds[0])
             elif self._external_offsets is not None:    # offsets on the heuristic (the env)
-                c, s = math.cos(x0[5]), math.sin(x0[5])
-                moved = holds[0] + self._external_offsets @ np.array([[c, s], [-s, c]])   # R(yaw)·offset
+                moved = holds[0] + rotate_xy(x0[5], self._external_offsets)
                 holds[0] = np.where(first[:, None], moved, holds[0])
             new_targets[first] = holds[0, first]
             # A locked target is where the foot lands, whatever the planner says now; the force

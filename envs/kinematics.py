@@ -29,10 +29,11 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from mpc import _native
 from envs.robot_model import FOOT_NAMES, LEG_NAMES, STANDING_Q, stock_urdf_path
+from mpc import _native
 
 __all__ = ["Kinematics", "native_model", "quat_to_matrix", "rpy_from_quat", "rpy_from_quats", "yaw_from_quat"]
+
 
 def _yaw(x, y, z, w, atan2):
     return atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
@@ -130,7 +131,8 @@ def native_model(model: "pin.Model", foot_frame_ids: list[int]) -> np.ndarray:
 
 
 class Kinematics:
-    """Foot kinematics, leg Jacobians, gravity torques and CoM of Solo-12 (pinocchio).
+    """Foot kinematics, leg Jacobians, gravity torques and CoM of Solo-12 (one compiled call
+    per update on the numbers of the pinocchio model, :func:`native_model`).
 
     :param urdf: URDF path; default the stock model (the lean one has the same kinematics
         and inertials, only collision shapes differ).
@@ -147,7 +149,6 @@ class Kinematics:
 
     def __init__(self, urdf: str | None = None) -> None:
         self.model = pin.buildModelFromUrdf(urdf or stock_urdf_path(), pin.JointModelFreeFlyer())
-        self.data = self.model.createData()
         if self.model.nq != 19 or self.model.nv != 18:
             raise ValueError(f"expected Solo-12 (nq 19, nv 18), got nq {self.model.nq}, nv {self.model.nv}")
         self.foot_frame_ids = [self.model.getFrameId(n) for n in FOOT_NAMES]
