@@ -91,6 +91,18 @@ static PyArrayObject *as_array(PyObject *obj, int typenum, npy_intp n, const cha
     return a;
 }
 
+/* A C-contiguous float64 view of a planar point or vector given with 2 or 3 values (new
+ * reference; the xy are used). */
+static PyArrayObject *as_xy(PyObject *obj, const char *name) {
+    PyArrayObject *a = (PyArrayObject *)PyArray_FROM_OTF(obj, NPY_DOUBLE, NPY_ARRAY_IN_ARRAY);
+    if (a != NULL && PyArray_SIZE(a) != 2 && PyArray_SIZE(a) != 3) {
+        PyErr_Format(PyExc_ValueError, "%s must have 2 or 3 values, got %zd", name, (Py_ssize_t)PyArray_SIZE(a));
+        Py_DECREF(a);
+        return NULL;
+    }
+    return a;
+}
+
 static int parse_arrays(PyObject *const *objs, PyArrayObject **arrs, const int *types, const npy_intp *sizes,
                         const char *const *names, int count) {
     for (int i = 0; i < count; i++) {
@@ -306,13 +318,8 @@ static PyObject *reference(PyObject *self, PyObject *const *args, Py_ssize_t nar
         PyErr_Format(PyExc_ValueError, "n must be >= 1, got %zd", n);
         return NULL;
     }
-    PyArrayObject *p0_arr = (PyArrayObject *)PyArray_FROM_OTF(args[0], NPY_DOUBLE, NPY_ARRAY_IN_ARRAY);
+    PyArrayObject *p0_arr = as_xy(args[0], "p0");
     if (p0_arr == NULL) return NULL;
-    if (PyArray_SIZE(p0_arr) != 2 && PyArray_SIZE(p0_arr) != 3) {
-        PyErr_SetString(PyExc_ValueError, "p0 must have 2 or 3 values");
-        Py_DECREF(p0_arr);
-        return NULL;
-    }
     static const char *const names[] = {"cmd", "shoulders"};
     static const npy_intp sizes[] = {3, 8};
     static const int types[] = {NPY_DOUBLE, NPY_DOUBLE};
@@ -369,15 +376,12 @@ static PyObject *footholds(PyObject *self, PyObject *const *args, Py_ssize_t nar
     double height = PyFloat_AsDouble(args[8]), gain = PyFloat_AsDouble(args[9]);
     double max_offset = PyFloat_AsDouble(args[10]), g = PyFloat_AsDouble(args[11]);
     if (PyErr_Occurred()) return NULL;
-    PyArrayObject *vecs[2] = {NULL, NULL};
-    for (int i = 0; i < 2; i++) {
-        vecs[i] = (PyArrayObject *)PyArray_FROM_OTF(args[2 * i], NPY_DOUBLE, NPY_ARRAY_IN_ARRAY);
-        if (vecs[i] == NULL || (PyArray_SIZE(vecs[i]) != 2 && PyArray_SIZE(vecs[i]) != 3)) {
-            if (vecs[i] != NULL) PyErr_SetString(PyExc_ValueError, i ? "v must have 2 or 3 values" : "base must have 2 or 3 values");
-            Py_XDECREF(vecs[0]);
-            Py_XDECREF(vecs[1]);
-            return NULL;
-        }
+    PyArrayObject *vecs[2] = {as_xy(args[0], "base"), NULL};
+    if (vecs[0] == NULL) return NULL;
+    vecs[1] = as_xy(args[2], "v");
+    if (vecs[1] == NULL) {
+        Py_DECREF(vecs[0]);
+        return NULL;
     }
     PyArrayObject *tr_arr = (PyArrayObject *)PyArray_FROM_OTF(args[7], NPY_DOUBLE, NPY_ARRAY_IN_ARRAY);
     if (tr_arr == NULL || PyArray_NDIM(tr_arr) < 1 || PyArray_DIM(tr_arr, PyArray_NDIM(tr_arr) - 1) != 4) {
