@@ -74,6 +74,7 @@ def compare(trees: list[str], rounds: int = 12, steps: int = 25, seed: int = 100
         raise ValueError(f"each tree once, got {trees}")
     procs = {tree: _start(tree) for tree in trees}
     rates = {tree: [] for tree in trees}
+    sims = {tree: [] for tree in trees}
     try:
         for r in range(rounds):
             for tree in (trees if r % 2 == 0 else trees[::-1]):
@@ -82,6 +83,7 @@ def compare(trees: list[str], rounds: int = 12, steps: int = 25, seed: int = 100
                 proc.stdin.flush()
                 sim, wall, cpu = map(float, proc.stdout.readline().split())
                 rates[tree].append((sim / wall, sim / cpu))
+                sims[tree].append(sim)
     finally:
         for proc in procs.values():
             proc.stdin.close()
@@ -96,6 +98,7 @@ def compare(trees: list[str], rounds: int = 12, steps: int = 25, seed: int = 100
             "ratio_wall": statistics.median(w / b for (w, _), (b, _) in zip(rows, base)),
             "ratio_cpu": statistics.median(c / b for (_, c), (_, b) in zip(rows, base)),
             "rounds": rows,
+            "sim_s": sims[tree],
         }
     return out
 

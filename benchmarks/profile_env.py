@@ -66,10 +66,12 @@ class _ExclusiveTimer:
 
     def __init__(self) -> None:
         self.totals: dict[str, float] = {}
+        self.calls: dict[str, int] = {}
         self._stack: list[list] = []          # [row, start, time of wrapped callees]
 
     def wrap(self, row: str, fn):
         def timed(*args, **kwargs):
+            self.calls[row] = self.calls.get(row, 0) + 1
             frame = [row, time.perf_counter(), 0.0]
             self._stack.append(frame)
             try:
@@ -103,7 +105,8 @@ def profile_env(decisions: int = 60, seed: int = 101) -> dict:
 
     :param decisions: env steps timed (after 5 untimed ones).
     :param seed: seed of the first episode.
-    :returns: ``{"ticks", "wall_s", "us_per_tick": {row: µs}, "share": {row: fraction}}``.
+    :returns: ``{"ticks", "wall_s", "us_per_tick": {row: µs}, "share": {row: fraction},
+        "calls": {row: count}}``.
     """
     from envs.footstep_env import Solo12FootstepEnv
 
@@ -125,16 +128,17 @@ def profile_env(decisions: int = 60, seed: int = 101) -> dict:
                 ticks += info["decision_ticks"]
                 if term or trunc:               # resets are not in the issue's figure: untimed
                     seed += 1
-                    kept = dict(timer.totals)
+                    kept = dict(timer.totals), dict(timer.calls)
                     env.reset(seed=seed)
-                    timer.totals = kept
+                    timer.totals, timer.calls = kept
     finally:
         env.close()
     rows = dict.fromkeys(row for row, _, _ in COMPONENTS)
     total = sum(timer.totals.values())
     return {"ticks": ticks, "wall_s": wall,
             "us_per_tick": {r: timer.totals.get(r, 0.0) / ticks * 1e6 for r in rows},
-            "share": {r: timer.totals.get(r, 0.0) / total for r in rows}}
+            "share": {r: timer.totals.get(r, 0.0) / total for r in rows},
+            "calls": {r: timer.calls.get(r, 0) for r in rows}}
 
 
 def run(decisions: int = 60, repeats: int = 3, seed: int = 101) -> dict:

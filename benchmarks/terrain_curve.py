@@ -34,7 +34,7 @@ DEFAULT_POLICIES = ("zero", "heuristic", "heuristic-snap", "mpc")
 def curve(suites, difficulties, policies, episodes: int, seed: int, num_workers: int, progress: bool = True,
           done: dict | None = None, running: dict | None = None, on_save=None) -> dict:
     """``{suite: {label: [cell per d]}}`` with ``cell = {"d", "success_rate", "success_ci95",
-    "episodes", "wall_s", "policy", "checkpoint", "failed_seeds", "provenance"}`` (the seeds
+    "mean_return", "mean_episode_s", "episodes", "wall_s", "policy", "checkpoint", "failed_seeds", "provenance"}`` (the seeds
     that fell, for paired comparisons within a column; the code, packages and host that ran
     the cell, :func:`train.provenance.provenance`: cells merged from several runs keep their
     own); ``policies`` is a list of ``(label, name,
@@ -88,6 +88,7 @@ def curve(suites, difficulties, policies, episodes: int, seed: int, num_workers:
                                    on_episode=saved if on_save else None, done=resumed)
                 agg = aggregate(eps, wall0 + time.perf_counter() - t0)
                 cells.append({"d": float(d), "success_rate": agg["success_rate"], "success_ci95": agg["success_ci95"],
+                              "mean_return": agg["mean_return"], "mean_episode_s": agg["mean_episode_s"],
                               "episodes": agg["episodes"], "wall_s": agg["wall_s"], "policy": name,
                               "checkpoint": checkpoint, "failed_seeds": [e["seed"] for e in eps if not e["success"]],
                               **({"resumed_episodes": len(resumed)} if resumed else {}),

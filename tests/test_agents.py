@@ -8,6 +8,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 import envs  # noqa: F401  (registers the env)
 from agents import (BCConfig, BCPolicy, DAggerConfig, HeuristicPolicy, MPCExpert, RandomPolicy,
                     ResidualWrapper, ZeroPolicy, dagger)
+from train.suites import suite_kwargs
 
 KW = {"episode_seconds": 0.5}
 
@@ -162,7 +163,10 @@ def test_mpc_expert_does_not_fall_back_in_step_mode():
     env.close()
 
 
-@pytest.mark.parametrize("suite_kw", [{}, {"push_impulse_range": (0.5, 1.5), "push_interval_range": (0.5, 1.0)}])
+@pytest.mark.parametrize("suite_kw", [{}, {"push_impulse_range": (0.5, 1.5), "push_interval_range": (0.5, 1.0)},
+                                      suite_kwargs("stones", {"terrain_difficulty": 0.5}),
+                                      suite_kwargs("gaps", {"terrain_difficulty": 0.5})],
+                         ids=["flat", "pushes", "stones", "gaps"])
 def test_heuristic_policy_is_the_zero_action(suite_kw):
     """The env's nominal *is* the heuristic foothold, so HeuristicPolicy acts exactly 0 and its
     episodes are the zero action's, bit for bit (evaluations may report one for both)."""

@@ -123,3 +123,65 @@ def test_walk_refuses_unwritable_folder(tmp_path, capsys, no_simulation):
     rc = main(["walk", "--quiet", "--plot", str(ro / "p.png")])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "not writable" in err[0], err
+
+
+@pytest.fixture
+def flat_bc_checkpoint(tmp_path):
+    """A BC model sized for the flat suite's observation (no height scan)."""
+    from agents import BCConfig, BCPolicy
+    from envs.footstep.observation import OBS_SIZE
+
+    path = tmp_path / "flat_bc" / "model.pt"
+    path.parent.mkdir()
+    BCPolicy(OBS_SIZE, 8, BCConfig(epochs=0, hidden=(8, 8))).save(path)
+    return path
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["evaluate", "--policy", "zero", "--episodes", "99999999999999999999"],
+     "--episodes must be in [1, 100000], got 99999999999999999999"),
+    (["collect", "--dataset-id", "a/b-v0", "--episodes", "99999999999999999999"],
+     "--episodes must be in [1, 100000], got 99999999999999999999"),
+    (["evaluate", "--policy", "zero", "--seed", "-3"], "--seed must be in [0, 4294967286], got -3"),  # 10 episodes
+    (["evaluate", "--policy", "zero", "--seed", "4294967290", "--episodes", "10"],
+     "--seed must be in [0, 4294967286], got 4294967290"),
+    (["collect", "--dataset-id", "a/b-v0", "--seed", "-1"], "--seed must be in [0, 4294967286], got -1"),
+    (["walk", "--seed", "-1"], "--seed must be in [0, 4294967295], got -1"),
+    (["evaluate", "--policy", "zero", "--out", "{file}"], "--out '{file}' exists and is not a folder"),
+    (["collect", "--dataset-id", "a/b-v0", "--root", "{file}"], "--root '{file}' exists and is not a folder"),
+    (["evaluate", "--policy", "bc", "--checkpoint", "{bc}", "--suite", "stones"],
+     "takes observations of size 67 and gives 8 actions; the env of this suite has 167 and 8"),
+])
+def test_bad_counts_seeds_and_paths_end_in_one_line(argv, needle, tmp_path, capsys, flat_bc_checkpoint,
+                                                    no_simulation):
+    """Refused before anything is built or allocated (the seeds are a lazy range, the counts
+    bounded): one line on stderr naming the option and its range, exit code 2."""
+    file = tmp_path / "a_file"
+    file.write_text("x")
+    fill = {"{file}": str(file), "{bc}": str(flat_bc_checkpoint)}
+    argv = [fill.get(a, a) for a in argv]
+    for key, value in fill.items():
+        needle = needle.replace(key, value)
+    rc = main(argv + ["--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2
+    assert len(err) == 1 and needle in err[0], err
+    assert file.read_text() == "x"
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["evaluate", "--episodes", "abc"], "argument --episodes: invalid int value: 'abc'"),
+    (["walk", "--duration", "x"], "argument --duration: invalid float value: 'x'"),
+    (["train", "bc", "--epochs", "1.5"], "argument --epochs: invalid int value: '1.5'"),
+])
+def test_argparse_errors_are_one_line(argv, needle, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exc.value.code == 2
+    assert len(err) == 1 and needle in err[0] and err[0].startswith("solostep "), err
+
+
+def test_trust_checkpoint_help_names_every_unpickling_path():
+    help_text = " ".join(module_parser("train.evaluate").format_help().split())
+    assert "PPO.load" in help_text and ".pkl" in help_text and ".pt" in help_text

@@ -2,26 +2,32 @@
 
 from __future__ import annotations
 
-import sys
+import statistics
 from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from benchmarks import compare_trees
 
-from benchmarks import compare_trees  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_two_workers_on_this_tree_report_paired_rounds():
+    """Both workers simulate the same seconds each round (same seeds, same code), and each
+    ratio is the median over rounds of the per-round ratio to the first tree."""
     trees = [str(ROOT), str(ROOT) + "/"]          # this tree twice, under two spellings
-    res = compare_trees.compare(trees, rounds=2, steps=1, seed=5)
+    res = compare_trees.compare(trees, rounds=3, steps=2, seed=5)
     assert list(res) == trees
+    base, other = res[trees[0]], res[trees[1]]
+    assert other["sim_s"] == base["sim_s"] and len(base["sim_s"]) == 3
+    assert all(s == pytest.approx(0.32, abs=0.05) for s in base["sim_s"])   # two trot steps
     for row in res.values():
-        assert len(row["rounds"]) == 2
+        assert len(row["rounds"]) == 3
         assert all(w > 0 and c > 0 for w, c in row["rounds"])
-    assert res[trees[0]]["ratio_wall"] == 1.0 and res[trees[0]]["ratio_cpu"] == 1.0
-    assert res[trees[1]]["ratio_wall"] > 0
+        assert row["sim_per_wall_s"] == statistics.median(w for w, _ in row["rounds"])
+    assert base["ratio_wall"] == 1.0 and base["ratio_cpu"] == 1.0
+    assert other["ratio_wall"] == statistics.median(w / b for (w, _), (b, _) in zip(other["rounds"], base["rounds"]))
+    assert other["ratio_cpu"] == statistics.median(c / b for (_, c), (_, b) in zip(other["rounds"], base["rounds"]))
 
 
 @pytest.mark.parametrize("argv, message", [([str(ROOT), "--rounds", "0"], "--rounds must be >= 1"),

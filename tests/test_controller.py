@@ -44,16 +44,17 @@ def test_same_seed_same_run():
 
 @pytest.mark.slow
 def test_footholds_land_where_planned(trot_heuristic):
-    """Swing feet reach their locked targets within the swing tracking error."""
-    landed = {(round(t, 3), f): xy for t, f, xy in trot_heuristic.landed}
-    planned = trot_heuristic.planned
-    last_plan = {}
-    for t, f, xy in planned:
-        last_plan[f] = (t, xy)
-        match = [k for k in landed if k[1] == f and 0 < k[0] - t <= 0.0201]
-        if match:
-            err = np.linalg.norm(landed[match[0]] - xy)
-            assert err < 0.02, (t, f, err)
+    """Every touchdown lands within the swing tracking error (2 cm) of the target its foot
+    was given in the last MPC cycle before it (at most one 20 ms cycle earlier)."""
+    landed, planned = trot_heuristic.landed, trot_heuristic.planned
+    assert len(landed) >= 56                      # 5 s of trot at 0.32 s a period: ~15 landings a foot
+    for t_land, foot, xy in landed:
+        plans = [(t, target) for t, f, target in planned if f == foot and t < t_land]
+        assert plans, f"foot {foot} landed at {t_land} s without a plan"
+        t_plan, target = plans[-1]
+        assert 0 < t_land - t_plan <= 0.0201, (foot, t_land, t_plan)
+        err = np.linalg.norm(xy - target)
+        assert err < 0.02, (foot, t_land, err)
 
 
 @pytest.mark.slow

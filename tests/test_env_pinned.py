@@ -1,20 +1,36 @@
-"""Pinned fingerprints of short Solo12Footstep-v0 episodes: observations, rewards,
-termination flags and every ``info`` entry, bit for bit, recorded from the env before it
-was split into ``envs/footstep/`` (the split must not change a single bit).
+"""Pinned recordings of short Solo12Footstep-v0 episodes: every observation, reward,
+termination flag and ``info`` entry of six short episodes, kept in
+``tests/data/env_pinned.npz`` (plain arrays, loaded without pickle).
 
-A change that *means* to alter the env's behaviour (or the controller's, the MPC's or the
-simulator's: a controller weight changes them too) changes these numbers: re-pin them with
-``python -m tests.test_env_pinned``, which prints the current fingerprints, and say so in
-the commit. A refactoring must leave them as they are (bit for bit on the pinning host, to
-``HOST_REL`` on another CPU type: see there).
+What it guards: the env's behaviour, end to end (scenario draws, simulator, controller,
+MPC, reward). A refactoring must leave every entry where it was; a change that *means* to
+alter behaviour (a controller weight, a solver setting) moves them, and is re-pinned with
+``python -m tests.test_env_pinned`` with the evidence for the change in its commit.
+
+Two checks, because CPU types round differently:
+
+* on every host, each entry agrees with the pin to ``RTOL`` / ``ATOL`` (flags, counts and
+  strings exactly); a failure names every entry that moved and by how much. numpy's SIMD
+  dispatch (AVX2 against AVX-512), OpenBLAS's kernels and libm change the last bits of a
+  few quantities, and contact dynamics carry such bits forward (the sums of these episodes
+  differed by up to 1e-6 relative between an AVX-512 and an AVX2 host, with a few ``info``
+  entries off in their last bits); a behaviour change moves entries by 1e-3 and more.
+* on a host of the pinning host's type (:func:`host_type`, recorded with the pin), every
+  entry bit for bit: there a refactoring that reorders one floating-point sum shows.
 """
 
 from __future__ import annotations
 
-import hashlib
+import platform
+from pathlib import Path
 
 import numpy as np
 import pytest
+from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+
+from envs.footstep_env import Solo12FootstepEnv
+
+PIN_FILE = Path(__file__).parent / "data" / "env_pinned.npz"
 
 _PUSHES = {"push_impulse_range": (0.3, 1.0), "push_interval_range": (0.15, 0.35),
            "friction_range": (0.6, 1.0), "added_mass_range": (0.0, 0.4), "command_change_prob": 1.0}
@@ -29,97 +45,147 @@ CASES = (
     ("zero-seed11-falls", 11, {"push_impulse_range": (8.0, 10.0), "push_interval_range": (0.1, 0.2)}, "zero", 8),
 )
 
-#: Across CPU types numpy's BLAS and the compiled kernels pick other instruction sets and
-#: round differently in the last bits (these episodes differed by ≤ 1e-6 relative between
-#: two VMs of the same code). There the sums must agree to HOST_REL; on a host whose sums come
-#: out bit-identical, the digest of every entry must too.
-HOST_REL = 1e-5
-
-#: name -> (sum of observations, sum of rewards, sha256 of everything). Re-pinned for the
-#: compiled kernels of mpc/_native.c (kinematics, leg torques, references, heuristic
-#: footholds, swing: equal to the numpy code to the last bits) and OSQP's rho 0.5 (the QPs'
-#: solutions move within the solver tolerance); the observation sums moved by < 1e-5
-#: relative with the kernels alone. Before: the per-core speed work of an earlier session
-#: (foot kinematics read off the frame Jacobians, OSQP eps_rel 1e-4 with termination checks
-#: every 5 iterations); before that, the split env had given the same bits as the pre-split
-#: env module (1aea2f0) run beside it in one process.
-PINNED = {
-    'zero-seed3': (-31.368493725294684, 6.55385756058264, 'c5a697662b434b415b5e07c9a44a7d1b12bfbfea66908e9899e4f1c97fc754cd'),
-    'random-seed3': (-18.33093449077569, 6.165645210782119, '5dc2394164366fac45f64132dedf6eeb7ed9a47cac34097664d9056f2c34b56b'),
-    'zero-seed11-pushes': (-115.78155882447027, 9.461392024913689, '03fe624607ec067b81b1b3a941aeef8ee827b85dd4285b79579c23a615a10266'),
-    'random-seed11-pushes': (-94.51016826579871, 7.803423730553024, '98ad4efa186a596e91123a3e6e52e5f113f4bc8d54e12641d2f17ebb4fa6ea85'),
-    'random-seed3-cycle': (63.26225171722763, 7.570455032465288, '618213486e5639e7f0555862991f5587d4a9eae33e29225b24c9abfa04dd4bc3'),
-    'zero-seed11-falls': (-70.50885857170215, 0.1581286188764306, '6c7fa81c175d66ebc9014af06c2ef55403087143083f7333e8daaa2b10ec3eda'),
-}
+#: Tolerance of a float entry on any host: |got − pinned| ≤ ATOL + RTOL·|pinned|.
+RTOL = 1e-5
+ATOL = 1e-8
 
 
-def _feed(h, value) -> None:
-    """Hash ``value`` canonically (type, shape and bytes; dict keys sorted)."""
+def host_type() -> str:
+    """The facts that decide how this host rounds: the CPU model (libm and OpenBLAS pick
+    their kernels by it) and the SIMD targets numpy dispatches to
+    (``NPY_DISABLE_CPU_FEATURES`` switches those off: a forced-AVX2 run on an AVX-512 host is
+    a host type of its own)."""
+    simd = [name for name in __cpu_dispatch__ if __cpu_features__.get(name)]
+    return f"{cpu_model()} ({platform.machine()}) numpy:{'+'.join(simd) or 'baseline'}"
+
+
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo`` on Linux, else what :mod:`platform` says)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+def _flatten(prefix: str, value, out: dict) -> None:
+    """``value`` as named arrays: floats as float64, flags and counts as int64, strings as
+    ``<U`` arrays; dict keys and sequence positions extend the name."""
     if isinstance(value, dict):
-        h.update(b"{")
         for key in sorted(value):
-            h.update(repr(key).encode())
-            _feed(h, value[key])
-        h.update(b"}")
-    elif isinstance(value, (tuple, list)):
-        h.update(f"{type(value).__name__}{len(value)}(".encode())
-        for v in value:
-            _feed(h, v)
-        h.update(b")")
-    elif isinstance(value, np.ndarray):
-        h.update(f"{value.dtype.str}{value.shape}".encode())
-        h.update(np.ascontiguousarray(value).tobytes())
-    elif isinstance(value, (bool, np.bool_)):
-        h.update(b"T" if value else b"F")
-    elif isinstance(value, (int, np.integer)):
-        h.update(f"i{int(value)}".encode())
-    elif isinstance(value, (float, np.floating)):
-        h.update(b"f" + np.float64(value).tobytes())
+            _flatten(f"{prefix}/{key}", value[key], out)
+    elif isinstance(value, (tuple, list)) and any(isinstance(v, (dict, str, tuple, list)) for v in value):
+        out[f"{prefix}/len"] = np.array(len(value), dtype=np.int64)
+        for i, v in enumerate(value):
+            _flatten(f"{prefix}/{i}", v, out)
     elif value is None or isinstance(value, str):
-        h.update(repr(value).encode())
-    else:  # pragma: no cover - a new info type: extend the canonical form
-        raise TypeError(f"cannot fingerprint {type(value).__name__}")
+        out[prefix] = np.array(repr(value) if value is None else value)
+    else:
+        arr = np.asarray(value)
+        if arr.dtype.kind in "biu":
+            out[prefix] = arr.astype(np.int64)
+        elif arr.dtype.kind == "f":
+            out[prefix] = arr.astype(np.float64)
+        else:  # pragma: no cover - a new info type: extend the canonical form
+            raise TypeError(f"cannot pin {prefix} of type {type(value).__name__}")
 
 
-def fingerprint(seed: int, kwargs: dict, kind: str, steps: int, env_cls=None) -> tuple[float, float, str]:
-    """``(Σ observations, Σ rewards, sha256)`` of one short episode (``env_cls`` default
-    :class:`envs.footstep_env.Solo12FootstepEnv`)."""
-    if env_cls is None:
-        from envs.footstep_env import Solo12FootstepEnv as env_cls
-
+def record(seed: int, kwargs: dict, kind: str, steps: int) -> dict[str, np.ndarray]:
+    """Every entry of one short episode, named ``reset/...`` and ``stepNN/...``."""
     actions = (np.zeros((steps, 8), dtype=np.float32) if kind == "zero"
                else np.random.default_rng(1234).uniform(-1.2, 1.2, (steps, 8)).astype(np.float32))
-    env = env_cls(**kwargs)
+    out: dict[str, np.ndarray] = {}
+    env = Solo12FootstepEnv(**kwargs)
     try:
-        h = hashlib.sha256()
         obs, info = env.reset(seed=seed)
-        obs_sum, rew_sum = float(np.sum(obs, dtype=np.float64)), 0.0
-        _feed(h, obs)
-        _feed(h, info)
-        for a in actions:
+        _flatten("reset", {"obs": obs, "info": info}, out)
+        for i, a in enumerate(actions):
             obs, reward, term, trunc, info = env.step(a)
-            obs_sum += float(np.sum(obs, dtype=np.float64))
-            rew_sum += reward
-            for v in (obs, reward, term, trunc, info):
-                _feed(h, v)
+            _flatten(f"step{i:02d}", {"obs": obs, "reward": reward, "terminated": term,
+                                       "truncated": trunc, "info": info}, out)
             if term or trunc:
                 break
     finally:
         env.close()
-    return obs_sum, rew_sum, h.hexdigest()
+    return out
 
 
-@pytest.mark.parametrize("name, seed, kwargs, kind, steps", CASES, ids=[c[0] for c in CASES])
-def test_short_episodes_are_bit_identical_to_the_pinned_ones(name, seed, kwargs, kind, steps):
-    obs_sum, rew_sum, digest = fingerprint(seed, kwargs, kind, steps)
-    want_obs, want_rew, want_digest = PINNED[name]
-    got = (obs_sum, rew_sum, digest)
-    assert obs_sum == pytest.approx(want_obs, rel=HOST_REL) and rew_sum == pytest.approx(want_rew, rel=HOST_REL), \
-        f"{name}: got {got!r}"
-    if (obs_sum, rew_sum) == (want_obs, want_rew):   # a host that rounds as the pinning one did
-        assert digest == want_digest, f"{name}: got {got!r}"
+def load_pins() -> tuple[str, dict[str, dict[str, np.ndarray]]]:
+    """``(host type of the pin, {case: {entry: array}})`` from :data:`PIN_FILE`."""
+    with np.load(PIN_FILE, allow_pickle=False) as data:
+        host = str(data["__host__"])
+        pins: dict[str, dict[str, np.ndarray]] = {}
+        for key in data.files:
+            if key != "__host__":
+                case, entry = key.split(":", 1)
+                pins.setdefault(case, {})[entry] = data[key]
+    return host, pins
+
+
+def compare(got: dict[str, np.ndarray], want: dict[str, np.ndarray], exact: bool) -> list[str]:
+    """The entries of ``got`` that differ from ``want``, one line each (missing and extra
+    entries too); floats to :data:`RTOL` / :data:`ATOL` unless ``exact``."""
+    problems = [f"{k}: missing" for k in sorted(want.keys() - got.keys())]
+    problems += [f"{k}: not in the pin" for k in sorted(got.keys() - want.keys())]
+    for key in sorted(want.keys() & got.keys()):
+        g, w = got[key], want[key]
+        if g.shape != w.shape or g.dtype.kind != w.dtype.kind:
+            problems.append(f"{key}: {g.dtype}{g.shape} against pinned {w.dtype}{w.shape}")
+        elif w.dtype.kind != "f" or exact:
+            if not np.array_equal(g, w):
+                diff = f", max |Δ| {np.max(np.abs(g - w)):.3g}" if w.dtype.kind == "f" else ""
+                problems.append(f"{key}: {g.tolist()} against pinned {w.tolist()}{diff}")
+        elif not np.allclose(g, w, rtol=RTOL, atol=ATOL):
+            excess = np.max(np.abs(g - w) - RTOL * np.abs(w))
+            problems.append(f"{key}: max |Δ| {np.max(np.abs(g - w)):.3g} ({excess:.3g} over the tolerance)")
+    return problems
+
+
+_IDS = [c[0] for c in CASES]
+
+
+@pytest.fixture(scope="module")
+def pins() -> tuple[str, dict[str, dict[str, np.ndarray]]]:
+    return load_pins()
+
+
+@pytest.fixture(scope="module")
+def recordings() -> dict[str, dict[str, np.ndarray]]:
+    return {name: record(*args) for name, *args in CASES}
+
+
+@pytest.mark.parametrize("name", _IDS)
+def test_every_entry_matches_the_pin_within_tolerance(name, recordings, pins):
+    problems = compare(recordings[name], pins[1][name], exact=False)
+    assert not problems, f"{name}: {len(problems)} entries moved:\n" + "\n".join(problems)
+
+
+@pytest.mark.parametrize("name", _IDS)
+def test_every_entry_is_bit_identical_on_the_pinning_host_type(name, recordings, pins):
+    if host_type() != pins[0]:
+        pytest.skip(f"pinned on {pins[0]!r}, this host is {host_type()!r}: bits may differ")
+    problems = compare(recordings[name], pins[1][name], exact=True)
+    assert not problems, f"{name}: {len(problems)} entries not bit-identical:\n" + "\n".join(problems)
+
+
+def test_compare_names_each_moved_entry():
+    """The comparison itself: a float moved past the tolerance, a flipped flag and a
+    missing entry are each reported by name; a move inside the tolerance is not."""
+    want = {"step00/obs": np.array([1.0, 2.0]), "step00/terminated": np.array(0), "step00/reward": np.array(0.5)}
+    got = {"step00/obs": np.array([1.0, 2.0 * (1 + 0.5 * RTOL)]), "step00/terminated": np.array(1)}
+    problems = compare(got, want, exact=False)
+    assert [p.split(":")[0] for p in problems] == ["step00/reward", "step00/terminated"]
+    got["step00/obs"] = np.array([1.0, 2.0 * (1 + 3 * RTOL)])
+    got["step00/reward"] = want["step00/reward"]
+    assert [p.split(":")[0] for p in compare(got, want, exact=False)] == ["step00/obs", "step00/terminated"]
+    got["step00/obs"] = np.array([1.0, 2.0 * (1 + 0.5 * RTOL)])
+    assert "step00/obs" in {p.split(":")[0] for p in compare(got, want, exact=True)}
 
 
 if __name__ == "__main__":
-    for case in CASES:
-        print(f"    {case[0]!r}: {fingerprint(*case[1:])!r},")
+    arrays = {f"{name}:{key}": value for name, *args in CASES for key, value in record(*args).items()}
+    np.savez_compressed(PIN_FILE, __host__=np.array(host_type()), **arrays)
+    print(f"pinned {len(CASES)} episodes ({len(arrays)} entries) on {host_type()!r} to {PIN_FILE}")

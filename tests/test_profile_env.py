@@ -2,30 +2,40 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import pybullet
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from benchmarks import profile_env  # noqa: E402
-from envs.controller import LocomotionController  # noqa: E402
+from benchmarks import profile_env
+from envs.controller import LocomotionController
 
 
-def test_shares_add_up_and_originals_are_restored():
+def test_exclusive_time_leaves_out_the_wrapped_callees(monkeypatch):
+    """On a fake clock: an outer call of 10 s that spends 4 s in a wrapped inner call is
+    3 + 3 s exclusive around it; the inner one 4 s; calls counted per row."""
+    clock = iter([0.0, 3.0, 7.0, 10.0])       # outer starts, inner starts, inner ends, outer ends
+    monkeypatch.setattr(profile_env.time, "perf_counter", lambda: next(clock))
+    timer = profile_env._ExclusiveTimer()
+    inner = timer.wrap("inner", lambda: None)
+    outer = timer.wrap("outer", lambda: inner())
+    outer()
+    assert timer.totals == {"outer": 6.0, "inner": 4.0}
+    assert timer.calls == {"outer": 1, "inner": 1}
+
+
+def test_rows_time_the_step_and_originals_are_restored():
     step_sim, ctrl_step = pybullet.stepSimulation, LocomotionController.step
     res = profile_env.run(decisions=2, repeats=1)
     rows = {row for row, _, _ in profile_env.COMPONENTS}
     assert set(res["share"]) == rows
-    assert sum(res["share"].values()) == pytest.approx(1.0, abs=1e-9)
+    rd = res["rounds"][0]
+    # one physics step and one control tick a 1 ms tick; one MPC solve a 20 ms cycle
+    assert rd["calls"]["physics"] == rd["ticks"] and rd["calls"]["control law"] == rd["ticks"]
+    assert rd["calls"]["mpc (python)"] == pytest.approx(rd["ticks"] / 20, abs=2)
     assert all(v >= 0.0 for v in res["us_per_tick"].values())
     # every component runs in a step: physics, the solve, the control law, the loop
     for row in ("physics", "osqp", "kinematics", "control law", "env loop", "state read"):
         assert res["share"][row] > 0.0, row
     # the wrapped time is the step's time (the rows split env.step, nothing outside it)
-    rd = res["rounds"][0]
     assert sum(rd["us_per_tick"].values()) * rd["ticks"] * 1e-6 == pytest.approx(rd["wall_s"], rel=0.05)
     assert res["physics_ceiling"] == pytest.approx(1.0 / res["share"]["physics"])
     assert pybullet.stepSimulation is step_sim and LocomotionController.step is ctrl_step

@@ -20,8 +20,13 @@ def test_curve_cell_is_the_evaluate_cell(tmp_path, capsys):
     cell = json.loads(js.read_text())["curve"]["stones"]["zero"][0]
     eps = run_episodes({"name": "zero", "env_kwargs": suite_kwargs("stones", {"terrain_difficulty": 0.9}), "seed": 11},
                        [11, 12], 1, progress=False)
-    assert cell["success_rate"] == aggregate(eps, 0.0)["success_rate"] == 0.0   # blind on hard stones
-    assert cell["d"] == 0.9 and cell["episodes"] == 2 and cell["failed_seeds"] == [11, 12]
+    agg = aggregate(eps, 0.0)
+    # blind on hard stones the zero action falls in both: the returns and lengths tell the cells apart
+    assert cell["success_rate"] == agg["success_rate"] == 0.0
+    assert cell["mean_return"] == agg["mean_return"] and cell["mean_episode_s"] == agg["mean_episode_s"]
+    assert 0.5 < cell["mean_episode_s"] < 10.0
+    assert cell["d"] == 0.9 and cell["episodes"] == 2
+    assert cell["failed_seeds"] == [e["seed"] for e in eps if not e["success"]] == [11, 12]
     assert cell["provenance"]["code"].startswith("solostep==") or "/tree/" in cell["provenance"]["code"]
     assert png.stat().st_size > 1000
     assert "| zero | 0.00 [" in capsys.readouterr().out

@@ -65,6 +65,10 @@ class ArgumentParser(argparse.ArgumentParser):
         args = sys.argv[1:] if args is None else list(args)
         return super().parse_known_args(join_negative_values(self, args), namespace)
 
+    def error(self, message: str):
+        """One line and exit code 2 (argparse's own prints the whole usage block first)."""
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
 
 def build_parser() -> ArgumentParser:
     parser = ArgumentParser(prog="solostep", description=__doc__.splitlines()[0])

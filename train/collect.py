@@ -55,7 +55,7 @@ import time
 
 import numpy as np
 
-from .checks import check_number
+from .checks import check_episodes, check_folder, check_number, check_seeds
 from .distributed import WorkerDied, add_backend_args, backend_from_args, session
 from .jsonio import to_jsonable
 from .provenance import code_permalink, git, host, package_version, requirements
@@ -480,7 +480,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _collect(args: argparse.Namespace) -> int:
+    check_seeds("--seed", args.seed, check_episodes(args.episodes))
     if args.root:
+        check_folder("--root", args.root)
         os.environ["MINARI_DATASETS_PATH"] = os.path.abspath(args.root)
     import minari
     from minari.storage.datasets_root_dir import get_dataset_path
@@ -490,7 +492,6 @@ def _collect(args: argparse.Namespace) -> int:
     from .suites import suite_kwargs
 
     env_kwargs = suite_kwargs(args.suite, parse_env_kwargs(args.env_kwargs))
-    check_number("--episodes", args.episodes, 1)
     backend, address = backend_from_args(args)   # also checks --num-workers
     try:
         minari.dataset.minari_dataset.parse_dataset_id(args.dataset_id)

@@ -67,7 +67,7 @@ import numpy as np
 from envs.kinematics import yaw_from_quat
 from mpc.references import rotate_xy
 
-from .checks import check_choice, check_number
+from .checks import check_choice, check_episodes, check_folder, check_number, check_seeds
 from .distributed import add_backend_args, backend_from_args, session
 from .jsonio import json_default
 from .provenance import provenance
@@ -199,7 +199,13 @@ def build(name: str, env_kwargs: dict, checkpoint: str | None = None, seed: int 
         if name == "random":
             return env, RandomPolicy(env.action_space, seed=seed)
         if name in ("bc", "dagger"):
-            return env, BCPolicy.load(checkpoint, trust=trust)
+            policy = BCPolicy.load(checkpoint, trust=trust)
+            n_obs, n_act = int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape))
+            if (policy.obs_dim, policy.act_dim) != (n_obs, n_act):
+                raise ValueError(f"checkpoint {checkpoint} takes observations of size {policy.obs_dim} and gives "
+                                 f"{policy.act_dim} actions; the env of this suite has {n_obs} and {n_act} "
+                                 f"(a terrain suite's observation carries the height scan)")
+            return env, policy
         if name == "ppo":
             return env, SB3Policy(Path(checkpoint), env.observation_space, env.action_space, trust=trust)
         if name == "residual":
@@ -467,7 +473,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "inferred (residual when the run's config.json or a residual.json says so)")
     parser.add_argument("--trust-checkpoint", action="store_true",
                         help="allow checkpoints that need unpickling (an old VecNormalize .pkl, a BC .pt with "
-                             "pickled objects): unpickling can run code, so only for files you trust")
+                             "pickled objects, and an SB3 zip whose policy.pth is not a plain state dict, which "
+                             "is then opened with SB3's PPO.load and its pickled 'data'): unpickling can run "
+                             "code, so only for files you trust")
     parser.add_argument("--suite", nargs="+", default=["flat"], metavar="SUITE",
                         help=f"suites: {', '.join(list(SUITES) + ['all'])} (default flat)")
     parser.add_argument("--env-kwargs", default=None, metavar="JSON", help="env kwargs overriding the suite's")
@@ -549,7 +557,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"residual: base {residual['base']}, scale {residual['scale']:g} (from {residual['source']})")
     suites = resolve_suites(args.suite)
     overrides = parse_env_kwargs(args.env_kwargs)
-    check_number("--episodes", args.episodes, 1)
+    check_seeds("--seed", args.seed, check_episodes(args.episodes))
+    check_folder("--out", args.out)
     backend, address = backend_from_args(args)   # also checks --num-workers
     for suite in suites:   # validate the env kwargs before any rollout
         make_env(suite_kwargs(suite, overrides)).close()
@@ -565,7 +574,7 @@ def _evaluate(args: argparse.Namespace, policies: list, suites: list, overrides:
               trust: bool, video_size: tuple[int, int], video_fps: int, backend: str) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    seeds = [args.seed + j for j in range(args.episodes)]
+    seeds = check_seeds("--seed", args.seed, args.episodes)
     partial_path = out / PARTIAL_NAME
     resume = bool(getattr(args, "resume", False))
     recorded = read_partial(partial_path) if resume else {}
@@ -600,7 +609,7 @@ def _evaluate(args: argparse.Namespace, policies: list, suites: list, overrides:
                 episodes[name][suite] = [{k: v for k, v in e.items() if k != "scenario"} for e in eps]
                 if args.video:
                     _video(spec, seeds[0], out / "videos" / f"{name}_{suite}.mp4", size=video_size, fps=video_fps)
-    doc = {"seeds": seeds, "suites": {s: suite_kwargs(s, overrides) for s in suites},
+    doc = {"seeds": list(seeds), "suites": {s: suite_kwargs(s, overrides) for s in suites},
            "results": results, "episodes": episodes, "provenance": provenance()}
     if residual is not None:
         doc["residual"] = residual

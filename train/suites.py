@@ -4,6 +4,7 @@
 |-------|-----------------------------------------|
 | ``flat`` | none: the defaults (friction 0.8, no pushes, no added mass, random command) |
 | ``pushes`` | ``push_impulse_range=(0.5, 1.5)`` N·s, ``push_interval_range=(2.0, 4.0)`` s (2–4 pushes per 10 s episode, random horizontal direction) |
+| ``pushes-hard`` | ``push_impulse_range=(2.0, 3.5)`` N·s, ``push_interval_range=(2.0, 4.0)`` s, random horizontal direction: pushes of 0.8–1.4 m/s on the 2.5 kg robot, where the capture point leaves the leg's reach and only quick steps recover (balance recovery, what footstep optimisation is for) |
 | ``low-friction`` | ``friction_range=(0.4, 0.6)`` |
 | ``heavy`` | ``added_mass_range=(0.3, 0.8)`` kg (the controller is not told) |
 | ``wide`` | the Solo-12 command range of CaT (Constraints as Terminations): ``command_range=((-0.3, 1.0), (-0.5, 0.5), (-0.78, 0.78))``, re-drawn each second with probability 0.3 (``command_change_prob=0.3``) |
@@ -29,6 +30,7 @@ import json
 SUITES: dict[str, dict] = {
     "flat": {},
     "pushes": {"push_impulse_range": (0.5, 1.5), "push_interval_range": (2.0, 4.0)},
+    "pushes-hard": {"push_impulse_range": (2.0, 3.5), "push_interval_range": (2.0, 4.0)},
     "low-friction": {"friction_range": (0.4, 0.6)},
     "heavy": {"added_mass_range": (0.3, 0.8)},
     "wide": {"command_range": ((-0.3, 1.0), (-0.5, 0.5), (-0.78, 0.78)), "command_change_prob": 0.3},

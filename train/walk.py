@@ -15,7 +15,7 @@ import sys
 
 from envs.controller import PLANNERS
 
-from .checks import check_choice, check_number
+from .checks import check_choice, check_number, check_seeds
 
 
 def _triple(text: str) -> tuple[float, float, float]:
@@ -92,6 +92,7 @@ def make_walk_terrain(kind: str, difficulty: float, seed: int):
 def run(args: argparse.Namespace) -> int:
     from envs.walking import run_walk
 
+    check_seeds("--seed", args.seed)
     for option, path in (("--json", args.json), ("--plot", args.plot)):
         if path:
             check_output_path(option, path)
