@@ -7,7 +7,7 @@ Markdown table (and writes JSON with ``--json``):
 * ``stand``     — standing 10 s (static gait: drift) and trotting in place 20 s;
 * ``fastest``   — the fastest forward command meeting the bounds (0.1 m/s steps to 1.2);
 * ``pushes``    — lateral pushes while trotting in place at 4 gait phases, 0.25 N·s steps;
-* ``push-grid`` — 0.5–3.0 N·s pushes, 8 directions, 4 phases, in place and at 0.3 m/s
+* ``push-grid`` — 0.5–4.0 N·s pushes, 8 directions, 4 phases, in place and at 0.3 m/s
   (``--magnitudes``, ``--speeds`` select a slice);
 * ``collision`` — the six commands with the lean and the mesh collision model;
 * ``replay``    — env scenarios (``--suite``, ``--episodes`` seeds from ``--seed``) replayed in
@@ -151,7 +151,7 @@ def cmd_pushes(args) -> list[dict]:
 
 
 def cmd_push_grid(args) -> list[dict]:
-    """Success rate over 0.5–3.0 N·s, 8 directions, 4 phases, in place and at 0.3 m/s."""
+    """Success rate over 0.5–4.0 N·s, 8 directions, 4 phases, in place and at 0.3 m/s."""
     mags = args.magnitudes
     speeds = args.speeds
     dirs = [k * math.pi / 4 for k in range(8)]
@@ -205,8 +205,8 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--collision", default="lean", choices=["lean", "mesh"])
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--magnitudes", type=float, nargs="+", default=[0.5, 1.0, 1.5, 2.0, 2.5, 3.0],
-                        help="push-grid: impulses (N·s)")
+    parser.add_argument("--magnitudes", type=float, nargs="+", default=[0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0],
+                        help="push-grid: impulses (N·s; default 0.5 to 4.0 in 0.5 steps)")
     parser.add_argument("--speeds", type=float, nargs="+", default=[0.0, 0.3],
                         help="push-grid: forward speeds (m/s) of the walks pushed")
     parser.add_argument("--suite", default="flat", help="replay: the env suite of the scenarios")

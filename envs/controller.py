@@ -82,17 +82,29 @@ def _feet_xy(name: str, value) -> np.ndarray:
 
 #: State weights of the footstep MPC (``planner="mpc"``, the env's expert, and in the env
 #: also its force MPC, the same problem with the footholds fixed: ``force_params=None``):
-#: the QRW weights of ``docs/formulation.md`` §8 with the xy position weight raised from 0.09 to 20, the yaw
+#: the QRW weights of ``docs/formulation.md`` §8 with the xy position weight raised from 0.09 to 2, the yaw
 #: weight from 0.16 to 4 and the yaw-rate weight from 0.001 to 0.1 (velocity lag and
 #: turning drift otherwise exceed 0.02 m/s), and roll/pitch 0.81/1.0 → 4/5 with their rates
 #: 0.0023/0.0049 → 0.05, which keep the trunk level after a push so that the next step,
-#: not a tilting stance, absorbs it (2.0 N·s push grid in place, 32 runs: mpc 0.50 → 0.81;
-#: the heuristic with this cost 0.875 → 0.94), and the height weight 4 → 40 (with level roll and pitch,
+#: not a tilting stance, absorbs it, and the height weight 4 → 40 (with level roll and pitch,
 #: height had become the cheapest thing to give up: at 1.0 m/s the base sank to 0.17 m and
-#: a knee touched the ground). The force MPC had its own weights (z 400, yaw 100,
-#: roll/pitch 0.0625); footholds chosen by the footstep MPC were then executed by forces
-#: planned for another cost, and the expert fell in turning walks it survives in ``walk``.
-MPC_PLANNER_W_STATE = (20.0, 20.0, 40.0, 4.0, 5.0, 4.0, 0.675, 1.2, 2.0, 0.05, 0.05, 0.1)
+#: a knee touched the ground). The xy position weight is 2, not 20: the reference restarts
+#: from the measured CoM each cycle and moves at the command, so after a push the position
+#: error grows along the horizon as (v − v_cmd)·t, and at 20 the plan braked hard at once
+#: and placed the swing feet 4–9 cm *behind* the capture-point footholds (against the push);
+#: the expert then survived strong pushes less often than the heuristic on the same cost
+#: (2.0–3.5 N·s, 60 paired episodes: mpc 0.28, zero 0.43; with 2: 0.65, 0.65). Below 2 the
+#: forward walk lags beyond 0.02 m/s RMSE at 0.5–1.0 m/s. The force MPC had its own weights
+#: (z 400, yaw 100, roll/pitch 0.0625); footholds chosen by the footstep MPC were then
+#: executed by forces planned for another cost, and the expert fell in turning walks it
+#: survives in ``walk``.
+MPC_PLANNER_W_STATE = (2.0, 2.0, 40.0, 4.0, 5.0, 4.0, 0.675, 1.2, 2.0, 0.05, 0.05, 0.1)
+#: Friction coefficient the footstep MPC (and the env's force MPC) plans with: below the
+#: ground's (0.8 by default, 0.4–0.6 in ``low-friction``), since the torque limit (2.7 N·m)
+#: bounds the horizontal force a leg can hold well before a 0.7 pyramid does. At 0.7 the
+#: plans after a strong push asked for forces the legs could not give and feet slipped
+#: (2.0–3.5 N·s, 60 paired episodes, xy weight 2: mpc 0.47 → 0.65, zero 0.47 → 0.65 with 0.5).
+MPC_PLANNER_MU = 0.5
 #: Leg reach of the footstep MPC (``MPCParams.reach``: ±x, outward, inward; m) about each
 #: standing foot: ±0.15 m along x as the heuristic's clamp (``max_offset``), 0.12 m outward,
 #: and only 0.04 m inward. Unbounded, a 2 N·s diagonal push made it plan a landing 0.43 m
@@ -194,7 +206,7 @@ class ControllerConfig:
     force_params: MPCParams | None = field(default_factory=lambda: MPCParams.force_mpc(
         sqp_fallback=True, w_state=FORCE_PLANNER_W_STATE))
     mpc_params: MPCParams = field(default_factory=lambda: MPCParams(
-        w_state=MPC_PLANNER_W_STATE, w_shoulder=(0.9, 1.6), t_freeze=0.08, friction="constraint",
+        w_state=MPC_PLANNER_W_STATE, w_shoulder=(0.9, 1.6), t_freeze=0.08, friction="constraint", mu=MPC_PLANNER_MU,
         sqp_fallback=True, reach=MPC_PLANNER_REACH, m_region=MPC_PLANNER_REGION_MARGIN))
     mpc_iterations: int = 1
     shoulder_shift: bool = True

@@ -35,7 +35,7 @@ PIN_FILE = Path(__file__).parent / "data" / "env_pinned.npz"
 _PUSHES = {"push_impulse_range": (0.3, 1.0), "push_interval_range": (0.15, 0.35),
            "friction_range": (0.6, 1.0), "added_mass_range": (0.0, 0.4), "command_change_prob": 1.0}
 #: (name, seed, env kwargs, action kind, steps); the pushes cases cross t = 1 s (a command
-#: change), "falls" ends terminated (an 8-10 N·s push topples the robot at the 2nd step).
+#: change), "falls" ends terminated (an 8-10 N·s push topples the robot within three steps).
 CASES = (
     ("zero-seed3", 3, {}, "zero", 5),
     ("random-seed3", 3, {}, "random", 5),

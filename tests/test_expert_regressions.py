@@ -82,3 +82,15 @@ def test_trot_at_one_metre_per_second():
     s = run_walk("mpc", command=(1.0, 0.0, 0.0), duration=20.0).summary   # bounds: last 10 s
     assert not s["fell"]
     assert s["vx_rmse"] <= 0.02 and s["vy_rmse"] <= 0.02 and s["wz_rmse"] <= 0.05
+
+
+def test_expert_steps_out_of_a_strong_push():
+    """pushes-hard seed 96008: a 3.2 N·s push at 2.08 s toppled the expert 0.2 s later (a hind
+    upper leg on the ground). Its xy position weight of 20 made the plan brake with friction forces
+    at once and put the swing feet behind the capture-point footholds, and its 0.7 friction
+    pyramid asked for forces the legs could not hold; with 2 and 0.5 it walks the episode."""
+    scenario, _ = suite_scenario("pushes-hard:96008")
+    first = scenario["pushes"][0]
+    assert first[0] == pytest.approx(2.08, abs=0.01) and math.hypot(first[1], first[2]) > 3.0
+    fell, info = _episode("pushes-hard", 96008, MPCExpert)
+    assert not fell, f"fell at {info['t']:.2f} s ({info['fall_cause']})"
