@@ -16,7 +16,8 @@ from torch import nn
 
 from envs.footstep.observation import OBS_SIZE, SCAN_GRID, SCAN_OFFSETS, SCAN_SPACING, TERRAIN_OBS_SIZE
 
-from .policies import BasePolicy
+from .policies import BasePolicy, MPCExpert
+from .scan import keep_inside, walkable_points
 
 #: ``format`` entry of a :meth:`BCPolicy.save` file of one network
 BC_FORMAT = "solostep-bc-v1"
@@ -67,7 +68,7 @@ class BCConfig:
     :param edge_margin: heatmap head, decode only: keep each landing this far (m) inside
         the outermost walkable scan points of its stone, per axis, where a pit point lies
         beyond them (the edge is between the two, on average half a spacing out), or at the
-        middle of a run too short for it (:func:`_keep_inside`; default 0: off). In
+        middle of a run too short for it (:func:`agents.scan.keep_inside`; default 0: off). In
         [0, ``SCAN_SPACING``]. The mlp head ignores it.
     :param walkable_cells: heatmap head, decode only: choose the best cell among those whose
         scan point is walkable, when the foot's scan shows one (default False: the best cell
@@ -155,64 +156,6 @@ _PATCH = 3
 _SCAN_REACH = float(np.abs(SCAN_OFFSETS).max())
 
 
-def _walkable_points(obs):
-    """``(B, 4, G, G)`` bool: the walkable points of each foot's height scan in ``obs``
-    (``(B, TERRAIN_OBS_SIZE)``, numpy or torch), x-major (0 on a top, −1 in a pit)."""
-    return obs[:, OBS_SIZE:].reshape(-1, 4, SCAN_GRID, SCAN_GRID) > -0.5
-
-
-def _walkable_run(line: torch.Tensor, c: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """The first and last index of the walkable run through index ``c`` of each scan line.
-
-    :param line: ``(..., G)`` bool, the walkable points of one row or column of a scan.
-    :param c: ``(...)`` long, an index into it (a walkable point).
-    :returns: ``(lo, hi)``, both ``(...)`` long: ``line[lo..hi]`` is walkable, and
-        ``lo - 1``, ``hi + 1`` are pit points or lie outside the scan.
-    """
-    G = line.shape[-1]
-    lo, hi = c.clone(), c.clone()
-    for _ in range(G - 1):
-        lo = lo - ((lo > 0) & line.gather(-1, (lo - 1).clamp(min=0)[..., None]).squeeze(-1)).long()
-        hi = hi + ((hi < G - 1) & line.gather(-1, (hi + 1).clamp(max=G - 1)[..., None]).squeeze(-1)).long()
-    return lo, hi
-
-
-def _keep_inside(p: torch.Tensor, walk: torch.Tensor, k: torch.Tensor, margin: float, spacing: float) -> torch.Tensor:
-    """Move each landing at least ``margin`` inside the walkable scan points of its cell's
-    stone, per axis (the edge-margin decode, :attr:`BCConfig.edge_margin`).
-
-    Along x, the run of walkable points through the chosen cell's row is ``[x_lo, x_hi]``;
-    where a pit point lies beyond ``x_lo`` (the edge is between them, on average half a
-    spacing out), the landing's x is kept ``≥ x_lo + margin``, and likewise below
-    ``x_hi - margin``; a run end at the scan's border bounds nothing. A run too short for
-    both bounds puts x at its middle. The same along y. A chosen cell in a pit is left as it is.
-
-    :param p: ``(B, 4, 2)`` landings (grid units: the ``grid`` buffer's).
-    :param walk: ``(B, 4, G, G)`` bool walkable scan points, x-major (``[..., i, j]`` is ``(x_i, y_j)``).
-    :param k: ``(B, 4)`` chosen cells, ``k = i·G + j``.
-    :param margin: in the units of ``p``.
-    :param spacing: the scan spacing in the units of ``p``.
-    :returns: ``(B, 4, 2)`` landings.
-    """
-    B, F, G, _ = walk.shape
-    i, j = k // G, k % G
-    rows = walk.gather(3, j[..., None, None].expand(B, F, G, 1)).squeeze(-1)   # (B, 4, G) along x at y_j
-    cols = walk.gather(2, i[..., None, None].expand(B, F, 1, G)).squeeze(2)    # (B, 4, G) along y at x_i
-    on = rows.gather(-1, i[..., None]).squeeze(-1)
-
-    def at(n: torch.Tensor) -> torch.Tensor:   # a scan index's coordinate
-        return (n.to(p.dtype) - (G - 1) / 2) * spacing
-
-    out = []
-    for axis, (line, c) in enumerate(((rows, i), (cols, j))):
-        lo, hi = _walkable_run(line, c)
-        lower = torch.where(lo > 0, at(lo) + margin, torch.full_like(p[..., axis], -math.inf))
-        upper = torch.where(hi < G - 1, at(hi) - margin, torch.full_like(p[..., axis], math.inf))
-        short = lower > upper
-        middle = (at(lo) + at(hi)) / 2
-        lower, upper = torch.where(short, middle, lower), torch.where(short, middle, upper)
-        out.append(torch.where(on, torch.minimum(torch.maximum(p[..., axis], lower), upper), p[..., axis]))
-    return torch.stack(out, -1)
 
 
 class _FootholdHeatmap(nn.Module):
@@ -230,7 +173,7 @@ class _FootholdHeatmap(nn.Module):
     offset (in action units); with ``skip_off_grid`` a foot whose label lies beyond the grid
     by more than half a cell (3–4 % of the expert's landings on ``stones``) is left out.
     With ``edge_margin`` > 0 (m) the decode keeps the landing that far inside the walkable
-    scan points of its stone (:func:`_keep_inside`); with ``walkable_cells`` it chooses
+    scan points of its stone (:func:`agents.scan.keep_inside`); with ``walkable_cells`` it chooses
     among the walkable cells only (when there is one). Training uses neither.
     """
 
@@ -279,14 +222,14 @@ class _FootholdHeatmap(nn.Module):
         :param logits: ``(B, 4, G²)`` cell logits.
         :param corrections: ``(B, 4, G², 2)`` corrections in action units.
         """
-        walk = _walkable_points(obs) if self.walkable_cells or self.edge_margin > 0 else None
+        walk = walkable_points(obs) if self.walkable_cells or self.edge_margin > 0 else None
         if self.walkable_cells:
             cells = walk.flatten(2)
             logits = logits.masked_fill(~cells & cells.any(-1, keepdim=True), -math.inf)
         k = logits.argmax(-1)
         p = self.grid[k] + self._pick(corrections, k)
         if self.edge_margin > 0:
-            p = _keep_inside(p, walk, k, self.edge_margin / self.action_scale, SCAN_SPACING / self.action_scale)
+            p = keep_inside(p, walk, k, self.edge_margin / self.action_scale, SCAN_SPACING / self.action_scale)
         return p.reshape(obs.shape[0], 8)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
@@ -670,8 +613,6 @@ def dagger(env, expert=None, config: DAggerConfig | None = None, initial=None, w
         ``solostep train dagger --backend ray`` runs :func:`label_episode` as Ray tasks).
     :returns: ``(learner BCPolicy, history list of per-round dicts)``.
     """
-    from .policies import MPCExpert
-
     cfg = config or DAggerConfig()
     expert = expert if expert is not None else MPCExpert(env)
     obs_dim = env.observation_space.shape[0]

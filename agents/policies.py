@@ -25,6 +25,7 @@ from envs.kinematics import Kinematics
 from mpc.footstep_mpc import FootstepMPC
 
 from .planning import decision_context, unwrap_envs
+from .scan import keep_inside, walkable_points
 
 __all__ = ["BasePolicy", "HeuristicPolicy", "HeuristicSnapPolicy", "MPCExpert", "NominalPolicy", "PlannerPolicy",
            "RandomPolicy", "ScanSnapPolicy", "ZeroPolicy", "snap_to_regions"]
@@ -196,7 +197,7 @@ class ScanSnapPolicy(BasePolicy):
     """The zero action (the blind heuristic foothold) moved by the height scan alone: onto
     the walkable scan point nearest the nominal foothold, then ``margin`` inside the
     walkable points of its stone, the decode of the heatmap students
-    (:attr:`agents.BCConfig.edge_margin`, :func:`agents.bc._keep_inside`). It sees what the
+    (:attr:`agents.BCConfig.edge_margin`, :func:`agents.scan.keep_inside`). It sees what the
     students see and decodes as they do, without a network: the ablation of what their
     training adds. A foot whose scan has no walkable point keeps the nominal.
 
@@ -216,16 +217,14 @@ class ScanSnapPolicy(BasePolicy):
 
         from envs.footstep.observation import SCAN_OFFSETS, SCAN_SPACING, TERRAIN_OBS_SIZE
 
-        from .bc import _keep_inside, _walkable_points
-
         if obs.shape[1] != TERRAIN_OBS_SIZE:
             raise ValueError(f"scan-snap needs the terrain observation ({TERRAIN_OBS_SIZE},), got ({obs.shape[1]},)")
-        walk = _walkable_points(obs)                                              # (B, 4, G, G)
+        walk = walkable_points(obs)                                              # (B, 4, G, G)
         flat = walk.reshape(*walk.shape[:2], -1)                                  # (B, 4, G²), x-major
         k = np.where(flat, (SCAN_OFFSETS ** 2).sum(axis=1), np.inf).argmin(axis=-1)
         grid = SCAN_OFFSETS / self.action_scale
         p = np.where(flat.any(axis=-1)[..., None], grid[k], 0.0)
-        p = _keep_inside(torch.as_tensor(p), torch.as_tensor(walk), torch.as_tensor(k),
+        p = keep_inside(torch.as_tensor(p), torch.as_tensor(walk), torch.as_tensor(k),
                          self.margin / self.action_scale, SCAN_SPACING / self.action_scale)
         return p.numpy().reshape(-1, 8)
 

@@ -20,6 +20,8 @@ replayed through a fresh planner (so changes are compared on the same problems):
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from benchmarks.common import bench_parser, write_json
@@ -42,7 +44,7 @@ def stone_regions(center, n: int = 3, size: float = STONE_SIZE, gap: float = STO
 def converged_sqp(params, calls, sample: int = 40, max_iterations: int = 50) -> dict:
     """SQP to convergence on the last ``sample`` recorded problems (the earlier ones are
     solved by RTI to warm the planner up as in the loop)."""
-    mpc = FootstepMPC(params.replace(sqp_fallback=False))   # time the iterate, not the fallback
+    mpc = FootstepMPC(replace(params, sqp_fallback=False))   # time the iterate, not the fallback
     iters, wall, conv = [], [], []
     for j, kwargs in enumerate(calls):
         record = j >= len(calls) - sample
@@ -70,10 +72,10 @@ def run(duration: float = 3.0) -> dict:
                     replay(params, stones)
                 # loop tolerances: OSQP's eps_rel leaves noise of its size in the iterate
                 results[f"footstep MPC converged SQP (loop eps_rel {params.eps_rel:g}, sqp_tol 1e-4), "
-                        "walking 0.3 m/s"] = converged_sqp(params.replace(sqp_tol=1e-4), calls)
+                        "walking 0.3 m/s"] = converged_sqp(replace(params, sqp_tol=1e-4), calls)
                 # the cross-check's tolerances
                 results["footstep MPC converged SQP (eps 1e-8, polished, sqp_tol 1e-6), walking 0.3 m/s"] = \
-                    converged_sqp(params.replace(eps_abs=1e-8, eps_rel=1e-8, polishing=True, sqp_tol=1e-6,
+                    converged_sqp(replace(params, eps_abs=1e-8, eps_rel=1e-8, polishing=True, sqp_tol=1e-6,
                                                  max_osqp_iter=20000), calls)
     return results
 

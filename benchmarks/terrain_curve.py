@@ -112,10 +112,10 @@ def table(result: dict, suite: str) -> str:
 
 def paired_table(result: dict, suite: str, reference: str, seeds: list[int]) -> str | None:
     """Markdown table of every other label minus ``reference`` per d, paired on ``seeds``
-    (:func:`train.pool.paired`: difference, Agresti–Min 95 % interval, exact McNemar p),
+    (:func:`train.stats.paired`: difference, Agresti–Min 95 % interval, exact McNemar p),
     from the cells' ``failed_seeds``; "–" where a cell lacks them. None without
     ``reference`` on ``suite`` or without a cell to pair."""
-    from train.pool import paired
+    from train.stats import paired
 
     cells = result[suite]
     if reference not in cells:

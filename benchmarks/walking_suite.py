@@ -186,7 +186,7 @@ def cmd_replay(args) -> list[dict]:
         rows = _run_jobs(jobs, args.workers)
         ok = [not r["fell"] for r in rows]
         k, n = int(sum(ok)), len(ok)
-        from train.evaluate import wilson
+        from train.stats import wilson
         out.append({"planner": p, "suite": args.suite, "success_rate": k / n, "ci95": wilson(k, n), "n": n,
                     "seeds": [seeds[0], seeds[-1]], "fell_seeds": [s for s, good in zip(seeds, ok) if not good]})
     print(_table(out, ["planner", "suite", "success_rate", "ci95", "n", "seeds", "fell_seeds"]))

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -209,15 +209,6 @@ class MPCParams:
         ])
         b = np.array([0.0, 0.0, 0.0, 0.0, -self.fz_min, self.fz_max])
         return C, b
-
-    def replace(self, **changes) -> "MPCParams":
-        known = {f.name for f in fields(self)}
-        unknown = set(changes) - known
-        if unknown:
-            raise ValueError(f"unknown MPCParams field(s): {sorted(unknown)}")
-        values = {f.name: getattr(self, f.name) for f in fields(self)}
-        values.update(changes)
-        return MPCParams(**values)
 
     @classmethod
     def force_mpc(cls, **changes) -> "MPCParams":

@@ -190,7 +190,7 @@ def test_bad_ensemble_is_one_line_naming_the_field_and_range(value):
 def test_keep_inside_moves_a_landing_away_from_the_pit_side_only():
     import torch
 
-    from agents.bc import _keep_inside
+    from agents.scan import keep_inside
 
     G = 5
     walk = torch.zeros(2, 1, G, G, dtype=torch.bool)
@@ -198,13 +198,13 @@ def test_keep_inside_moves_a_landing_away_from_the_pit_side_only():
     walk[1, 0, 2, 1:3] = True      # a stone seen at (x_2, y_1), (x_2, y_2) only
     p = torch.tensor([[[-1.0, 0.3]], [[0.4, -1.3]]])    # grid units: x_i = i - 2
     k = torch.tensor([[1 * G + 2], [2 * G + 1]])
-    out = _keep_inside(p, walk, k, margin=0.5, spacing=1.0)
+    out = keep_inside(p, walk, k, margin=0.5, spacing=1.0)
     # x: kept 0.5 inside x_1 = -1 (pit beyond it); y: the run reaches the border, nothing bounds it
     np.testing.assert_allclose(out[0, 0].numpy(), [-0.5, 0.3])
     # x: one walkable point, bounded on both sides: its middle; y: run [y_1, y_2] = [-1, 0], too short: middle
     np.testing.assert_allclose(out[1, 0].numpy(), [0.0, -0.5])
     pit = torch.zeros(1, 1, G, G, dtype=torch.bool)      # a chosen cell in a pit is left alone
-    np.testing.assert_array_equal(_keep_inside(p[:1], pit, k[:1], 0.5, 1.0).numpy(), p[:1].numpy())
+    np.testing.assert_array_equal(keep_inside(p[:1], pit, k[:1], 0.5, 1.0).numpy(), p[:1].numpy())
 
 
 def test_edge_margin_keeps_the_landings_off_the_stone_edge():

@@ -2,16 +2,14 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 crocoddyl = pytest.importorskip("crocoddyl")
 
+from mpc.params import MPCParams  # noqa: E402
 from tests.oracles.crocoddyl_reference import (  # noqa: E402
     DynamicNodeModel,
     StepNodeModel,
@@ -22,7 +20,6 @@ from tests.oracles.crocoddyl_reference import (  # noqa: E402
     solve_reference,
     total_cost,
 )
-from mpc.params import MPCParams  # noqa: E402
 
 OFFSETS = np.array([[0.1946, 0.147], [0.1946, -0.147], [-0.1946, 0.147], [-0.1946, -0.147]])
 TROT = np.array([[8, 1, 0, 0, 1], [8, 0, 1, 1, 0]])
@@ -185,7 +182,7 @@ def test_terminal_node_derivatives(params):
 # ---------------------------------------------------------------------------------------
 def test_dynamic_node_matches_spec_formulas(params):
     rng = np.random.default_rng(11)
-    p_ = params.replace(foot_z=0.013)      # non-zero foot height exercises the lever arm z
+    p_ = replace(params, foot_z=0.013)      # non-zero foot height exercises the lever arm z
     contacts = np.array([1, 0, 1, 1], dtype=bool)
     x_ref = _random_state(rng)[:12]
     shoulders = OFFSETS + rng.normal(0, 0.05, (4, 2))
@@ -354,4 +351,4 @@ def test_constraint_mode_not_implemented(params):
     x0[2] = HEIGHT
     x_ref, shoulders = make_reference(x0, [0.0, 0.0], 0.0, 16)
     with pytest.raises(NotImplementedError):
-        build_problem(params.replace(friction="constraint"), x0, OFFSETS, TROT, x_ref, shoulders)
+        build_problem(replace(params, friction="constraint"), x0, OFFSETS, TROT, x_ref, shoulders)

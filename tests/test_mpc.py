@@ -9,19 +9,16 @@ failed QP and input validation.
 from __future__ import annotations
 
 import re
-import sys
-from pathlib import Path
+from dataclasses import replace
 
 import numpy as np
 import osqp
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from mpc.footstep_mpc import FootstepMPC, gait_structure  # noqa: E402
-from mpc.gait import make_gait, roll_gait  # noqa: E402
-from mpc.params import MPCParams  # noqa: E402
-from mpc.references import build_reference  # noqa: E402
+from mpc.footstep_mpc import FootstepMPC, gait_structure
+from mpc.gait import make_gait, roll_gait
+from mpc.params import MPCParams
+from mpc.references import build_reference
 
 MODES = ("penalty", "constraint")
 P0 = np.array([0.0, 0.0, 0.216])
@@ -67,7 +64,8 @@ def pyramid_violation(params, plan) -> float:
 # ---------------------------------------------------------------------------------------
 def test_spec_interface_import():
     """docs/formulation.md §10: ``from mpc import FootstepMPC, MPCParams``."""
-    from mpc import FootstepMPC as F, MPCParams as M  # noqa: F401
+    from mpc import FootstepMPC as F  # noqa: F401
+    from mpc import MPCParams as M
     assert F is FootstepMPC and M is MPCParams
 
 
@@ -234,7 +232,7 @@ def _solve_mode(params, prob, max_iterations=5):
 @pytest.mark.parametrize("footsteps", [True, False], ids=["footstep-mpc", "force-mpc"])
 def test_constraint_mode_respects_friction_pyramid(gait, footsteps):
     base = MPCParams() if footsteps else MPCParams.force_mpc()
-    params = base.replace(friction="constraint", **TIGHT)
+    params = replace(base, friction="constraint", **TIGHT)
     prob = demanding_problem(GAITS[gait])
     for plan in _solve_mode(params, prob):
         assert not plan.fallback, plan.status
@@ -242,7 +240,7 @@ def test_constraint_mode_respects_friction_pyramid(gait, footsteps):
         assert np.all(plan.forces[~plan.contacts] == 0.0)
     # the command is demanding: without the hard rows the pyramid would be violated
     if footsteps:
-        pen = _solve_mode(params.replace(friction="penalty"), prob)[0]
+        pen = _solve_mode(replace(params, friction="penalty"), prob)[0]
         assert pyramid_violation(params, pen) > 1e-2
 
 
@@ -251,7 +249,7 @@ def test_constraint_mode_default_tolerances(footsteps):
     """With the default OSQP tolerances (eps_rel 1e-4) the pyramid holds to OSQP's accuracy
     only (~eps_rel·|f|): measured ≤ 1.1e-3 N on these problems (3.3e-4 N at 1e-5), within
     2·eps_rel·fz_max."""
-    params = (MPCParams() if footsteps else MPCParams.force_mpc()).replace(friction="constraint")
+    params = replace(MPCParams() if footsteps else MPCParams.force_mpc(), friction="constraint")
     for gait in GAITS.values():
         for plan in _solve_mode(params, demanding_problem(gait)):
             assert not plan.fallback, plan.status
@@ -495,12 +493,12 @@ def test_params_validation_names_field(field, value):
     with pytest.raises(ValueError, match=re.escape(field)):
         MPCParams(**{field: value})
     with pytest.raises(ValueError, match=re.escape(field)):
-        MPCParams().replace(**{field: value})
+        replace(MPCParams(), **{field: value})
 
 
 def test_params_replace_unknown_field():
-    with pytest.raises(ValueError, match="w_foo"):
-        MPCParams().replace(w_foo=1.0)
+    with pytest.raises(TypeError, match="w_foo"):
+        replace(MPCParams(), w_foo=1.0)
 
 
 def test_non_converged_sqp_falls_back_and_is_counted():
@@ -519,7 +517,7 @@ def test_non_converged_sqp_falls_back_and_is_counted():
     assert plan.fallback and plan.status.startswith("fallback: SQP not converged")
     assert mpc.stats["not_converged"] == 1 and mpc.stats["failures"] == 1
     np.testing.assert_allclose(plan.forces[:-1], first.forces[1:] * plan.contacts[:-1, :, None])
-    kept = FootstepMPC(params.replace(sqp_fallback=False)).solve(x0, sh[0], gait, x_ref, sh, max_iterations=3)
+    kept = FootstepMPC(replace(params, sqp_fallback=False)).solve(x0, sh[0], gait, x_ref, sh, max_iterations=3)
     assert not kept.fallback and not kept.converged
 
 

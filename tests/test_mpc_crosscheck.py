@@ -17,19 +17,21 @@ Besides the agreement, each problem checks two things that pin the comparison do
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 crocoddyl = pytest.importorskip("crocoddyl")
 
-from tests.oracles.crocoddyl_reference import TERM_NAMES, build_problem, solve_reference, total_cost  # noqa: E402
 from mpc.footstep_mpc import FootstepMPC  # noqa: E402
 from mpc.params import MPCParams  # noqa: E402
+from tests.oracles.crocoddyl_reference import (  # noqa: E402
+    TERM_NAMES,
+    build_problem,
+    solve_reference,
+    total_cost,
+)
 from tests.problems import random_problem as shared_random_problem  # noqa: E402
 
 #: Tight OSQP: the problem is ill-conditioned (w_force 1e-4 against state weights up to 4).
@@ -162,7 +164,7 @@ def test_trot_double_support_agrees_with_crocoddyl(seed):
 #: Walk/bound/pace: tighter still. With eps 1e-8 OSQP's polishing often fails on these
 #: QPs and the primal error of the ill-conditioned force directions (curvature w_force =
 #: 1e-4) stalls the SQP step at ~1e-6..1e-4 (the solutions still agree to < 1e-4 mm).
-PARAMS_TIGHT = PARAMS.replace(eps_abs=1e-10, eps_rel=1e-10)
+PARAMS_TIGHT = replace(PARAMS, eps_abs=1e-10, eps_rel=1e-10)
 
 
 @pytest.mark.slow

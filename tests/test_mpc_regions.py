@@ -10,22 +10,19 @@ problem (pattern, cost, plan) is exactly the one before regions existed.
 from __future__ import annotations
 
 import re
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import scipy.sparse as sp
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from mpc.footstep_mpc import FootstepMPC, _Pattern  # noqa: E402
-from mpc.gait import make_gait, roll_gait  # noqa: E402
-from mpc.params import MPCParams  # noqa: E402
-from mpc.references import build_reference  # noqa: E402
-from mpc.regions import point_polygon_distance, polygon_halfspaces, prepare_regions  # noqa: E402
-from mpc.rescue import solve_clarabel  # noqa: E402
-from tests.problems import random_problem as shared_random_problem  # noqa: E402
+from mpc.footstep_mpc import FootstepMPC, _Pattern
+from mpc.gait import make_gait, roll_gait
+from mpc.params import MPCParams
+from mpc.references import build_reference
+from mpc.regions import point_polygon_distance, polygon_halfspaces, prepare_regions
+from mpc.rescue import solve_clarabel
+from tests.problems import random_problem as shared_random_problem
 
 TROT = make_gait("trot")
 #: Tight OSQP (polished) for the checks against exact optima.

@@ -2,7 +2,7 @@ import json
 
 import pytest
 
-from train.evaluate import wilson
+from train.stats import wilson
 from train.pool import main, pool
 
 
@@ -33,7 +33,8 @@ def test_pool_errors(tmp_path, capsys):
 
 
 def test_paired_counts_discordant_seeds(tmp_path, capsys):
-    from train.pool import outcomes, paired
+    from train.pool import outcomes
+    from train.stats import paired
 
     # a wins seeds 0-7 and 9, b wins 0-5 and 8: discordant a-only {6, 7, 9}, b-only {8}
     a = _results(tmp_path / "a", [True] * 8 + [False, True])
@@ -91,7 +92,7 @@ def test_wilson_matches_scipy():
 def test_mcnemar_p_is_the_exact_binomial_test():
     import math
 
-    from train.pool import paired
+    from train.stats import paired
 
     for a_only in range(8):
         for b_only in range(8):
@@ -108,7 +109,8 @@ def test_mcnemar_p_is_the_exact_binomial_test():
 def test_paired_metric_is_the_mean_per_seed_difference(tmp_path, capsys):
     from scipy.stats import ttest_rel
 
-    from train.pool import outcomes, paired_metric
+    from train.pool import outcomes
+    from train.stats import paired_metric
 
     # both always succeed (McNemar cannot tell them apart); a's return is higher on 4 of 5 seeds
     ra, rb = [80.0, 82.0, 79.0, 85.0, 81.0], [79.0, 80.0, 79.5, 81.0, 80.0]

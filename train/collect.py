@@ -55,7 +55,7 @@ import time
 
 import numpy as np
 
-from .checks import check_episodes, check_folder, check_number, check_seeds
+from .checks import check_episodes, check_folder, check_seeds
 from .distributed import WorkerDied, add_backend_args, backend_from_args, session
 from .jsonio import to_jsonable
 from .provenance import code_permalink, git, host, package_version, requirements

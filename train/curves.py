@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .evaluate import wilson
+from .stats import wilson
 
 
 def load_run(run: Path) -> dict:

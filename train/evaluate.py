@@ -71,6 +71,7 @@ from .checks import check_choice, check_episodes, check_folder, check_number, ch
 from .distributed import add_backend_args, backend_from_args, session
 from .jsonio import json_default
 from .provenance import provenance
+from .stats import wilson
 from .suites import SUITES, make_env, parse_env_kwargs, resolve_suites, suite_kwargs
 
 POLICIES = ("heuristic", "heuristic-snap", "scan-snap", "mpc", "bc", "dagger", "ppo", "residual", "random", "zero", "nominal")
@@ -385,17 +386,6 @@ def _run_seeds(spec: dict, seeds: list, num_workers, progress: bool, desc: str, 
 
 
 # ============================================================================ aggregation
-def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = k / n
-    den = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, centre - half), min(1.0, centre + half))
-
-
 def aggregate(eps: list, wall_s: float) -> dict:
     n = len(eps)
     k = sum(e["success"] for e in eps)
