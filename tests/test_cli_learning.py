@@ -2,56 +2,19 @@
 
 import json
 import math
-import os
 import signal
-import subprocess
 import sys
-import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from tests.helpers import ROOT, TINY, interrupt_after_first_episode, load_dataset
 from train.cli import main
-
-ROOT = Path(__file__).resolve().parents[1]
-TINY = '{"episode_seconds": 0.5}'
-
-
-def _load(root, dataset_id):
-    import minari
-
-    old = os.environ.get("MINARI_DATASETS_PATH")
-    os.environ["MINARI_DATASETS_PATH"] = str(root)
-    try:
-        return minari.load_dataset(dataset_id)
-    finally:
-        if old is None:
-            os.environ.pop("MINARI_DATASETS_PATH")
-        else:
-            os.environ["MINARI_DATASETS_PATH"] = old
-
-
-@pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
-    root = tmp_path_factory.mktemp("datasets")
-    old = os.environ.get("MINARI_DATASETS_PATH")
-    rc = main(["collect", "--dataset-id", "solostep/tiny-v0", "--episodes", "1", "--env-kwargs", TINY,
-               "--root", str(root), "--quiet"])
-    assert rc == 0
-    rc = main(["collect", "--dataset-id", "solostep/tiny-v0", "--episodes", "1", "--env-kwargs", TINY,
-               "--root", str(root), "--resume", "--quiet"])
-    assert rc == 0
-    if old is None:
-        os.environ.pop("MINARI_DATASETS_PATH", None)
-    else:
-        os.environ["MINARI_DATASETS_PATH"] = old
-    return root
 
 
 @pytest.mark.slow
 def test_collect_dataset_fields(dataset):
-    ds = _load(dataset, "solostep/tiny-v0")
+    ds = load_dataset(dataset, "solostep/tiny-v0")
     assert ds.total_episodes == 2
     seeds = [m["seed"] for m in ds.storage.get_episode_metadata(range(2))]
     assert sorted(seeds) == [0, 1]
@@ -133,22 +96,6 @@ def test_evaluate_residual_checkpoint_and_video(tmp_path):
     assert (tmp_path / "ev" / "videos" / "residual_flat.mp4").stat().st_size > 0
 
 
-def interrupt_after_first_episode(cmd: list, env: dict, sig: int, wait_s: float) -> tuple[int, str, str]:
-    """Run a ``collect`` command line (``env`` added to the environment), send ``sig`` once
-    it has written its first episode (within ``wait_s``); ``(returncode, stdout, stderr)``."""
-    proc = subprocess.Popen(cmd, cwd=ROOT, env={**os.environ, **env}, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    deadline, line = time.monotonic() + wait_s, ""
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if line.startswith("episode 1 written") or not line:
-            break
-    assert line.startswith("episode 1 written"), proc.stderr.read()
-    proc.send_signal(sig)
-    out, err = proc.communicate(timeout=60)
-    return proc.returncode, out, err
-
-
 @pytest.mark.slow
 def test_interrupted_collect_keeps_episodes(tmp_path):
     cmd = [sys.executable, "-m", "train.collect", "--dataset-id", "solostep/int-v0", "--episodes", "30",
@@ -156,7 +103,7 @@ def test_interrupted_collect_keeps_episodes(tmp_path):
     returncode, out, err = interrupt_after_first_episode(cmd, {"PYTHONPATH": str(ROOT)}, signal.SIGINT, wait_s=120)
     assert returncode == 130, err
     assert "Traceback" not in err
-    ds = _load(tmp_path, "solostep/int-v0")
+    ds = load_dataset(tmp_path, "solostep/int-v0")
     assert 1 <= ds.total_episodes < 30
     assert len(ds[0].actions) > 0
 

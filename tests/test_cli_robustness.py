@@ -7,8 +7,14 @@ import sys
 
 import pytest
 
-from tests.test_cli_learning import ROOT
-from train.cli import SUBCOMMANDS, build_parser, join_negative_values, main, module_parser
+from tests.helpers import ROOT
+from train.cli import (
+    SUBCOMMANDS,
+    build_parser,
+    join_negative_values,
+    main,
+    module_parser,
+)
 
 
 def _one_value_number_options(parser):

@@ -12,7 +12,7 @@ import h5py
 import numpy as np
 import pytest
 
-from tests.test_cli_learning import ROOT, TINY, _load, dataset  # noqa: F401  (the tiny 2-episode dataset)
+from tests.helpers import ROOT, TINY, load_dataset
 from train.cli import main
 
 ID = "solostep/tiny-v0"
@@ -54,7 +54,7 @@ def _h5(root):
 
 def _check_whole(root, n):
     """``n`` episodes, each readable with consistent lengths, unique seeds, counts right."""
-    ds = _load(root, ID)
+    ds = load_dataset(root, ID)
     assert ds.total_episodes == n
     seeds = [m["seed"] for m in ds.storage.get_episode_metadata(range(n))]
     assert len(set(seeds)) == n, seeds
@@ -74,7 +74,7 @@ def test_metadata_filled(dataset):  # noqa: F811
 
     from packaging.requirements import Requirement
 
-    ds = _load(dataset, ID)
+    ds = load_dataset(dataset, ID)
     meta = ds.storage.metadata
     assert meta["algorithm_name"].startswith("MPCExpert")
     assert "suite 'flat'" in meta["description"] and '{"episode_seconds": 0.5}' in meta["description"]
@@ -150,7 +150,7 @@ def test_sigterm_with_workers(tmp_path):
     assert proc.returncode == 130, err
     assert "Traceback" not in err, err
     assert "interrupted by SIGTERM" in out
-    n = _load(tmp_path, ID).total_episodes
+    n = load_dataset(tmp_path, ID).total_episodes
     assert 1 <= n < 30
     _check_whole(tmp_path, n)
 
@@ -167,7 +167,7 @@ def test_worker_killed(tmp_path):
     assert proc.returncode == 1, err
     assert "Traceback" not in err
     assert "error: a worker process ended (signal 9): kept" in err
-    n = _load(tmp_path, ID).total_episodes
+    n = load_dataset(tmp_path, ID).total_episodes
     assert 1 <= n < 30
     _check_whole(tmp_path, n)
 
@@ -192,7 +192,7 @@ def test_resume_repairs_dataset_broken_before_the_fix(dataset, tmp_path, capsys)
     meta["total_episodes"] = 3
     json.dump(meta, open(meta_path, "w"))
     with pytest.raises(KeyError):                   # what Minari made of it
-        list(_load(tmp_path, ID))
+        list(load_dataset(tmp_path, ID))
     rc = main(["collect", "--dataset-id", ID, "--episodes", "1", "--env-kwargs", TINY, "--root", str(tmp_path),
                "--resume", "--quiet"])
     out = capsys.readouterr().out
@@ -218,7 +218,7 @@ def test_resume_fixes_lagging_counts_and_fills_old_metadata(dataset, tmp_path, c
     out = capsys.readouterr().out
     assert rc == 0 and "counts set to 2 episodes" in out
     assert _check_whole(tmp_path, 3) == [0, 1, 2]
-    ds = _load(tmp_path, ID)
+    ds = load_dataset(tmp_path, ID)
     meta = ds.storage.metadata
     assert meta["author"] and meta["code_permalink"] and meta["requirements"]
     assert len(meta["solostep"]["collections"]) == 1
@@ -245,7 +245,7 @@ def test_resume_refuses_unreadable_dataset(damage, needle, dataset, tmp_path, ca
 def test_suite_sets_env_kwargs(tmp_path):
     assert main(["collect", "--dataset-id", ID, "--episodes", "1", "--suite", "heavy", "--env-kwargs", TINY,
                  "--root", str(tmp_path), "--quiet"]) == 0
-    ds = _load(tmp_path, ID)
+    ds = load_dataset(tmp_path, ID)
     assert ds.storage.metadata["solostep"]["suite"] == "heavy"
     m = next(iter(ds.storage.get_episode_metadata([0])))
     assert 0.3 <= m["scenario"]["added_mass"] <= 0.8

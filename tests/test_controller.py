@@ -76,7 +76,7 @@ def test_stand_static_gait_drift():
 def test_osqp_failure_uses_fallback_and_is_counted(monkeypatch):
     import mpc.footstep_mpc as fm
 
-    from tests.test_mpc import _info_copy
+    from tests.helpers import osqp_info_copy
 
     calls = {"n": 0}
     original = fm._Pattern.solve
@@ -85,7 +85,7 @@ def test_osqp_failure_uses_fallback_and_is_counted(monkeypatch):
         calls["n"] += 1
         x, y, info = original(self)
         if calls["n"] % 7 == 0:          # every 7th QP "fails"
-            info = _info_copy(info, status_val=fm.osqp.SolverStatus.OSQP_MAX_ITER_REACHED,
+            info = osqp_info_copy(info, status_val=fm.osqp.SolverStatus.OSQP_MAX_ITER_REACHED,
                               status="maximum iterations reached")
         return x, y, info
 

@@ -25,7 +25,7 @@ import pytest
 # read when ray is imported, and inherited by the node processes started below)
 os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 
-from tests.test_cli_learning import ROOT, TINY, _load, interrupt_after_first_episode  # noqa: E402
+from tests.helpers import ROOT, TINY, interrupt_after_first_episode, load_dataset  # noqa: E402
 from train import distributed  # noqa: E402
 from train.cli import main  # noqa: E402
 from train.evaluate import run_episodes, spec_episode  # noqa: E402
@@ -107,7 +107,7 @@ def test_collect_ray_equals_local_and_resumes(cluster, tmp_path):
     assert main(ray_args[:4] + ["1"] + ray_args[5:] + ["--resume"]) == 0   # --episodes 1 more
 
     def by_seed(root):
-        ds = _load(root, ds_id)
+        ds = load_dataset(root, ds_id)
         metas = ds.storage.get_episode_metadata(range(ds.total_episodes))
         return {int(m["seed"]): ep for m, ep in zip(metas, ds.iterate_episodes())}, ds
 
@@ -217,12 +217,12 @@ def test_collect_interrupted_on_ray_keeps_episodes_and_resumes(cluster, tmp_path
         returncode, out, err = interrupted_run(tmp_path)
     assert returncode == 130, err
     assert "interrupted by SIGTERM" in out and "Traceback" not in err
-    ds = _load(tmp_path, ds_id)
+    ds = load_dataset(tmp_path, ds_id)
     kept = sorted(int(m["seed"]) for m in ds.storage.get_episode_metadata(range(ds.total_episodes)))
     assert 1 <= len(kept) < 20 and len(set(kept)) == len(kept)
     assert main(["collect", "--dataset-id", ds_id, "--episodes", "1", "--env-kwargs", TINY, "--root", str(tmp_path),
                  "--backend", "ray", "--ray-address", cluster.address, "--resume", "--quiet"]) == 0
-    ds = _load(tmp_path, ds_id)
+    ds = load_dataset(tmp_path, ds_id)
     seeds = [int(m["seed"]) for m in ds.storage.get_episode_metadata(range(ds.total_episodes))]
     assert len(seeds) == len(kept) + 1 and len(set(seeds)) == len(seeds)
 

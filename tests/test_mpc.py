@@ -19,6 +19,7 @@ from mpc.footstep_mpc import FootstepMPC, gait_structure
 from mpc.gait import make_gait, roll_gait
 from mpc.params import MPCParams
 from mpc.references import build_reference
+from tests.helpers import osqp_info_copy
 
 MODES = ("penalty", "constraint")
 P0 = np.array([0.0, 0.0, 0.216])
@@ -372,14 +373,6 @@ def test_forced_failure_cold_fallback(mode):
     assert plan2.fallback and mpc.stats["failures"] == 2
 
 
-def _info_copy(info, **changes):
-    """OSQP's info as a namespace, with some fields changed (the compiled object is read-only)."""
-    from types import SimpleNamespace
-
-    fields = ("status", "status_val", "iter", "setup_time", "solve_time", "update_time", "polish_time")
-    return SimpleNamespace(**{k: getattr(info, k) for k in fields} | changes)
-
-
 def _break_osqp(monkeypatch, how):
     """Make every OSQP solve fail: status 'maximum iterations reached', or NaN solution."""
     import mpc.footstep_mpc as fm
@@ -389,7 +382,7 @@ def _break_osqp(monkeypatch, how):
     def broken(self):
         x, y, info = real_solve(self)
         if how == "status":
-            return x, y, _info_copy(info, status_val=osqp.SolverStatus.OSQP_MAX_ITER_REACHED,
+            return x, y, osqp_info_copy(info, status_val=osqp.SolverStatus.OSQP_MAX_ITER_REACHED,
                                     status="maximum iterations reached (forced)")
         return np.full_like(x, np.nan), y, info
 

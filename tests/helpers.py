@@ -1,0 +1,51 @@
+"""Helpers shared by the test modules (tests import this module, never each other)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+#: The repository's root folder.
+ROOT = Path(__file__).resolve().parents[1]
+#: Env kwargs of half-second episodes, for CLI runs that only need to finish.
+TINY = '{"episode_seconds": 0.5}'
+
+
+def load_dataset(root, dataset_id):
+    """``minari.load_dataset`` from the datasets folder ``root``."""
+    import minari
+
+    old = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(root)
+    try:
+        return minari.load_dataset(dataset_id)
+    finally:
+        if old is None:
+            os.environ.pop("MINARI_DATASETS_PATH")
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = old
+
+
+def interrupt_after_first_episode(cmd: list, env: dict, sig: int, wait_s: float) -> tuple[int, str, str]:
+    """Run a ``collect`` command line (``env`` added to the environment), send ``sig`` once
+    it has written its first episode (within ``wait_s``); ``(returncode, stdout, stderr)``."""
+    proc = subprocess.Popen(cmd, cwd=ROOT, env={**os.environ, **env}, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    deadline, line = time.monotonic() + wait_s, ""
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if line.startswith("episode 1 written") or not line:
+            break
+    assert line.startswith("episode 1 written"), proc.stderr.read()
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=60)
+    return proc.returncode, out, err
+
+
+def osqp_info_copy(info, **changes):
+    """OSQP's info as a namespace, with some fields changed (the compiled object is read-only)."""
+    fields = ("status", "status_val", "iter", "setup_time", "solve_time", "update_time", "polish_time")
+    return SimpleNamespace(**{k: getattr(info, k) for k in fields} | changes)
