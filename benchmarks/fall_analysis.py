@@ -8,7 +8,7 @@ For every fall it records:
 | field | meaning |
 |-------|---------|
 | ``t`` | simulated time of the fall (s) |
-| ``cause`` | :func:`envs.walking.fall_cause`: ``height``, ``roll``, ``pitch`` or ``contact:<link>`` |
+| ``cause`` | :func:`envs.termination.fall_cause`: ``height``, ``roll``, ``pitch`` or ``contact:<link>`` |
 | ``phase`` | gait phase of the last decision, in [0, 1) of the period (from the observation) |
 | ``since_push`` | seconds since the last push before the fall (``None``: no push yet) |
 | ``push`` | magnitude (N·s) of that push |

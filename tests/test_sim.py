@@ -238,7 +238,7 @@ def test_body_contact_when_lying_on_back(sim):
     assert not c.foot_contact.any()
     assert sim.body_contact()
     assert "base_link" in sim.touching_links()
-    from envs.walking import fall_cause
+    from envs.termination import fall_cause
     st = sim.state()
     assert fall_cause(sim, np.array([0.0, 0.0, 0.2]), np.array([0.0, 0.0, 0.0, 1.0])).startswith("contact:")
 
@@ -326,7 +326,7 @@ def test_reset_is_deterministic():
 
 
 def test_fall_cause_names_the_reason(sim):
-    from envs.walking import fall_cause
+    from envs.termination import fall_cause
 
     st = sim.reset()
     assert fall_cause(sim, st.base_pos, st.base_quat) is None

@@ -24,10 +24,10 @@ from ..controller import COMMAND_LIMITS, ControllerConfig, LocomotionController
 from ..kinematics import Kinematics, yaw_from_quat
 from ..robot_model import STANDING_Q
 from ..sim import MAX_PUSH_IMPULSE, STATE_SLICES, Solo12Sim
+from ..termination import fall_cause, feet_below_ground, is_fallen
 from ..terrain import KINDS as TERRAINS
 from ..terrain import Terrain
 from ..validation import check_range, check_scalar, check_vector, is_real_number
-from ..walking import fall_cause, feet_below_ground, is_fallen
 from .gait_tables import GaitTables
 from .observation import OBS_LAYOUT, build_observation, height_scan, observation_space
 from .render import HumanView, render_rgb
@@ -226,10 +226,10 @@ class Solo12FootstepEnv(gym.Env):
 
     ## Episode End
     ### Termination
-    The robot falls (:func:`envs.walking.is_fallen`, checked every 10 ms of simulation): base
+    The robot falls (:func:`envs.termination.is_fallen`, checked every 10 ms of simulation): base
     below 0.12 m, ``|roll|`` or ``|pitch|`` above 0.6 rad, a non-foot link touching the
     ground or, on a terrain, a foot in a pit: its sole more than 2 cm below the walkable tops
-    (``envs.walking.BELOW_GROUND``; more than the foot's 1.7 cm radius, so no edge carries it),
+    (``envs.termination.BELOW_GROUND``; more than the foot's 1.7 cm radius, so no edge carries it),
     ``info["fall_cause"] == "pit"``, checked first. The step stops at the fall.
 
     ### Truncation
@@ -301,7 +301,7 @@ class Solo12FootstepEnv(gym.Env):
       touchdown; ``"stance_duration"`` (4,) s of the stance after it; ``"base_yaw"``;
       ``"t"`` simulated time; ``"scenario"``. ``step`` adds ``"reward_terms"``,
       ``"reward_raw"``, ``"action_clipped"``, ``"pushes_applied"`` (``(t, ix, iy)`` applied
-      during the step), ``"fallen"``, ``"fall_cause"`` (:func:`envs.walking.fall_cause`:
+      during the step), ``"fallen"``, ``"fall_cause"`` (:func:`envs.termination.fall_cause`:
       ``"pit"`` (terrain only), ``"height"``, ``"roll"``, ``"pitch"``, ``"contact:<link>"``;
       ``None`` without a fall), ``"torque_saturation"`` (fraction of joint-ticks of the step
       at the torque limit), ``"decision_ticks"``; on a terrain only (flat ground's ``info``
