@@ -88,12 +88,12 @@ def _feet_xy(name: str, value) -> np.ndarray:
 #: 0.0023/0.0049 → 0.05, which keep the trunk level after a push so that the next step,
 #: not a tilting stance, absorbs it, and the height weight 4 → 40 (with level roll and pitch,
 #: height had become the cheapest thing to give up: at 1.0 m/s the base sank to 0.17 m and
-#: a knee touched the ground). The xy position weight is 2, not 20: the reference restarts
+#: a knee touched the ground). The xy weight is not higher: the reference restarts
 #: from the measured CoM each cycle and moves at the command, so after a push the position
-#: error grows along the horizon as (v − v_cmd)·t, and at 20 the plan braked hard at once
-#: and placed the swing feet 4–9 cm *behind* the capture-point footholds (against the push);
-#: the expert then survived strong pushes less often than the heuristic on the same cost
-#: (2.0–3.5 N·s, 60 paired episodes: mpc 0.28, zero 0.43; with 2: 0.65, 0.65). Below 2 the
+#: error grows along the horizon as (v − v_cmd)·t and dominates the plan, which then asks the
+#: stance legs to brake at once; at 20 the expert survived strong pushes less often than the
+#: heuristic on the same cost (2.0–3.5 N·s, 60 paired episodes: mpc 0.28, zero 0.43; xy
+#: weight 0: 0.47, 0.47; 2 with ``MPC_PLANNER_MU``: 0.65, 0.65). Below 2 the
 #: forward walk lags beyond 0.02 m/s RMSE at 0.5–1.0 m/s. The force MPC had its own weights
 #: (z 400, yaw 100, roll/pitch 0.0625); footholds chosen by the footstep MPC were then
 #: executed by forces planned for another cost, and the expert fell in turning walks it
@@ -101,9 +101,9 @@ def _feet_xy(name: str, value) -> np.ndarray:
 MPC_PLANNER_W_STATE = (2.0, 2.0, 40.0, 4.0, 5.0, 4.0, 0.675, 1.2, 2.0, 0.05, 0.05, 0.1)
 #: Friction coefficient the footstep MPC (and the env's force MPC) plans with: below the
 #: ground's (0.8 by default, 0.4–0.6 in ``low-friction``), since the torque limit (2.7 N·m)
-#: bounds the horizontal force a leg can hold well before a 0.7 pyramid does. At 0.7 the
-#: plans after a strong push asked for forces the legs could not give and feet slipped
-#: (2.0–3.5 N·s, 60 paired episodes, xy weight 2: mpc 0.47 → 0.65, zero 0.47 → 0.65 with 0.5).
+#: bounds the horizontal force a leg can hold well before a 0.7 pyramid does, and a plan that
+#: leans on friction it cannot get brakes less than it expects (2.0–3.5 N·s, 60 paired
+#: episodes, xy weight 0: mpc 0.47 → 0.63, zero 0.47 → 0.62 with 0.5).
 MPC_PLANNER_MU = 0.5
 #: Leg reach of the footstep MPC (``MPCParams.reach``: ±x, outward, inward; m) about each
 #: standing foot: ±0.15 m along x as the heuristic's clamp (``max_offset``), 0.12 m outward,

@@ -86,9 +86,9 @@ def test_trot_at_one_metre_per_second():
 
 def test_expert_steps_out_of_a_strong_push():
     """pushes-hard seed 96008: a 3.2 N·s push at 2.08 s toppled the expert 0.2 s later (a hind
-    upper leg on the ground). Its xy position weight of 20 made the plan brake with friction forces
-    at once and put the swing feet behind the capture-point footholds, and its 0.7 friction
-    pyramid asked for forces the legs could not hold; with 2 and 0.5 it walks the episode."""
+    upper leg on the ground) with an xy position weight of 20 (after a push the position error
+    along the horizon dominated the plan) and a 0.7 friction pyramid (more than the
+    torque-limited legs hold); with 2 and 0.5 it walks the episode."""
     scenario, _ = suite_scenario("pushes-hard:96008")
     first = scenario["pushes"][0]
     assert first[0] == pytest.approx(2.08, abs=0.01) and math.hypot(first[1], first[2]) > 3.0
