@@ -22,7 +22,7 @@ import numpy as np
 
 from envs.controller import robot_mpc_params
 from envs.kinematics import Kinematics
-from mpc.footstep_mpc import FootstepMPC
+from mpc.footstep_mpc import FootstepMPC, freeze_active
 
 from .planning import decision_context, unwrap_envs
 from .scan import keep_inside, walkable_points
@@ -327,7 +327,7 @@ class MPCExpert(PlannerPolicy):
             mpc.reset()
         ctx = decision_context(env, self._kins[j], shift=True)
         t_freeze = mpc.params.t_freeze
-        freeze = bool(np.any(ctx.swinging) and np.min(np.where(ctx.swinging, ctx.ttd, np.inf)) <= t_freeze + 1e-9)
+        freeze = freeze_active(ctx.swinging, ctx.ttd, t_freeze)
         feet_last = ctx.targets if freeze else None
         # The env's walkable regions (privileged terrain, as a teacher has it; None when flat).
         regions = env.controller.regions_near(ctx.x0)

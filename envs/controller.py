@@ -40,7 +40,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from mpc._native import leg_torques
-from mpc.footstep_mpc import FootstepMPC, Plan, gait_structure
+from mpc.footstep_mpc import FootstepMPC, Plan, freeze_active, gait_structure
 from mpc.gait import GAIT_NAMES, GaitSchedule, make_gait
 from mpc.heuristic import footholds_unchecked, heuristic_footholds
 from mpc.params import MPCParams
@@ -517,7 +517,7 @@ class LocomotionController:
         if cfg.planner == "heuristic":
             plan, new_targets = self._heuristic_plan(x0, cmd, G, x_ref, shoulders, ttd)
         else:
-            freeze = bool(np.any(swinging) and np.min(np.where(swinging, ttd, np.inf)) <= cfg.lock_time + 1e-9)
+            freeze = freeze_active(swinging, ttd, cfg.lock_time)
             feet_in = np.where(self.locked[:, None], self.targets, self.feet)
             if cfg.shoulder_shift:
                 shoulders = self.shifted_shoulders(x0, cmd, self.x_ref, shoulders,

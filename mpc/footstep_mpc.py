@@ -81,6 +81,15 @@ def gait_structure(gait: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return contacts, step_nodes, landing
 
 
+def freeze_active(swinging: np.ndarray, time_to_touchdown: np.ndarray, t_freeze: float) -> bool:
+    """Whether the freeze term (``docs/formulation.md`` §6) applies this cycle: a swinging
+    foot lands within ``t_freeze`` s. Its ``feet_last`` are then the held targets.
+
+    :param swinging: (4,) bool; :param time_to_touchdown: (4,) s; :param t_freeze: s.
+    """
+    return bool(np.any(swinging) and np.min(np.where(swinging, time_to_touchdown, np.inf)) <= t_freeze + 1e-9)
+
+
 @dataclass
 class Plan:
     """Result of :meth:`FootstepMPC.solve` (``docs/formulation.md`` §10)."""
