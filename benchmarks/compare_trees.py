@@ -1,11 +1,13 @@
 """Env throughput of several source trees, paired: one persistent worker per tree, alternating rounds.
 
-``python -m benchmarks.compare_trees TREE [TREE ...] [--rounds 12] [--steps 25] [--seed 1000] [--json PATH]``
+``python -m benchmarks.compare_trees TREE [TREE ...] [--rounds 12] [--steps 25] [--seed 1000] [--suite flat] [--json PATH]``
 
 Each ``TREE`` is a checkout of this repository (a ``git worktree`` of an older commit, say,
 with its compiled module built: ``python setup.py build_ext --inplace`` there, if it has one).
 One worker process per tree imports *that* tree's ``envs`` (``PYTHONPATH``) with this
-interpreter and builds ``Solo12Footstep-v0`` (``decision="step"``, flat defaults) once; each
+interpreter and builds ``Solo12Footstep-v0`` (``decision="step"``, the env kwargs of ``--suite``
+of this tree's :mod:`train.suites`, default ``flat``: the defaults; ``stones`` times the
+terrain, its height scan and the foothold regions) once; each
 round, every worker in turn (the order reversed on odd rounds) resets to the round's seed
 (``--seed`` + round, the same for every tree) and steps ``--steps`` zero-action decisions.
 
@@ -19,6 +21,7 @@ throughput issue's own measure; this one compares commits directly.
 
 from __future__ import annotations
 
+import json
 import os
 import statistics
 import subprocess
@@ -28,7 +31,7 @@ import time
 __all__ = ["compare", "run"]
 
 
-def _worker() -> None:
+def _worker(env_kwargs: dict) -> None:
     """One tree's loop: a line ``steps seed`` in, a line ``sim_s wall_s cpu_s`` out."""
     sys.path.pop(0)           # this file's folder: the tree's own packages come from PYTHONPATH
     import gymnasium as gym
@@ -36,7 +39,7 @@ def _worker() -> None:
 
     import envs  # noqa: F401  (registers the env of the tree on PYTHONPATH)
 
-    env = gym.make("Solo12Footstep-v0", decision="step")
+    env = gym.make("Solo12Footstep-v0", **{"decision": "step", **env_kwargs})
     action = np.zeros(env.action_space.shape, dtype=np.float32)
     print("ready", flush=True)
     for line in sys.stdin:
@@ -53,10 +56,11 @@ def _worker() -> None:
         print(f"{sim} {wall} {cpu}", flush=True)
 
 
-def _start(tree: str) -> subprocess.Popen:
+def _start(tree: str, env_kwargs: dict) -> subprocess.Popen:
     env = dict(os.environ, PYTHONPATH=os.path.abspath(tree), OMP_NUM_THREADS="1")
     # this file as a script (older trees do not have it), their envs from PYTHONPATH
-    proc = subprocess.Popen([sys.executable, os.path.abspath(__file__), "--worker"], cwd=tree, env=env,
+    proc = subprocess.Popen([sys.executable, os.path.abspath(__file__), "--worker", json.dumps(env_kwargs)],
+                            cwd=tree, env=env,
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     while True:
         line = proc.stdout.readline()
@@ -66,13 +70,14 @@ def _start(tree: str) -> subprocess.Popen:
             return proc
 
 
-def compare(trees: list[str], rounds: int = 12, steps: int = 25, seed: int = 1000) -> dict:
+def compare(trees: list[str], rounds: int = 12, steps: int = 25, seed: int = 1000,
+            env_kwargs: dict | None = None) -> dict:
     """Alternating rounds over ``trees`` (distinct strings; the same folder may appear under
     two spellings); returns per tree the medians and the per-round ratios to ``trees[0]``
-    (see the module docstring)."""
+    (see the module docstring). ``env_kwargs``: the env's kwargs (default: its defaults)."""
     if len(set(trees)) != len(trees):
         raise ValueError(f"each tree once, got {trees}")
-    procs = {tree: _start(tree) for tree in trees}
+    procs = {tree: _start(tree, env_kwargs or {}) for tree in trees}
     rates = {tree: [] for tree in trees}
     sims = {tree: [] for tree in trees}
     try:
@@ -106,12 +111,14 @@ def compare(trees: list[str], rounds: int = 12, steps: int = 25, seed: int = 100
 def run(argv=None) -> dict:
     # imported here: the workers run this file as a script with another tree on the path
     from benchmarks.common import bench_parser, write_json
+    from train.suites import suite_kwargs
 
     parser = bench_parser(__doc__)
     parser.add_argument("trees", nargs="+", help="checkouts to compare; the first is the baseline")
     parser.add_argument("--rounds", type=int, default=12, help="alternating rounds (default 12)")
     parser.add_argument("--steps", type=int, default=25, help="zero-action decisions per round (default 25)")
     parser.add_argument("--seed", type=int, default=1000, help="seed of round 0; round r uses seed + r (default 1000)")
+    parser.add_argument("--suite", default="flat", help="env kwargs of this suite of train.suites (default flat)")
     args = parser.parse_args(argv)
     for name in ("rounds", "steps"):
         if getattr(args, name) < 1:
@@ -121,7 +128,12 @@ def run(argv=None) -> dict:
     for tree in args.trees:
         if not os.path.isdir(os.path.join(tree, "envs")):
             parser.error(f"{tree} is not a checkout of this repository (no envs/ folder)")
-    res = compare(args.trees, args.rounds, args.steps, args.seed)
+    try:
+        env_kwargs = suite_kwargs(args.suite)
+    except ValueError as exc:
+        parser.error(f"--suite: {exc}")
+    res = compare(args.trees, args.rounds, args.steps, args.seed, env_kwargs)
+    print(f"suite {args.suite}:")
     print(f"| tree | sim-s per wall-s | per CPU-s | vs {args.trees[0]} (wall, CPU; median of {args.rounds} rounds) |")
     print("|---|---|---|---|")
     for tree, row in res.items():
@@ -131,7 +143,7 @@ def run(argv=None) -> dict:
 
 
 if __name__ == "__main__":
-    if sys.argv[1:] == ["--worker"]:
-        _worker()
+    if sys.argv[1:2] == ["--worker"]:
+        _worker(json.loads(sys.argv[2]))
     else:
         run()

@@ -32,9 +32,20 @@ def test_two_workers_on_this_tree_report_paired_rounds():
 
 @pytest.mark.parametrize("argv, message", [([str(ROOT), "--rounds", "0"], "--rounds must be >= 1"),
                                            (["/nonexistent"], "is not a checkout"),
-                                           ([str(ROOT), str(ROOT)], "each tree once")])
+                                           ([str(ROOT), str(ROOT)], "each tree once"),
+                                           ([str(ROOT), "--suite", "moon"], "--suite: unknown suite 'moon'")])
 def test_bad_arguments_exit_2(argv, message, capsys):
     with pytest.raises(SystemExit) as exc:
         compare_trees.run(argv)
     assert exc.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def test_env_kwargs_reach_the_workers():
+    """The workers build the env with the kwargs given (a terrain runs; a bad kwarg stops the
+    worker before it is ready)."""
+    trees = [str(ROOT), str(ROOT) + "/"]
+    res = compare_trees.compare(trees, rounds=1, steps=1, seed=5, env_kwargs={"terrain": "stones"})
+    assert res[trees[0]]["sim_s"] == res[trees[1]]["sim_s"] and res[trees[0]]["sim_s"][0] > 0
+    with pytest.raises(RuntimeError, match="exited before it was ready"):
+        compare_trees.compare(trees[:1], rounds=1, steps=1, env_kwargs={"terrain": "moon"})
