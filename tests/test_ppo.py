@@ -353,20 +353,20 @@ def test_sigterm_saves_the_model(tmp_path):
 
 
 def test_signal_waits_for_a_save():
-    """SIGTERM while files are written (under _signals_held) is raised when the write ends."""
+    """SIGTERM while files are written (under signals_held) is raised when the write ends."""
     import os
     import signal
 
-    from train.ppo import _sigterm_as_interrupt, _signals_held
+    from train.interrupts import signals_held, stop_signals_interrupt
 
     steps = []
-    with _sigterm_as_interrupt():
+    with stop_signals_interrupt():
         with pytest.raises(KeyboardInterrupt):
-            with _signals_held():
+            with signals_held():
                 os.kill(os.getpid(), signal.SIGTERM)
                 steps.append("written")
         assert steps == ["written"]
-        with _signals_held(deliver=False) as held:
+        with signals_held(deliver=False) as held:
             os.kill(os.getpid(), signal.SIGTERM)
         assert held["pending"]
         with pytest.raises(KeyboardInterrupt):

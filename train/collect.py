@@ -57,6 +57,7 @@ import numpy as np
 
 from .checks import check_episodes, check_folder, check_seeds
 from .distributed import WorkerDied, add_backend_args, backend_from_args, session
+from .interrupts import STOP_SIGNALS, last_stop_signal, signals_held, stop_signals_interrupt
 from .jsonio import to_jsonable
 from .provenance import code_permalink, git, host, package_version, requirements
 from .suites import SUITES, make_env, parse_env_kwargs
@@ -120,9 +121,6 @@ def to_buffer(ep: dict):
 _WORKER: dict = {}
 
 
-_STOP_SIGNALS = ("SIGINT", "SIGTERM")
-
-
 def _init(env_kwargs: dict, worker: bool = True) -> None:
     import signal
 
@@ -133,7 +131,7 @@ def _init(env_kwargs: dict, worker: bool = True) -> None:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
         if hasattr(signal, "pthread_sigmask"):
-            signal.pthread_sigmask(signal.SIG_UNBLOCK, {getattr(signal, n) for n in _STOP_SIGNALS})
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, set(STOP_SIGNALS))
     from agents import MPCExpert
 
     _WORKER["env"] = env = make_env(env_kwargs)
@@ -209,7 +207,7 @@ def _worker_results(env_kwargs: dict, seeds: list, n: int):
     for _ in range(n):
         tasks.put(None)
     tasks.cancel_join_thread()
-    stop = {getattr(signal, name) for name in _STOP_SIGNALS}
+    stop = set(STOP_SIGNALS)
     masked = hasattr(signal, "pthread_sigmask")
     old = signal.pthread_sigmask(signal.SIG_BLOCK, stop) if masked else None
     procs = []
@@ -421,62 +419,10 @@ def repair_dataset(dataset_id: str, path: str) -> list[str]:
     return notes
 
 
-class _HoldSignals:
-    """Ctrl-C / SIGTERM inside the block wait for its end (then ``KeyboardInterrupt``), so an
-    episode is written whole or not at all (a SIGKILL is left to :func:`repair_dataset`)."""
-
-    SIGNALS = ("SIGINT", "SIGTERM")
-
-    def __enter__(self):
-        import signal
-        import threading
-
-        self.got, self.old = None, {}
-        if threading.current_thread() is threading.main_thread():
-            for name in self.SIGNALS:
-                sig = getattr(signal, name)
-                if signal.getsignal(sig) not in (signal.SIG_IGN, None):   # an ignored signal stays so
-                    self.old[sig] = signal.signal(sig, self._hold)
-        return self
-
-    def _hold(self, signum, frame):
-        self.got = signum
-
-    def __exit__(self, exc_type, exc, tb):
-        import signal
-
-        for sig, handler in self.old.items():
-            signal.signal(sig, handler)
-        if self.got is not None and exc_type is None:
-            _LAST_STOP["signal"] = signal.Signals(self.got).name
-            raise KeyboardInterrupt(_LAST_STOP["signal"])
-        return False
-
-
-#: The stop signal last turned into a ``KeyboardInterrupt`` by this module ("SIGTERM" or
-#: "SIGINT"), for the message: an interrupt raised inside ``ray.wait`` reaches the caller as
-#: a new, bare ``KeyboardInterrupt``, without the name it was raised with.
-_LAST_STOP: dict = {"signal": None}
-
-
-def _sigterm_to_interrupt(signum, frame):
-    _LAST_STOP["signal"] = "SIGTERM"
-    raise KeyboardInterrupt("SIGTERM")
-
-
 # ------------------------------------------------------------------------------ run
 def run(args: argparse.Namespace) -> int:
-    import signal
-    import threading
-
-    main_thread = threading.current_thread() is threading.main_thread()
-    _LAST_STOP["signal"] = None
-    old_term = signal.signal(signal.SIGTERM, _sigterm_to_interrupt) if main_thread else None
-    try:
+    with stop_signals_interrupt():
         return _collect(args)
-    finally:
-        if main_thread:
-            signal.signal(signal.SIGTERM, old_term)
 
 
 def _collect(args: argparse.Namespace) -> int:
@@ -514,7 +460,7 @@ def _collect_into(args: argparse.Namespace, env_kwargs: dict, env, standard: dic
 
     dataset = None
     if os.path.exists(path):   # with --resume (checked by _collect)
-        with _HoldSignals():
+        with signals_held():
             for note in repair_dataset(args.dataset_id, path):
                 print(f"dataset {args.dataset_id}: {note}", flush=True)
         dataset = minari.load_dataset(args.dataset_id)
@@ -531,7 +477,7 @@ def _collect_into(args: argparse.Namespace, env_kwargs: dict, env, standard: dic
         s += 1
     collection = collection_entry(args, seeds)
     if dataset is not None:
-        with _HoldSignals():
+        with signals_held():
             _fill_metadata(dataset, standard, own, collection, env)
 
     def write(ep: dict):
@@ -569,7 +515,7 @@ def _collect_into(args: argparse.Namespace, env_kwargs: dict, env, standard: dic
                 results = _worker_results(env_kwargs, seeds, min(workers, len(seeds)))
             stack.callback(results.close)   # ends the workers (or cancels the tasks) left
             for ep in results:
-                with _HoldSignals():   # an episode is written whole, and counted, or not at all
+                with signals_held():   # an episode is written whole, and counted, or not at all
                     write(ep)
                     written += 1
                     falls += int(ep["terminations"][-1])
@@ -584,7 +530,7 @@ def _collect_into(args: argparse.Namespace, env_kwargs: dict, env, standard: dic
         if isinstance(exc, WorkerDied):
             print(f"error: {exc}: {kept}", file=sys.stderr, flush=True)
             return 1
-        why = " by SIGTERM" if "SIGTERM" in (exc.args[:1] + (_LAST_STOP["signal"],)) else ""
+        why = " by SIGTERM" if "SIGTERM" in (exc.args[:1] + (last_stop_signal(),)) else ""
         print(f"interrupted{why}: {kept}", flush=True)
         return 130
     bar.close()

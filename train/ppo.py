@@ -59,12 +59,9 @@ better evaluation.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
-import signal
 import sys
-import threading
 import time
 import warnings
 import zipfile
@@ -75,6 +72,7 @@ import numpy as np
 
 from .checks import check_choice, check_number
 from .distributed import WorkerDied, backend_from_args, session
+from .interrupts import signals_held, stop_signals_interrupt
 from .jsonio import json_default
 from .provenance import provenance
 
@@ -274,7 +272,7 @@ def _callbacks(cfg: PPOConfig, out: Path, num_envs: int, eval_venv, residual_met
         def _on_step(self) -> bool:
             if self.n_calls % self.save_freq == 0:
                 path = self.save_path / f"rl_model_{self.num_timesteps}_steps.zip"
-                with _signals_held():  # an interrupt waits until both files are written
+                with signals_held():  # an interrupt waits until both files are written
                     self.model.save(str(path))
                     vn = self.model.get_vec_normalize_env()
                     if vn is not None:
@@ -285,7 +283,7 @@ def _callbacks(cfg: PPOConfig, out: Path, num_envs: int, eval_venv, residual_met
         """On a new best evaluation: ``best/best_model.zip`` and its ``.npz`` statistics."""
 
         def _on_step(self) -> bool:
-            with _signals_held():
+            with signals_held():
                 self.model.save(str(out / "best" / "best_model.zip"))
                 vn = self.model.get_vec_normalize_env()
                 if vn is not None:
@@ -563,7 +561,7 @@ def run(args: argparse.Namespace) -> int:
             callbacks = _callbacks(cfg, out, args.num_envs, eval_venv, residual_meta, history, history_here,
                                    log=None if args.quiet else lambda line: print(f"{args.algorithm}: {line}", flush=True))
             interrupted, lost = False, None
-            with _sigterm_as_interrupt():
+            with stop_signals_interrupt():
                 try:
                     with warnings.catch_warnings():
                         # SB3's progress bar is tqdm.rich, which warns that it is experimental
@@ -574,7 +572,7 @@ def run(args: argparse.Namespace) -> int:
                     interrupted = True
                 except WorkerDied as exc:  # a Ray env actor or its node gone: the same, and say so
                     interrupted, lost = True, exc
-                with _signals_held(deliver=False) as held:  # a second signal does not cut the save
+                with signals_held(deliver=False) as held:  # a second signal does not cut the save
                     model.save(str(out / "model.zip"))
                     VecNormStats.from_vecnormalize(venv).save(out / "model_vecnormalize.npz")
                 interrupted = interrupted or held["pending"]
@@ -798,49 +796,6 @@ def _adopt_checkpoint_hyperparameters(cfg: PPOConfig, model, args: argparse.Name
     setattr(cfg, _log_std_field(args.algorithm), log_std)
     if ignored:
         print("note: --resume trains with the checkpoint's hyper-parameters; not used: " + ", ".join(ignored))
-
-
-@contextlib.contextmanager
-def _sigterm_as_interrupt():
-    """Within the block, SIGTERM (``kill``, a batch scheduler) raises ``KeyboardInterrupt``
-    like Ctrl-C, so an interrupted run saves its model (main thread only). Inside
-    :func:`_signals_held` both wait until the block ends, so no file is cut in half."""
-    def handler(signum, frame):
-        if _HELD["depth"]:
-            _HELD["pending"] = True
-            return
-        raise KeyboardInterrupt
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = {s: signal.signal(s, handler) for s in (signal.SIGTERM, signal.SIGINT)}
-    try:
-        yield
-    finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
-
-
-#: interrupts held back by :func:`_signals_held` (nesting depth, and whether one came)
-_HELD = {"depth": 0, "pending": False}
-
-
-@contextlib.contextmanager
-def _signals_held(deliver: bool = True):
-    """Hold Ctrl-C / SIGTERM (under :func:`_sigterm_as_interrupt`) while the block writes
-    files; one that came meanwhile is raised as ``KeyboardInterrupt`` when the block ends
-    (``deliver=False``: only recorded in the yielded ``{"pending": bool}``)."""
-    _HELD["depth"] += 1
-    state = {"pending": False}
-    try:
-        yield state
-    finally:
-        _HELD["depth"] -= 1
-        if _HELD["depth"] == 0:
-            state["pending"], _HELD["pending"] = _HELD["pending"], False
-    if state["pending"] and deliver:
-        raise KeyboardInterrupt
 
 
 def _write_config(out: Path, config: dict) -> None:
