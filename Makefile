@@ -7,7 +7,8 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: install demo test test-fast test-avx2 bench clean
 
-$(STAMP): pyproject.toml constraints.txt
+# a changed kernel rebuilds the compiled modules too
+$(STAMP): pyproject.toml constraints.txt setup.py native_common.h envs/_native.c mpc/_native.c
 	$(PYTHON) -m venv $(VENV)
 	$(PIP) install -q --upgrade "pip>=24"
 	$(PIP) install -q -c constraints.txt torch==2.13.0

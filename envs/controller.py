@@ -28,7 +28,7 @@ in [0, 1] that brings its three joints within the limit, gravity compensation ke
 foot force keeps its direction (friction cone, moment balance), where a per-joint clip
 bends it (a 2 N·s push then topples the trot). A leg whose gravity torque alone exceeds
 the limit is clipped. This arithmetic, like the kinematics, is one compiled call a tick
-(``mpc._native.leg_torques``; numpy spent ≈ 20 µs a tick on it in call overheads).
+(``envs._native.leg_torques``; numpy spent ≈ 20 µs a tick on it in call overheads).
 """
 
 from __future__ import annotations
@@ -39,7 +39,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from mpc._native import leg_torques
 from mpc.footstep_mpc import FootstepMPC, Plan, freeze_active, gait_structure
 from mpc.gait import GAIT_NAMES, GaitSchedule, make_gait
 from mpc.heuristic import footholds_unchecked, heuristic_footholds
@@ -47,6 +46,7 @@ from mpc.params import MPCParams
 from mpc.references import build_reference, reference_unchecked, rotate_xy
 from mpc.swing import SwingTrajectory
 
+from ._native import leg_torques
 from .kinematics import Kinematics, rpy_from_quat
 from .sim import SimState
 

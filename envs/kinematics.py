@@ -5,7 +5,7 @@ PyBullet reports them) and fills foot positions/velocities, per-leg foot Jacobia
 gravity torques and the CoM. The robot's numbers (joint placements and axes, link masses
 and centres of mass, foot frames, gravity) are read once from the pinocchio model of the
 URDF into a flat vector (:func:`native_model`); each update is then one call of
-``mpc._native.kinematics`` (C), which runs the four serial legs of the free-floating base:
+``envs._native.kinematics`` (C), which runs the four serial legs of the free-floating base:
 
 * foot positions by forward kinematics, leg Jacobians ``∂p_foot/∂q_leg = z_k × (p_foot − p_k)``
   (world-aligned, what pinocchio's ``getFrameJacobian(LOCAL_WORLD_ALIGNED)`` gives),
@@ -29,8 +29,8 @@ import math
 import numpy as np
 import pinocchio as pin
 
+from envs import _native
 from envs.robot_model import FOOT_NAMES, LEG_NAMES, STANDING_Q, stock_urdf_path
-from mpc import _native
 
 __all__ = ["Kinematics", "native_model", "quat_to_matrix", "rpy_from_quat", "rpy_from_quats", "yaw_from_quat"]
 
@@ -95,7 +95,7 @@ _AXES = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
 
 
 def native_model(model: "pin.Model", foot_frame_ids: list[int]) -> np.ndarray:
-    """The flat float64 vector of ``mpc._native.kinematics`` from a pinocchio model of
+    """The flat float64 vector of ``envs._native.kinematics`` from a pinocchio model of
     Solo-12: gravity (3), base mass and CoM (1 + 3), then per leg three joints (placement
     rotation row-major 9, translation 3, axis index 1, mass 1, CoM 3) and the foot frame's
     translation in the knee's frame (3).

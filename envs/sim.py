@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pybullet as p
 
+from envs._native import state_vector
 from envs.robot_model import (
     ACTUATED_JOINTS,
     FOOT_LINKS,
@@ -28,7 +29,6 @@ from envs.robot_model import (
     urdf_path,
 )
 from envs.validation import check_scalar
-from mpc._native import state_vector
 
 if TYPE_CHECKING:
     from envs.terrain import Terrain
@@ -428,7 +428,7 @@ class Solo12Sim:
         robot = self._robot
         pos, quat = p.getBasePositionAndOrientation(robot, physicsClientId=cid)
         lin, ang = p.getBaseVelocity(robot, physicsClientId=cid)
-        # PyBullet's tuples straight into one array (compiled, mpc/_native.c), handed out as
+        # PyBullet's tuples straight into one array (compiled, envs/_native.c), handed out as
         # views: the state is read every physics step.
         flat = state_vector(pos, quat, lin, ang, p.getJointStates(robot, ACTUATED_JOINTS, physicsClientId=cid))
         return SimState(flat, self._t)

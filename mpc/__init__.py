@@ -2,7 +2,9 @@
 heuristic footholds, swing trajectories, foothold regions."""
 
 try:
-    from . import _native  # the compiled kernels (mpc/_native.c), built by the install
+    # the MPC's compiled kernels (mpc/_native.c: references, footholds, swing), built by the
+    # install; the robot's (kinematics, leg torques, PyBullet's state read) are envs._native
+    from . import _native
 except ImportError as exc:  # pragma: no cover - a source tree nobody built
     raise ImportError("mpc._native, the compiled kernels of mpc/_native.c, is not built: run "
                       "`make install` or `pip install -e .` (needs a C compiler and Python headers)") from exc

@@ -220,7 +220,7 @@ def _leg_torques_numpy(foot_pos, foot_vel, jac, g, pos_ref, vel_ref, stance_forc
 def test_leg_torques_equal_the_numpy_control_law():
     """The compiled 1 kHz control law gives the numpy one's torques (swing PD, stance force,
     Jᵀf + g, per-leg scaling, clip) to rounding, on random legs half of which saturate."""
-    from mpc._native import leg_torques
+    from envs._native import leg_torques
 
     rng = np.random.default_rng(5)
     saturated = 0
@@ -244,7 +244,7 @@ def test_saturating_legs_keep_their_force_direction():
     """A leg whose Jᵀf + g(q) exceeds the torque limit is scaled as a whole (gravity kept),
     not clipped joint by joint: its task-space torque keeps its direction, and every joint is
     within the limit with the most saturated one at it."""
-    from mpc._native import leg_torques
+    from envs._native import leg_torques
 
     rng = np.random.default_rng(3)
     lim = 2.7

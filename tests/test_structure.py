@@ -35,6 +35,45 @@ def test_product_code_imports_neither_tests_nor_crocoddyl():
     assert (ROOT / "tests" / "oracles" / "crocoddyl_reference.py").is_file()
 
 
+def _imported_packages(path: Path, package: str) -> set:
+    """The top-level packages ``path`` imports, a relative import resolved from ``package``."""
+    names = set()
+    for module, _ in _imports(path):
+        names.add(package if module.startswith(".") else module.split(".")[0])
+    return names
+
+
+@pytest.mark.parametrize("module", ["sim.py", "kinematics.py"])
+def test_simulator_and_kinematics_do_not_import_the_mpc(module):
+    """The simulator and the robot's kinematics are below the MPC: their compiled kernels
+    (state_vector, kinematics) are envs._native's, not the MPC package's."""
+    assert "mpc" not in _imported_packages(ROOT / "envs" / module, "envs")
+
+
+def test_mpc_does_not_import_envs():
+    bad = [str(path.relative_to(ROOT)) for path in (ROOT / "mpc").rglob("*.py")
+           if "envs" in _imported_packages(path, "mpc")]
+    assert not bad, bad
+
+
+def test_each_compiled_kernel_lives_in_its_layer():
+    """envs/_native.c holds the robot's kernels, mpc/_native.c the MPC's; the argument
+    parsing they share is written once (native_common.h)."""
+    import envs._native
+    import mpc._native
+
+    def kernels(module):
+        return {name for name in dir(module) if not name.startswith("_") and callable(getattr(module, name))}
+
+    assert kernels(envs._native) == {"kinematics", "leg_torques", "state_vector"}
+    assert kernels(mpc._native) == {"reference", "footholds", "swing_fit", "swing_evaluate"}
+    assert envs._native.MODEL_SIZE == 7 + 4 * (3 * envs._native.JOINT_SIZE + 3)
+    for source in ("envs/_native.c", "mpc/_native.c"):
+        text = (ROOT / source).read_text(encoding="utf-8")
+        assert '#include "native_common.h"' in text
+        assert "static int parse_arrays(" not in text and "static PyArrayObject *as_array(" not in text
+
+
 @pytest.mark.parametrize("package", ["train", "benchmarks"])
 def test_no_private_names_imported_across_modules(package):
     bad = []
