@@ -1,8 +1,8 @@
 """Where an env step's time goes: exclusive time per component, per 1 kHz tick.
 
-``python -m benchmarks.profile_env [--decisions 60] [--repeats 3] [--seed 101] [--json PATH]``
-steps ``Solo12Footstep-v0`` (``decision="step"``, flat defaults, zero action: the scenario
-of the throughput issue) and times the components below with wrappers that attribute each
+``python -m benchmarks.profile_env [--decisions 60] [--repeats 3] [--seed 101] [--suite flat] [--json PATH]``
+steps ``Solo12Footstep-v0`` (``decision="step"``, the env kwargs of ``--suite``: default
+``flat``, the defaults; ``stones`` adds the terrain, its height scan and contacts; zero action) and times the components below with wrappers that attribute each
 interval to the innermost component running (exclusive time, so the rows add up to the
 whole ``env.step``). Printed: microseconds per physics tick and the share of each, medians
 over ``--repeats`` rounds (this machine's speed drifts; shares drift less than times).
@@ -33,6 +33,7 @@ import time
 import numpy as np
 
 from benchmarks.common import bench_parser, write_json
+from train.suites import suite_kwargs
 
 __all__ = ["COMPONENTS", "profile_env", "run"]
 
@@ -100,17 +101,18 @@ class _ExclusiveTimer:
                 setattr(owner, name, original)
 
 
-def profile_env(decisions: int = 60, seed: int = 101) -> dict:
+def profile_env(decisions: int = 60, seed: int = 101, env_kwargs: dict | None = None) -> dict:
     """One round: ``decisions`` zero-action steps (a new episode, next seed, after an end).
 
     :param decisions: env steps timed (after 5 untimed ones).
     :param seed: seed of the first episode.
+    :param env_kwargs: the env's kwargs (default: its defaults).
     :returns: ``{"ticks", "wall_s", "us_per_tick": {row: µs}, "share": {row: fraction},
         "calls": {row: count}}``.
     """
     from envs.footstep_env import Solo12FootstepEnv
 
-    env = Solo12FootstepEnv()
+    env = Solo12FootstepEnv(**(env_kwargs or {}))
     action = np.zeros(8, dtype=np.float32)
     timer = _ExclusiveTimer()
     try:
@@ -141,9 +143,9 @@ def profile_env(decisions: int = 60, seed: int = 101) -> dict:
             "calls": {r: timer.calls.get(r, 0) for r in rows}}
 
 
-def run(decisions: int = 60, repeats: int = 3, seed: int = 101) -> dict:
+def run(decisions: int = 60, repeats: int = 3, seed: int = 101, env_kwargs: dict | None = None) -> dict:
     """``repeats`` rounds of :func:`profile_env`, medians per row."""
-    rounds = [profile_env(decisions, seed) for _ in range(repeats)]
+    rounds = [profile_env(decisions, seed, env_kwargs) for _ in range(repeats)]
     rows = list(rounds[0]["share"])
     med = {key: {r: statistics.median(rd[key][r] for rd in rounds) for r in rows}
            for key in ("us_per_tick", "share")}
@@ -156,11 +158,17 @@ def main(argv=None) -> None:
     parser.add_argument("--decisions", type=int, default=60, help="env steps per round (default 60)")
     parser.add_argument("--repeats", type=int, default=3, help="rounds, medians reported (default 3)")
     parser.add_argument("--seed", type=int, default=101, help="first episode seed (default 101)")
+    parser.add_argument("--suite", default="flat", help="env kwargs of this suite of train.suites (default flat)")
     args = parser.parse_args(argv)
     if args.decisions < 1 or args.repeats < 1:
         parser.error("--decisions and --repeats must be >= 1")
-    res = run(args.decisions, args.repeats, args.seed)
-    print(f"env.step, zero action, decision='step': {args.decisions} decisions x {args.repeats} rounds (medians)\n")
+    try:
+        env_kwargs = suite_kwargs(args.suite)
+    except ValueError as exc:
+        parser.error(f"--suite: {exc}")
+    res = run(args.decisions, args.repeats, args.seed, env_kwargs)
+    print(f"env.step on {args.suite}, zero action, decision='step': {args.decisions} decisions x {args.repeats} "
+          f"rounds (medians)\n")
     print("| component | µs per tick | share |\n|---|---|---|")
     for row, us in sorted(res["us_per_tick"].items(), key=lambda kv: -kv[1]):
         print(f"| {row} | {us:.1f} | {100 * res['share'][row]:.1f} % |")

@@ -46,3 +46,12 @@ def test_bad_arguments_exit_2(capsys):
         profile_env.main(["--decisions", "0"])
     assert exc.value.code == 2
     assert "--decisions" in capsys.readouterr().err
+
+
+def test_a_suite_profiles_its_env(capsys):
+    """On stones the terrain's env is timed (its contacts and scan), and a bad suite exits 2."""
+    res = profile_env.run(decisions=1, repeats=1, env_kwargs={"terrain": "stones"})
+    assert res["rounds"][0]["calls"]["physics"] == res["rounds"][0]["ticks"] > 0
+    with pytest.raises(SystemExit) as exc:
+        profile_env.main(["--suite", "moon"])
+    assert exc.value.code == 2 and "unknown suite 'moon'" in capsys.readouterr().err
