@@ -15,6 +15,12 @@ Markdown table (and writes JSON with ``--json``):
   ``solostep evaluate --seed`` runs in the env.
 
 Example: ``python -m benchmarks.walking_suite commands --planner heuristic mpc``.
+
+``--force-cost`` (default ``shared``) is the cost of the heuristic planner's force MPC:
+``shared`` is the env's choice, the footstep MPC's cost with the footholds fixed, so that the
+two planners differ only in their footholds; ``plain`` is the force MPC's own weights
+(``envs.controller.FORCE_PLANNER_W_STATE``), what ``solostep walk --planner heuristic`` runs.
+The ``mpc`` planner plans forces and footholds in one problem either way.
 """
 
 from __future__ import annotations
@@ -36,19 +42,25 @@ PUSH_TIME = 3.0   # s into the run: well after the 1 s command ramp
 
 
 def _walk(job: dict) -> dict:
+    from envs.controller import ControllerConfig
     from envs.walking import run_walk
 
+    job = dict(job)
+    if job.pop("force_cost", "plain") == "shared":
+        job["config"] = ControllerConfig(force_params=None)
     t0 = time.perf_counter()
     summary = run_walk(**job).summary
     summary["job_wall_s"] = time.perf_counter() - t0
     return summary
 
 
-def _run_jobs(jobs: list[dict], workers: int) -> list[dict]:
+def _run_jobs(jobs: list[dict], args) -> list[dict]:
+    """The walks of ``jobs`` on ``args.workers`` processes, with ``args.force_cost``."""
     from tqdm import tqdm
 
+    jobs = [{"force_cost": args.force_cost, **job} for job in jobs]
     ctx = mp.get_context("spawn")
-    with ctx.Pool(workers) as pool:
+    with ctx.Pool(args.workers) as pool:
         return list(tqdm(pool.imap(_walk, jobs), total=len(jobs), desc="walks", unit="run"))
 
 
@@ -65,7 +77,7 @@ def _table(rows: list[dict], columns: list[str]) -> str:
 def cmd_commands(args) -> list[dict]:
     jobs = [dict(planner=p, command=c, duration=args.duration, seed=args.seed, collision=args.collision)
             for p in args.planner for c in SIX_COMMANDS]
-    rows = _run_jobs(jobs, args.workers)
+    rows = _run_jobs(jobs, args)
     for r in rows:
         r["meets_bounds"] = meets_bounds(r)
     print(_table(rows, ["planner", "command", "fell", "vx_rmse", "vy_rmse", "wz_rmse", "mean_velocity",
@@ -76,7 +88,7 @@ def cmd_commands(args) -> list[dict]:
 def cmd_collision(args) -> list[dict]:
     jobs = [dict(planner=p, command=c, duration=args.duration, seed=args.seed, collision=col)
             for p in args.planner for col in ("lean", "mesh") for c in SIX_COMMANDS]
-    rows = _run_jobs(jobs, args.workers)
+    rows = _run_jobs(jobs, args)
     for r in rows:
         r["meets_bounds"] = meets_bounds(r)
     print(_table(rows, ["planner", "collision", "command", "fell", "vx_rmse", "vy_rmse", "wz_rmse",
@@ -89,7 +101,7 @@ def cmd_stand(args) -> list[dict]:
     for p in args.planner:
         jobs.append(dict(planner=p, command=(0, 0, 0), duration=10.0, seed=args.seed, gait="static"))
         jobs.append(dict(planner=p, command=(0, 0, 0), duration=20.0, seed=args.seed, gait="trot"))
-    rows = _run_jobs(jobs, args.workers)
+    rows = _run_jobs(jobs, args)
     print(_table(rows, ["planner", "gait", "duration", "fell", "base_drift", "vx_rmse", "vy_rmse", "wz_rmse"]))
     return rows
 
@@ -98,7 +110,7 @@ def cmd_fastest(args) -> list[dict]:
     speeds = np.round(np.arange(0.1, 1.2001, 0.1), 2)
     jobs = [dict(planner=p, command=(float(v), 0.0, 0.0), duration=args.duration, seed=args.seed)
             for p in args.planner for v in speeds]
-    rows = _run_jobs(jobs, args.workers)
+    rows = _run_jobs(jobs, args)
     out = []
     for p in args.planner:
         mine = [r for r in rows if r["planner"] == p]
@@ -135,7 +147,7 @@ def cmd_pushes(args) -> list[dict]:
     out = []
     for p in args.planner:
         jobs = _push_jobs(p, mags, [math.pi / 2, -math.pi / 2], phases, [0.0], args.seed, 6.0)
-        rows = _run_jobs(jobs, args.workers)
+        rows = _run_jobs(jobs, args)
         ok = np.array([not r["fell"] for r in rows]).reshape(len(mags), 2, len(phases))
         all_ok = ok.all(axis=(1, 2))
         largest = 0.0
@@ -159,7 +171,7 @@ def cmd_push_grid(args) -> list[dict]:
     out = []
     for p in args.planner:
         jobs = _push_jobs(p, mags, dirs, phases, speeds, args.seed, 6.0)
-        rows = _run_jobs(jobs, args.workers)
+        rows = _run_jobs(jobs, args)
         ok = np.array([not r["fell"] for r in rows]).reshape(len(speeds), len(mags), len(dirs), len(phases))
         row = {"planner": p, "success_rate": float(ok.mean()), "n": int(ok.size)}
         for j, v in enumerate(speeds):
@@ -183,7 +195,7 @@ def cmd_replay(args) -> list[dict]:
     out = []
     for p in args.planner:
         jobs = [dict(planner=p, duration=seconds, **scenario_walk_kwargs(sc)) for sc, seconds in scenarios]
-        rows = _run_jobs(jobs, args.workers)
+        rows = _run_jobs(jobs, args)
         ok = [not r["fell"] for r in rows]
         k, n = int(sum(ok)), len(ok)
         from train.stats import wilson
@@ -197,7 +209,7 @@ COMMANDS = {"commands": cmd_commands, "stand": cmd_stand, "fastest": cmd_fastest
             "push-grid": cmd_push_grid, "collision": cmd_collision, "replay": cmd_replay}
 
 
-def main(argv=None) -> int:
+def build_parser():
     parser = bench_parser(__doc__)
     parser.add_argument("what", choices=sorted(COMMANDS))
     parser.add_argument("--planner", nargs="+", default=["heuristic", "mpc"], choices=["heuristic", "mpc"])
@@ -205,13 +217,19 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--collision", default="lean", choices=["lean", "mesh"])
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--force-cost", default="shared", choices=["shared", "plain"],
+                        help="the heuristic planner's force-MPC cost (default shared: the env's, see above)")
     parser.add_argument("--magnitudes", type=float, nargs="+", default=[0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0],
                         help="push-grid: impulses (N·s; default 0.5 to 4.0 in 0.5 steps)")
     parser.add_argument("--speeds", type=float, nargs="+", default=[0.0, 0.3],
                         help="push-grid: forward speeds (m/s) of the walks pushed")
     parser.add_argument("--suite", default="flat", help="replay: the env suite of the scenarios")
     parser.add_argument("--episodes", type=int, default=100, help="replay: scenarios (seeds from --seed)")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
     write_json(COMMANDS[args.what](args), args.json)
     return 0
 
