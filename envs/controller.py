@@ -152,8 +152,10 @@ class ControllerConfig:
         from the measured CoM (and the same for yaw). It removes the slow velocity bias of
         a reference that restarts from the measured state each cycle, while a push is
         corrected gently (a stiff position reference halved the push recovery). 0 = off;
-        ``None``: 1.0 for the heuristic, 3.0 for ``"mpc"`` (whose turning drifts 0.03 m/s
-        with 1.0).
+        ``None``: 1.0 for the heuristic (the env's controller: its expert and learners too),
+        4.0 for ``"mpc"`` (whose turning drifts 0.03 m/s with 1.0; with the xy position
+        weight of :data:`MPC_PLANNER_W_STATE` at 2, 3.0 left the combined walk 0.4, 0.2, 0.4 at
+        0.0201 m/s vy RMSE, 4.0 at 0.0185).
     :param anchor_xy: bound of the anchor's offset from the measured CoM (m); beyond it the
         anchor is dragged along (e.g. after a push).
     :param anchor_yaw: the same bound for the yaw (rad).
@@ -237,7 +239,7 @@ class ControllerConfig:
     def anchor_feedback(self) -> float:
         if self.anchor_gain is not None:
             return self.anchor_gain
-        return 3.0 if self.planner == "mpc" else 1.0
+        return 4.0 if self.planner == "mpc" else 1.0
 
     @property
     def lock_time(self) -> float:
