@@ -267,12 +267,14 @@ def test_scan_snap_moves_the_nominal_onto_walkable_scan_points_only():
 def test_terrain_suites():
     from train.suites import SUITES, TERRAIN_SUITES, resolve_suites, suite_kwargs, suite_scenario
 
-    assert set(TERRAIN_SUITES) == {"stones", "gaps"} <= set(SUITES)
+    assert set(TERRAIN_SUITES) == {"stones", "gaps", "stones-hard", "gaps-hard"} <= set(SUITES)
     assert not set(resolve_suites(["all"])) & set(TERRAIN_SUITES)
     assert resolve_suites(["all", "gaps"])[-1] == "gaps"
     for name in TERRAIN_SUITES:
         kw = suite_kwargs(name)
-        assert kw["terrain"] == name and kw["terrain_difficulty"] == (0.3, 0.7) and kw["track_nominal"] is False
+        hard = name.endswith("-hard")
+        assert kw["terrain"] == name.removesuffix("-hard") and kw["track_nominal"] is False
+        assert kw["terrain_difficulty"] == ((0.7, 1.0) if hard else (0.3, 0.7))
         assert kw["command_range"] == ((0.2, 0.5), (-0.05, 0.05), (-0.1, 0.1))
     scen, seconds = suite_scenario("stones:3")
     assert scen["terrain"] == "stones" and seconds == 10.0

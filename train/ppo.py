@@ -75,6 +75,7 @@ from .distributed import WorkerDied, backend_from_args, session
 from .interrupts import signals_held, stop_signals_interrupt
 from .jsonio import json_default
 from .provenance import provenance
+from .seeds import training_seed, training_seeds
 
 ALGORITHMS = ("ppo", "residual-ppo")
 BASES = ("mpc", "heuristic")
@@ -141,8 +142,8 @@ class PPOConfig:
     clip_obs: float = _option(10.0, "VecNormalize observation clip", lo=0, lo_open=True)
     checkpoint_every: int = _option(10_000, "env steps (all envs) between checkpoints", lo=0, lo_open=True)
     eval_every: int = _option(5_000, "env steps (all envs) between evaluations", lo=0, lo_open=True)
-    eval_episodes: int = _option(3, "evaluation episodes, seeds eval_seed + 0..eval_episodes-1", lo=0, lo_open=True)
-    eval_seed: int = _option(10_000, "first evaluation seed (a fixed set, every evaluation)", lo=0)
+    eval_episodes: int = _option(3, "evaluation episodes, seeds training_seed(eval_seed + 0..eval_episodes-1)", lo=0, lo_open=True)
+    eval_seed: int = _option(10_000, "first seed of the periodic evaluation, in the training stream (a fixed set, every evaluation)", lo=0)
 
 
 # ============================================================================ envs
@@ -208,7 +209,8 @@ def FixedSeeds(env, seeds):  # noqa: N802 - a class factory (gymnasium imported 
 
 def make_vec_env(n: int, env_kwargs: dict, residual: bool, base: str, scale: float, seed: int,
                  backend: str = "local"):
-    """``n`` envs, seeded seed..seed+n-1: ``DummyVecEnv`` for 1, ``SubprocVecEnv`` otherwise;
+    """``n`` envs, env ``i`` reset first with ``training_seed(seed + i)`` (the training stream of
+    :mod:`train.seeds`, which no evaluation uses): ``DummyVecEnv`` for 1, ``SubprocVecEnv`` otherwise;
     with ``backend="ray"`` a :class:`train.distributed.RayVecEnv` (one Ray actor per env,
     inside a :func:`train.distributed.session`). Every env is :func:`make_single_env`, so the
     backends give the same rollouts."""
@@ -222,7 +224,7 @@ def make_vec_env(n: int, env_kwargs: dict, residual: bool, base: str, scale: flo
         venv = RayVecEnv(fns)
     else:
         venv = DummyVecEnv(fns) if n == 1 else SubprocVecEnv(fns)
-    venv.seed(seed)
+    venv.seed(training_seed(seed))  # SB3 seeds env i with seed + i
     return venv
 
 
@@ -524,7 +526,7 @@ def run(args: argparse.Namespace) -> int:
     with session(backend, address, num_cpus=max(os.cpu_count() or 1, args.num_envs)):
         t0 = time.perf_counter()
         venv = make_vec_env(args.num_envs, env_kwargs, residual, base, scale, args.seed, backend)
-        eval_seeds = [cfg.eval_seed + j for j in range(cfg.eval_episodes)]
+        eval_seeds = list(training_seeds(cfg.eval_seed, cfg.eval_episodes))
         eval_venv = None
         try:
             from stable_baselines3.common.vec_env import DummyVecEnv
@@ -536,6 +538,8 @@ def run(args: argparse.Namespace) -> int:
             if resume is not None:  # the checkpoint's statistics are copied into venv
                 model = resume_model(ckpt, cfg, venv, residual, args, str(out / "tb"))
                 start = int(model.num_timesteps)
+                # a resumed run meets new scenarios, not the ones its first steps met again
+                venv.seed(training_seed(args.seed + start))
             else:
                 model = new_model(cfg, venv, residual, str(out / "tb"), args.seed)
                 start = 0

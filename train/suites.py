@@ -10,6 +10,7 @@
 | ``wide`` | the Solo-12 command range of CaT (Constraints as Terminations): ``command_range=((-0.3, 1.0), (-0.5, 0.5), (-0.78, 0.78))``, re-drawn each second with probability 0.3 (``command_change_prob=0.3``) |
 | ``stones`` | ``terrain="stones"``, ``terrain_difficulty=(0.3, 0.7)`` (drawn per episode), forward commands ``command_range=((0.2, 0.5), (-0.05, 0.05), (-0.1, 0.1))``, ``track_nominal=False`` |
 | ``gaps`` | ``terrain="gaps"``, ``terrain_difficulty=(0.3, 0.7)``, the same forward commands, ``track_nominal=False`` |
+| ``stones-hard``, ``gaps-hard`` | the same terrains at ``terrain_difficulty=(0.7, 1.0)`` |
 
 On a terrain a foothold is a place on a stone, so the terrain suites hold the world target
 chosen at the decision (``track_nominal=False``): with the default, the controller re-adds
@@ -42,8 +43,12 @@ SUITES: dict[str, dict] = {
     "gaps": {"terrain": "gaps", "terrain_difficulty": (0.3, 0.7), "action_scale": 0.2,
              "command_range": ((0.2, 0.5), (-0.05, 0.05), (-0.1, 0.1)), "track_nominal": False},
 }
+# The hard terrain suites: the same terrains at difficulty 0.7-1.0, where the students and
+# the expert differ (smaller stones farther apart, wider gaps).
+SUITES["stones-hard"] = {**SUITES["stones"], "terrain_difficulty": (0.7, 1.0)}
+SUITES["gaps-hard"] = {**SUITES["gaps"], "terrain_difficulty": (0.7, 1.0)}
 #: Suites off flat ground, left out of ``all`` (their observation has the height scan).
-TERRAIN_SUITES = ("stones", "gaps")
+TERRAIN_SUITES = ("stones", "gaps", "stones-hard", "gaps-hard")
 
 __all__ = ["SUITES", "TERRAIN_SUITES", "parse_env_kwargs", "resolve_suites", "suite_kwargs", "suite_scenario"]
 
