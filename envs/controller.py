@@ -41,9 +41,9 @@ import numpy as np
 
 from mpc.footstep_mpc import FootstepMPC, Plan, freeze_active, gait_structure
 from mpc.gait import GAIT_NAMES, GaitSchedule, make_gait
-from mpc.heuristic import footholds_unchecked, heuristic_footholds
+from mpc.heuristic import FootholdHeuristic
 from mpc.params import MPCParams
-from mpc.references import build_reference, reference_unchecked, rotate_xy
+from mpc.references import ReferenceHorizon, rotate_xy
 from mpc.swing import SwingTrajectory
 
 from ._native import leg_torques
@@ -323,9 +323,10 @@ class LocomotionController:
         self._external_targets: np.ndarray | None = None
         self._external_offsets: np.ndarray | None = None
         self._steps_cache: dict = {}
-        self._footholds_checked = self._reference_checked = False
-        # build_reference's own copy of the shoulders: a contiguous float (4, 2) array.
-        self._shoulders_xy = np.array(self.shoulders_base[:, :2], dtype=float)
+        # the constant parts of the reference and of the heuristic, validated once
+        self._reference_horizon = ReferenceHorizon(cfg.n_nodes, cfg.mpc_dt, cfg.height, self.shoulders_base)
+        self._heuristic = FootholdHeuristic(self.shoulders_base, cfg.height, cfg.k_heuristic, cfg.max_offset,
+                                            self.mpc.params.g)
         self._zeros4 = np.zeros(4)
         self._zeros4.setflags(write=False)
         self._reset_state()
@@ -395,7 +396,6 @@ class LocomotionController:
         :param kin: the caller's own :class:`Kinematics` (updated on ``state``), so that the
             controller's stays as the 1 kHz loop left it.
         """
-        cfg = self.config
         kin.update_vector(state.vector)
         sched = copy.deepcopy(self.schedule)
         if self.tick > 0:
@@ -409,8 +409,7 @@ class LocomotionController:
         feet = np.where(locked[:, None], targets, feet)
         raw = self.current_command()
         cmd = self.anchor_correction(x0, raw)[0]
-        x_ref, shoulders = build_reference(x0[:3], x0[5], cmd, n_nodes=cfg.n_nodes, dt=cfg.mpc_dt,
-                                           height=cfg.height, shoulders_base=self.shoulders_base)
+        x_ref, shoulders = self._reference(x0, cmd)
         return CyclePreview(x0=x0, schedule=sched, gait=sched.matrix, contacts=contacts,
                             swinging=~contacts, lifting=lifting, locked=locked, feet=feet,
                             targets=targets, ttd=sched.time_to_touchdown(),
@@ -598,36 +597,12 @@ class LocomotionController:
         return corrected, anchor_xy, anchor_yaw
 
     def _reference(self, x0, cmd) -> tuple[np.ndarray, np.ndarray]:
-        """:func:`mpc.references.build_reference` from ``x0``; like :meth:`_footholds`, the
-        public (validating) function runs first and whenever ``x0`` or ``cmd`` is not finite."""
-        cfg = self.config
-        if self._reference_checked and math.isfinite(x0.sum() + cmd.sum()):
-            return reference_unchecked(x0[:3], x0[5], cmd, int(cfg.n_nodes), cfg.mpc_dt, cfg.height,
-                                   self._shoulders_xy, 0.0)
-        out = build_reference(x0[:3], x0[5], cmd, n_nodes=cfg.n_nodes, dt=cfg.mpc_dt,
-                              height=cfg.height, shoulders_base=self.shoulders_base)
-        self._reference_checked = True
-        return out
+        """:meth:`mpc.references.ReferenceHorizon.build` from ``x0`` under ``cmd``."""
+        return self._reference_horizon.build(x0[:3], x0[5], cmd)
 
     def _footholds(self, x0, cmd, t_stance, t_remaining) -> np.ndarray:
-        """:func:`mpc.heuristic.heuristic_footholds` of the measured state ``x0``.
-
-        The public function validates every argument (≈ half its cost). The first call goes
-        through it, which validates the constant ones (config, shoulders); later calls skip
-        to the unchecked core unless an array input is not finite, in which case the public
-        function runs again and raises its usual error.
-        """
-        cfg = self.config
-        if self._footholds_checked and math.isfinite(x0.sum() + cmd.sum() + t_stance.sum()
-                                                     + t_remaining.sum()):
-            return footholds_unchecked(x0[:2], x0[5], x0[6:9], x0[11], cmd, self.shoulders_base,
-                                   t_stance, t_remaining, cfg.height, cfg.k_heuristic,
-                                   cfg.max_offset, self.mpc.params.g)
-        holds = heuristic_footholds(x0[:2], x0[5], x0[6:9], x0[11], cmd, self.shoulders_base,
-                                    t_stance, t_remaining, height=cfg.height,
-                                    k=cfg.k_heuristic, max_offset=cfg.max_offset, g=self.mpc.params.g)
-        self._footholds_checked = True
-        return holds
+        """:meth:`mpc.heuristic.FootholdHeuristic.footholds` of the measured state ``x0``."""
+        return self._heuristic.footholds(x0[:2], x0[5], x0[6:9], x0[11], cmd, t_stance, t_remaining)
 
     def shifted_shoulders(self, x0, cmd, x_ref, shoulders, stance_duration) -> np.ndarray:
         """Shoulder references shifted by the velocity heuristic (``docs/formulation.md`` §4: "optionally

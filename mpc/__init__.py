@@ -19,16 +19,26 @@ from .gait import (
     roll_gait,
     validate_gait,
 )
-from .heuristic import heuristic_footholds
+from .heuristic import FootholdHeuristic, heuristic_footholds
 from .params import MPCParams
-from .references import SOLO12_HEIGHT, SOLO12_SHOULDERS, arc_displacement, build_reference, rotate_xy, yaw_rotation
+from .references import (
+    SOLO12_HEIGHT,
+    SOLO12_SHOULDERS,
+    ReferenceHorizon,
+    arc_displacement,
+    build_reference,
+    rotate_xy,
+    yaw_rotation,
+)
 from .regions import point_polygon_distance, polygon_halfspaces
 from .swing import SwingTrajectory
 
 __all__ = [
+    "FootholdHeuristic",
     "FootstepMPC",
     "MPCParams",
     "Plan",
+    "ReferenceHorizon",
     "GAIT_NAMES",
     "GaitSchedule",
     "SOLO12_HEIGHT",

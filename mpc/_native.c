@@ -2,10 +2,13 @@
  *
  * Each function is one Python call where numpy took dozens of small ones:
  *
- *   reference(p0, yaw0, cmd, n, dt, height, shoulders, v_shift_gain) -> (x_ref, shoulders)
- *       (mpc.references.reference_unchecked: the constant-twist reference of the horizon)
- *   footholds(base, yaw, v, wz, cmd, shoulders, t_stance, t_remaining, height, k,
- *             max_offset, g) -> (..., 4, 2)   (mpc.heuristic.footholds_unchecked)
+ *   arc_displacement(yaw0, v_xy, wz, t) -> (..., 2)
+ *       (mpc.references.arc_displacement: the constant-twist arc, the one definition of it,
+ *       which the two kernels below use too)
+ *   reference(p0, yaw0, command, n, dt, height, shoulders, v_shift_gain) -> (x_ref, shoulders)
+ *       (mpc.references.ReferenceHorizon.build: the constant-twist reference of the horizon)
+ *   footholds(base_xy, yaw, v_world, wz, command, shoulders, t_stance, t_remaining, height, k,
+ *             max_offset, g) -> (..., 4, 2)   (mpc.heuristic.FootholdHeuristic.footholds)
  *   swing_fit(t_elapsed, t_total, pos0, vel0, acc0, target, min_remaining) -> (coeffs, tau)
  *   swing_evaluate(coeffs, t0, tau, t_total, z_ground, planned, apex, foot_radius, t)
  *       -> (pos, vel, acc)   (mpc.swing.SwingTrajectory: its fit and the references of a
@@ -13,26 +16,83 @@
  *
  * Why C: numpy spent most of these functions' time in per-call overheads on 3- to
  * 36-element arrays (references, footholds and swing ~200 us a cycle; docs/results.md,
- * "Env throughput per core"); each kernel takes 0.3-2 us. Each Python caller keeps its
- * signature and argument checks. The results equal the numpy formulas they replaced
- * (tests of the references, heuristic and swing) to rounding. The kernels do not check
- * finiteness (the callers do, except swing_fit, which names a non-finite input itself).
- * The robot's kernels of the 1 kHz tick (kinematics, leg torques, simulator state) are in
- * envs/_native.c; the argument parsing both use is in native_common.h.
+ * "Env throughput per core"); each kernel takes 0.3-2 us. The results equal the numpy
+ * formulas they replaced (tests of the references, heuristic and swing) to rounding.
+ * reference and footholds check the arguments that change every call (shapes, finiteness,
+ * signs) and raise ValueError naming the Python argument; the constant ones (horizon,
+ * shoulders, gains) are validated once by the Python structures that hold them
+ * (ReferenceHorizon, FootholdHeuristic). swing_fit names a non-finite input itself;
+ * arc_displacement propagates NaN like the numpy formula. The robot's kernels of the 1 kHz
+ * tick (kinematics, leg torques, simulator state) are in envs/_native.c; the argument
+ * parsing both use is in native_common.h.
  */
 #include "native_common.h"
 
 /* --------------------------------------------------------------------- argument parsing */
-/* A C-contiguous float64 view of a planar point or vector given with 2 or 3 values (new
- * reference; the xy are used). */
+static int all_finite(const double *x, npy_intp n) {
+    for (npy_intp i = 0; i < n; i++)
+        if (!isfinite(x[i])) return 0;
+    return 1;
+}
+
+/* A finite Python float (ValueError naming it otherwise; -1.0 with the error set). */
+static double finite_double(PyObject *obj, const char *name, int *ok) {
+    double x = PyFloat_AsDouble(obj);
+    if (x == -1.0 && PyErr_Occurred()) {
+        *ok = 0;
+        return x;
+    }
+    if (!isfinite(x)) {
+        PyErr_Format(PyExc_ValueError, "%s must be finite, got %R", name, obj);
+        *ok = 0;
+    }
+    return x;
+}
+
+/* A C-contiguous float64 view of a finite planar point or vector given with 2 or 3 values
+ * (new reference; the xy are used). */
 static PyArrayObject *as_xy(PyObject *obj, const char *name) {
     PyArrayObject *a = (PyArrayObject *)PyArray_FROM_OTF(obj, NPY_DOUBLE, NPY_ARRAY_IN_ARRAY);
-    if (a != NULL && PyArray_SIZE(a) != 2 && PyArray_SIZE(a) != 3) {
-        PyErr_Format(PyExc_ValueError, "%s must have 2 or 3 values, got %zd", name, (Py_ssize_t)PyArray_SIZE(a));
+    if (a == NULL) return NULL;
+    if (PyArray_SIZE(a) != 2 && PyArray_SIZE(a) != 3) {
+        PyErr_Format(PyExc_ValueError, "%s must be a finite vector of length 2 or 3, got %zd values", name,
+                     (Py_ssize_t)PyArray_SIZE(a));
+        Py_DECREF(a);
+        return NULL;
+    }
+    if (!all_finite(DATA(a), PyArray_SIZE(a))) {
+        PyErr_Format(PyExc_ValueError, "%s must be a finite vector of length 2 or 3, got a non-finite value", name);
         Py_DECREF(a);
         return NULL;
     }
     return a;
+}
+
+/* A C-contiguous float64 view of a finite velocity command (vx, vy, wz) (new reference). */
+static PyArrayObject *as_command(PyObject *obj) {
+    PyArrayObject *a = (PyArrayObject *)PyArray_FROM_OTF(obj, NPY_DOUBLE, NPY_ARRAY_IN_ARRAY);
+    if (a == NULL) return NULL;
+    if (PyArray_SIZE(a) != 3 || !all_finite(DATA(a), 3)) {
+        PyErr_Format(PyExc_ValueError, "command must be a finite (vx, vy, wz) vector of 3 values, got %R", obj);
+        Py_DECREF(a);
+        return NULL;
+    }
+    return a;
+}
+
+/* A view of the times of the four feet, finite and >= 0 (ValueError naming `name`). */
+static int times_ok(PyArrayObject *a, const char *name) {
+    const double *x = DATA(a);
+    for (npy_intp i = 0; i < PyArray_SIZE(a); i++)
+        if (!(x[i] >= 0.0 && isfinite(x[i]))) {
+            PyObject *value = PyFloat_FromDouble(x[i]);
+            if (value != NULL) {
+                PyErr_Format(PyExc_ValueError, "%s must be finite and >= 0 (s), got %R", name, value);
+                Py_DECREF(value);
+            }
+            return 0;
+        }
+    return 1;
 }
 
 /* ------------------------------------------------------------- command references, footholds */
@@ -45,14 +105,82 @@ static void arc(double yaw0, double vx, double vy, double wz, double t, double *
     out[1] = scale * (s * vx + c * vy);
 }
 
+static PyObject *arc_displacement(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    /* arc_displacement(yaw0 (...), v_xy (..., 2), wz (...), t (...)) -> (..., 2), the four
+     * broadcast against each other (v_xy without its last axis) */
+    if (nargs != 4) {
+        PyErr_Format(PyExc_TypeError, "arc_displacement() takes 4 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    PyArrayObject *v = (PyArrayObject *)PyArray_FROM_OTF(args[1], NPY_DOUBLE, NPY_ARRAY_IN_ARRAY);
+    if (v == NULL) return NULL;
+    int nd = PyArray_NDIM(v);
+    if (nd < 1 || PyArray_DIM(v, nd - 1) != 2) {
+        PyErr_SetString(PyExc_ValueError, "v_xy must have shape (..., 2)");
+        Py_DECREF(v);
+        return NULL;
+    }
+    /* the x components as an array of shape v.shape[:-1]; y is the next double (contiguous) */
+    PyObject *vx = PyArray_NewFromDescr(&PyArray_Type, PyArray_DescrFromType(NPY_DOUBLE), nd - 1, PyArray_DIMS(v),
+                                        PyArray_STRIDES(v), PyArray_DATA(v), 0, NULL);
+    if (vx == NULL) {
+        Py_DECREF(v);
+        return NULL;
+    }
+    Py_INCREF(v);
+    if (PyArray_SetBaseObject((PyArrayObject *)vx, (PyObject *)v) < 0) {   /* steals the reference */
+        Py_DECREF(vx);
+        Py_DECREF(v);
+        return NULL;
+    }
+    PyObject *scalars[3] = {NULL, NULL, NULL};
+    PyObject *multi = NULL, *out = NULL;
+    for (int i = 0; i < 3; i++) {
+        scalars[i] = PyArray_FROM_OTF(args[i == 0 ? 0 : i + 1], NPY_DOUBLE, 0);
+        if (scalars[i] == NULL) goto done;
+    }
+    multi = PyArray_MultiIterNew(4, scalars[0], vx, scalars[1], scalars[2]);
+    if (multi == NULL) goto done;
+    {
+        PyArrayMultiIterObject *it = (PyArrayMultiIterObject *)multi;
+        int ndim = PyArray_MultiIter_NDIM(it);
+        npy_intp shape[NPY_MAXDIMS + 1];
+        if (ndim >= NPY_MAXDIMS) {
+            PyErr_SetString(PyExc_ValueError, "arc_displacement: too many dimensions");
+            goto done;
+        }
+        for (int i = 0; i < ndim; i++) shape[i] = PyArray_MultiIter_DIMS(it)[i];
+        shape[ndim] = 2;
+        out = PyArray_SimpleNew(ndim + 1, shape, NPY_DOUBLE);
+        if (out == NULL) goto done;
+        double *o = PyArray_DATA((PyArrayObject *)out);
+        while (PyArray_MultiIter_NOTDONE(it)) {
+            const double *px = (const double *)PyArray_MultiIter_DATA(it, 1);
+            arc(*(const double *)PyArray_MultiIter_DATA(it, 0), px[0], px[1],
+                *(const double *)PyArray_MultiIter_DATA(it, 2), *(const double *)PyArray_MultiIter_DATA(it, 3), o);
+            o += 2;
+            PyArray_MultiIter_NEXT(it);
+        }
+    }
+done:
+    Py_XDECREF(multi);
+    for (int i = 0; i < 3; i++) Py_XDECREF(scalars[i]);
+    Py_DECREF(vx);
+    Py_DECREF(v);
+    return out;
+}
+
 static PyObject *reference(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
-    /* reference(p0 (2|3,), yaw0, cmd (3,), n, dt, height, shoulders (4, 2), v_shift_gain) */
+    /* reference(p0 (2|3,), yaw0, command (3,), n, dt, height, shoulders (4, 2), v_shift_gain);
+     * p0, yaw0 and command are checked here, the rest by ReferenceHorizon */
     if (nargs != 8) {
         PyErr_Format(PyExc_TypeError, "reference() takes 8 arguments (%zd given)", nargs);
         return NULL;
     }
-    double yaw0 = PyFloat_AsDouble(args[1]), dt = PyFloat_AsDouble(args[4]);
-    double height = PyFloat_AsDouble(args[5]), gain = PyFloat_AsDouble(args[7]);
+    int ok = 1;
+    double yaw0 = finite_double(args[1], "yaw0", &ok);
+    if (!ok) return NULL;
+    double dt = PyFloat_AsDouble(args[4]), height = PyFloat_AsDouble(args[5]), gain = PyFloat_AsDouble(args[7]);
     Py_ssize_t n = PyLong_AsSsize_t(args[3]);
     if (PyErr_Occurred()) return NULL;
     if (n < 1) {
@@ -61,16 +189,21 @@ static PyObject *reference(PyObject *self, PyObject *const *args, Py_ssize_t nar
     }
     PyArrayObject *p0_arr = as_xy(args[0], "p0");
     if (p0_arr == NULL) return NULL;
-    static const char *const names[] = {"cmd", "shoulders"};
-    static const npy_intp sizes[] = {3, 8};
-    static const int types[] = {NPY_DOUBLE, NPY_DOUBLE};
-    PyObject *objs[2] = {args[2], args[6]};
-    PyArrayObject *in[2];
-    if (parse_arrays(objs, in, types, sizes, names, 2) < 0) {
+    PyArrayObject *cmd_arr = as_command(args[2]);
+    if (cmd_arr == NULL) {
         Py_DECREF(p0_arr);
         return NULL;
     }
-    const double *p0 = DATA(p0_arr), *cmd = DATA(in[0]), *sh = DATA(in[1]);
+    static const char *const names[] = {"shoulders"};
+    static const npy_intp sizes[] = {8};
+    static const int types[] = {NPY_DOUBLE};
+    PyArrayObject *in[1];
+    if (parse_arrays(args + 6, in, types, sizes, names, 1) < 0) {
+        Py_DECREF(p0_arr);
+        Py_DECREF(cmd_arr);
+        return NULL;
+    }
+    const double *p0 = DATA(p0_arr), *cmd = DATA(cmd_arr), *sh = DATA(in[0]);
     npy_intp dx[2] = {n + 1, 12}, ds[3] = {n + 1, 4, 2};
     PyArrayObject *x_ref_arr = (PyArrayObject *)PyArray_ZEROS(2, dx, NPY_DOUBLE, 0);
     PyArrayObject *sh_arr = (PyArrayObject *)PyArray_SimpleNew(3, ds, NPY_DOUBLE);
@@ -78,7 +211,8 @@ static PyObject *reference(PyObject *self, PyObject *const *args, Py_ssize_t nar
         Py_XDECREF(x_ref_arr);
         Py_XDECREF(sh_arr);
         Py_DECREF(p0_arr);
-        release(in, 2);
+        Py_DECREF(cmd_arr);
+        release(in, 1);
         return NULL;
     }
     double *x_ref = PyArray_DATA(x_ref_arr), *shoulders = PyArray_DATA(sh_arr);
@@ -102,61 +236,69 @@ static PyObject *reference(PyObject *self, PyObject *const *args, Py_ssize_t nar
         }
     }
     Py_DECREF(p0_arr);
-    release(in, 2);
+    Py_DECREF(cmd_arr);
+    release(in, 1);
     return Py_BuildValue("(NN)", x_ref_arr, sh_arr);
 }
 
 static PyObject *footholds(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
-    /* footholds(base (2|3,), yaw, v (2|3,), wz, cmd (3,), shoulders (4, 2), t_stance (4,),
-     *           t_remaining (..., 4), height, k, max_offset, g) -> (..., 4, 2) */
+    /* footholds(base_xy (2|3,), yaw, v_world (2|3,), wz, command (3,), shoulders (4, 2),
+     *           t_stance () or (4,), t_remaining () or (..., 4), height, k, max_offset, g)
+     *   -> (4, 2) or (..., 4, 2); the state, command and times are checked here, the
+     * shoulders and gains by FootholdHeuristic */
     if (nargs != 12) {
         PyErr_Format(PyExc_TypeError, "footholds() takes 12 arguments (%zd given)", nargs);
         return NULL;
     }
-    double yaw = PyFloat_AsDouble(args[1]), wz = PyFloat_AsDouble(args[3]);
+    int ok = 1;
+    double yaw = finite_double(args[1], "yaw", &ok);
+    double wz = ok ? finite_double(args[3], "wz", &ok) : 0.0;
+    if (!ok) return NULL;
     double height = PyFloat_AsDouble(args[8]), gain = PyFloat_AsDouble(args[9]);
     double max_offset = PyFloat_AsDouble(args[10]), g = PyFloat_AsDouble(args[11]);
     if (PyErr_Occurred()) return NULL;
-    PyArrayObject *vecs[2] = {as_xy(args[0], "base"), NULL};
-    if (vecs[0] == NULL) return NULL;
-    vecs[1] = as_xy(args[2], "v");
-    if (vecs[1] == NULL) {
-        Py_DECREF(vecs[0]);
-        return NULL;
+    /* base, v, command, shoulders, t_stance, t_remaining */
+    PyArrayObject *in[6] = {NULL, NULL, NULL, NULL, NULL, NULL};
+    PyArrayObject *out_arr = NULL;
+    if ((in[0] = as_xy(args[0], "base_xy")) == NULL || (in[1] = as_xy(args[2], "v_world")) == NULL ||
+        (in[2] = as_command(args[4])) == NULL)
+        goto done;
+    if ((in[3] = as_array(args[5], NPY_DOUBLE, 8, "shoulders")) == NULL) goto done;
+    in[4] = (PyArrayObject *)PyArray_FROM_OTF(args[6], NPY_DOUBLE, NPY_ARRAY_IN_ARRAY);
+    if (in[4] == NULL) goto done;
+    npy_intp n_ts = PyArray_SIZE(in[4]);
+    if (!(n_ts == 4 || (n_ts == 1 && PyArray_NDIM(in[4]) == 0))) {
+        PyErr_Format(PyExc_ValueError, "t_stance must be a scalar or a (4,) array, got %zd values", (Py_ssize_t)n_ts);
+        goto done;
     }
-    PyArrayObject *tr_arr = (PyArrayObject *)PyArray_FROM_OTF(args[7], NPY_DOUBLE, NPY_ARRAY_IN_ARRAY);
-    if (tr_arr == NULL || PyArray_NDIM(tr_arr) < 1 || PyArray_DIM(tr_arr, PyArray_NDIM(tr_arr) - 1) != 4) {
-        if (tr_arr != NULL) PyErr_SetString(PyExc_ValueError, "t_remaining must have shape (..., 4)");
-        Py_XDECREF(tr_arr);
-        Py_DECREF(vecs[0]);
-        Py_DECREF(vecs[1]);
-        return NULL;
+    if (!times_ok(in[4], "t_stance")) goto done;
+    in[5] = (PyArrayObject *)PyArray_FROM_OTF(args[7], NPY_DOUBLE, NPY_ARRAY_IN_ARRAY);
+    if (in[5] == NULL) goto done;
+    int nd = PyArray_NDIM(in[5]);
+    if (nd > 0 && PyArray_DIM(in[5], nd - 1) != 4) {
+        PyErr_SetString(PyExc_ValueError, "t_remaining must be a scalar or a (..., 4) array");
+        goto done;
     }
-    static const char *const names[] = {"cmd", "shoulders", "t_stance"};
-    static const npy_intp sizes[] = {3, 8, 4};
-    static const int types[] = {NPY_DOUBLE, NPY_DOUBLE, NPY_DOUBLE};
-    PyObject *objs[3] = {args[4], args[5], args[6]};
-    PyArrayObject *in[3];
-    if (parse_arrays(objs, in, types, sizes, names, 3) < 0) {
-        Py_DECREF(tr_arr);
-        Py_DECREF(vecs[0]);
-        Py_DECREF(vecs[1]);
-        return NULL;
+    if (!times_ok(in[5], "t_remaining")) goto done;
+    npy_intp shape[NPY_MAXDIMS + 1] = {4, 2};
+    if (nd > 0) {
+        if (nd >= NPY_MAXDIMS) {
+            PyErr_SetString(PyExc_ValueError, "t_remaining has too many dimensions");
+            goto done;
+        }
+        for (int i = 0; i < nd; i++) shape[i] = PyArray_DIM(in[5], i);
+        shape[nd] = 2;
     }
-    int nd = PyArray_NDIM(tr_arr);
-    npy_intp shape[NPY_MAXDIMS];
-    for (int i = 0; i < nd; i++) shape[i] = PyArray_DIM(tr_arr, i);
-    shape[nd] = 2;
-    PyArrayObject *out_arr = (PyArrayObject *)PyArray_SimpleNew(nd + 1, shape, NPY_DOUBLE);
-    if (out_arr == NULL) {
-        release(in, 3);
-        Py_DECREF(tr_arr);
-        Py_DECREF(vecs[0]);
-        Py_DECREF(vecs[1]);
-        return NULL;
+    out_arr = (PyArrayObject *)PyArray_SimpleNew(nd > 0 ? nd + 1 : 2, shape, NPY_DOUBLE);
+    if (out_arr == NULL) goto done;
+    const double *base = DATA(in[0]), *v = DATA(in[1]), *cmd = DATA(in[2]), *sh = DATA(in[3]);
+    const double *ts_in = DATA(in[4]), *tr_in = DATA(in[5]);
+    double ts[4], tr_scalar[4];
+    for (int i = 0; i < 4; i++) {
+        ts[i] = ts_in[n_ts == 4 ? i : 0];
+        tr_scalar[i] = tr_in[0];
     }
-    const double *base = DATA(vecs[0]), *v = DATA(vecs[1]), *cmd = DATA(in[0]), *sh = DATA(in[1]);
-    const double *ts = DATA(in[2]), *tr = DATA(tr_arr);
+    const double *tr = nd > 0 ? tr_in : tr_scalar;
     double *out = PyArray_DATA(out_arr);
     /* the measured velocity in the horizontal frame, and the touchdown offsets from the shoulders */
     double cy = cos(-yaw), sy = sin(-yaw);
@@ -166,12 +308,12 @@ static PyObject *footholds(PyObject *self, PyObject *const *args, Py_ssize_t nar
     for (int i = 0; i < 4; i++)
         for (int a = 0; a < 2; a++) {
             double o = (0.5 * ts[i]) * vh[a] + gain * (vh[a] - cmd[a]) + capture * cross[a];
-            o = o > max_offset ? max_offset : (o < -max_offset ? -max_offset : o);   /* a NaN passes */
+            o = o > max_offset ? max_offset : (o < -max_offset ? -max_offset : o);
             local[2 * i + a] = sh[2 * i + a] + o;
         }
     /* carried along the base's arc over the remaining swing, then into the world */
     double cw = cos(yaw), sw = sin(yaw);
-    npy_intp m = PyArray_SIZE(tr_arr);
+    npy_intp m = nd > 0 ? PyArray_SIZE(in[5]) : 4;
     for (npy_intp e = 0; e < m; e++) {
         int i = (int)(e % 4);
         double t = tr[e], d[2], c = cos(wz * t), s = sin(wz * t);
@@ -181,10 +323,8 @@ static PyObject *footholds(PyObject *self, PyObject *const *args, Py_ssize_t nar
         out[2 * e] = base[0] + (cw * lx - sw * ly);
         out[2 * e + 1] = base[1] + (sw * lx + cw * ly);
     }
-    release(in, 3);
-    Py_DECREF(tr_arr);
-    Py_DECREF(vecs[0]);
-    Py_DECREF(vecs[1]);
+done:
+    for (int i = 0; i < 6; i++) Py_XDECREF(in[i]);
     return (PyObject *)out_arr;
 }
 
@@ -339,10 +479,12 @@ static PyObject *swing_evaluate(PyObject *self, PyObject *const *args, Py_ssize_
 }
 
 static PyMethodDef methods[] = {
+    {"arc_displacement", (PyCFunction)(void (*)(void))arc_displacement, METH_FASTCALL,
+     "arc_displacement(yaw0, v_xy, wz, t) -> (..., 2): the xy displacement of a constant twist"},
     {"reference", (PyCFunction)(void (*)(void))reference, METH_FASTCALL,
-     "reference(p0, yaw0, cmd, n, dt, height, shoulders, v_shift_gain) -> (x_ref (n+1, 12), shoulders (n+1, 4, 2))"},
+     "reference(p0, yaw0, command, n, dt, height, shoulders, v_shift_gain) -> (x_ref (n+1, 12), shoulders (n+1, 4, 2))"},
     {"footholds", (PyCFunction)(void (*)(void))footholds, METH_FASTCALL,
-     "footholds(base, yaw, v, wz, cmd, shoulders, t_stance, t_remaining, height, k, max_offset, g) -> (..., 4, 2)"},
+     "footholds(base_xy, yaw, v_world, wz, command, shoulders, t_stance, t_remaining, height, k, max_offset, g) -> (..., 4, 2)"},
     {"swing_fit", (PyCFunction)(void (*)(void))swing_fit, METH_FASTCALL,
      "swing_fit(t_elapsed, t_total, pos0, vel0, acc0, target, min_remaining) -> (coeffs (4, 6, 2), tau (4,))"},
     {"swing_evaluate", (PyCFunction)(void (*)(void))swing_evaluate, METH_FASTCALL,
@@ -350,7 +492,7 @@ static PyMethodDef methods[] = {
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "mpc._native",
-                                    "The MPC cycle's arithmetic in C (references, footholds, swing trajectories).", -1,
+                                    "The MPC cycle's arithmetic in C (arc, references, footholds, swing trajectories).", -1,
                                     methods};
 
 PyMODINIT_FUNC PyInit__native(void) {

@@ -6,6 +6,8 @@ constant over the horizon: the reference is the exact constant-twist motion from
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from . import _native
@@ -13,10 +15,12 @@ from . import _native
 __all__ = [
     "SOLO12_HEIGHT",
     "SOLO12_SHOULDERS",
+    "ReferenceHorizon",
     "arc_displacement",
     "build_reference",
-    "reference_unchecked",
+    "finite_number",
     "rotate_xy",
+    "shoulders_xy",
     "yaw_rotation",
 ]
 
@@ -63,40 +67,109 @@ def rotate_xy(yaw, xy) -> np.ndarray:
 def arc_displacement(yaw0, v_xy, wz, t) -> np.ndarray:
     """Exact xy displacement of a constant twist after time ``t``.
 
-    ``∫_0^t R_z(yaw0 + wz·s) v ds`` with ``v`` constant in the moving horizontal frame,
-    computed with ``sinc`` so that ``wz → 0`` is exact (straight line).
+    ``∫_0^t R_z(yaw0 + wz·s) v ds`` with ``v`` constant in the moving horizontal frame: the
+    arc ``t·sin(h)/h · R_z(yaw0 + h)·v`` with ``h = wz·t/2``, a straight line when
+    ``wz·t = 0``. One compiled call (``mpc/_native.c``, the arc that the reference and the
+    heuristic footholds use too); non-finite inputs give non-finite outputs.
 
     :param yaw0: initial yaw (rad), scalar or broadcastable array.
     :param v_xy: ``(..., 2)`` velocity in the horizontal frame (m/s).
     :param wz: yaw rate (rad/s), scalar or broadcastable array.
     :param t: duration(s) (s), scalar or broadcastable array.
-    :returns: ``(..., 2)`` world-frame displacement.
+    :returns: ``(..., 2)`` world-frame displacement, the broadcast shape of ``yaw0``,
+        ``v_xy[..., 0]``, ``wz`` and ``t`` plus the xy axis.
     """
-    t = np.asarray(t, dtype=float)
-    half = 0.5 * np.asarray(wz, dtype=float) * t
-    scale = t * np.sinc(half / np.pi)  # t·sin(half)/half
-    return rotate_xy(np.asarray(yaw0, dtype=float) + half, np.asarray(v_xy, dtype=float)) * scale[..., None]
+    return _native.arc_displacement(yaw0, v_xy, wz, t)
 
 
-def _finite_vector(value, sizes: tuple[int, ...], name: str) -> np.ndarray:
+def finite_number(name: str, value, unit: str, positive: bool = False) -> float:
+    """``value`` as a float, else ``ValueError`` naming ``name`` and the allowed range.
+
+    :param name: the argument's name, for the message.
+    :param value: a real number.
+    :param unit: its unit, for the message.
+    :param positive: require ``> 0``.
+    :returns: ``float(value)``, finite (and ``> 0`` if asked).
+    """
     try:
-        arr = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a numeric vector of length {sizes}, got {value!r}") from exc
-    if arr.size not in sizes:
-        raise ValueError(f"{name} must have length {' or '.join(map(str, sizes))}, got {arr.size}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
-    return arr
+        x = float(value)
+    except (TypeError, ValueError):
+        x = float("nan")
+    if not np.isfinite(x) or (positive and x <= 0):
+        raise ValueError(f"{name} must be a finite number{' > 0' if positive else ''} ({unit}), got {value!r}")
+    return x
 
 
-def _shoulders(shoulders_base) -> np.ndarray:
+def shoulders_xy(shoulders_base) -> np.ndarray:
+    """The shoulders' ground projections as a read-only, C-contiguous float ``(4, 2)`` array.
+
+    :param shoulders_base: ``(4, 2)`` shoulder ground projections in the base frame, or
+        ``(4, 3)`` (its xy are used), finite; ``None``: :data:`SOLO12_SHOULDERS`.
+    :returns: ``(4, 2)`` read-only array (a copy of ``shoulders_base``).
+    """
     if shoulders_base is None:
-        return np.array(SOLO12_SHOULDERS)
+        return SOLO12_SHOULDERS
     arr = np.asarray(shoulders_base, dtype=float)
     if arr.shape not in ((4, 2), (4, 3)) or not np.all(np.isfinite(arr)):
         raise ValueError(f"shoulders_base must be a finite (4, 2) or (4, 3) array, got shape {arr.shape}")
-    return arr[:, :2].copy()
+    out = np.ascontiguousarray(arr[:, :2], dtype=float).copy()
+    out.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class ReferenceHorizon:
+    """The constant parts of the reference: horizon, CoM height and shoulder geometry.
+
+    Validated once at construction; :meth:`build` then turns a state and a command into
+    ``x_ref`` and the shoulder tracks in one compiled call (``mpc/_native.c``).
+
+    :param n_nodes: horizon ``N >= 1`` (nodes).
+    :param dt: node duration (s), finite and ``> 0``.
+    :param height: reference CoM height (m), finite.
+    :param shoulders_base: ``(4, 2)`` shoulder ground projections in the base frame (a
+        ``(4, 3)`` array uses its xy; ``None``: :data:`SOLO12_SHOULDERS`); stored as a
+        read-only ``(4, 2)`` float copy.
+    :param v_shift_gain: gain (s) of the velocity shift of the shoulders, finite (0: none).
+    """
+
+    n_nodes: int = 16
+    dt: float = 0.02
+    height: float = SOLO12_HEIGHT
+    shoulders_base: np.ndarray | None = None
+    v_shift_gain: float = 0.0
+
+    def __post_init__(self) -> None:
+        try:
+            n = int(self.n_nodes)
+        except (TypeError, ValueError):
+            n = 0
+        if n != self.n_nodes or n < 1:
+            raise ValueError(f"n_nodes must be an integer >= 1, got {self.n_nodes!r}")
+        object.__setattr__(self, "n_nodes", n)
+        object.__setattr__(self, "dt", finite_number("dt", self.dt, "s", positive=True))
+        object.__setattr__(self, "height", finite_number("height", self.height, "m"))
+        object.__setattr__(self, "v_shift_gain", finite_number("v_shift_gain", self.v_shift_gain, "s"))
+        object.__setattr__(self, "shoulders_base", shoulders_xy(self.shoulders_base))
+
+    def build(self, p0, yaw0: float, command) -> tuple[np.ndarray, np.ndarray]:
+        """Reference states ``x_ref`` and shoulder tracks ``shoulders`` over the horizon.
+
+        Node ``k = 0..N`` is at time ``k·dt``; ``ψ_k = yaw0 + wz·k·dt`` (not wrapped). The
+        xy position is the exact integral of the constant twist ``(vx, vy, wz)`` from
+        ``p0[:2]`` (:func:`arc_displacement`: a circular arc when ``wz ≠ 0``);
+        ``z = height``, roll = pitch = 0, ``v_k = R_z(ψ_k)·[vx, vy, 0]`` (world),
+        ``ω_k = [0, 0, wz]``.
+        ``shoulders[k, i] = p_k,xy + R_z(ψ_k)·shoulders_base[i] + v_shift_gain·v_k,xy``.
+
+        :param p0: current base/CoM position, ``(2,)`` or ``(3,)`` (only xy is used), finite.
+        :param yaw0: current yaw (rad), finite.
+        :param command: ``(vx, vy, wz)`` in the horizontal frame (m/s, m/s, rad/s), finite.
+        :returns: ``x_ref (N+1, 12)`` rows ``[p, roll, pitch, yaw, v, ω]`` and
+            ``shoulders (N+1, 4, 2)`` world xy.
+        """
+        return _native.reference(p0, yaw0, command, self.n_nodes, self.dt, self.height, self.shoulders_base,
+                                 self.v_shift_gain)
 
 
 def build_reference(
@@ -109,44 +182,9 @@ def build_reference(
     shoulders_base=None,
     v_shift_gain: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Reference states ``x_ref`` and shoulder tracks ``shoulders`` over the horizon.
-
-    Node ``k = 0..N`` is at time ``k·dt``; ``ψ_k = yaw0 + wz·k·dt`` (not wrapped). The xy
-    position is the exact integral of the constant twist ``(vx, vy, wz)`` from ``p0[:2]``
-    (a circular arc when ``wz ≠ 0``); ``z = height``, roll = pitch = 0,
-    ``v_k = R_z(ψ_k)·[vx, vy, 0]`` (world), ``ω_k = [0, 0, wz]``.
-    ``shoulders[k, i] = p_k,xy + R_z(ψ_k)·shoulders_base[i] + v_shift_gain·v_k,xy``.
-
-    :param p0: current base/CoM position, ``(2,)`` or ``(3,)`` (only xy is used).
-    :param yaw0: current yaw (rad).
-    :param command: ``(vx, vy, wz)`` in the horizontal frame (m/s, m/s, rad/s), finite.
-    :param n_nodes: horizon ``N >= 1``.
-    :param dt: node duration (s), ``> 0``.
-    :param height: reference CoM height (m).
-    :param shoulders_base: ``(4, 2)`` shoulder ground projections in the base frame
-        (default :data:`SOLO12_SHOULDERS`); a ``(4, 3)`` array uses its xy.
-    :param v_shift_gain: gain (s) of the velocity shift of the shoulders (0: none).
-    :returns: ``x_ref (N+1, 12)`` rows ``[p, roll, pitch, yaw, v, ω]`` and
-        ``shoulders (N+1, 4, 2)`` world xy.
+    """``ReferenceHorizon(n_nodes, dt, height, shoulders_base, v_shift_gain).build(p0, yaw0,
+    command)``, for a single call (a caller that builds references every cycle keeps its
+    :class:`ReferenceHorizon`). The arguments and the result are those of
+    :class:`ReferenceHorizon` and :meth:`ReferenceHorizon.build`.
     """
-    p0 = _finite_vector(p0, (2, 3), "p0")
-    cmd = _finite_vector(command, (3,), "command")
-    if not np.isfinite(yaw0):
-        raise ValueError(f"yaw0 must be finite, got {yaw0}")
-    if int(n_nodes) != n_nodes or n_nodes < 1:
-        raise ValueError(f"n_nodes must be an integer >= 1, got {n_nodes}")
-    if not np.isfinite(dt) or dt <= 0:
-        raise ValueError(f"dt must be a finite value > 0, got {dt}")
-    if not np.isfinite(height):
-        raise ValueError(f"height must be finite, got {height}")
-    if not np.isfinite(v_shift_gain):
-        raise ValueError(f"v_shift_gain must be finite, got {v_shift_gain}")
-    return reference_unchecked(p0, yaw0, cmd, int(n_nodes), dt, height, _shoulders(shoulders_base), v_shift_gain)
-
-
-def reference_unchecked(p0, yaw0, cmd, n, dt, height, sh, v_shift_gain):
-    """:func:`build_reference` on validated inputs: float arrays ``p0 (2|3,)``,
-    ``cmd (3,)``, ``sh (4, 2)`` and an int ``n`` (the controller calls it directly once
-    its inputs are known to be valid). One compiled call (``mpc/_native.c``, the same
-    formulas node by node: numpy spent ≈ 75 µs a cycle on their ~25 small operations)."""
-    return _native.reference(p0, float(yaw0), cmd, int(n), float(dt), float(height), sh, float(v_shift_gain))
+    return ReferenceHorizon(n_nodes, dt, height, shoulders_base, v_shift_gain).build(p0, yaw0, command)

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from mpc.heuristic import heuristic_footholds
-from mpc.references import SOLO12_SHOULDERS, arc_displacement, rotate_xy
+from mpc.heuristic import FootholdHeuristic, heuristic_footholds
+from mpc.references import SOLO12_SHOULDERS, rotate_xy
 
 SH = np.array(SOLO12_SHOULDERS)
 
@@ -60,9 +60,9 @@ def test_prediction_with_yaw_rate():
     tr = np.array([0.0, 0.05, 0.1, 0.2])
     out = call(wz=1.0, t_remaining=tr)
     np.testing.assert_allclose(out, rotate_xy(tr, SH), atol=1e-15)
-    # with translation the base follows the exact arc
+    # with translation the base follows the exact arc: a circle of radius v/wz, centre to the left
     out = call(v_world=[0.3, 0.0], wz=1.0, command=(0.3, 0.0, 0.0), t_stance=0.0, t_remaining=tr)
-    disp = arc_displacement(0.0, [0.3, 0.0], 1.0, tr)
+    disp = 0.3 * np.column_stack((np.sin(tr), 1.0 - np.cos(tr)))
     np.testing.assert_allclose(out, disp + rotate_xy(tr, SH), atol=1e-15)
 
 
@@ -95,8 +95,16 @@ def test_rotating_the_inputs_rotates_the_output():
         (dict(t_stance=-0.1), r"t_stance must be finite and >= 0"),
         (dict(t_remaining=np.zeros(3)), r"t_remaining must be a scalar or a \(\.\.\., 4\) array"),
         (dict(shoulders_base=np.zeros((4, 4))), r"shoulders_base must be"),
-        (dict(height=0.0), r"height must be > 0"),
-        (dict(max_offset=-1.0), r"max_offset must be >= 0"),
+        (dict(height=0.0), r"height must be a finite number > 0 \(m\)"),
+        (dict(max_offset=-1.0), r"max_offset must be a finite number >= 0 \(m\)"),
+        (dict(k=np.nan), r"k must be a finite number \(s\)"),
+        (dict(g=-9.81), r"g must be a finite number > 0"),
+        (dict(base_xy=[0.0, np.nan]), r"base_xy must be a finite vector of length 2 or 3"),
+        (dict(yaw=np.inf), r"yaw must be finite"),
+        (dict(wz=np.nan), r"wz must be finite"),
+        (dict(t_stance=[0.1, 0.2]), r"t_stance must be a scalar or a \(4,\) array"),
+        (dict(t_remaining=[0.1, -0.02, 0.0, 0.0]), r"t_remaining must be finite and >= 0 \(s\), got -0.02"),
+        (dict(t_remaining=[[0.1, np.nan, 0.0, 0.0]]), r"t_remaining must be finite and >= 0"),
     ],
 )
 def test_errors(kw, match):
@@ -113,3 +121,16 @@ def test_batched_touchdowns_match_single_calls():
     assert batched.shape == (2, 4, 2)
     for m in range(2):
         np.testing.assert_allclose(batched[m], heuristic_footholds(t_remaining=t_rem[m], **args), atol=1e-12)
+
+
+def test_heuristic_structure_validated_once_and_equal_to_the_function():
+    shoulders = np.c_[SH + 0.02, np.zeros(4)]
+    heuristic = FootholdHeuristic(shoulders, height=0.2, k=0.05, max_offset=0.1, g=9.8)
+    assert heuristic.shoulders_base.shape == (4, 2) and not heuristic.shoulders_base.flags.writeable
+    np.testing.assert_array_equal(FootholdHeuristic().shoulders_base, SH)
+    state = dict(base_xy=(0.3, -0.1), yaw=0.4, v_world=(0.35, 0.1, 0.0), wz=0.3, command=(0.3, 0.1, 0.3),
+                 t_stance=np.full(4, 0.16), t_remaining=np.array([0.02, 0.1, 0.0, 0.16]))
+    want = heuristic_footholds(shoulders_base=shoulders, height=0.2, k=0.05, max_offset=0.1, g=9.8, **state)
+    np.testing.assert_array_equal(heuristic.footholds(**state), want)
+    with pytest.raises(AttributeError):
+        heuristic.k = 0.1
