@@ -3,8 +3,9 @@ in world xy.
 
 Public helpers for the terrain code:
 
-* :func:`polygon_halfspaces`: a convex polygon's vertices → ``(A, b)`` with unit outward
-  normals (what :meth:`mpc.FootstepMPC.solve` takes as ``regions=[(A, b), ...]``);
+* :func:`polygon_halfspaces`: a convex polygon's corners → ``(A, b)`` with unit outward
+  normals, from their convex hull (what :meth:`mpc.FootstepMPC.solve` takes as
+  ``regions=[(A, b), ...]``);
 * :func:`point_polygon_distance`: Euclidean distance from points to convex polygons
   (0 inside).
 
@@ -18,6 +19,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+from scipy.spatial.distance import pdist
 
 __all__ = ["RegionSet", "point_polygon_distance", "polygon_halfspaces", "prepare_regions", "stack_regions"]
 
@@ -26,39 +29,46 @@ __all__ = ["RegionSet", "point_polygon_distance", "polygon_halfspaces", "prepare
 GEOMETRY_TOL = 1e-9
 #: Two rows are parallel (no vertex between them) below this |cross product| of their normals.
 _PARALLEL_TOL = 1e-12
+#: A polygon's vertex this far inside its hull (relative to the coordinates' size, at least
+#: 1 m) makes it not convex; nearer, it counts as a point on an edge.
+_BOUNDARY_TOL = 1e-10
 
 
 def polygon_halfspaces(vertices) -> tuple[np.ndarray, np.ndarray]:
-    """Half-spaces ``{p : A·p ≤ b}`` of a convex polygon given by its vertices.
+    """Half-spaces ``{p : A·p ≤ b}`` of a convex polygon given by its corners.
 
-    :param vertices: (n >= 3, 2) vertices in order around the polygon, counter-clockwise or
-        clockwise (the orientation is detected), finite, no repeated consecutive vertex.
-    :return: ``(A, b)``: ``A`` (n, 2) unit outward normals, one per edge (edge ``k`` joins
-        vertex ``k`` to ``k + 1``), ``b`` (n,) their offsets.
+    The polygon is the convex hull of ``vertices`` (:class:`scipy.spatial.ConvexHull`, whose
+    ``equations`` are the edges' unit outward normals and offsets); every vertex must lie on
+    its boundary, else the polygon they describe is not convex.
+
+    :param vertices: (n >= 3, 2) corners, finite and distinct, in any order (clockwise,
+        counter-clockwise or neither), spanning a non-zero area; a point on the edge between
+        two corners is allowed.
+    :return: ``(A, b)``: ``A`` (m, 2) unit outward normals, one per edge of the polygon in
+        counter-clockwise order of their directions (collinear vertices share one edge, so
+        ``m <= n``), ``b`` (m,) their offsets.
     """
     v = np.asarray(vertices, dtype=float)
     if v.ndim != 2 or v.shape[1] != 2 or v.shape[0] < 3:
         raise ValueError(f"vertices must have shape (n >= 3, 2), got {v.shape}")
     if not np.all(np.isfinite(v)):
         raise ValueError("vertices must be finite (no NaN or inf)")
-    x, y = v[:, 0], v[:, 1]
-    area2 = float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))   # twice the signed area
-    if area2 < 0:                                                      # clockwise: flip
-        v = v[::-1]
-    edges = np.roll(v, -1, axis=0) - v
-    length = np.hypot(edges[:, 0], edges[:, 1])
     scale = max(1.0, float(np.max(np.abs(v))))
-    if np.any(length <= 1e-12 * scale) or abs(area2) <= 1e-12 * scale ** 2:
-        raise ValueError("vertices must span a polygon of non-zero area with distinct consecutive vertices")
-    nxt = np.roll(edges, -1, axis=0)
-    cross = edges[:, 0] * nxt[:, 1] - edges[:, 1] * nxt[:, 0]
-    turn = np.arctan2(cross, np.einsum("ka,ka->k", edges, nxt))
-    # Convex and simple: no right turn, and the turns add up to one revolution (a star
-    # polygon turns left everywhere too, but twice around).
-    if np.any(cross < -1e-12 * length * np.roll(length, -1)) or abs(turn.sum() - 2 * np.pi) > 1e-6:
-        raise ValueError("vertices must be a convex polygon in order (counter-clockwise or clockwise)")
-    A = np.stack([edges[:, 1], -edges[:, 0]], axis=1) / length[:, None]   # right normal = outward (CCW)
-    b = np.einsum("ka,ka->k", A, v)
+    if pdist(v).min() <= 1e-12 * scale:
+        raise ValueError("vertices must be distinct (a corner is repeated)")
+    try:
+        hull = ConvexHull(v)
+    except QhullError:        # all on one line: Qhull finds no initial triangle
+        hull = None
+    if hull is None or hull.volume <= 0.5e-12 * scale ** 2:     # ``volume`` is the area in 2-D
+        raise ValueError("vertices must span a polygon of non-zero area")
+    order = np.argsort(np.arctan2(hull.equations[:, 1], hull.equations[:, 0]))
+    A = hull.equations[order, :2] + 0.0             # + 0.0: no negative zeros
+    b = 0.0 - hull.equations[order, 2]
+    inside = -(v @ A.T - b).max(axis=1)            # distance of each vertex from the boundary
+    if np.any(inside > _BOUNDARY_TOL * scale):
+        raise ValueError(f"vertices must be the corners of a convex polygon: vertex {int(np.argmax(inside))} "
+                         "lies inside the hull of the others")
     return A, b
 
 
