@@ -19,6 +19,8 @@ install: $(STAMP)
 
 demo: $(STAMP)
 	MPLBACKEND=Agg $(VENV)/bin/solostep walk --planner heuristic --command 0.3,0,0 --duration 10 --seed 0 --plot demo_walk.png --json demo_walk.json
+	# every shipped baseline (baselines/NAME) on its own suite, a few episodes each
+	MPLBACKEND=Agg OMP_NUM_THREADS=1 $(PY) -m train.baselines evaluate --root baselines --episodes 3 --out out/demo_baselines
 
 test: $(STAMP)
 	OMP_NUM_THREADS=1 MPLBACKEND=Agg $(PY) -m pytest -q

@@ -41,7 +41,7 @@ RESIDUAL_BASES = ("mpc", "heuristic", "zero")
 
 __all__ = ["RESIDUAL_BASES", "SB3Archive", "TRUST_FLAG", "VecNormStats", "build_actor_critic",
            "find_run_config", "find_vecnormalize", "infer_kind", "load_vecnormalize", "read_json_object",
-           "read_residual_meta", "read_sb3_zip", "stats_path"]
+           "read_residual_meta", "read_sb3_zip", "resolve_checkpoint", "stats_path"]
 
 
 def _first_line(exc: BaseException) -> str:
@@ -232,6 +232,28 @@ def _run_folders(checkpoint: Path) -> tuple[Path, Path]:
     """The checkpoint's folder and its parent (``checkpoints/`` and ``best/`` sit in the run folder)."""
     d = Path(checkpoint).resolve().parent
     return d, d.parent
+
+
+#: the model file a folder given as a checkpoint stands for, first found (a run or a baseline folder)
+FOLDER_MODELS = ("model.zip", "model.pt")
+
+
+def resolve_checkpoint(path) -> Path:
+    """The model file of a checkpoint given as a file or as a folder: a run folder of
+    ``solostep train`` or a baseline (``baselines/NAME``) stands for its ``model.zip``
+    (else ``model.pt``).
+
+    :raises FileNotFoundError: no such file, or a folder without one of :data:`FOLDER_MODELS`.
+    """
+    p = Path(path)
+    if p.is_dir():
+        for name in FOLDER_MODELS:
+            if (p / name).is_file():
+                return p / name
+        raise FileNotFoundError(f"checkpoint folder {p} holds none of {', '.join(FOLDER_MODELS)}")
+    if not p.is_file():
+        raise FileNotFoundError(f"checkpoint not found: {p}")
+    return p
 
 
 def find_run_config(checkpoint) -> tuple[Path | None, dict | None]:

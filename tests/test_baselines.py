@@ -1,0 +1,238 @@
+"""Shipped baselines (``python -m train.baselines``): a tiny residual-PPO run exported as a
+data-only folder, evaluated and resumed from it by the existing loaders, the checkpoint
+choice, an interrupted export, the training command, and tampered or pickled files refused."""
+
+import io
+import json
+import shlex
+import shutil
+import zipfile
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from train import baselines
+from train.baselines import export, verify
+from train.checkpoints import read_sb3_zip
+from train.cli import main
+
+ENV = '{"episode_seconds": 1.0}'
+TINY = ["--num-envs", "1", "--n-steps", "32", "--batch-size", "32", "--n-epochs", "1", "--eval-every", "32",
+        "--eval-episodes", "1", "--checkpoint-every", "32", "--env-kwargs", ENV, "--quiet"]
+
+
+class _Payload:
+    """Unpickling this writes ``marker`` (what a malicious file would do)."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (exec, (f"open({self.marker!r}, 'w').write('pwned')",))
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    """A residual-ppo run of 64 env steps (checkpoints at 32 and 64)."""
+    out = tmp_path_factory.mktemp("run") / "run"
+    rc = main(["train", "residual-ppo", "--base", "heuristic", "--timesteps", "64", "--out", str(out), *TINY])
+    assert rc == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def baseline(run_dir, tmp_path_factory):
+    dest = tmp_path_factory.mktemp("baselines") / "tiny_residual"
+    export(run_dir, dest)
+    return dest
+
+
+def _evaluate(checkpoint, out, capsys=None):
+    rc = main(["evaluate", "--checkpoint", str(checkpoint), "--episodes", "1", "--seed", "7", "--env-kwargs", ENV,
+               "--out", str(out), "--quiet"])
+    return rc
+
+
+def test_export_writes_a_data_only_pruned_run(run_dir, baseline):
+    files = sorted(p.relative_to(baseline).as_posix() for p in baseline.rglob("*") if p.is_file())
+    assert files == ["config.json", "eval/evaluations.npz", "eval/tracking.npz", "model.zip",
+                     "model_vecnormalize.npz", "residual.json"]
+    with zipfile.ZipFile(baseline / "model.zip") as zf:
+        assert sorted(zf.namelist()) == ["data", "policy.optimizer.pth", "policy.pth"]
+        import torch
+        policy = torch.load(io.BytesIO(zf.read("policy.pth")), weights_only=True)
+        optimizer = torch.load(io.BytesIO(zf.read("policy.optimizer.pth")), weights_only=True)
+    source = read_sb3_zip(run_dir / "model.zip")
+    assert policy.keys() == source.policy.keys()
+    assert all(np.array_equal(policy[k].numpy(), source.policy[k].numpy()) for k in policy)
+    assert optimizer["param_groups"][0]["lr"] == pytest.approx(3e-4)
+    assert sum(p.stat().st_size for p in baseline.rglob("*") if p.is_file()) < 5e6
+    cfg = json.loads((baseline / "config.json").read_text())
+    record = cfg["baseline"]
+    assert cfg["algorithm"] == "residual-ppo" and cfg["num_timesteps"] == 64
+    assert record["env_steps"] == 64 and record["suite"] == "flat" and record["training_seed"] == 0
+    assert record["source"] == {"run": str(run_dir), "checkpoint": "model.zip", "selection": "newest"}
+    assert record["wall_source"] == "config.json wall_s" and record["wall_s"] == pytest.approx(cfg["wall_s"])
+    assert record["core_hours"] == pytest.approx(cfg["wall_s"] * record["cores"] / 3600)
+    assert record["host"]["cpu"] and record["host"]["cores"] >= 1 and len(record["commit"].split()[0]) == 40
+    assert set(record["files"]) == set(files) - {"config.json"}
+    curve = np.load(baseline / "eval" / "evaluations.npz", allow_pickle=False)
+    assert curve["timesteps"].tolist() == [1, 32, 64] and curve["results"].shape == (3, 1)
+    assert verify(baseline) == []
+
+
+def test_training_command_rebuilds_the_config(run_dir, baseline):
+    from train.cli import module_parser
+    from train.ppo import resolve_config
+
+    cfg = json.loads((run_dir / "config.json").read_text())
+    argv = shlex.split(json.loads((baseline / "config.json").read_text())["baseline"]["training_command"])
+    assert argv[:3] == ["solostep", "train", "residual-ppo"]
+    args = module_parser("train.train").parse_args(argv[2:])
+    assert asdict(resolve_config(args, None)) == cfg["ppo"]
+    assert (args.suite, args.seed, args.timesteps, args.num_envs, args.out) == ("flat", 0, 64, 1, str(run_dir))
+    assert json.loads(args.env_kwargs) == {"episode_seconds": 1.0}
+
+
+def test_evaluate_from_the_baseline_folder(run_dir, baseline, tmp_path):
+    assert _evaluate(baseline, tmp_path / "b") == 0
+    assert _evaluate(run_dir / "model.zip", tmp_path / "r") == 0
+    got = json.loads((tmp_path / "b" / "results.json").read_text())
+    ref = json.loads((tmp_path / "r" / "results.json").read_text())
+    assert list(got["results"]) == ["residual"]   # the kind is read from the folder's config.json
+    assert got["residual"]["base"] == "heuristic"
+    a, b = got["episodes"]["residual"]["flat"][0], ref["episodes"]["residual"]["flat"][0]
+    assert a["seed"] == b["seed"] == 7
+    assert a["return"] == pytest.approx(b["return"], abs=1e-9) and a["decisions"] == b["decisions"]
+
+
+def test_resume_from_the_baseline_continues_steps_adam_and_curve(baseline, tmp_path, capsys):
+    out = tmp_path / "more"
+    rc = main(["train", "residual-ppo", "--timesteps", "32", "--resume", str(baseline), "--out", str(out), *TINY])
+    cap = capsys.readouterr()
+    text = cap.out + cap.err   # results on stdout, notes on stderr
+    assert rc == 0
+    assert "Adam starts afresh" not in text
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["start_timesteps"] == 64 and cfg["num_timesteps"] == 96
+    assert np.load(out / "eval" / "evaluations.npz")["timesteps"].tolist() == [1, 32, 64, 96]
+    assert read_sb3_zip(out / "model.zip").data["num_timesteps"] == 96
+    # Adam went on from the baseline's state: its step count grew (afresh it would be one update's)
+    before = read_sb3_zip(baseline / "model.zip").optimizer["state"][0]["step"]
+    after = read_sb3_zip(out / "model.zip").optimizer["state"][0]["step"]
+    assert float(before) >= 1 and float(after) == float(before) + 1
+
+
+def test_choice_passes_over_a_checkpoint_being_written(run_dir, tmp_path, capsys):
+    run = tmp_path / "run"
+    shutil.copytree(run_dir, run)
+    (run / "model.zip").unlink()
+    cfg = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**cfg, "finished": False, "wall_s": None, "num_timesteps": None}))
+    raw = (run / "checkpoints" / "rl_model_64_steps.zip").read_bytes()
+    (run / "checkpoints" / "rl_model_96_steps.zip").write_bytes(raw[: len(raw) // 2])   # cut mid-write
+    shutil.copy(run / "checkpoints" / "rl_model_64_steps_vecnormalize.npz",
+                run / "checkpoints" / "rl_model_96_steps_vecnormalize.npz")
+    shutil.copy(run / "checkpoints" / "rl_model_64_steps.zip", run / "checkpoints" / "rl_model_128_steps.zip")
+    # rl_model_128 has no statistics yet: SB3 wrote the zip, the .npz comes next
+    record = export(run, tmp_path / "bl")
+    assert record["source"]["checkpoint"] == "checkpoints/rl_model_64_steps.zip" and record["env_steps"] == 64
+    err = capsys.readouterr().err
+    assert "rl_model_96_steps.zip" in err and "rl_model_128_steps.zip (no .npz statistics)" in err
+    assert record["wall_source"].startswith("first tensorboard")   # a run still training
+    assert 0 <= record["wall_s"] < 3600
+    best = export(run, tmp_path / "best", source="best")
+    assert best["source"]["checkpoint"] == "best/best_model.zip"
+
+
+def test_export_is_atomic_and_refuses_to_overwrite(run_dir, baseline, tmp_path, monkeypatch, capsys):
+    dest = tmp_path / "bl" / "x"
+
+    def interrupted(*_args, **_kw):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(baselines, "_write_curve", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        export(run_dir, dest)
+    assert list((tmp_path / "bl").iterdir()) == []   # neither the folder nor its temporary
+    monkeypatch.undo()
+    assert baselines.main(["export", str(run_dir), str(baseline)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "exists" in err[0] and "--force" in err[0]
+    assert baselines.main(["export", str(tmp_path), str(dest)]) == 2
+    assert "has no config.json" in capsys.readouterr().err
+
+
+def test_export_with_force_replaces_and_ships_results(run_dir, baseline, tmp_path):
+    dest = tmp_path / "bl"
+    export(run_dir, dest)
+    (dest / "stale.txt").write_text("old")
+    assert _evaluate(baseline, tmp_path / "ev") == 0
+    assert baselines.main(["export", str(run_dir), str(dest), "--force", "--results",
+                           str(tmp_path / "ev" / "results.json"), "--command", "solostep train residual-ppo x"]) == 0
+    assert not (dest / "stale.txt").exists() and (dest / "results.json").is_file()
+    record = json.loads((dest / "config.json").read_text())["baseline"]
+    assert record["training_command"] == "solostep train residual-ppo x" and record["command_source"] == "given"
+    assert "results.json" in record["files"] and verify(dest) == []
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+def _tamper_policy(folder: Path, payload) -> None:
+    import torch
+
+    buf = io.BytesIO()
+    torch.save({"weight": torch.zeros(2), "extra": payload}, buf)
+    with zipfile.ZipFile(folder / "model.zip") as zf:
+        entries = {n: zf.read(n) for n in zf.namelist()}
+    entries["policy.pth"] = buf.getvalue()
+    with zipfile.ZipFile(folder / "model.zip", "w") as zf:
+        for name, raw in entries.items():
+            zf.writestr(name, raw)
+
+
+def test_a_tampered_baseline_is_refused_without_running_code(baseline, tmp_path, capsys):
+    bad = tmp_path / "bad"
+    shutil.copytree(baseline, bad)
+    marker = tmp_path / "pwned"
+    _tamper_policy(bad, _Payload(marker))
+    capsys.readouterr()
+    assert _evaluate(bad, tmp_path / "ev") == 2
+    assert "not a plain state dict" in capsys.readouterr().err
+    assert main(["train", "residual-ppo", "--timesteps", "32", "--resume", str(bad), "--out", str(tmp_path / "r"),
+                 *TINY]) == 2
+    problems = verify(bad)
+    assert any("changed since export" in p for p in problems)
+    assert any("does not load with weights_only" in p for p in problems)
+    assert baselines.main(["verify", str(bad)]) == 1
+    assert not marker.exists()
+
+
+def test_pickled_statistics_are_refused(baseline, tmp_path, capsys):
+    bad = tmp_path / "bad"
+    shutil.copytree(baseline, bad)
+    marker = tmp_path / "pwned"
+    (bad / "model_vecnormalize.npz").unlink()
+    import pickle
+    (bad / "model_vecnormalize.pkl").write_bytes(pickle.dumps(_Payload(marker)))
+    capsys.readouterr()
+    assert _evaluate(bad, tmp_path / "ev") == 2
+    err = capsys.readouterr().err
+    assert "--trust-checkpoint" in err and "unpickling can run code" in err
+    problems = verify(bad)
+    assert any("model_vecnormalize.npz: missing" in p for p in problems)
+    assert any("model_vecnormalize.pkl: a file kind a baseline does not hold" in p for p in problems)
+    assert not marker.exists()
+
+
+def test_evaluate_all_baselines(baseline, tmp_path, capsys):
+    assert baselines.main(["evaluate", "--root", str(tmp_path / "none")]) == 0
+    assert "no baselines in" in capsys.readouterr().out
+    root = tmp_path / "baselines"
+    shutil.copytree(baseline, root / baseline.name)
+    (root / "not_a_baseline").mkdir()
+    assert baselines.main(["evaluate", "--root", str(root), "--episodes", "1", "--out", str(tmp_path / "ev")]) == 0
+    doc = json.loads((tmp_path / "ev" / baseline.name / "results.json").read_text())
+    assert doc["seeds"] == [200000] and list(doc["results"]["residual"]) == ["flat"]
+    assert baselines.main(["evaluate", "--root", str(root), "--episodes", "0"]) == 2

@@ -1,0 +1,451 @@
+"""Shipped baselines: trained policies as small, data-only folders ``baselines/NAME/``.
+
+Examples::
+
+    python -m train.baselines export out/residual_mpc_pushes_hard_s0 baselines/residual_mpc_pushes_hard_s0
+    python -m train.baselines export RUN baselines/NAME --best --results out/eval_run/results.json
+    solostep evaluate --checkpoint baselines/NAME --suite pushes-hard --episodes 200 --seed 200000 --out baselines/NAME
+    solostep train residual-ppo --timesteps 50000 --resume baselines/NAME --out out/more
+    python -m train.baselines verify baselines/NAME
+    python -m train.baselines evaluate --episodes 3        # every baseline on its own suite
+
+A baseline folder is a pruned ``solostep train ppo|residual-ppo`` run folder, so the loaders
+that read a run (``solostep evaluate --checkpoint``, ``solostep train ... --resume``) read it
+as they are. Every file is data; none is unpickled when it is read:
+
+- ``model.zip``: a zip of ``policy.pth`` (the policy's state dict), ``policy.optimizer.pth``
+  (Adam's state, when it loads with ``weights_only``, so that training continues from it)
+  and ``data`` (the plain JSON values of SB3's ``data`` entry: step count, hyper-parameters;
+  SB3's cloudpickled entries are left out). Each ``.pth`` loads with
+  ``torch.load(zipfile.ZipFile("model.zip").open("policy.pth"), weights_only=True)``;
+- ``model_vecnormalize.npz``: the observation and return statistics
+  (:class:`train.checkpoints.VecNormStats`, ``np.load(allow_pickle=False)``);
+- ``config.json``: the run's configuration (what ``--resume`` rebuilds PPO from), with a
+  ``"baseline"`` record: suite, budget (env steps, wall-clock seconds, cores, core-hours),
+  training seed, the training command, host (CPU model, cores) and commit, the source
+  checkpoint, and the SHA-256 of every exported file;
+- ``residual.json`` (residual-ppo): base policy and scale;
+- ``eval/evaluations.npz``, ``eval/tracking.npz``: the training run's evaluation curve up to
+  the exported step (returns, episode lengths, tracking terms; what a resumed run continues);
+- ``results.json`` (``--results``, or ``solostep evaluate --out baselines/NAME``): evaluation
+  results with their provenance, read by the leaderboard (:mod:`train.leaderboard`).
+
+``export`` writes into a temporary folder beside the destination and renames it into place,
+so an interrupted export leaves no half folder. It copies from the run's ``checkpoints/``
+(or ``best/`` with ``--best``, or its ``model.zip``): the zip with the most steps whose zip
+reads whole and whose statistics file is there (a checkpoint being written is passed over).
+The core-hours are wall-clock hours times the training host's cores (the run's
+``config.json`` ``wall_s`` when the exported model is its final one, else the time from
+the run's first TensorBoard event file to the checkpoint's modification time).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import io
+import json
+import logging
+import os
+import re
+import shlex
+import shutil
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from .checkpoints import (SB3Archive, VecNormStats, find_vecnormalize, read_json_object, read_sb3_zip,
+                          resolve_checkpoint, steps_from_name)
+from .checks import check_episodes, check_seeds
+from .jsonio import json_default
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["BASELINE_FORMAT", "SOURCE_KINDS", "export", "find_baselines", "training_command", "verify",
+           "write_data_only_zip"]
+
+#: ``config.json["baseline"]["format"]`` of a folder written by :func:`export`
+BASELINE_FORMAT = "solostep-baseline-v1"
+#: where :func:`export` takes the model of a run folder from
+SOURCE_KINDS = ("newest", "best")
+#: a tensorboard event file's name holds its creation time: ``events.out.tfevents.<unix s>.<host>...``
+_TFEVENTS_TIME = re.compile(r"^events\.out\.tfevents\.(\d+(?:\.\d+)?)\.")
+
+
+# ============================================================================ reading a run
+def _candidates(run: Path, source: str) -> list[Path]:
+    if source == "best":
+        return [run / "best" / "best_model.zip"]
+    return [run / "model.zip", *sorted((run / "checkpoints").glob("*_steps.zip"))]
+
+
+def _zip_steps(path: Path, archive: SB3Archive) -> int | None:
+    steps = archive.data.get("num_timesteps")
+    if isinstance(steps, int) and not isinstance(steps, bool) and steps >= 0:
+        return steps
+    return steps_from_name(path)
+
+
+def pick_checkpoint(run: Path, source: str = "newest") -> tuple[Path, SB3Archive, VecNormStats, int]:
+    """The model of run folder ``run`` to export and what is read of it.
+
+    :param source: ``newest``: of ``model.zip`` and ``checkpoints/*_steps.zip`` the one saved
+        at the most env steps; ``best``: ``best/best_model.zip``.
+    :returns: ``(zip path, archive, statistics, env steps)``.
+    :raises FileNotFoundError: no model of known step count that reads whole with its
+        ``.npz`` statistics (one line naming the folder).
+    :raises ValueError: ``source`` is not one of :data:`SOURCE_KINDS`.
+    """
+    if source not in SOURCE_KINDS:
+        raise ValueError(f"source must be one of {', '.join(SOURCE_KINDS)}, got {source!r}")
+    found, skipped = [], []
+    for path in _candidates(run, source):
+        if not path.is_file():
+            continue
+        stats_file = find_vecnormalize(path)
+        if stats_file is None or stats_file.suffix != ".npz":
+            skipped.append(f"{path.name} (no .npz statistics)")
+            continue
+        try:  # a zip being written fails here (truncated: no central directory, or a CRC error)
+            archive = read_sb3_zip(path)
+            stats = VecNormStats.load(stats_file)
+        except ValueError as exc:
+            skipped.append(f"{path.name} ({exc})")
+            continue
+        steps = _zip_steps(path, archive)
+        if steps is None:
+            skipped.append(f"{path.name} (step count unknown)")
+            continue
+        found.append((steps, path.name == "model.zip", path, archive, stats))
+    if skipped:
+        logger.warning(f"note: passed over in {run}: " + "; ".join(skipped))
+    if not found:
+        where = "best/best_model.zip" if source == "best" else "model.zip or checkpoints/*_steps.zip"
+        raise FileNotFoundError(f"{run}: no {where} that reads whole with its _vecnormalize.npz statistics")
+    steps, _, path, archive, stats = max(found, key=lambda f: (f[0], f[1]))
+    return path, archive, stats, steps
+
+
+def training_command(cfg: dict) -> str:
+    """A ``solostep train`` command that trains the run of ``config.json`` ``cfg``: its
+    algorithm, suite, env kwargs (when they differ from the suite's), envs, seed, budget,
+    resume source and every :class:`train.ppo.PPOConfig` field that differs from its default
+    (the others are the defaults the command then takes)."""
+    from .ppo import PPOConfig, config_options
+    from .suites import suite_kwargs
+
+    algorithm = str(cfg.get("algorithm"))
+    argv = ["solostep", "train", algorithm, "--suite", str(cfg.get("suite", "flat"))]
+    env_kwargs = cfg.get("env_kwargs") or {}
+    try:
+        default_env = json.loads(json.dumps(suite_kwargs(str(cfg.get("suite", "flat")))))
+    except ValueError:
+        default_env = None
+    if env_kwargs and env_kwargs != default_env:
+        argv += ["--env-kwargs", json.dumps(env_kwargs, separators=(",", ":"))]
+    for key, flag in (("timesteps", "--timesteps"), ("num_envs", "--num-envs"), ("seed", "--seed"),
+                      ("resume", "--resume")):
+        if cfg.get(key) is not None:
+            argv += [flag, str(cfg[key])]
+    if cfg.get("backend") not in (None, "local"):
+        argv += ["--backend", str(cfg["backend"])]
+    ppo = cfg.get("ppo") or {}
+    defaults = PPOConfig()
+    # --log-std-init sets residual_log_std_init for residual-ppo, log_std_init for ppo
+    log_std = "residual_log_std_init" if algorithm == "residual-ppo" else "log_std_init"
+    for flag, group in config_options().items():
+        f = group[0] if len(group) == 1 else next((x for x in group if x.name == log_std), group[0])
+        if f.name not in ppo or (algorithm != "residual-ppo" and f.name.startswith("residual_")):
+            continue
+        value = ppo[f.name]
+        if value == getattr(defaults, f.name):
+            continue
+        if isinstance(value, bool):
+            argv.append(flag if value else "--no-" + flag[2:])
+        elif isinstance(value, list):
+            argv += [flag, *map(str, value)]
+        else:
+            argv += [flag, str(value)]
+    if cfg.get("model"):
+        argv += ["--out", str(Path(str(cfg["model"])).parent)]
+    return shlex.join(argv)
+
+
+def _commit(code: str | None) -> str | None:
+    """The commit in a provenance ``code`` entry (``... git <sha>`` or ``.../tree/<sha>``)."""
+    m = re.search(r"(?:git |/tree/)([0-9a-f]{7,40})", str(code or ""))
+    if not m:
+        return None
+    return m.group(1) + (" + uncommitted changes" if "uncommitted" in str(code) else "")
+
+
+def _wall_seconds(run: Path, cfg: dict, path: Path, steps: int) -> tuple[float | None, str]:
+    """Wall-clock seconds the run took to reach the exported model, and how it is known."""
+    if isinstance(cfg.get("wall_s"), (int, float)) and cfg.get("num_timesteps") == steps and cfg.get("finished"):
+        return float(cfg["wall_s"]), "config.json wall_s"
+    starts = [float(m.group(1)) for p in (run / "tb").rglob("events.out.tfevents.*")
+              if (m := _TFEVENTS_TIME.match(p.name))]
+    if starts:
+        return max(path.stat().st_mtime - min(starts), 0.0), "first tensorboard event file to the checkpoint's mtime"
+    return None, "not recorded"
+
+
+# ============================================================================ writing
+def write_data_only_zip(archive: SB3Archive, path: Path) -> None:
+    """An SB3-layout model zip of data only: ``policy.pth`` and ``policy.optimizer.pth``
+    (``torch.save`` of state dicts of tensors) and ``data`` (plain JSON), what
+    :func:`train.checkpoints.read_sb3_zip` reads."""
+    import torch
+
+    def saved(obj) -> bytes:
+        buf = io.BytesIO()
+        torch.save(obj, buf)
+        return buf.getvalue()
+
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("data", json.dumps(archive.data, indent=2, sort_keys=True, default=json_default))
+        zf.writestr("policy.pth", saved(archive.policy))
+        if archive.optimizer is not None:
+            zf.writestr("policy.optimizer.pth", saved(archive.optimizer))
+
+
+def _write_curve(run: Path, steps: int, dest: Path) -> bool:
+    """The run's evaluation curve up to ``steps`` as ``dest/eval/{evaluations,tracking}.npz``."""
+    from .ppo import eval_history
+
+    hist = eval_history(run, steps)
+    if hist is None:
+        return False
+    (dest / "eval").mkdir(parents=True, exist_ok=True)
+    np.savez(dest / "eval" / "evaluations.npz", timesteps=np.asarray(hist["timesteps"], dtype=np.int64),
+             results=np.asarray(hist["results"], dtype=np.float64),
+             ep_lengths=np.asarray(hist["ep_lengths"], dtype=np.int64))
+    if hist["tracking"] is not None:
+        np.savez(dest / "eval" / "tracking.npz",
+                 **{k: np.asarray(v, dtype=np.int64 if k == "timesteps" else np.float64)
+                    for k, v in hist["tracking"].items()})
+    return True
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def export(run, dest, source: str = "newest", results=None, command: str | None = None,
+           force: bool = False) -> dict:
+    """Write baseline folder ``dest`` from run folder ``run`` (see the module docstring).
+
+    :param source: ``newest`` or ``best`` (:func:`pick_checkpoint`).
+    :param results: an evaluation ``results.json`` to ship with it, or None.
+    :param command: the training command, when known exactly (else :func:`training_command`).
+    :param force: replace an existing ``dest``.
+    :returns: the ``"baseline"`` record written into ``dest/config.json``.
+    :raises FileNotFoundError: ``run`` is not a run folder, or holds no readable model.
+    :raises ValueError: ``dest`` exists (without ``force``), or a file of the run is unsafe or
+        malformed (one line naming it).
+    """
+    run, dest = Path(run), Path(dest)
+    if not (run / "config.json").is_file():
+        raise FileNotFoundError(f"run folder {run} has no config.json (a solostep train ppo|residual-ppo output)")
+    cfg = read_json_object(run / "config.json")
+    if cfg.get("algorithm") not in ("ppo", "residual-ppo"):
+        raise ValueError(f"{run / 'config.json'}: algorithm must be ppo or residual-ppo, got {cfg.get('algorithm')!r}")
+    if dest.exists() and not force:
+        raise ValueError(f"destination {dest} exists (pass --force to replace it)")
+    results_doc = None
+    if results is not None:
+        results_doc = read_json_object(results)
+        if not isinstance(results_doc.get("results"), dict):
+            raise ValueError(f"{results}: not a solostep evaluate results.json (no 'results' object)")
+    path, archive, stats, steps = pick_checkpoint(run, source)
+    wall_s, wall_source = _wall_seconds(run, cfg, path, steps)
+    prov = cfg.get("provenance") or {}
+    host = prov.get("host") or {}
+    cores = host.get("cpu_count")
+    algorithm = cfg["algorithm"]
+    record = {
+        "format": BASELINE_FORMAT, "name": dest.name, "policy": "residual" if algorithm == "residual-ppo" else "ppo",
+        "algorithm": algorithm, "suite": cfg.get("suite"), "env_steps": int(steps),
+        "wall_s": wall_s, "wall_source": wall_source, "cores": cores,
+        "core_hours": wall_s * cores / 3600 if wall_s is not None and isinstance(cores, int) else None,
+        "training_seed": cfg.get("seed"),
+        "training_command": command or training_command(cfg),
+        "command_source": "given" if command else "rebuilt from the run's config.json",
+        "host": {"cpu": host.get("cpu"), "cores": cores, "torch_cpu_capability": host.get("torch_cpu_capability")},
+        "commit": _commit(prov.get("code")),
+        "source": {"run": str(run), "checkpoint": str(path.relative_to(run)), "selection": source},
+        "optimizer": archive.optimizer is not None,
+    }
+    if archive.optimizer is None:
+        logger.warning(f"note: the optimizer state of {path} does not load with weights_only; the baseline "
+                       f"has none (a resumed run starts Adam afresh)")
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent))
+    try:
+        archive.data["num_timesteps"] = int(steps)
+        write_data_only_zip(archive, tmp / "model.zip")
+        stats.save(tmp / "model_vecnormalize.npz")
+        if (run / "residual.json").is_file():
+            shutil.copyfile(run / "residual.json", tmp / "residual.json")
+        _write_curve(run, steps, tmp)
+        if results_doc is not None:
+            (tmp / "results.json").write_text(json.dumps(results_doc, indent=2, default=json_default))
+        record["files"] = {p.relative_to(tmp).as_posix(): _sha256(p) for p in sorted(tmp.rglob("*")) if p.is_file()}
+        run_cfg = {**cfg, "model": str(dest / "model.zip"), "num_timesteps": int(steps), "baseline": record}
+        (tmp / "config.json").write_text(json.dumps(run_cfg, indent=2, default=json_default) + "\n")
+        tmp.chmod(0o755)   # mkdtemp's folder is private
+        if dest.exists():   # --force: the old folder goes only once the new one is whole
+            old = dest.with_name(f".{dest.name}.old")
+            shutil.rmtree(old, ignore_errors=True)
+            os.replace(dest, old)
+            os.replace(tmp, dest)
+            shutil.rmtree(old)
+        else:
+            os.replace(tmp, dest)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return record
+
+
+# ============================================================================ checking
+def _check_zip(path: Path) -> list[str]:
+    """Problems of a baseline ``model.zip``: entries other than the data-only ones."""
+    import torch
+
+    problems = []
+    with zipfile.ZipFile(path) as zf:
+        for name in zf.namelist():
+            raw = zf.read(name)
+            if name == "data":
+                try:
+                    json.loads(raw.decode())
+                except (UnicodeDecodeError, json.JSONDecodeError):
+                    problems.append(f"{path}: its data entry is not JSON")
+            elif name.endswith(".pth"):
+                try:
+                    torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
+                except Exception as exc:  # noqa: BLE001 - any failure means "not plain tensors"
+                    problems.append(f"{path}: {name} does not load with weights_only ({str(exc).splitlines()[0][:80]})")
+            else:
+                problems.append(f"{path}: unexpected entry {name!r}")
+    return problems
+
+
+def verify(folder) -> list[str]:
+    """Problems of baseline folder ``folder`` (empty when it is whole and data-only): every
+    file listed in ``config.json``'s ``baseline.files`` is there with its SHA-256, and every
+    file loads as data (zip entries with ``weights_only``, ``.npz`` without pickles, JSON)."""
+    folder = Path(folder)
+    try:
+        record = read_json_object(folder / "config.json").get("baseline")
+    except ValueError as exc:
+        return [str(exc)]
+    if not isinstance(record, dict) or not isinstance(record.get("files"), dict):
+        return [f"{folder / 'config.json'} has no baseline record (not written by python -m train.baselines export)"]
+    problems = []
+    for name, digest in sorted(record["files"].items()):
+        p = folder / name
+        if not p.is_file():
+            problems.append(f"{p}: missing")
+        elif _sha256(p) != digest:
+            problems.append(f"{p}: changed since export (SHA-256 differs)")
+    for p in sorted(folder.rglob("*")):
+        if not p.is_file():
+            continue
+        if p.suffix == ".zip":
+            try:
+                problems += _check_zip(p)
+            except zipfile.BadZipFile as exc:
+                problems.append(f"{p}: {exc}")
+        elif p.suffix == ".npz":
+            try:
+                with np.load(p, allow_pickle=False) as z:
+                    for k in z.files:
+                        z[k]
+            except Exception as exc:  # noqa: BLE001
+                problems.append(f"{p}: not a plain .npz ({str(exc).splitlines()[0][:80]})")
+        elif p.suffix in (".pkl", ".pickle", ".pt", ".pth"):
+            problems.append(f"{p}: a file kind a baseline does not hold")
+    return problems
+
+
+def find_baselines(root) -> list[Path]:
+    """The baseline folders under ``root`` (``NAME/config.json`` with a baseline record), sorted."""
+    out = []
+    for cfg in sorted(Path(root).glob("*/config.json")):
+        try:
+            if isinstance(read_json_object(cfg).get("baseline"), dict):
+                out.append(cfg.parent)
+        except ValueError:
+            continue
+    return out
+
+
+# ============================================================================ command line
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="action", required=True, metavar="{export,verify,evaluate}")
+    p = sub.add_parser("export", help="write a baseline folder from a ppo / residual-ppo run folder")
+    p.add_argument("run", metavar="RUN_DIR", help="the run folder (solostep train ... --out RUN_DIR)")
+    p.add_argument("dest", metavar="DEST", help="the baseline folder to write (baselines/NAME)")
+    p.add_argument("--best", action="store_true", help="export best/best_model.zip (default: the checkpoint "
+                   "with the most env steps)")
+    p.add_argument("--results", metavar="RESULTS_JSON", help="an evaluation results.json to ship with it")
+    p.add_argument("--command", metavar="TEXT", help="the exact training command (default: rebuilt from the "
+                   "run's config.json)")
+    p.add_argument("--force", action="store_true", help="replace DEST if it exists")
+    p = sub.add_parser("verify", help="check that baseline folders are whole and data-only")
+    p.add_argument("folders", nargs="+", metavar="DIR")
+    p = sub.add_parser("evaluate", help="evaluate every baseline under --root on its own suite")
+    p.add_argument("--root", default="baselines", help="folder of baselines (default baselines)")
+    p.add_argument("--episodes", type=int, default=3, help="episodes per baseline (default 3)")
+    p.add_argument("--seed", type=int, default=200_000, help="first evaluation seed (default 200000)")
+    p.add_argument("--out", default="out/baselines", help="output folder, one sub-folder each (default out/baselines)")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.action == "export":
+        record = export(args.run, args.dest, "best" if args.best else "newest", args.results, args.command,
+                        args.force)
+        size = sum(p.stat().st_size for p in Path(args.dest).rglob("*") if p.is_file())
+        hours = "unknown" if record["core_hours"] is None else f"{record['core_hours']:.2f}"
+        print(f"{args.dest}: {record['algorithm']} on {record['suite']}, {record['env_steps']} env steps, "
+              f"{hours} core-hours, from {record['source']['checkpoint']} ({size / 1e6:.2f} MB)")
+        return 0
+    if args.action == "verify":
+        bad = 0
+        for folder in args.folders:
+            problems = verify(folder)
+            bad += bool(problems)
+            print("\n".join(problems) if problems else f"{folder}: ok")
+        return 1 if bad else 0
+    episodes = check_episodes(args.episodes)
+    check_seeds("--seed", args.seed, episodes)
+    folders = find_baselines(args.root) if Path(args.root).is_dir() else []
+    if not folders:
+        print(f"no baselines in {args.root}/: nothing to evaluate")
+        return 0
+    from . import evaluate
+    from .cli import module_parser
+
+    for folder in folders:
+        record = read_json_object(folder / "config.json")["baseline"]
+        print(f"{folder.name}: {record.get('algorithm')} on {record.get('suite')}, {episodes} episodes")
+        ev_args = module_parser("train.evaluate").parse_args(
+            ["--checkpoint", str(resolve_checkpoint(folder)), "--suite", str(record.get("suite")),
+             "--episodes", str(episodes), "--seed", str(args.seed), "--quiet", "--out", str(Path(args.out) / folder.name)])
+        rc = evaluate.run(ev_args)
+        if rc:
+            return rc
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .cli import run_module
+    return run_module("train.baselines", argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
