@@ -19,9 +19,12 @@ import math
 from dataclasses import replace
 
 import numpy as np
+import torch
 
 from envs.controller import robot_mpc_params
+from envs.footstep.observation import SCAN_OFFSETS, SCAN_SPACING, TERRAIN_OBS_SIZE
 from envs.kinematics import Kinematics
+from envs.validation import check_scalar
 from mpc.footstep_mpc import FootstepMPC, freeze_active
 
 from .planning import decision_context, unwrap_envs
@@ -180,8 +183,6 @@ class HeuristicSnapPolicy(PlannerPolicy):
 
     def __init__(self, env, margin: float | None = None):
         super().__init__(env)
-        from envs.validation import check_scalar
-
         if margin is None:
             margin = self._envs[0].controller_config.mpc_params.m_region
         self.margin = check_scalar("margin", margin, 0.0, 0.05)
@@ -206,17 +207,10 @@ class ScanSnapPolicy(BasePolicy):
     """
 
     def __init__(self, action_scale: float = 0.1, margin: float = 0.02):
-        from envs.footstep.observation import SCAN_SPACING
-        from envs.validation import check_scalar
-
         self.action_scale = check_scalar("action_scale", action_scale, 0.0, 0.5, lo_open=True)
         self.margin = check_scalar("margin", margin, 0.0, SCAN_SPACING)
 
     def _act(self, obs, single):
-        import torch
-
-        from envs.footstep.observation import SCAN_OFFSETS, SCAN_SPACING, TERRAIN_OBS_SIZE
-
         if obs.shape[1] != TERRAIN_OBS_SIZE:
             raise ValueError(f"scan-snap needs the terrain observation ({TERRAIN_OBS_SIZE},), got ({obs.shape[1]},)")
         walk = walkable_points(obs)                                              # (B, 4, G, G)

@@ -21,16 +21,21 @@ expert of :func:`heuristic_policy` instead (a planner policy using the documente
 
 from __future__ import annotations
 
+import logging
 import time
 
 import numpy as np
 import pybullet as p
 
+from benchmarks.bench_sim import BASELINES, bare_baselines
 from benchmarks.common import bench_parser, write_json
 from envs.footstep_env import Solo12FootstepEnv
+from mpc.heuristic import heuristic_footholds
 
 __all__ = ["connected_clients", "env_speed", "heuristic_policy", "reset_leak", "rss_mb", "run",
            "zero_action_survival"]
+
+logger = logging.getLogger(__name__)
 
 
 def rss_mb() -> float:
@@ -119,8 +124,6 @@ def heuristic_policy(env: Solo12FootstepEnv, info: dict) -> np.ndarray:
     :param env: the unwrapped env.
     :param info: the ``info`` of the last ``reset``/``step``.
     """
-    from mpc.heuristic import heuristic_footholds
-
     ctrl, st = env.controller, env.sim.state()
     cfg = ctrl.config
     world = heuristic_footholds(st.base_pos[:2], info["base_yaw"], st.base_lin_vel, st.base_ang_vel[2],
@@ -136,7 +139,7 @@ def zero_action_survival(episodes: int = 50, first_seed: int = 0, progress: bool
 
     :param episodes: number of episodes, seeds ``first_seed .. first_seed + episodes - 1``.
     :param first_seed: first seed.
-    :param progress: print one line per episode.
+    :param progress: log one line per episode (``logging.INFO``).
     :param policy: ``"zero"`` (zero actions) or ``"heuristic"`` (:func:`heuristic_policy`).
     :param env_kwargs: arguments of :class:`Solo12FootstepEnv` (default: defaults).
     :returns: ``{"episodes", "survived", "survival_rate", "falls": [(seed, t, command)]}``.
@@ -160,7 +163,7 @@ def zero_action_survival(episodes: int = 50, first_seed: int = 0, progress: bool
                 falls.append((seed, round(info["t"], 3), [round(v, 3) for v in info["scenario"]["command"]]))
             if progress:
                 state = f"fell at {info['t']:.2f} s" if term else "ok"
-                print(f"seed {seed:3d} command {np.round(info['scenario']['command'], 2)}: {state}", flush=True)
+                logger.info("seed %3d command %s: %s", seed, np.round(info["scenario"]["command"], 2), state)
     finally:
         env.close()
     survived = episodes - len(falls)
@@ -171,8 +174,6 @@ def zero_action_survival(episodes: int = 50, first_seed: int = 0, progress: bool
 def run(sim_seconds: float = 10.0, resets: int = 200, repeats: int = 3) -> dict:
     """All figures except survival (see the module docstring); the speeds and both bare
     baselines are measured alternately, ``repeats`` times, and reported as medians."""
-    from benchmarks.bench_sim import BASELINES, bare_baselines
-
     bare = {g: [] for g in BASELINES}
     speeds = {"step": [], "cycle": []}
     for _ in range(repeats):
@@ -224,6 +225,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--first-seed", type=int, default=0, help="first seed of the survival run")
     args = parser.parse_args(argv)
     if args.survival:
+        logging.basicConfig(level=logging.INFO, format="%(message)s")   # the per-episode progress
         res = zero_action_survival(args.survival, first_seed=args.first_seed, policy=args.policy)
         print(f"{args.policy}-policy survival: {res['survived']}/{res['episodes']} = {res['survival_rate']:.0%} "
               f"of 10 s episodes without a fall ({res['wall_s']:.0f} s wall)")

@@ -24,12 +24,15 @@ time is included. Env: the env's defaults, as ``solostep train ppo`` trains (10 
 
 from __future__ import annotations
 
+import logging
 import os
 import statistics
 import time
 
 from benchmarks.common import bench_parser, write_json
 from train.checks import check_number
+from train.distributed import session
+from train.ppo import PPOConfig, make_vec_env, new_model
 
 SETTINGS = ("local", "ray", "cluster")
 #: worker counts of the budget table
@@ -44,8 +47,6 @@ def measure(num_envs: int, algorithm: str = "ppo", steps: int = 128, repeats: in
     ``env_kwargs`` (None: its defaults)."""
     import torch
     from stable_baselines3.common.vec_env import VecNormalize
-
-    from train.ppo import PPOConfig, make_vec_env, new_model
 
     torch.set_num_threads(1)
     residual = algorithm == "residual-ppo"
@@ -128,8 +129,6 @@ def main(argv: list[str] | None = None) -> int:
         doc["ratio_2_over_1"] = doc["workers"]["2"]["median_steps_per_s"] / doc["workers"]["1"]["median_steps_per_s"]
         print(f"local: ratio 2 workers / 1 worker: {doc['ratio_2_over_1']:.2f}x")
     if "ray" in settings:
-        from train.distributed import session
-
         with session("ray", None, num_cpus=2):
             ray_workers = {str(n): report("ray", n, measure(n, args.algorithm, args.steps, args.repeats, env_kwargs,
                                                             backend="ray")) for n in (1, 2)}
@@ -137,8 +136,6 @@ def main(argv: list[str] | None = None) -> int:
         doc["ray"] = {"workers": ray_workers, "ratio_2_over_1": ratio}
         print(f"ray: ratio 2 workers / 1 worker: {ratio:.2f}x")
     if "cluster" in settings:
-        import logging
-
         import ray
 
         cluster = _two_node_cluster()

@@ -28,16 +28,16 @@ import subprocess
 import sys
 import time
 
+import gymnasium as gym
+import numpy as np
+
 __all__ = ["compare", "run"]
 
 
 def _worker(env_kwargs: dict) -> None:
     """One tree's loop: a line ``steps seed`` in, a line ``sim_s wall_s cpu_s`` out."""
     sys.path.pop(0)           # this file's folder: the tree's own packages come from PYTHONPATH
-    import gymnasium as gym
-    import numpy as np
-
-    import envs  # noqa: F401  (registers the env of the tree on PYTHONPATH)
+    import envs  # noqa: F401  (registers the env of the tree on PYTHONPATH: imported after the pop)
 
     env = gym.make("Solo12Footstep-v0", **{"decision": "step", **env_kwargs})
     action = np.zeros(env.action_space.shape, dtype=np.float32)

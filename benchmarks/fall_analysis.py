@@ -42,7 +42,9 @@ import numpy as np
 from envs.footstep.observation import scan_points
 from envs.footstep_env import OBS_LAYOUT
 from envs.kinematics import yaw_from_quat
+from train import evaluate       # the module, so that its run_episodes can be replaced in tests
 from train.checks import check_number
+from train.suites import parse_env_kwargs, suite_kwargs
 
 from .common import bench_parser, write_json
 
@@ -161,11 +163,8 @@ def _table(rows: list[dict], columns: list[str]) -> str:
 
 def main(argv: list[str] | None = None) -> dict:
     """Command-line entry point (see the module docstring)."""
-    from train.evaluate import POLICIES, run_episodes
-    from train.suites import parse_env_kwargs, suite_kwargs
-
     parser = bench_parser(__doc__)
-    parser.add_argument("--policy", default="mpc", choices=POLICIES)
+    parser.add_argument("--policy", default="mpc", choices=evaluate.POLICIES)
     parser.add_argument("--checkpoint", default=None, help="for learned policies")
     parser.add_argument("--suite", default="flat")
     parser.add_argument("--episodes", type=int, default=50)
@@ -180,7 +179,7 @@ def main(argv: list[str] | None = None) -> dict:
         parser.exit(2, f"fall_analysis: error: {exc}\n")
     spec = {"name": args.policy, "env_kwargs": env_kwargs, "checkpoint": args.checkpoint, "seed": args.seed}
     seeds = list(range(args.seed, args.seed + args.episodes))
-    eps = run_episodes(spec, seeds, num_workers=args.num_workers, desc=f"falls {args.policy}/{args.suite}",
+    eps = evaluate.run_episodes(spec, seeds, num_workers=args.num_workers, desc=f"falls {args.policy}/{args.suite}",
                        episode=fall_episode)
     falls = [e["fall"] for e in eps if e["fall"] is not None]
     rows = summarize(falls)

@@ -27,12 +27,14 @@ is the most any such cut could give.
 from __future__ import annotations
 
 import contextlib
+import importlib
 import statistics
 import time
 
 import numpy as np
 
 from benchmarks.common import bench_parser, write_json
+from envs.footstep_env import Solo12FootstepEnv
 from train.suites import suite_kwargs
 
 __all__ = ["COMPONENTS", "profile_env", "run"]
@@ -55,8 +57,6 @@ COMPONENTS = (
 
 
 def _owner(spec: str):
-    import importlib
-
     module, _, cls = spec.partition(":")
     obj = importlib.import_module(module)
     return getattr(obj, cls) if cls else obj
@@ -110,8 +110,6 @@ def profile_env(decisions: int = 60, seed: int = 101, env_kwargs: dict | None = 
     :returns: ``{"ticks", "wall_s", "us_per_tick": {row: µs}, "share": {row: fraction},
         "calls": {row: count}}``.
     """
-    from envs.footstep_env import Solo12FootstepEnv
-
     env = Solo12FootstepEnv(**(env_kwargs or {}))
     action = np.zeros(8, dtype=np.float32)
     timer = _ExclusiveTimer()

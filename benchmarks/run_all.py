@@ -1,6 +1,6 @@
 """Run every speed benchmark in sequence: ``make bench``."""
 
-from benchmarks import bench_mpc, bench_sim, bench_terrain, bench_walk
+from benchmarks import bench_env, bench_mpc, bench_sim, bench_terrain, bench_walk, profile_env
 
 
 def main() -> None:
@@ -8,12 +8,6 @@ def main() -> None:
                          ("walking throughput", bench_walk)):
         print(f"\n## {name}\n")
         module.main([])
-    try:
-        from benchmarks import bench_env
-    except ImportError:
-        return
-    from benchmarks import profile_env
-
     print("\n## Gymnasium env\n")
     bench_env.main([])
     print("\n## Where the env's time goes\n")

@@ -24,6 +24,14 @@ import json
 import time
 from pathlib import Path
 
+import numpy as np
+
+from train import evaluate       # the module, so that its run_episodes can be replaced in tests
+from train.checks import check_number
+from train.provenance import provenance
+from train.stats import paired
+from train.suites import TERRAIN_SUITES, suite_kwargs
+
 from .common import bench_parser, write_json
 
 __all__ = ["curve", "main", "merge"]
@@ -49,10 +57,6 @@ def curve(suites, difficulties, policies, episodes: int, seed: int, num_workers:
     :param on_save: called as ``on_save(result_so_far, running)`` after every episode
         (``running`` as above, for the cell in progress) and every cell (``running`` None).
     """
-    from train.evaluate import aggregate, run_episodes
-    from train.provenance import provenance
-    from train.suites import suite_kwargs
-
     seeds = list(range(seed, seed + episodes))
     out: dict = {}
     for suite in suites:
@@ -84,9 +88,9 @@ def curve(suites, difficulties, policies, episodes: int, seed: int, num_workers:
 
                 spec = {"name": name, "env_kwargs": suite_kwargs(suite, {"terrain_difficulty": float(d)}),
                         "checkpoint": checkpoint, "seed": seed}
-                eps = run_episodes(spec, seeds, num_workers, progress=progress, desc=f"{label}/{suite}/d={d}",
+                eps = evaluate.run_episodes(spec, seeds, num_workers, progress=progress, desc=f"{label}/{suite}/d={d}",
                                    on_episode=saved if on_save else None, done=resumed)
-                agg = aggregate(eps, wall0 + time.perf_counter() - t0)
+                agg = evaluate.aggregate(eps, wall0 + time.perf_counter() - t0)
                 cells.append({"d": float(d), "success_rate": agg["success_rate"], "success_ci95": agg["success_ci95"],
                               "mean_return": agg["mean_return"], "mean_episode_s": agg["mean_episode_s"],
                               "episodes": agg["episodes"], "wall_s": agg["wall_s"], "policy": name,
@@ -115,8 +119,6 @@ def paired_table(result: dict, suite: str, reference: str, seeds: list[int]) -> 
     (:func:`train.stats.paired`: difference, Agresti–Min 95 % interval, exact McNemar p),
     from the cells' ``failed_seeds``; "–" where a cell lacks them. None without
     ``reference`` on ``suite`` or without a cell to pair."""
-    from train.stats import paired
-
     cells = result[suite]
     if reference not in cells:
         return None
@@ -147,7 +149,6 @@ def plot(result: dict, path: str) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     suites = list(result)
     fig, axes = plt.subplots(1, len(suites), figsize=(5.5 * len(suites), 4), sharey=True, squeeze=False)
@@ -170,14 +171,10 @@ def plot(result: dict, path: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from train.checks import check_number
-    from train.evaluate import POLICIES, check_policy, infer_policy
-    from train.suites import TERRAIN_SUITES
-
     parser = bench_parser(__doc__)
     parser.add_argument("--suite", nargs="+", default=list(TERRAIN_SUITES), choices=TERRAIN_SUITES)
     parser.add_argument("--difficulties", nargs="+", type=float, default=[0.1, 0.3, 0.5, 0.7, 0.9])
-    parser.add_argument("--policy", nargs="*", default=list(DEFAULT_POLICIES), choices=POLICIES)
+    parser.add_argument("--policy", nargs="*", default=list(DEFAULT_POLICIES), choices=evaluate.POLICIES)
     parser.add_argument("--learned", nargs="*", default=[], metavar="LABEL=[SUITE:]PATH",
                         help="learned policies: a label and its checkpoint (model.pt or SB3 zip), for every "
                              "suite or, with SUITE:, for that suite only")
@@ -229,8 +226,8 @@ def main(argv: list[str] | None = None) -> int:
                 raise ValueError(f"--learned takes LABEL=PATH or LABEL=SUITE:PATH, got {item!r}")
             if not Path(path).is_file():
                 raise FileNotFoundError(f"--learned {label}: checkpoint not found: {path}")
-            kind = infer_policy(path)
-            check_policy(kind, path)
+            kind = evaluate.infer_policy(path)
+            evaluate.check_policy(kind, path)
             if label in learned and (suite is None or not isinstance(learned[label][1], dict)
                                      or suite in learned[label][1] or learned[label][0] != kind):
                 raise ValueError(f"--learned {label}: given twice (one path per suite, all of the same kind)")

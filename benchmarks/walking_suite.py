@@ -32,6 +32,11 @@ import time
 
 import numpy as np
 
+from envs import walking         # the module, so that its run_walk can be replaced in tests
+from envs.controller import ControllerConfig
+from train.stats import wilson
+from train.suites import suite_scenario
+
 from .common import bench_parser, write_json
 
 SIX_COMMANDS = [(0.3, 0.0, 0.0), (0.6, 0.0, 0.0), (-0.2, 0.0, 0.0), (0.0, 0.3, 0.0),
@@ -42,14 +47,11 @@ PUSH_TIME = 3.0   # s into the run: well after the 1 s command ramp
 
 
 def _walk(job: dict) -> dict:
-    from envs.controller import ControllerConfig
-    from envs.walking import run_walk
-
     job = dict(job)
     if job.pop("force_cost", "plain") == "shared":
         job["config"] = ControllerConfig(force_params=None)
     t0 = time.perf_counter()
-    summary = run_walk(**job).summary
+    summary = walking.run_walk(**job).summary
     summary["job_wall_s"] = time.perf_counter() - t0
     return summary
 
@@ -187,18 +189,14 @@ def cmd_push_grid(args) -> list[dict]:
 
 def cmd_replay(args) -> list[dict]:
     """Success of each planner in ``walk`` on the env scenarios of ``--suite``."""
-    from envs.walking import scenario_walk_kwargs
-    from train.suites import suite_scenario
-
     seeds = list(range(args.seed, args.seed + args.episodes))
     scenarios = [suite_scenario(f"{args.suite}:{s}") for s in seeds]
     out = []
     for p in args.planner:
-        jobs = [dict(planner=p, duration=seconds, **scenario_walk_kwargs(sc)) for sc, seconds in scenarios]
+        jobs = [dict(planner=p, duration=seconds, **walking.scenario_walk_kwargs(sc)) for sc, seconds in scenarios]
         rows = _run_jobs(jobs, args)
         ok = [not r["fell"] for r in rows]
         k, n = int(sum(ok)), len(ok)
-        from train.stats import wilson
         out.append({"planner": p, "suite": args.suite, "success_rate": k / n, "ci95": wilson(k, n), "n": n,
                     "seeds": [seeds[0], seeds[-1]], "fell_seeds": [s for s, good in zip(seeds, ok) if not good]})
     print(_table(out, ["planner", "suite", "success_rate", "ci95", "n", "seeds", "fell_seeds"]))

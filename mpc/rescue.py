@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 
+import clarabel
 import numpy as np
 import scipy.sparse as sp
 
@@ -37,8 +38,6 @@ def solve_clarabel(P: sp.csc_matrix, q: np.ndarray, A: sp.csc_matrix, l: np.ndar
         + Aᵀ·y = 0``; positive where an upper bound is active, negative at a lower bound),
         or ``None`` when Clarabel does not reach a solution.
     """
-    import clarabel   # imported on first rescue: most processes never need it
-
     t0 = time.perf_counter()
     A = A.tocsr()
     eq = l == u
