@@ -289,7 +289,9 @@ def export(run, dest, source: str = "newest", results=None, command: str | None 
         write_data_only_zip(archive, tmp / "model.zip")
         stats.save(tmp / "model_vecnormalize.npz")
         if (run / "residual.json").is_file():
-            shutil.copyfile(run / "residual.json", tmp / "residual.json")
+            from .checkpoints import read_residual_meta
+            meta = read_residual_meta(run / "residual.json")   # checked: a bad one is not shipped
+            (tmp / "residual.json").write_text(json.dumps(meta) + "\n")
         _write_curve(run, steps, tmp)
         if results_doc is not None:
             (tmp / "results.json").write_text(json.dumps(results_doc, indent=2, default=json_default))
