@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import osqp
@@ -88,6 +89,39 @@ def freeze_active(swinging: np.ndarray, time_to_touchdown: np.ndarray, t_freeze:
     :param swinging: (4,) bool; :param time_to_touchdown: (4,) s; :param t_freeze: s.
     """
     return bool(np.any(swinging) and np.min(np.where(swinging, time_to_touchdown, np.inf)) <= t_freeze + 1e-9)
+
+
+class Problem(NamedTuple):
+    """The arrays of one :meth:`FootstepMPC.solve` call, validated (float, the shapes of the
+    gait's pattern, finite); ``docs/formulation.md`` §10 names them."""
+
+    x0: np.ndarray                  #: (12,) current centroidal state
+    feet: np.ndarray                #: (4, 2) xy of each foot now
+    x_ref: np.ndarray               #: (N+1, 12) reference states
+    shoulders: np.ndarray           #: (N+1, 4, 2) shoulder references
+    feet_last: np.ndarray | None    #: (4, 2) previous footholds (the freeze term), or None
+    footholds: np.ndarray | None    #: (S, 4, 2) fixed footholds (force MPC), or None
+
+
+class Trajectory(NamedTuple):
+    """A solution of the problem as the cost reads it."""
+
+    states: np.ndarray              #: (N+1, 12) X at the dynamic-node boundaries
+    forces: np.ndarray              #: (N, 4, 3) world forces, zero for feet in the air
+    feet_nodes: np.ndarray          #: (N, 4, 2) feet at each dynamic node
+    footholds: np.ndarray           #: (S, 4, 2) feet after each step node
+    dp: np.ndarray                  #: (2·Σ|L|,) the step nodes' ΔP, concatenated
+
+
+class Linearisation(NamedTuple):
+    """The point of an SQP iteration (``docs/formulation.md`` §5) and the node rotations."""
+
+    P_lin: np.ndarray               #: (N, 4, 2) feet P̄ at each node
+    p_lin: np.ndarray               #: (N, 3) CoM p̄ at each node
+    f_lin: np.ndarray | None        #: (K, 3) forces f̄ of the stance pairs (None: linear dynamics)
+    f_iter: np.ndarray | None       #: (K, 3) forces of the friction active set (None: no penalty)
+    R: np.ndarray                   #: (N, 3, 3) R_z of the reference yaw per node
+    Iw_inv: np.ndarray              #: (N, 3, 3) I_w⁻¹ per node
 
 
 @dataclass
@@ -577,9 +611,10 @@ class FootstepMPC:
         """
         t_start = time.perf_counter()
         params = self.params
-        pat, x0, feet, x_ref, shoulders, feet_last, footholds, rset = self._check(
-            x0, feet, gait, x_ref, shoulders, feet_last, footholds, max_iterations, regions)
-        N, dt = pat.N, params.dt
+        pat, prob, rset = self._check(x0, feet, gait, x_ref, shoulders, feet_last, footholds, max_iterations,
+                                      regions)
+        x0, feet, x_ref, shoulders, feet_last, footholds = prob
+        N = pat.N
         R = yaw_rotation(x_ref[:N, 5])                                    # (N, 3, 3)
         Iw_inv = R @ self._inertia_inv @ np.swapaxes(R, 1, 2)             # I_w⁻¹ per node
         P_fixed = None if pat.bilinear else self._fixed_feet(pat, feet, footholds)
@@ -632,7 +667,8 @@ class FootstepMPC:
             else:                                  # lever arms about x_ref, footholds fixed
                 P_lin, p_lin, f_lin = P_fixed, x_ref[:N, :3], None
             f_iter = z[pat.f0:pat.d0].reshape(pat.K, 3) if pat.penalty else None
-            q_it, l, u = self._update_values(pat, q, x0, feet, P_lin, p_lin, f_lin, f_iter, R, Iw_inv, dt)
+            lin = Linearisation(P_lin, p_lin, f_lin, f_iter, R, Iw_inv)
+            q_it, l, u = self._update_values(pat, q, prob, lin)
             fresh = pat.solver is None
             if fresh:
                 pat.setup(q_it, l, u)
@@ -698,8 +734,8 @@ class FootstepMPC:
             plan = self._fallback(pat, x0, feet, x_ref, status)
             self._prev_z = None                      # the next cycle linearises cold
         else:
-            plan = self._extract(pat, z, x0, feet, x_ref, shoulders, feet_last if freeze else None,
-                                 P_fixed, footholds, region_rows)
+            plan = self._extract(pat, z, prob if freeze else prob._replace(feet_last=None), P_fixed,
+                                 region_rows)
             plan.status = status
             if params.osqp_warm_start == "shifted":
                 plan.duals = y.copy()
@@ -720,9 +756,13 @@ class FootstepMPC:
         return plan
 
     # ------------------------------------------------------------------ internals
-    def _check(self, x0, feet, gait, x_ref, shoulders, feet_last, footholds, max_iterations, regions=None):
-        """Validate the inputs (ValueError naming the argument); returns the pattern and the
-        prepared regions (or None) too."""
+    def _check(self, x0, feet, gait, x_ref, shoulders, feet_last, footholds, max_iterations,
+               regions=None) -> tuple[_Pattern, Problem, RegionSet | None]:
+        """Validate the arguments of :meth:`solve` (ValueError naming the argument).
+
+        :returns: the gait's pattern, the validated :class:`Problem` and the prepared
+            regions (None without terrain).
+        """
         gait = np.asarray(gait)
         if gait.ndim != 2 or gait.shape[1] != 5 or gait.dtype.kind not in "iu":
             raise ValueError(f"gait must be an int array (R, 5), got shape {gait.shape} dtype {gait.dtype}")
@@ -779,7 +819,7 @@ class FootstepMPC:
             raise ValueError(f"{bad} must be finite (no NaN or inf)")
         if int(max_iterations) < 1:
             raise ValueError(f"max_iterations must be >= 1, got {max_iterations}")
-        return pat, x0, feet, x_ref, shoulders, feet_last, footholds, rset
+        return pat, Problem(x0, feet, x_ref, shoulders, feet_last, footholds), rset
 
     @staticmethod
     def _fixed_feet(pat: _Pattern, feet, footholds) -> np.ndarray:
@@ -967,9 +1007,16 @@ class FootstepMPC:
         return dict(P=P, q=q, A=A, l=l, u=u, x=None if x is None else x.copy(),
                     y=None if y is None else y.copy(), pattern=pat, scaling=pat.scaling)
 
-    def _update_values(self, pat: _Pattern, q, x0, feet, P_lin, p_lin, f_lin, f_iter, R, Iw_inv, dt):
-        """Write the linearisation at (p_lin, P_lin, f_lin) into A, P, q and l = u (vectorised)."""
-        N, p = pat.N, self.params
+    def _update_values(self, pat: _Pattern, q: np.ndarray, prob: Problem, lin: Linearisation):
+        """Write the linearisation at ``lin`` (p̄, P̄, f̄) into A, P, q and l = u (vectorised).
+
+        :param q: the cost gradient's constant part (not changed; a copy is returned when
+            the friction penalty adds to it).
+        :returns: ``(q_it, l, u)`` of this SQP iteration.
+        """
+        N, p, dt = pat.N, self.params, self.params.dt
+        x0, feet = prob.x0, prob.feet
+        P_lin, p_lin, f_lin, f_iter, R, Iw_inv = lin
         vals = pat.A_vals
         Rt = np.swapaxes(R, 1, 2)
         vals[pat.A_slices["theta_omega"]] = (dt * Rt[1:]).ravel()
@@ -1041,9 +1088,11 @@ class FootstepMPC:
         np.maximum.at(out, pat.reach_landing, viol)
         return out
 
-    def _extract(self, pat: _Pattern, z, x0, feet, x_ref, shoulders, feet_last, P_fixed,
-                 footholds, region_rows=None) -> Plan:
+    def _extract(self, pat: _Pattern, z, prob: Problem, P_fixed, region_rows=None) -> Plan:
+        """The plan of the QP solution ``z`` (its cost with ``prob.feet_last``'s freeze term
+        when that is given)."""
         N = pat.N
+        x0, feet, x_ref, footholds = prob.x0, prob.feet, prob.x_ref, prob.footholds
         X = np.empty((N + 1, 12))
         X[0] = x0
         X[1:] = z[:pat.nX].reshape(N, 12)
@@ -1056,8 +1105,7 @@ class FootstepMPC:
         else:
             feet_nodes = P_fixed
             holds = footholds if footholds is not None else np.zeros((0, 4, 2))
-        cost, terms = self.cost(pat, X, forces, feet_nodes, holds, dp, x_ref, shoulders, feet_last,
-                                region_rows)
+        cost, terms = self.cost(pat, Trajectory(X, forces, feet_nodes, holds, dp), prob, region_rows)
         reach = float(self.reach_excess(pat, X, feet_nodes, x_ref).max(initial=0.0))
         return Plan(states=X, forces=forces, footholds=holds, feet_per_node=feet_nodes,
                     step_nodes=pat.step_nodes, landing=pat.landing, contacts=pat.contacts,
@@ -1065,15 +1113,20 @@ class FootstepMPC:
                     solve_time=0.0, update_time=0.0, setup_time=0.0, wall_time=0.0,
                     reach_violation=reach)
 
-    def cost(self, pat: _Pattern, X, forces, feet_nodes, holds, dp, x_ref, shoulders,
-             feet_last, region_rows=None) -> tuple[float, dict]:
+    def cost(self, pat: _Pattern, traj: Trajectory, prob: Problem, region_rows=None) -> tuple[float, dict]:
         """The cost of ``docs/formulation.md`` §4 of a trajectory, split by term (node 0's constant terms
         included, so the total compares with an independent solver's).
 
+        :param pat: the gait's pattern.
+        :param traj: the trajectory.
+        :param prob: the problem (its ``x_ref``, ``shoulders`` and ``feet_last``: the
+            last-position term only when given).
         :param region_rows: ``(A_reg (M, nr, 2), b_reg (M, nr))`` the rows of each landing's
             assigned region (§11): adds the term ``"region"``, ``w_region·Σ max(0, a·p − b)``
             (the optimal slacks); ``None``: no region term (no key either)."""
         p = self.params
+        X, forces, feet_nodes, holds, dp = traj
+        x_ref, shoulders, feet_last = prob.x_ref, prob.shoulders, prob.feet_last
         err = X - x_ref
         terms = {"state": 0.5 * float(np.vdot(pat.count_w, err * err))}
         f = forces[pat.pk, pat.pi]
