@@ -140,7 +140,7 @@ def _inject_serialized(zip_path: Path, marker: Path) -> None:
 
 
 @pytest.mark.slow
-def test_sb3_zip_serialized_payload_is_never_decoded(ppo_zip, tmp_path, capsys):
+def test_sb3_zip_serialized_payload_is_never_decoded(ppo_zip, tmp_path, capsys, caplog):
     marker = tmp_path / "marker"
     model = _copy_model(ppo_zip, tmp_path / "run")
     _inject_serialized(model, marker)
@@ -154,7 +154,7 @@ def test_sb3_zip_serialized_payload_is_never_decoded(ppo_zip, tmp_path, capsys):
                "--env-kwargs", ENV, "--quiet"])
     assert rc == 0
     assert not marker.exists()
-    assert "Adam starts afresh" not in capsys.readouterr().out  # its optimizer state loads safely too
+    assert "Adam starts afresh" not in caplog.text  # its optimizer state loads safely too (else train.ppo warns)
     assert json.loads((tmp_path / "res" / "config.json").read_text())["num_timesteps"] == 8
     # the payload is live: SB3's loader decodes it
     from stable_baselines3.common.save_util import load_from_zip_file

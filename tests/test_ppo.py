@@ -130,13 +130,15 @@ def test_critic_warmup_freezes_actor(residual_run, tmp_path):
 
 
 @pytest.mark.slow
-def test_resume_continues_step_count(ppo_run, tmp_path, capsys):
+def test_resume_continues_step_count(ppo_run, tmp_path, capsys, caplog):
     out = tmp_path / "resumed"
-    rc = main(["train", "ppo", "--timesteps", "32", "--resume", str(ppo_run / "model.zip"), "--out", str(out), *TINY,
-               "--learning-rate", "0.001"])
+    with caplog.at_level("WARNING", logger="train.ppo"):
+        rc = main(["train", "ppo", "--timesteps", "32", "--resume", str(ppo_run / "model.zip"), "--out", str(out),
+                   *TINY, "--learning-rate", "0.001"])
     assert rc == 0
-    # the checkpoint's hyper-parameters are what trained, and the config says so
-    assert "not used: --learning-rate 0.001 (checkpoint: 0.0003)" in capsys.readouterr().out
+    # the checkpoint's hyper-parameters are what trained, and the warning says which flags were not used
+    assert "not used: --learning-rate 0.001 (checkpoint: 0.0003)" in caplog.text
+    assert "not used" not in capsys.readouterr().out   # diagnostics go to logging, not stdout
     assert json.loads((out / "config.json").read_text())["ppo"]["learning_rate"] == 3e-4
     # the exploration continues from the checkpoint's log std, and the config records it
     from stable_baselines3 import PPO
@@ -158,10 +160,11 @@ def test_resume_continues_step_count(ppo_run, tmp_path, capsys):
     for name in ("model.zip", "model_vecnormalize.npz"):
         shutil.copy(ppo_run / name, out / name)
     assert newest_checkpoint(out) == (out / "checkpoints" / "rl_model_96_steps.zip", 96)
-    capsys.readouterr()
+    caplog.clear()
     again = tmp_path / "again"
-    assert main(["train", "ppo", "--timesteps", "32", "--resume", str(out), "--out", str(again), *TINY]) == 0
-    assert f"continuing from {out / 'checkpoints' / 'rl_model_96_steps.zip'} (96 env steps)" in capsys.readouterr().out
+    with caplog.at_level("INFO", logger="train.ppo"):
+        assert main(["train", "ppo", "--timesteps", "32", "--resume", str(out), "--out", str(again), *TINY]) == 0
+    assert f"continuing from {out / 'checkpoints' / 'rl_model_96_steps.zip'} (96 env steps)" in caplog.text
     assert _num_timesteps(again / "model.zip") == 128
     # the evaluation curve goes on across the resumes (SB3 alone would start it afresh each time)
     first = np.load(ppo_run / "eval" / "evaluations.npz")["timesteps"].tolist()
@@ -204,15 +207,30 @@ def _option_argv(flag, value):
     return [flag, value if isinstance(value, str) else repr(value)]
 
 
+def _shown(value) -> str:
+    """A default as tyro's help writes it."""
+    return " ".join(map(str, value)) if isinstance(value, list) else str(value)
+
+
+#: the PPOConfig options of ``solostep train`` (what scripts and the docs use: they must not change)
+PPO_FLAGS = {"--n-steps", "--batch-size", "--n-epochs", "--learning-rate", "--gamma", "--gae-lambda", "--clip-range",
+             "--ent-coef", "--vf-coef", "--max-grad-norm", "--target-kl", "--net-arch", "--activation",
+             "--log-std-init", "--residual-scale", "--base", "--critic-warmup", "--norm-obs", "--no-norm-obs",
+             "--norm-reward", "--no-norm-reward", "--clip-obs", "--checkpoint-every", "--eval-every",
+             "--eval-episodes", "--eval-seed"}
+
+
 def test_every_ppo_config_field_has_an_option_with_its_default():
-    """Each PPOConfig field is set by an option (derived from the field: defaults and help
-    cannot drift); left out, the option gives the field default, and the help says it."""
+    """Each PPOConfig field is set by an option (tyro's, derived from the field: defaults and
+    help cannot drift); left out, the option gives the field default, and the help says it."""
     from dataclasses import asdict, fields
 
     from train.ppo import PPOConfig, config_options, resolve_config
 
     parser = _ppo_parser()
     by_flag = {s: a for a in parser._actions for s in a.option_strings}
+    assert PPO_FLAGS <= set(by_flag)
+    assert {s for opts in config_options() for s in by_flag[opts].option_strings} == PPO_FLAGS
     covered = {f.name for group in config_options().values() for f in group}
     assert covered == {f.name for f in fields(PPOConfig)}
     default = PPOConfig()
@@ -229,19 +247,66 @@ def test_every_ppo_config_field_has_an_option_with_its_default():
                 args = parser.parse_args(_option_argv(flag, value))
                 args.algorithm = algorithm
                 assert resolve_config(args, None) == default, flag
-            shown = "off" if value is None else (" ".join(map(str, value)) if isinstance(value, list) else
-                                                 ("on" if value is True else "off" if value is False else
-                                                  f"{value:g}" if isinstance(value, float) else str(value)))
-            assert f"PPOConfig.{f.name} = {shown}" in action.help, (flag, action.help)
+            assert f"(default: {_shown(value)})" in action.help, (flag, action.help)
+    # the help is the field's docstring
+    assert "only the value net trains" in by_flag["--critic-warmup"].help
+    assert "residual_log_std_init (default: -2.0)" in by_flag["--log-std-init"].help
     # a value other than the default sets exactly its field
     other = {"n_steps": 128, "learning_rate": 1e-3, "gamma": 0.9, "target_kl": 0.05, "net_arch": [64, 32],
-             "activation": "relu", "norm_reward": False, "clip_obs": 5.0, "eval_seed": 7, "residual_base": "heuristic"}
+             "activation": "relu", "norm_reward": False, "clip_obs": 5.0, "eval_seed": 7, "residual_base": "heuristic",
+             "critic_warmup": 500, "residual_log_std_init": -1.0}
     for name, value in other.items():
         flag = next(fl for fl, group in config_options().items() if name in [f.name for f in group])
         args = parser.parse_args(_option_argv(flag, value))
         args.algorithm = "residual-ppo"
         changed = {k: v for k, v in asdict(resolve_config(args, None)).items() if v != asdict(default)[k]}
         assert changed == {name: value}, flag
+
+
+def test_options_parse_as_tyro_cli():
+    """The shared parser's PPOConfig options give what tyro.cli(PPOConfig) gives for the same
+    command line: the same flags, the same conversion (negative numbers and lists included)."""
+    import tyro
+
+    from train.ppo import PPOConfig, resolve_config
+
+    argv = ["--n-steps", "32", "--learning-rate", "1e-3", "--net-arch", "64", "64", "--no-norm-obs",
+            "--log-std-init", "-1.5", "--base", "heuristic", "--target-kl", "0.02", "--critic-warmup", "64"]
+    args = _ppo_parser().parse_args(argv)
+    args.algorithm = "ppo"
+    ours = resolve_config(args, None)
+    assert ours == tyro.cli(PPOConfig, args=argv)
+    assert (ours.n_steps, ours.net_arch, ours.norm_obs, ours.log_std_init) == (32, [64, 64], False, -1.5)
+    assert isinstance(ours.n_steps, int) and isinstance(ours.learning_rate, float)
+
+
+def test_every_number_option_takes_a_negative_value():
+    """``solostep train`` and ``python -m train.train`` hand a negative number to every
+    one-value PPOConfig number option (range checks come later, in resolve_config)."""
+    from train.cli import build_parser, module_parser
+    from train.ppo import PPOConfig, cli_options
+
+    numbers = [opt for opt in cli_options()
+               if opt.nargs is None and not opt.flag_only and type(getattr(PPOConfig(), opt.field_name)) in (int, float)]
+    assert len(numbers) >= 18
+    for opt in numbers:
+        want = type(getattr(PPOConfig(), opt.field_name))(-2)
+        for args in (build_parser().parse_args(["train", "ppo", opt.flags[0], "-2"]),
+                     module_parser("train.train").parse_args(["ppo", opt.flags[0], "-2"])):
+            value = getattr(args, opt.dest)
+            assert value == want and type(value) is type(want), opt.flags[0]
+
+
+def test_parsing_loads_no_torch():
+    """Building and running ``solostep train``'s parser imports neither torch, SB3 nor Ray: they
+    load when a run starts (the command line stays quick, --help included)."""
+    code = ("import sys; from train.cli import build_parser; "
+            "build_parser().parse_args(['train', 'ppo', '--n-steps', '8', '--net-arch', '64', '64']); "
+            "print(sorted(m for m in ('torch', 'stable_baselines3', 'ray') if m in sys.modules))")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300,
+                       env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "OMP_NUM_THREADS": "1"})
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().splitlines()[-1] == "[]"
 
 
 @pytest.mark.parametrize("argv, needle", [
@@ -317,6 +382,25 @@ def test_bad_input_one_line(argv, needle, capsys):
     assert len(err.splitlines()) == 1 and needle in err and "Traceback" not in err
 
 
+@pytest.mark.parametrize("argv, needle", [
+    (["--n-steps", "abc"], "argument --n-steps: invalid INT value: 'abc'"),
+    (["--n-steps", "1.5"], "argument --n-steps: invalid INT value: '1.5'"),
+    (["--net-arch", "64", "x"], "argument --net-arch: invalid SIZE value: '64 x'"),
+    (["--net-arch"], "argument --net-arch: expected at least one argument"),
+    (["--base", "zero"], "argument --base: invalid choice: 'zero'"),
+    (["--activation", "gelu"], "argument --activation: invalid choice: 'gelu'"),
+    (["--learning-rate", "fast"], "argument --learning-rate: invalid FLOAT value: 'fast'"),
+    (["--norm-obs", "yes"], "unrecognized arguments: yes"),
+])
+def test_unparsable_option_one_line(argv, needle, capsys):
+    """A value tyro cannot convert, or argparse refuses, ends parsing: one line, exit 2 (tyro's
+    own multi-line error box never shows)."""
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "ppo", *argv])
+    err = capsys.readouterr().err.strip()
+    assert exc.value.code == 2 and len(err.splitlines()) == 1 and needle in err, err
+
+
 @pytest.mark.slow
 def test_unreadable_checkpoint_subprocess(tmp_path):
     bad = tmp_path / "model.zip"
@@ -375,13 +459,14 @@ def test_signal_waits_for_a_save():
             time.sleep(1)
 
 
-def test_eval_history_of_a_cut_file_is_none(tmp_path, capsys):
+def test_eval_history_of_a_cut_file_is_none(tmp_path, caplog):
     from train.ppo import eval_history
 
     (tmp_path / "eval").mkdir()
     (tmp_path / "eval" / "evaluations.npz").write_bytes(b"PK\x03\x04" + b"\0" * 20)   # a write cut short
-    assert eval_history(tmp_path, 100) is None
-    assert "could not be read" in capsys.readouterr().out
+    with caplog.at_level("WARNING", logger="train.ppo"):
+        assert eval_history(tmp_path, 100) is None
+    assert [r.levelname for r in caplog.records] == ["WARNING"] and "could not be read" in caplog.text
 
 
 @pytest.mark.slow

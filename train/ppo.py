@@ -31,7 +31,10 @@ Output folder ``DIR``:
 
 Without ``--quiet`` a progress bar runs on a terminal, and every evaluation prints one line
 (env steps, the evaluation return, episode length, env steps/s so far), which is what a run
-logged to a file shows.
+logged to a file shows. Notes (which checkpoint ``--resume RUN`` continues) and warnings
+(what a resumed run could not take over: flags it did not use, an unreadable evaluation
+curve, a fresh optimizer or statistics) are records of the ``train.ppo`` logger, which
+``solostep`` writes to stderr.
 
 Every zip loads with ``solostep evaluate --checkpoint PATH`` (the kind, ppo or residual, is
 read from the run's ``config.json``). ``--resume CHECKPOINT`` trains ``--timesteps`` *more*
@@ -44,7 +47,7 @@ state dict, which is loaded with ``torch.load(weights_only=True)``, and the env'
 the VecNormalize statistics come from the ``.npz`` beside the zip; the step count from the
 zip's plain ``num_timesteps`` (else the ``_<N>_steps`` name or ``config.json``). The Adam
 state (``policy.optimizer.pth``) is restored when it loads with ``weights_only=True``;
-otherwise the optimizer starts afresh and a printed note says so. An old checkpoint with
+otherwise the optimizer starts afresh and a warning says so. An old checkpoint with
 only a pickled ``*_vecnormalize.pkl`` needs ``--trust-checkpoint`` (unpickling can run code).
 An interrupted run (Ctrl-C or SIGTERM) writes ``model.zip`` and its ``.npz`` statistics at
 the step it reached, ``config.json`` with ``"finished": false``, and exits with code 130;
@@ -59,91 +62,142 @@ better evaluation.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import copy
+import io
 import json
+import logging
 import os
 import sys
 import time
 import warnings
 import zipfile
-from dataclasses import MISSING, asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields
+from functools import cache, partial
 from pathlib import Path
+from typing import Annotated, Literal, get_args, get_origin, get_type_hints
 
+import gymnasium as gym
 import numpy as np
+import tyro
 
 from .checks import check_choice, check_number
+from .checkpoints import (
+    VecNormStats,
+    find_residual_meta,
+    find_run_config,
+    load_vecnormalize,
+    net_arch_from_state_dict,
+    read_residual_meta,
+    read_sb3_zip,
+    stats_path,
+    steps_from_name,
+)
 from .distributed import WorkerDied, backend_from_args, session
 from .interrupts import signals_held, stop_signals_interrupt
 from .jsonio import json_default
 from .provenance import provenance
 from .seeds import training_seed, training_seeds
+from .suites import make_env, parse_env_kwargs, suite_kwargs
+
+logger = logging.getLogger(__name__)
 
 ALGORITHMS = ("ppo", "residual-ppo")
-BASES = ("mpc", "heuristic")
+Base = Literal["mpc", "heuristic"]
+Activation = Literal["tanh", "relu"]
+BASES: tuple[str, ...] = get_args(Base)
+ACTIVATIONS: tuple[str, ...] = get_args(Activation)
 
 
-def _option(default=None, help: str = "", *, factory=None, **cli):
-    """A :class:`PPOConfig` field and its ``solostep train`` option, in one place.
+@dataclass(frozen=True)
+class Bounds:
+    """The allowed range of a numeric :class:`PPOConfig` field (of each entry, for a list),
+    written in its type: ``Annotated[int, Bounds(lo=0, lo_open=True)]``. An option out of it
+    is one error line naming the flag and the range (:func:`train.checks.check_number`).
 
-    :param help: the option's help (the field's documentation); the default is appended
-        from the field itself, so the two cannot drift.
-    :param cli: ``flag`` (default ``--<field-name>``), ``default_text`` (how the help shows
-        the default), the option's argparse ``type`` / ``choices`` / ``nargs`` / ``metavar``
-        / ``action``, and its range check ``lo`` / ``hi`` / ``lo_open``
-        (:func:`train.checks.check_number`).
+    :param lo: lower bound (None: none); excluded when ``lo_open``.
+    :param hi: upper bound, included (None: none).
     """
-    meta = {"help": help, **cli}
-    if factory is not None:
-        return field(default_factory=factory, metadata=meta)
-    return field(default=default, metadata=meta)
+
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+
+
+POSITIVE = Bounds(lo=0, lo_open=True)
+NON_NEGATIVE = Bounds(lo=0)
+LOG_STD = Bounds(lo=-5, hi=1)
+FRACTION = Bounds(lo=0, hi=1)
 
 
 @dataclass
 class PPOConfig:
-    """Hyper-parameters of ``solostep train ppo|residual-ppo``; every field has a command-line
-    option (``--n-steps`` for ``n_steps``, ...: :func:`add_arguments`) whose help is the
-    field's ``metadata["help"]``.
+    """Hyper-parameters of ``solostep train ppo|residual-ppo``. Every field is a command-line
+    option (``--n-steps`` for ``n_steps``, ``--base`` for ``residual_base``; ``--log-std-init``
+    sets ``log_std_init`` for ppo and ``residual_log_std_init`` for residual-ppo), built by
+    tyro from the field: its docstring is the help, its default the option's default, its
+    ``Literal`` type the choices and its :class:`Bounds` the range checked
+    (:func:`add_arguments`, :func:`resolve_config`).
 
     One env step is one footstep decision (0.16 s simulated with ``decision="step"``, 62
     per 10 s episode); PPO ran at 34–41 env steps/s per worker on the VM of
     2026-12-20 (``python -m benchmarks.bench_ppo``; an earlier VM was 3.6× slower).
     """
 
-    n_steps: int = _option(256, "rollout steps per env per update", lo=0, lo_open=True)
-    batch_size: int = _option(64, "minibatch size (n_steps * num_envs should be a multiple)", lo=0, lo_open=True)
-    n_epochs: int = _option(10, "optimisation epochs per update", lo=0, lo_open=True)
-    learning_rate: float = _option(3e-4, "Adam step size (constant)", lo=0, lo_open=True)
-    gamma: float = _option(0.99, "discount per decision (0.99: horizon ~100 decisions = 16 s)",
-                           lo=0, hi=1, lo_open=True)
-    gae_lambda: float = _option(0.95, "GAE lambda", lo=0, hi=1)
-    clip_range: float = _option(0.2, "PPO ratio clip", lo=0, lo_open=True)
-    ent_coef: float = _option(0.0, "entropy bonus", lo=0)
-    vf_coef: float = _option(0.5, "value loss weight", lo=0)
-    max_grad_norm: float = _option(0.5, "gradient clip", lo=0, lo_open=True)
-    target_kl: float | None = _option(None, "early-stop an update's epochs at approx. KL > 1.5 × this (> 0)",
-                                      type=float, default_text="off", lo=0, lo_open=True)
-    net_arch: list = _option(help="hidden layer sizes, the same for the actor and the (separate) critic",
-                             factory=lambda: [256, 256], type=int, nargs="+", metavar="SIZE", lo=1)
-    activation: str = _option("tanh", "hidden-layer activation", choices=("tanh", "relu"))
-    log_std_init: float = _option(-0.5, "initial log std of the Gaussian, in [-5, 1] (ppo: std 0.61; "
-                                  "residual-ppo sets residual_log_std_init)", lo=-5, hi=1)
-    residual_log_std_init: float = _option(
-        -2.0, "residual-ppo: initial log std (std 0.14: stay near the base); a resumed run records the "
-        "checkpoint's mean log std, where its exploration continues", flag="--log-std-init", lo=-5, hi=1)
-    residual_scale: float = _option(0.3, "residual-ppo: action units per residual unit", lo=0)
-    residual_base: str = _option("mpc", "residual-ppo base policy (a resumed run: its checkpoint's residual.json)",
-                                 flag="--base", choices=BASES)
-    critic_warmup: int = _option(
-        0, "env steps (all envs) in which only the value net trains, actor and log std frozen: the "
-        "critic first learns the base policy's values, so the actor's first updates follow real "
-        "advantages instead of an untrained critic's noise", metavar="STEPS", lo=0)
-    norm_obs: bool = _option(True, "VecNormalize observations", action=argparse.BooleanOptionalAction)
-    norm_reward: bool = _option(True, "VecNormalize rewards (by the discounted-return std)",
-                                action=argparse.BooleanOptionalAction)
-    clip_obs: float = _option(10.0, "VecNormalize observation clip", lo=0, lo_open=True)
-    checkpoint_every: int = _option(10_000, "env steps (all envs) between checkpoints", lo=0, lo_open=True)
-    eval_every: int = _option(5_000, "env steps (all envs) between evaluations", lo=0, lo_open=True)
-    eval_episodes: int = _option(3, "evaluation episodes, seeds training_seed(eval_seed + 0..eval_episodes-1)", lo=0, lo_open=True)
-    eval_seed: int = _option(10_000, "first seed of the periodic evaluation, in the training stream (a fixed set, every evaluation)", lo=0)
+    n_steps: Annotated[int, POSITIVE] = 256
+    """rollout steps per env per update"""
+    batch_size: Annotated[int, POSITIVE] = 64
+    """minibatch size (n_steps * num_envs should be a multiple)"""
+    n_epochs: Annotated[int, POSITIVE] = 10
+    """optimisation epochs per update"""
+    learning_rate: Annotated[float, POSITIVE] = 3e-4
+    """Adam step size (constant)"""
+    gamma: Annotated[float, Bounds(lo=0, hi=1, lo_open=True)] = 0.99
+    """discount per decision (0.99: horizon ~100 decisions = 16 s)"""
+    gae_lambda: Annotated[float, FRACTION] = 0.95
+    """GAE lambda"""
+    clip_range: Annotated[float, POSITIVE] = 0.2
+    """PPO ratio clip"""
+    ent_coef: Annotated[float, NON_NEGATIVE] = 0.0
+    """entropy bonus"""
+    vf_coef: Annotated[float, NON_NEGATIVE] = 0.5
+    """value loss weight"""
+    max_grad_norm: Annotated[float, POSITIVE] = 0.5
+    """gradient clip"""
+    target_kl: Annotated[float | None, POSITIVE, tyro.conf.arg(metavar="KL")] = None
+    """early-stop an update's epochs at approx. KL > 1.5 × this (> 0; None: off)"""
+    net_arch: Annotated[list[int], Bounds(lo=1), tyro.conf.arg(metavar="SIZE")] = field(
+        default_factory=lambda: [256, 256])
+    """hidden layer sizes, the same for the actor and the (separate) critic"""
+    activation: Activation = "tanh"
+    """hidden-layer activation"""
+    log_std_init: Annotated[float, LOG_STD] = -0.5
+    """initial log std of the Gaussian, in [-5, 1] (ppo: std 0.61)"""
+    residual_log_std_init: Annotated[tyro.conf.Suppress[float], LOG_STD] = -2.0
+    """residual-ppo: initial log std (std 0.14: stay near the base), set by --log-std-init; a resumed
+    run records the checkpoint's mean log std, where its exploration continues"""
+    residual_scale: Annotated[float, NON_NEGATIVE] = 0.3
+    """residual-ppo: action units per residual unit"""
+    residual_base: Annotated[Base, tyro.conf.arg(name="base")] = "mpc"
+    """residual-ppo base policy (a resumed run: its checkpoint's residual.json)"""
+    critic_warmup: Annotated[int, NON_NEGATIVE, tyro.conf.arg(metavar="STEPS")] = 0
+    """env steps (all envs) in which only the value net trains, actor and log std frozen: the critic
+    first learns the base policy's values, so the actor's first updates follow real advantages
+    instead of an untrained critic's noise"""
+    norm_obs: bool = True
+    """VecNormalize observations"""
+    norm_reward: bool = True
+    """VecNormalize rewards (by the discounted-return std)"""
+    clip_obs: Annotated[float, POSITIVE] = 10.0
+    """VecNormalize observation clip"""
+    checkpoint_every: Annotated[int, POSITIVE] = 10_000
+    """env steps (all envs) between checkpoints"""
+    eval_every: Annotated[int, POSITIVE] = 5_000
+    """env steps (all envs) between evaluations"""
+    eval_episodes: Annotated[int, POSITIVE] = 3
+    """evaluation episodes, seeds training_seed(eval_seed + 0..eval_episodes-1)"""
+    eval_seed: Annotated[int, NON_NEGATIVE] = 10_000
+    """first seed of the periodic evaluation, in the training stream (a fixed set, every evaluation)"""
 
 
 # ============================================================================ envs
@@ -151,15 +205,11 @@ def make_single_env(env_kwargs: dict, residual: bool, base: str, scale: float, s
     """One ``Monitor``-wrapped env (``ResidualWrapper`` over ``base`` when ``residual``);
     module-level so SubprocVecEnv workers can build it. ``seeds``: every reset cycles
     through this fixed list (the evaluation env)."""
-    try:
-        import torch
-        torch.set_num_threads(1)
-    except ImportError:  # pragma: no cover
-        pass
+    # torch, SB3 and agents (which loads torch) on first use: parsing the command line stays light
+    import torch
     from stable_baselines3.common.monitor import Monitor
 
-    from .suites import make_env
-
+    torch.set_num_threads(1)
     env = make_env(env_kwargs)  # gym.make("envs:Solo12Footstep-v0", ...)
     if residual:
         from agents import HeuristicPolicy, MPCExpert, ResidualWrapper
@@ -168,43 +218,38 @@ def make_single_env(env_kwargs: dict, residual: bool, base: str, scale: float, s
     return FixedSeeds(env, seeds) if seeds is not None else env
 
 
-def _fixed_seeds_cls():
-    import gymnasium as gym
+class FixedSeeds(gym.Wrapper):
+    """Reset ``k`` uses ``seeds[k % len(seeds)]``; :meth:`restart_seeds` rewinds to 0.
+    It also keeps the raw tracking terms ``(lin_vel, yaw_rate)`` of every step's
+    ``info["reward_raw"]`` until :meth:`take_raw_terms` (read through the VecEnv's
+    public ``env_method``).
 
-    class _FixedSeeds(gym.Wrapper):
-        """Reset ``k`` uses ``seeds[k % len(seeds)]``; :meth:`restart_seeds` rewinds to 0.
-        It also keeps the raw tracking terms ``(lin_vel, yaw_rate)`` of every step's
-        ``info["reward_raw"]`` until :meth:`take_raw_terms` (read through the VecEnv's
-        public ``env_method``)."""
+    :param env: the env to reset.
+    :param seeds: the reset seeds, cycled through.
+    """
 
-        def __init__(self, env, seeds):
-            super().__init__(env)
-            self.seeds, self.next_seed_index, self.raw_terms = [int(s) for s in seeds], 0, []
+    def __init__(self, env: gym.Env, seeds):
+        super().__init__(env)
+        self.seeds, self.next_seed_index, self.raw_terms = [int(s) for s in seeds], 0, []
 
-        def restart_seeds(self):
-            self.next_seed_index, self.raw_terms = 0, []
+    def restart_seeds(self) -> None:
+        self.next_seed_index, self.raw_terms = 0, []
 
-        def take_raw_terms(self) -> list:
-            terms, self.raw_terms = self.raw_terms, []
-            return terms
+    def take_raw_terms(self) -> list:
+        terms, self.raw_terms = self.raw_terms, []
+        return terms
 
-        def reset(self, *, seed=None, options=None):
-            s = self.seeds[self.next_seed_index % len(self.seeds)]
-            self.next_seed_index += 1
-            return self.env.reset(seed=s, options=options)
+    def reset(self, *, seed=None, options=None):
+        s = self.seeds[self.next_seed_index % len(self.seeds)]
+        self.next_seed_index += 1
+        return self.env.reset(seed=s, options=options)
 
-        def step(self, action):
-            obs, reward, terminated, truncated, info = self.env.step(action)
-            raw = info.get("reward_raw")
-            if raw is not None:
-                self.raw_terms.append((raw["lin_vel"], raw["yaw_rate"]))
-            return obs, reward, terminated, truncated, info
-
-    return _FixedSeeds
-
-
-def FixedSeeds(env, seeds):  # noqa: N802 - a class factory (gymnasium imported lazily)
-    return _fixed_seeds_cls()(env, seeds)
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        raw = info.get("reward_raw")
+        if raw is not None:
+            self.raw_terms.append((raw["lin_vel"], raw["yaw_rate"]))
+        return obs, reward, terminated, truncated, info
 
 
 def make_vec_env(n: int, env_kwargs: dict, residual: bool, base: str, scale: float, seed: int,
@@ -214,13 +259,11 @@ def make_vec_env(n: int, env_kwargs: dict, residual: bool, base: str, scale: flo
     with ``backend="ray"`` a :class:`train.distributed.RayVecEnv` (one Ray actor per env,
     inside a :func:`train.distributed.session`). Every env is :func:`make_single_env`, so the
     backends give the same rollouts."""
-    from functools import partial
-
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     fns = [partial(make_single_env, env_kwargs, residual, base, scale) for _ in range(n)]
     if backend == "ray":
-        from .distributed import RayVecEnv
+        from .distributed import RayVecEnv  # built on SB3 and Ray at first use
         venv = RayVecEnv(fns)
     else:
         venv = DummyVecEnv(fns) if n == 1 else SubprocVecEnv(fns)
@@ -233,7 +276,7 @@ def eval_history(run: Path, upto: int) -> dict | None:
     """The evaluations a run folder recorded up to env step ``upto`` (``eval/evaluations.npz``
     and ``eval/tracking.npz``), for a resumed run to continue its curve: later entries belong
     to steps the resumed checkpoint never reached and are dropped. None when there are none
-    or the files cannot be read (a note says so)."""
+    or the files cannot be read (a warning says so)."""
     npz = run / "eval" / "evaluations.npz"
     if not npz.is_file():
         return None
@@ -248,7 +291,7 @@ def eval_history(run: Path, upto: int) -> dict | None:
                 keep = np.asarray(data["timesteps"]) <= upto
                 hist["tracking"] = {k: data[k][keep].tolist() for k in ("timesteps", "lin_vel", "yaw_rate")}
     except (OSError, EOFError, ValueError, KeyError, IndexError, zipfile.BadZipFile) as exc:  # e.g. a write cut short
-        print(f"note: the evaluations in {run / 'eval'} could not be read ({exc}); the curve starts afresh")
+        logger.warning("the evaluations in %s could not be read (%s); the curve starts afresh", run / "eval", exc)
         return None
     return hist
 
@@ -256,8 +299,6 @@ def eval_history(run: Path, upto: int) -> dict | None:
 def _callbacks(cfg: PPOConfig, out: Path, num_envs: int, eval_venv, residual_meta: dict | None,
                history: dict | None = None, history_is_here: bool = False, log=None):
     from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
-
-    from .checkpoints import VecNormStats, stats_path
 
     # Only SB3's documented callback hooks are overridden (_on_step, _on_training_start,
     # _on_rollout_end: the methods its custom-callback guide asks a subclass to write).
@@ -389,7 +430,12 @@ def _callbacks(cfg: PPOConfig, out: Path, num_envs: int, eval_venv, residual_met
 
 # ============================================================================ CLI
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """PPO options (added to ``solostep train``; --seed, --out, --env-kwargs, --quiet are shared)."""
+    """PPO options (added to ``solostep train``; --seed, --out, --env-kwargs, --quiet are shared).
+
+    The :class:`PPOConfig` options are tyro's (:func:`cli_options`): flags, help and defaults
+    come from the dataclass, and tyro converts the values given (:class:`_TyroValue`; a bool's
+    ``--x`` / ``--no-x`` carries none).
+    """
     g = parser.add_argument_group("ppo / residual-ppo")
     g.add_argument("--timesteps", type=int, default=None,
                    help="env steps to train (> 0; with --resume: steps more). Default 100000")
@@ -402,58 +448,153 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--trust-checkpoint", action="store_true",
                    help="--resume: allow an old pickled <stem>_vecnormalize.pkl (unpickling can run code: "
                         "only for files you trust)")
-    for flag, group in config_options().items():
-        f = group[0]
-        meta = f.metadata
-        kw = {k: meta[k] for k in ("type", "choices", "nargs", "metavar", "action") if k in meta}
-        if "type" not in kw and "action" not in kw:
-            kw["type"] = type(_field_default(f))
-        defaults = [f"PPOConfig.{x.name} = {_default_text(x)}" for x in group]
-        if len(group) > 1:  # --log-std-init: one option, the field depends on the algorithm
-            defaults = [f"{d} for {_LOG_STD_ALGORITHM[x.name]}" for d, x in zip(defaults, group)]
-        g.add_argument(flag, default=None, help=f"{meta['help']} (default {', '.join(defaults)})", **kw)
+    for opt in cli_options():
+        # default None: "not given", so that resolve_config keeps a resumed run's residual.json
+        # and --resume can name the flags it did not use
+        if opt.flag_only:
+            g.add_argument(opt.flags[0], action=argparse.BooleanOptionalAction, dest=opt.dest, default=None,
+                           help=opt.help)
+        else:
+            g.add_argument(*opt.flags, action=_TyroValue, field_name=opt.field_name, dest=opt.dest, default=None,
+                           nargs=opt.nargs, metavar=opt.metavar, choices=opt.choices, help=opt.help)
 
 
-#: which algorithm reads each log-std field of the shared ``--log-std-init`` option
-_LOG_STD_ALGORITHM = {"log_std_init": "ppo", "residual_log_std_init": "residual-ppo"}
+@dataclass(frozen=True)
+class CliOption:
+    """One :class:`PPOConfig` option as tyro builds it.
+
+    :param flags: its flags (``("--norm-obs", "--no-norm-obs")`` for a bool).
+    :param field_name: the :class:`PPOConfig` field tyro parses it into.
+    :param dest: the ``argparse.Namespace`` attribute (the first flag, ``--base`` → ``base``).
+    :param nargs: ``None`` (one value) or ``"+"`` (a list).
+    :param metavar: how the help names its value (tyro's: ``INT``, ``FLOAT``, a field's own).
+    :param choices: the values of a ``Literal`` field, else None.
+    :param help: the field's docstring and its default, as tyro writes them.
+    :param flag_only: a bool field's ``--x`` / ``--no-x`` pair (no value).
+    """
+
+    flags: tuple[str, ...]
+    field_name: str
+    dest: str
+    nargs: str | None
+    metavar: str | None
+    choices: tuple | None
+    help: str
+    flag_only: bool
+
+
+#: PPOConfig fields without an option of their own (``tyro.conf.Suppress``): the field whose
+#: option sets them for residual-ppo (:func:`_log_std_field`)
+_SHARED_OPTION = {"residual_log_std_init": "log_std_init"}
+
+
+@cache
+def cli_options() -> tuple[CliOption, ...]:
+    """The options tyro makes of :class:`PPOConfig`, in field order, read off its argparse
+    parser; ``--log-std-init``'s help also names the residual-ppo field it sets."""
+    with warnings.catch_warnings():
+        # tyro 1.0 marks get_parser deprecated, yet it is tyro's one argparse view of a dataclass,
+        # which the parser solostep train shares with bc/dagger needs (tyro is pinned in
+        # constraints.txt; tests/test_ppo.py checks every flag)
+        warnings.simplefilter("ignore", DeprecationWarning)
+        parser = tyro.extras.get_parser(PPOConfig, add_help=False)
+    shared_help = {owner: f"; residual-ppo: sets {name} (default: {_field_default(name)})"
+                   for name, owner in _SHARED_OPTION.items()}
+    options = []
+    for action in parser._actions:  # read only: argparse has no public list of its options
+        name = action.dest.replace("-", "_")
+        flag_only = action.nargs == 0  # tyro's --x / --no-x pair (its own copy of argparse's action)
+        # an empty list sets no PPOConfig list field (net_arch: no layers), so at least one value
+        nargs = None if flag_only or action.nargs == 1 else "+"
+        text = action.help + shared_help.get(name, "")
+        options.append(CliOption(
+            flags=tuple(action.option_strings), field_name=name,
+            dest=action.option_strings[0][2:].replace("-", "_"), nargs=nargs, metavar=action.metavar,
+            choices=tuple(action.choices) if action.choices else None, help=text, flag_only=flag_only))
+    return tuple(options)
+
+
+class _TyroValue(argparse.Action):
+    """A :class:`PPOConfig` option in the shared ``solostep train`` parser: the values given
+    are converted by tyro, as ``tyro.cli(PPOConfig)`` converts them; a value tyro refuses is
+    the parser's one-line error (exit 2)."""
+
+    def __init__(self, option_strings, dest, *, field_name: str, **kwargs):
+        super().__init__(option_strings, dest, **kwargs)
+        self.field_name = field_name
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        flag = option_string or self.option_strings[0]
+        tokens = list(values) if isinstance(values, list) else [values]
+        try:
+            value = parse_option(self.field_name, [flag, *tokens])
+        except ValueError:
+            parser.error(f"argument {flag}: invalid {self.metavar} value: {' '.join(tokens)!r}")
+        setattr(namespace, self.dest, value)
+
+
+def parse_option(name: str, argv: list[str]):
+    """The value of :class:`PPOConfig` field ``name`` that tyro parses from ``argv`` (one
+    option and its values, ``["--net-arch", "64", "64"]``).
+
+    :raises ValueError: tyro refuses the value.
+    """
+    refused = io.StringIO()
+    try:
+        # tyro draws a multi-line box for some refusals even with console_outputs=False
+        with contextlib.redirect_stderr(refused), contextlib.redirect_stdout(refused):
+            cfg = tyro.cli(PPOConfig, args=argv, console_outputs=False)
+    except SystemExit:
+        raise ValueError(f"tyro refused {' '.join(argv)}") from None
+    return getattr(cfg, name)
 
 
 def config_options() -> dict[str, list]:
     """``{option flag: [PPOConfig fields it sets]}`` in field order (one field each, except
     ``--log-std-init``: ``log_std_init`` for ppo, ``residual_log_std_init`` for residual-ppo)."""
-    out: dict[str, list] = {}
-    for f in fields(PPOConfig):
-        out.setdefault(f.metadata.get("flag", "--" + f.name.replace("_", "-")), []).append(f)
+    by_field = {f.name: f for f in fields(PPOConfig)}
+    out = {opt.flags[0]: [by_field[opt.field_name]] for opt in cli_options()}
+    for name, owner in _SHARED_OPTION.items():
+        flag = next(opt.flags[0] for opt in cli_options() if opt.field_name == owner)
+        out[flag].append(by_field[name])
     return out
 
 
-def _field_default(f):
-    return f.default_factory() if f.default_factory is not MISSING else f.default
+def _field_default(name: str):
+    return getattr(PPOConfig(), name)
 
 
-def _default_text(f) -> str:
-    if "default_text" in f.metadata:
-        return f.metadata["default_text"]
-    value = _field_default(f)
-    if isinstance(value, bool):
-        return "on" if value else "off"
-    if isinstance(value, list):
-        return " ".join(map(str, value))
-    return f"{value:g}" if isinstance(value, float) else str(value)
+@cache
+def _field_types() -> dict:
+    return get_type_hints(PPOConfig, include_extras=True)
 
 
-def _checked(flag: str, f, value):
-    """An option's value, range-checked (ValueError naming ``flag``) and typed as its field."""
-    meta = f.metadata
-    if "choices" in meta:
-        return check_choice(flag, value, meta["choices"])
-    bounds = {k: meta[k] for k in ("lo", "hi", "lo_open") if k in meta}
-    if isinstance(value, (list, tuple)):
-        return [check_number(flag, v, **bounds) for v in value]
-    if isinstance(value, bool) or not bounds:
+def field_bounds(name: str) -> Bounds | None:
+    """The :class:`Bounds` in the type of :class:`PPOConfig` field ``name``, or None."""
+    return next((m for m in getattr(_field_types()[name], "__metadata__", ()) if isinstance(m, Bounds)), None)
+
+
+def field_choices(name: str) -> tuple | None:
+    """The values of a ``Literal`` :class:`PPOConfig` field, or None."""
+    hint = _field_types()[name]
+    base = get_args(hint)[0] if get_origin(hint) is Annotated else hint
+    return get_args(base) if get_origin(base) is Literal else None
+
+
+def _checked(flag: str, name: str, value):
+    """An option's value checked against its field's choices or :class:`Bounds` (ValueError
+    naming ``flag`` and the allowed range)."""
+    choices = field_choices(name)
+    if choices is not None:
+        return check_choice(flag, value, choices)
+    bounds = field_bounds(name)
+    if bounds is None or isinstance(value, bool) or value is None:
         return value
-    check_number(flag, value, **bounds)
-    return int(value) if isinstance(_field_default(f), int) else float(value)
+    limits = dict(lo=bounds.lo, hi=bounds.hi, lo_open=bounds.lo_open)
+    if isinstance(value, (list, tuple)):
+        return [check_number(flag, v, **limits) for v in value]
+    check_number(flag, value, **limits)
+    return int(value) if isinstance(_field_default(name), int) else float(value)
 
 
 def _log_std_field(algorithm: str | None) -> str:
@@ -472,13 +613,15 @@ def resolve_config(args: argparse.Namespace, resume_meta: dict | None) -> PPOCon
     if resume_meta:
         cfg.residual_base = resume_meta.get("base", cfg.residual_base)
         cfg.residual_scale = float(resume_meta.get("scale", cfg.residual_scale))
-    log_std_field = _log_std_field(getattr(args, "algorithm", None))
-    for flag, group in config_options().items():
-        value = getattr(args, flag[2:].replace("-", "_"), None)
+    algorithm = getattr(args, "algorithm", None)
+    for opt in cli_options():
+        value = getattr(args, opt.dest, None)
         if value is None:
             continue
-        f = group[0] if len(group) == 1 else next(x for x in group if x.name == log_std_field)
-        setattr(cfg, f.name, _checked(flag, f, value))
+        name = opt.field_name
+        if name == "log_std_init":
+            name = _log_std_field(algorithm)
+        setattr(cfg, name, _checked(opt.flags[0], name, value))
     return cfg
 
 
@@ -493,11 +636,10 @@ def run(args: argparse.Namespace) -> int:
     resume_meta = ckpt = None
     if resume is not None and resume.is_dir():
         resume, steps = newest_checkpoint(resume)
-        print(f"--resume {args.resume}: continuing from {resume} ({steps} env steps)")
+        logger.info("--resume %s: continuing from %s (%d env steps)", args.resume, resume, steps)
     if resume is not None:
         if not resume.is_file():
             raise FileNotFoundError(f"checkpoint not found: {resume}")
-        from .checkpoints import find_residual_meta, read_residual_meta
         meta = find_residual_meta(resume)
         if residual and meta is not None:
             resume_meta = read_residual_meta(meta, bases=BASES)
@@ -505,17 +647,13 @@ def run(args: argparse.Namespace) -> int:
         ckpt = read_resume_checkpoint(resume, trust=bool(getattr(args, "trust_checkpoint", False)))
     cfg = resolve_config(args, resume_meta)
 
-    from .suites import make_env, parse_env_kwargs, suite_kwargs
-
     env_kwargs = suite_kwargs(args.suite, parse_env_kwargs(args.env_kwargs))
     probe = make_env(env_kwargs)  # bad kwargs → one-line error before any worker starts
     max_decisions = int(probe.unwrapped.max_decisions)
     probe.close()
 
     import torch
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    from .checkpoints import VecNormStats
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     torch.set_num_threads(1)
     out = Path(args.out or f"out/{args.algorithm}")
@@ -529,7 +667,6 @@ def run(args: argparse.Namespace) -> int:
         eval_seeds = list(training_seeds(cfg.eval_seed, cfg.eval_episodes))
         eval_venv = None
         try:
-            from stable_baselines3.common.vec_env import DummyVecEnv
             eval_venv = DummyVecEnv([lambda: make_single_env(env_kwargs, residual, base, scale, seeds=eval_seeds)])
             eval_venv = VecNormalize(eval_venv, training=False, norm_obs=cfg.norm_obs, norm_reward=False,
                                      clip_obs=cfg.clip_obs, gamma=cfg.gamma)
@@ -559,7 +696,7 @@ def run(args: argparse.Namespace) -> int:
                 history = eval_history(run_dir, start)
                 earlier_seeds = (ckpt.run_config or {}).get("eval_seeds")
                 if history is not None and earlier_seeds is not None and list(earlier_seeds) != eval_seeds:
-                    print(f"note: {run_dir} evaluated other episodes (eval_seeds); its curve is not continued")
+                    logger.warning("%s evaluated other episodes (eval_seeds); its curve is not continued", run_dir)
                     history = None
                 history_here = run_dir.resolve() == out.resolve()
             callbacks = _callbacks(cfg, out, args.num_envs, eval_venv, residual_meta, history, history_here,
@@ -631,8 +768,6 @@ class ResumeCheckpoint:
 def checkpoint_steps(path: Path, data: dict, run_config: dict | None) -> int | None:
     """Env steps a model zip was saved at: its plain ``num_timesteps`` (``data``), else the
     ``_<N>_steps`` name, else the run's ``config.json`` when it names this zip; else None."""
-    from .checkpoints import steps_from_name
-
     steps = data.get("num_timesteps")
     if isinstance(steps, int) and not isinstance(steps, bool) and steps >= 0:
         return steps
@@ -650,8 +785,6 @@ def newest_checkpoint(run: Path) -> tuple[Path, int]:
 
     :raises FileNotFoundError: the folder holds no model zip of known step count.
     """
-    from .checkpoints import find_run_config, read_sb3_zip
-
     run_cfg = find_run_config(run / "model.zip")[1]
     found = []
     for zip_path in [run / "model.zip", *sorted((run / "checkpoints").glob("*_steps.zip"))]:
@@ -671,8 +804,6 @@ def read_resume_checkpoint(path: Path, trust: bool = False) -> ResumeCheckpoint:
     :param trust: allow an old pickled ``*_vecnormalize.pkl`` (``--trust-checkpoint``).
     :raises ValueError: an unreadable or unsafe file (one line naming it).
     """
-    from .checkpoints import find_run_config, load_vecnormalize, read_sb3_zip
-
     archive = read_sb3_zip(path)
     stats, stats_file = load_vecnormalize(path, trust=trust)
     cfg_path, run_cfg = find_run_config(path)
@@ -703,17 +834,13 @@ def resume_model(ckpt: ResumeCheckpoint, cfg: PPOConfig, venv, residual: bool, a
     ``config.json``, else the zip's plain ``data`` values, else ``cfg``), activation and
     clip range, and the layer sizes of its ``policy.pth``, whose state dict is then loaded.
     The Adam state is restored from ``policy.optimizer.pth`` when it loads with
-    ``weights_only=True``; otherwise the optimizer starts afresh (a printed note says so).
+    ``weights_only=True``; otherwise the optimizer starts afresh (a warning says so).
     ``num_timesteps`` comes from the zip's plain ``num_timesteps``, else the
     ``_<N>_steps`` name, else ``config.json`` when it names this zip. ``cfg`` is updated
     to what trains (:func:`_adopt_checkpoint_hyperparameters`).
 
     :raises ValueError: the checkpoint does not fit the env (one line naming it).
     """
-    import copy
-
-    from .checkpoints import net_arch_from_state_dict
-
     path = ckpt.path
     where = f"checkpoint {path}"
     archive, data = ckpt.archive, ckpt.archive.data
@@ -734,11 +861,11 @@ def resume_model(ckpt: ResumeCheckpoint, cfg: PPOConfig, venv, residual: bool, a
         elif name in data:
             setattr(model_cfg, name, _checkpoint_value(name, data[name], where))
     if "activation" in src:
-        if src["activation"] not in ("tanh", "relu"):
+        if src["activation"] not in ACTIVATIONS:
             raise ValueError(f"{ckpt.run_config_path}: ppo.activation must be tanh or relu, got {src['activation']!r}")
         model_cfg.activation = src["activation"]
     elif ckpt.run_config is None:
-        print(f"note: no config.json for {path}; assuming activation {model_cfg.activation}")
+        logger.warning("no config.json for %s; assuming activation %s", path, model_cfg.activation)
     model_cfg.net_arch = list(arch["pi"])
     model = new_model(model_cfg, venv, residual, tensorboard_log, getattr(args, "seed", 0))
     try:
@@ -752,7 +879,7 @@ def resume_model(ckpt: ResumeCheckpoint, cfg: PPOConfig, venv, residual: bool, a
             raise ValueError(f"{ckpt.stats_path}: {exc}") from None
         venv.training = True
     else:
-        print(f"note: no VecNormalize statistics next to {path}; starting fresh statistics")
+        logger.warning("no VecNormalize statistics next to %s; starting fresh statistics", path)
     restored = False
     if archive.optimizer is not None:
         try:
@@ -761,10 +888,10 @@ def resume_model(ckpt: ResumeCheckpoint, cfg: PPOConfig, venv, residual: bool, a
         except (ValueError, KeyError, TypeError, RuntimeError):
             pass
     if not restored:
-        print(f"note: the optimizer state of {path} could not be read safely; Adam starts afresh")
+        logger.warning("the optimizer state of %s could not be read safely; Adam starts afresh", path)
     steps = checkpoint_steps(path, data, ckpt.run_config)
     if steps is None:
-        print(f"note: the step count of {path} is unknown; counting from 0")
+        logger.warning("the step count of %s is unknown; counting from 0", path)
         steps = 0
     model.num_timesteps = int(steps)
     if isinstance(data.get("_n_updates"), int):
@@ -799,7 +926,7 @@ def _adopt_checkpoint_hyperparameters(cfg: PPOConfig, model, args: argparse.Name
         ignored.append(f"--log-std-init {asked} (checkpoint: {log_std})")
     setattr(cfg, _log_std_field(args.algorithm), log_std)
     if ignored:
-        print("note: --resume trains with the checkpoint's hyper-parameters; not used: " + ", ".join(ignored))
+        logger.warning("--resume trains with the checkpoint's hyper-parameters; not used: %s", ", ".join(ignored))
 
 
 def _write_config(out: Path, config: dict) -> None:
@@ -816,7 +943,7 @@ def new_model(cfg: PPOConfig, venv, residual: bool, tensorboard_log: str | None 
 
     act = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}.get(cfg.activation)
     if act is None:
-        raise ValueError(f"PPOConfig.activation must be tanh or relu, got {cfg.activation!r}")
+        raise ValueError(f"PPOConfig.activation must be one of {', '.join(ACTIVATIONS)}, got {cfg.activation!r}")
     arch = list(cfg.net_arch)
     policy_kwargs = dict(net_arch=dict(pi=arch, vf=arch), activation_fn=act,
                          log_std_init=cfg.residual_log_std_init if residual else cfg.log_std_init)
