@@ -6,6 +6,7 @@ the same warm starts, no simulator in the loop.
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import replace
 
 import numpy as np
@@ -15,20 +16,23 @@ from mpc.footstep_mpc import FootstepMPC
 
 
 def record_problems(planner: str = "heuristic", command=(0.3, 0.0, 0.0), duration: float = 3.0) -> tuple:
-    """Run a walk and return ``(params, [solve kwargs, ...])`` of every MPC call."""
+    """Run a walk and return ``(params, [solve kwargs, ...])`` of every MPC call (the arrays
+    copied; ``regions`` only where given)."""
     calls = []
     original = FootstepMPC.solve
+    signature = inspect.signature(original)
 
-    def recording(self, x0, feet, gait, x_ref, shoulders, feet_last=None, footholds=None, max_iterations=1,
-                  regions=None):
-        calls.append(dict(x0=np.array(x0), feet=np.array(feet), gait=np.array(gait), x_ref=np.array(x_ref),
-                          shoulders=np.array(shoulders),
-                          feet_last=None if feet_last is None else np.array(feet_last),
-                          footholds=None if footholds is None else np.array(footholds),
-                          max_iterations=max_iterations,
-                          **({} if regions is None else {"regions": list(regions)})))
+    def recording(self, *args, **kwargs):
+        bound = signature.bind(self, *args, **kwargs)
+        bound.apply_defaults()
+        call = {name: value if value is None or name == "max_iterations" else
+                list(value) if name == "regions" else np.array(value)
+                for name, value in bound.arguments.items() if name != "self"}
+        if call["regions"] is None:
+            del call["regions"]
+        calls.append(call)
         recording.params = self.params
-        return original(self, x0, feet, gait, x_ref, shoulders, feet_last, footholds, max_iterations, regions)
+        return original(self, *args, **kwargs)
 
     FootstepMPC.solve = recording
     try:

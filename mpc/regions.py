@@ -44,9 +44,10 @@ def polygon_halfspaces(vertices) -> tuple[np.ndarray, np.ndarray]:
     :param vertices: (n >= 3, 2) corners, finite and distinct, in any order (clockwise,
         counter-clockwise or neither), spanning a non-zero area; a point on the edge between
         two corners is allowed.
-    :return: ``(A, b)``: ``A`` (m, 2) unit outward normals, one per edge of the polygon in
-        counter-clockwise order of their directions (collinear vertices share one edge, so
-        ``m <= n``), ``b`` (m,) their offsets.
+    :return: ``(A, b)``: ``A`` (m, 2) unit outward normals, one per edge of the polygon,
+        counter-clockwise from the edge that leaves the first listed corner (for corners
+        given counter-clockwise, row ``k`` is the edge from corner ``k`` to ``k + 1``;
+        collinear vertices share one edge, so ``m <= n``), ``b`` (m,) their offsets.
     """
     v = np.asarray(vertices, dtype=float)
     if v.ndim != 2 or v.shape[1] != 2 or v.shape[0] < 3:
@@ -62,7 +63,14 @@ def polygon_halfspaces(vertices) -> tuple[np.ndarray, np.ndarray]:
         hull = None
     if hull is None or hull.volume <= 0.5e-12 * scale ** 2:     # ``volume`` is the area in 2-D
         raise ValueError("vertices must span a polygon of non-zero area")
-    order = np.argsort(np.arctan2(hull.equations[:, 1], hull.equations[:, 0]))
+    # Rows counter-clockwise from the edge that leaves the corner listed first (Qhull's order
+    # of the facets is its own): hull.vertices is the counter-clockwise ring in 2-D, and each
+    # facet (simplex) starts at the one of its two corners that the other follows.
+    ring = np.roll(hull.vertices, -int(np.argmin(hull.vertices)))
+    position = np.empty(v.shape[0], dtype=int)
+    position[ring] = np.arange(ring.size)
+    a, c = position[hull.simplices[:, 0]], position[hull.simplices[:, 1]]
+    order = np.argsort(np.where((a + 1) % ring.size == c, a, c))
     A = hull.equations[order, :2] + 0.0             # + 0.0: no negative zeros
     b = 0.0 - hull.equations[order, 2]
     inside = -(v @ A.T - b).max(axis=1)            # distance of each vertex from the boundary

@@ -84,29 +84,30 @@ def test_polygon_halfspaces_either_orientation():
 
 
 def test_polygon_halfspaces_any_order_and_points_on_edges():
-    """The hull of the corners: their order does not matter, a point on an edge adds no row,
-    and the rows come counter-clockwise."""
+    """The hull of the corners: given counter-clockwise, row k is the edge from corner k to
+    k + 1; their order does not change the set of rows; a point on an edge adds no row."""
     v = np.array([[0.0, 0.0], [0.3, -0.05], [0.45, 0.2], [0.2, 0.35], [-0.05, 0.2]])
     A, b = polygon_halfspaces(v)
     assert A.shape == (5, 2)
-    angles = np.arctan2(A[:, 1], A[:, 0])
-    assert np.all(np.diff(angles) > 0)
-    # each row is the line through two consecutive corners, outward (the centroid below it)
-    edges = [(k, (k + 1) % 5) for k in range(5)]
-    for j, k in edges:
-        normal = np.array([v[k, 1] - v[j, 1], v[j, 0] - v[k, 0]]) / np.linalg.norm(v[k] - v[j])
-        row = int(np.argmin(np.linalg.norm(A - normal, axis=1)))
-        np.testing.assert_allclose(A[row], normal, atol=1e-14)
-        np.testing.assert_allclose(b[row], normal @ v[j], atol=1e-14)
+    for k in range(5):
+        edge = v[(k + 1) % 5] - v[k]
+        normal = np.array([edge[1], -edge[0]]) / np.linalg.norm(edge)     # right of a CCW edge: outward
+        np.testing.assert_allclose(A[k], normal, atol=1e-14)
+        np.testing.assert_allclose(b[k], normal @ v[k], atol=1e-14)
+
+    def rows(Ab):
+        table = np.column_stack(Ab)
+        return table[np.lexsort(table.T[::-1])]
+
     rng = np.random.default_rng(2)
-    for _ in range(3):
-        A2, b2 = polygon_halfspaces(v[rng.permutation(5)])
-        np.testing.assert_allclose(A2, A, atol=1e-14)
-        np.testing.assert_allclose(b2, b, atol=1e-14)
+    for verts in [v[::-1]] + [v[rng.permutation(5)] for _ in range(3)]:
+        np.testing.assert_allclose(rows(polygon_halfspaces(verts)), rows((A, b)), atol=1e-14)
+    A_cw, _ = polygon_halfspaces(v[::-1])      # clockwise: still counter-clockwise rows
+    nxt = np.roll(A_cw, -1, axis=0)
+    assert np.all(A_cw[:, 0] * nxt[:, 1] - A_cw[:, 1] * nxt[:, 0] > 0)
     with_midpoint = np.insert(v, 1, 0.5 * (v[0] + v[1]), axis=0)
-    A3, b3 = polygon_halfspaces(with_midpoint)
-    np.testing.assert_allclose(A3, A, atol=1e-14)
-    np.testing.assert_allclose(b3, b, atol=1e-14)
+    np.testing.assert_allclose(np.column_stack(polygon_halfspaces(with_midpoint)), np.column_stack((A, b)),
+                               atol=1e-14)
 
 
 def test_point_polygon_distance_matches_dense_boundary():
