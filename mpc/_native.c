@@ -29,6 +29,7 @@
 #include "native_common.h"
 
 /* --------------------------------------------------------------------- argument parsing */
+/* 1 if the n values are all finite. */
 static int all_finite(const double *x, npy_intp n) {
     for (npy_intp i = 0; i < n; i++)
         if (!isfinite(x[i])) return 0;
@@ -80,7 +81,7 @@ static PyArrayObject *as_command(PyObject *obj) {
     return a;
 }
 
-/* A view of the times of the four feet, finite and >= 0 (ValueError naming `name`). */
+/* 1 if every time (s) in `a` is finite and >= 0, else 0 with a ValueError naming `name`. */
 static int times_ok(PyArrayObject *a, const char *name) {
     const double *x = DATA(a);
     for (npy_intp i = 0; i < PyArray_SIZE(a); i++)
