@@ -15,6 +15,7 @@ import torch
 from torch import nn
 
 from envs.footstep.observation import OBS_SIZE, SCAN_GRID, SCAN_OFFSETS, SCAN_SPACING, TERRAIN_OBS_SIZE
+from train.seeds import training_seeds
 
 from .policies import BasePolicy, MPCExpert
 from .scan import keep_inside, walkable_points
@@ -483,9 +484,10 @@ class DAggerConfig:
         the first round is expert data when no initial dataset is given).
     :param beta_decay: ``β_i = beta0 · beta_decay**i`` (default 0.5); per decision the expert
         acts with probability β_i, the learner otherwise; the expert labels every state.
-    :param seed: seed of the episodes (round r, episode e → ``seed + r·episodes + e``), the
-        mixing draws (each episode's own generator, seeded with ``(seed, episode seed)``) and
-        the BC fits (default 0).
+    :param seed: seed of the episodes (round r, episode e resets with the training seed
+        ``training_seed(seed + r·episodes + e)`` of :mod:`train.seeds`, never an evaluation
+        seed), the mixing draws (each episode's own generator, seeded with ``(seed, reset
+        seed)``) and the BC fits (default 0).
     :param bc: the :class:`BCConfig` of every retraining (from scratch each round).
     """
 
@@ -626,7 +628,7 @@ def dagger(env, expert=None, config: DAggerConfig | None = None, initial=None, w
     history = []
     for i in range(cfg.iterations):
         beta = cfg.beta(i) if learner is not None else 1.0
-        seeds = [cfg.seed + i * cfg.episodes_per_iteration + e for e in range(cfg.episodes_per_iteration)]
+        seeds = list(training_seeds(cfg.seed + i * cfg.episodes_per_iteration, cfg.episodes_per_iteration))
         desc = f"dagger/iter{i} rollouts (beta {beta:.3g})"
         if rollout is None:
             o, a, k, eps = rollout_labels(env, expert, learner, beta, seeds, cfg.seed, progress=progress, desc=desc)

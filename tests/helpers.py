@@ -30,16 +30,20 @@ def load_dataset(root, dataset_id):
 
 
 def interrupt_after_first_episode(cmd: list, env: dict, sig: int, wait_s: float) -> tuple[int, str, str]:
-    """Run a ``collect`` command line (``env`` added to the environment), send ``sig`` once
-    it has written its first episode (within ``wait_s``); ``(returncode, stdout, stderr)``."""
+    """Run a ``collect`` command line without ``--quiet`` (``env`` added to the environment),
+    send ``sig`` once it has written its first episode (its note on stderr, within
+    ``wait_s``); ``(returncode, stdout, the rest of stderr)``."""
+    assert "--quiet" not in cmd, "--quiet hides the note of the first episode"
     proc = subprocess.Popen(cmd, cwd=ROOT, env={**os.environ, **env}, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     deadline, line = time.monotonic() + wait_s, ""
     while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if line.startswith("episode 1 written") or not line:
+        line = proc.stderr.readline()
+        if "episode 1 written" in line or not line:
             break
-    assert line.startswith("episode 1 written"), proc.stderr.read()
+    if "episode 1 written" not in line:
+        proc.kill()
+        raise AssertionError(line + proc.communicate()[1])
     proc.send_signal(sig)
     out, err = proc.communicate(timeout=60)
     return proc.returncode, out, err

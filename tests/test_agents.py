@@ -8,6 +8,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 import envs  # noqa: F401  (registers the env)
 from agents import (BCConfig, BCPolicy, DAggerConfig, HeuristicPolicy, MPCExpert, RandomPolicy,
                     ResidualWrapper, ZeroPolicy, dagger)
+from train.seeds import TRAINING_SEED_BASE
 from train.suites import suite_kwargs
 
 KW = {"episode_seconds": 0.5}
@@ -179,3 +180,21 @@ def test_heuristic_policy_is_the_zero_action(suite_kw):
         obs, _, term, trunc, _ = env.step(a)
         if term or trunc:
             break
+
+
+def test_dagger_rollouts_reset_from_the_training_stream():
+    """Round r, episode e of DAgger resets with training_seed(seed + r·episodes + e)."""
+    env = make()
+    asked = []
+
+    def rollout(learner, beta, seeds, desc):
+        asked.append(list(seeds))
+        n = 2 * len(seeds)
+        return (np.zeros((n, 67), np.float32), np.zeros((n, 8), np.float32), np.ones((n, 4), bool),
+                [(s, 2, False) for s in seeds])
+
+    cfg = DAggerConfig(iterations=2, episodes_per_iteration=3, seed=5, bc=BCConfig(epochs=1, hidden=(8,)))
+    _, history = dagger(env, config=cfg, rollout=rollout)
+    env.close()
+    assert asked == [[TRAINING_SEED_BASE + 5 + r * 3 + e for e in range(3)] for r in range(2)]
+    assert [h["labels"] for h in history] == [6, 12]

@@ -10,6 +10,7 @@ import pytest
 
 from tests.helpers import ROOT, TINY, interrupt_after_first_episode, load_dataset
 from train.cli import main
+from train.seeds import training_seed
 
 
 @pytest.mark.slow
@@ -17,7 +18,7 @@ def test_collect_dataset_fields(dataset):
     ds = load_dataset(dataset, "solostep/tiny-v0")
     assert ds.total_episodes == 2
     seeds = [m["seed"] for m in ds.storage.get_episode_metadata(range(2))]
-    assert sorted(seeds) == [0, 1]
+    assert sorted(seeds) == [training_seed(0), training_seed(1)]   # the training stream
     ep = ds[0]
     n = len(ep.actions)
     assert n > 0 and ep.observations.shape == (n + 1, 67) and ep.actions.shape == (n, 8)
@@ -99,7 +100,7 @@ def test_evaluate_residual_checkpoint_and_video(tmp_path):
 @pytest.mark.slow
 def test_interrupted_collect_keeps_episodes(tmp_path):
     cmd = [sys.executable, "-m", "train.collect", "--dataset-id", "solostep/int-v0", "--episodes", "30",
-           "--env-kwargs", TINY, "--root", str(tmp_path), "--quiet"]
+           "--env-kwargs", TINY, "--root", str(tmp_path)]
     returncode, out, err = interrupt_after_first_episode(cmd, {"PYTHONPATH": str(ROOT)}, signal.SIGINT, wait_s=120)
     assert returncode == 130, err
     assert "Traceback" not in err
@@ -129,6 +130,10 @@ def test_interrupted_collect_keeps_episodes(tmp_path):
      "--ensemble must be in [1, 32], got 0"),
     (["train", "dagger", "--ensemble", "33"], "--ensemble must be in [1, 32], got 33"),
     (["train", "dagger", "--edge-margin", "0.05"], "--edge-margin must be in [0, 0.04], got 0.05"),
+    (["train", "bc", "--dataset-id", "a/b-v0", "--num-workers", "2"], "--num-workers: train bc runs no episode"),
+    (["train", "ppo", "--num-workers", "2"], "--num-workers: train ppo runs no episode workers"),
+    (["train", "dagger", "--num-workers", "0"], "--num-workers must be >= 1, got 0"),
+    (["train", "dagger", "--seed", "-1"], "--seed must be in [0, 4294967295], got -1"),
 ])
 def test_bad_input_one_line_exit_2(argv, needle, capsys, tmp_path):
     rc = main(argv + (["--out", str(tmp_path / "o")] if argv[0] != "collect" else ["--root", str(tmp_path)]))
@@ -189,3 +194,18 @@ def test_head_choices_are_the_heads_of_agents_bc():
     add_arguments(parser)
     head = next(a for a in parser._actions if a.dest == "head")
     assert tuple(head.choices) == HEADS
+
+
+@pytest.mark.slow
+def test_dagger_in_two_worker_processes_labels_as_in_this_one(tmp_path):
+    """Two rounds (the second mixes the learner in, beta 0.5): the same labels and history
+    whichever process ran each episode."""
+    args = ["train", "dagger", "--iterations", "2", "--episodes-per-iteration", "2", "--epochs", "2",
+            "--env-kwargs", TINY, "--seed", "3", "--quiet"]
+    assert main(args + ["--out", str(tmp_path / "one")]) == 0
+    assert main(args + ["--out", str(tmp_path / "two"), "--num-workers", "2"]) == 0
+    a, b = (np.load(tmp_path / d / "labels.npz") for d in ("one", "two"))
+    for key in ("obs", "actions", "masks"):
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    ha, hb = (json.loads((tmp_path / d / "history.json").read_text()) for d in ("one", "two"))
+    assert ha == hb and ha["labels"] == len(a["obs"]) > 0

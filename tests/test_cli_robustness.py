@@ -152,6 +152,9 @@ def flat_bc_checkpoint(tmp_path):
     (["evaluate", "--policy", "zero", "--seed", "4294967290", "--episodes", "10"],
      "--seed must be in [0, 4294967286], got 4294967290"),
     (["collect", "--dataset-id", "a/b-v0", "--seed", "-1"], "--seed must be in [0, 4294967286], got -1"),
+    # a training seed (train.seeds): refused by evaluate, whose seeds never meet the training stream
+    (["evaluate", "--policy", "zero", "--seed", "4294967296"],
+     "--seed must be in [0, 4294967286], got 4294967296: seeds above 4294967295 are the training stream"),
     (["walk", "--seed", "-1"], "--seed must be in [0, 4294967295], got -1"),
     (["evaluate", "--policy", "zero", "--out", "{file}"], "--out '{file}' exists and is not a folder"),
     (["collect", "--dataset-id", "a/b-v0", "--root", "{file}"], "--root '{file}' exists and is not a folder"),
@@ -191,3 +194,23 @@ def test_argparse_errors_are_one_line(argv, needle, capsys):
 def test_trust_checkpoint_help_names_every_unpickling_path():
     help_text = " ".join(module_parser("train.evaluate").format_help().split())
     assert "PPO.load" in help_text and ".pkl" in help_text and ".pt" in help_text
+
+
+def test_notes_go_to_stderr_and_quiet_keeps_only_warnings(capsys):
+    """The CLI's logging: plain message lines on stderr, INFO on; --quiet from WARNING on."""
+    import logging
+
+    from train.cli import configure_logging
+
+    log = logging.getLogger("train.some_tool")
+    try:
+        configure_logging(quiet=False)
+        configure_logging(quiet=False)   # configured twice: still one handler
+        log.info("a note")
+        configure_logging(quiet=True)
+        log.info("a hidden note")
+        log.warning("a warning")
+    finally:
+        configure_logging()
+    out, err = capsys.readouterr()
+    assert out == "" and err.splitlines() == ["a note", "a warning"]

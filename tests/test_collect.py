@@ -14,8 +14,12 @@ import pytest
 
 from tests.helpers import ROOT, TINY, load_dataset
 from train.cli import main
+from train.collect import collection_seeds
+from train.seeds import TRAINING_SEED_BASE, training_seed
 
 ID = "solostep/tiny-v0"
+#: the reset seeds of episodes 0, 1, 2 of a collection from --seed 0
+T0, T1, T2 = (training_seed(k) for k in range(3))
 
 #: Runs ``python -m train.collect ARGS`` but sends itself SIG right inside the write of episode
 #: AT: after its observations and actions are on disk, before its rewards, terminations,
@@ -103,17 +107,16 @@ def test_metadata_filled(dataset):  # noqa: F811
 
 
 @pytest.mark.slow
-def test_sigkill_inside_write_then_resume(tmp_path, capsys):
+def test_sigkill_inside_write_then_resume(tmp_path, caplog):
     proc = _collect_cut(tmp_path, "SIGKILL", 1, "--episodes", "3")
     assert proc.returncode == -signal.SIGKILL, proc.stderr
     with h5py.File(_h5(tmp_path)) as fh:            # the state the kill left: a half episode_1
         assert sorted(fh["episode_1"].keys()) == ["actions", "observations"]
     rc = main(["collect", "--dataset-id", ID, "--episodes", "2", "--env-kwargs", TINY, "--root", str(tmp_path),
                "--resume", "--quiet"])
-    out = capsys.readouterr().out
     assert rc == 0
-    assert "dropped 1 incomplete episode group(s) (episode_1)" in out
-    assert _check_whole(tmp_path, 3) == [0, 1, 2]    # seed 1 collected again, once
+    assert "dropped 1 incomplete episode group(s) (episode_1)" in caplog.text   # a warning: --quiet shows it
+    assert _check_whole(tmp_path, 3) == [T0, T1, T2]    # seed T1 collected again, once
 
 
 @pytest.mark.slow
@@ -122,23 +125,24 @@ def test_sigterm_inside_write_finishes_the_episode(tmp_path):
     assert proc.returncode == 130, proc.stderr
     assert "Traceback" not in proc.stderr
     assert "interrupted by SIGTERM: kept 2 new episode(s); dataset solostep/tiny-v0 has 2" in proc.stdout
-    assert _check_whole(tmp_path, 2) == [0, 1]
+    assert _check_whole(tmp_path, 2) == [T0, T1]
 
 
 def _start_workers(tmp_path):
-    """``collect`` of 30 tiny episodes on 2 workers, once its first episode is written."""
+    """``collect`` of 30 tiny episodes on 2 workers, once its first episode is written (its
+    note on stderr, beside the progress bar)."""
     cmd = [sys.executable, "-m", "train.collect", "--dataset-id", ID, "--episodes", "30", "--env-kwargs", TINY,
-           "--root", str(tmp_path), "--num-workers", "2", "--quiet"]
+           "--root", str(tmp_path), "--num-workers", "2"]
     proc = subprocess.Popen(cmd, cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     deadline, line = time.time() + 120, ""
     while time.time() < deadline:
-        line = proc.stdout.readline()
-        if line.startswith("episode 1 written") or not line:
+        line = proc.stderr.readline()
+        if "episode 1 written" in line or not line:
             break
-    if not line.startswith("episode 1 written"):
+    if "episode 1 written" not in line:
         proc.kill()
-        pytest.fail(proc.communicate()[1])
+        pytest.fail(line + proc.communicate()[1])
     return proc
 
 
@@ -166,7 +170,7 @@ def test_worker_killed(tmp_path):
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 1, err
     assert "Traceback" not in err
-    assert "error: a worker process ended (signal 9): kept" in err
+    assert "error: a worker process ended abruptly: episode " in err and "did not come back: kept" in err
     n = load_dataset(tmp_path, ID).total_episodes
     assert 1 <= n < 30
     _check_whole(tmp_path, n)
@@ -178,7 +182,7 @@ def _copy(dataset, tmp_path):  # noqa: F811
 
 
 @pytest.mark.slow
-def test_resume_repairs_dataset_broken_before_the_fix(dataset, tmp_path, capsys):  # noqa: F811
+def test_resume_repairs_dataset_broken_before_the_fix(dataset, tmp_path, caplog):  # noqa: F811
     """The state the old collect left after a kill and a --resume: a half episode_1 (seed 1)
     followed by a whole episode_2 of the same seed, and counts of 3."""
     meta_path = _copy(dataset, tmp_path)
@@ -186,7 +190,7 @@ def test_resume_repairs_dataset_broken_before_the_fix(dataset, tmp_path, capsys)
         fh.move("episode_1", "episode_2")
         fh["episode_2"].attrs["id"] = 2
         half = fh.create_group("episode_1")
-        half.attrs.update(id=1, seed=1, total_steps=3)
+        half.attrs.update(id=1, seed=T1, total_steps=3)
         half.create_dataset("observations", data=np.zeros((4, 67), np.float32))
     meta = json.load(open(meta_path))
     meta["total_episodes"] = 3
@@ -195,13 +199,12 @@ def test_resume_repairs_dataset_broken_before_the_fix(dataset, tmp_path, capsys)
         list(load_dataset(tmp_path, ID))
     rc = main(["collect", "--dataset-id", ID, "--episodes", "1", "--env-kwargs", TINY, "--root", str(tmp_path),
                "--resume", "--quiet"])
-    out = capsys.readouterr().out
-    assert rc == 0 and "dropped 1 incomplete episode group(s) (episode_1)" in out
-    assert _check_whole(tmp_path, 3) == [0, 1, 2]
+    assert rc == 0 and "dropped 1 incomplete episode group(s) (episode_1)" in caplog.text
+    assert _check_whole(tmp_path, 3) == [T0, T1, T2]
 
 
 @pytest.mark.slow
-def test_resume_fixes_lagging_counts_and_fills_old_metadata(dataset, tmp_path, capsys):  # noqa: F811
+def test_resume_fixes_lagging_counts_and_fills_old_metadata(dataset, tmp_path, caplog):  # noqa: F811
     """Killed between the HDF5 write and metadata.json (counts lag), and collected before
     the provenance was recorded (no author, requirements, scenario)."""
     meta_path = _copy(dataset, tmp_path)
@@ -215,9 +218,8 @@ def test_resume_fixes_lagging_counts_and_fills_old_metadata(dataset, tmp_path, c
             del fh["episode_0"].attrs[key]
     rc = main(["collect", "--dataset-id", ID, "--episodes", "1", "--env-kwargs", TINY, "--root", str(tmp_path),
                "--resume", "--quiet"])
-    out = capsys.readouterr().out
-    assert rc == 0 and "counts set to 2 episodes" in out
-    assert _check_whole(tmp_path, 3) == [0, 1, 2]
+    assert rc == 0 and "counts set to 2 episodes" in caplog.text
+    assert _check_whole(tmp_path, 3) == [T0, T1, T2]
     ds = load_dataset(tmp_path, ID)
     meta = ds.storage.metadata
     assert meta["author"] and meta["code_permalink"] and meta["requirements"]
@@ -242,11 +244,22 @@ def test_resume_refuses_unreadable_dataset(damage, needle, dataset, tmp_path, ca
     assert len(err) == 1 and "error: --resume" in err[0] and needle in err[0] and "delete" in err[0], err
 
 
-def test_suite_sets_env_kwargs(tmp_path):
-    assert main(["collect", "--dataset-id", ID, "--episodes", "1", "--suite", "heavy", "--env-kwargs", TINY,
-                 "--root", str(tmp_path), "--quiet"]) == 0
+def test_suite_sets_env_kwargs_and_episodes_reset_from_the_training_stream(tmp_path):
+    assert main(["collect", "--dataset-id", ID, "--episodes", "1", "--seed", "7", "--suite", "heavy",
+                 "--env-kwargs", TINY, "--root", str(tmp_path), "--quiet"]) == 0
     ds = load_dataset(tmp_path, ID)
     assert ds.storage.metadata["solostep"]["suite"] == "heavy"
+    collection = ds.storage.metadata["solostep"]["collections"][0]
+    assert collection["first_seed"] == 7 and collection["first_reset_seed"] == TRAINING_SEED_BASE + 7
     m = next(iter(ds.storage.get_episode_metadata([0])))
+    assert m["seed"] == TRAINING_SEED_BASE + 7      # the reset seed, above every evaluation seed
     assert 0.3 <= m["scenario"]["added_mass"] <= 0.8
     assert main(["collect", "--dataset-id", "solostep/x-v0", "--suite", "moon", "--root", str(tmp_path)]) == 2
+
+
+def test_collection_seeds_skip_those_in_the_dataset():
+    """--resume: the lowest training seeds from --seed on that the dataset lacks."""
+    assert collection_seeds(3, 2, set()) == [training_seed(3), training_seed(4)]
+    used = {training_seed(0), training_seed(2), 5}   # 5: a plain seed of an older dataset, not in the stream
+    assert collection_seeds(0, 3, used) == [training_seed(1), training_seed(3), training_seed(4)]
+    assert all(s >= TRAINING_SEED_BASE for s in collection_seeds(0, 4, used))

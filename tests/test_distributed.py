@@ -1,6 +1,7 @@
-"""The Ray backend (train/distributed.py) on a real two-node Ray cluster on this machine:
-episodes as tasks on both nodes with the local results, PPO's env actors with SubprocVecEnv's
-rollouts, a node removed mid-evaluation, and bad addresses.
+"""train/distributed.py: the local pool (worker processes give the in-process results, a
+dead worker is reported with its item) and the Ray backend on a real two-node Ray cluster
+on this machine: episodes as tasks on both nodes with the local results, PPO's env actors
+with SubprocVecEnv's rollouts, a node removed mid-evaluation, and bad addresses.
 
 One cluster (``ray.cluster_utils.Cluster``: a head and a worker node, one CPU and 80 MB of
 object store each) serves the whole module; the driver (this process) connects once, and
@@ -8,6 +9,7 @@ the tools' ``session`` reuses that connection. Episodes are 0.5 s (3 decisions).
 """
 
 import json
+import multiprocessing
 import os
 import signal
 import socket
@@ -29,6 +31,7 @@ from tests.helpers import ROOT, TINY, interrupt_after_first_episode, load_datase
 from train import distributed  # noqa: E402
 from train.cli import main  # noqa: E402
 from train.evaluate import run_episodes, spec_episode  # noqa: E402
+from train.seeds import training_seed  # noqa: E402
 
 KW = {"episode_seconds": 0.5}
 MB = 1024 ** 2
@@ -75,12 +78,60 @@ def _without_wall_times(doc: dict) -> dict:
     return doc
 
 
+# ============================================================================ the local pool
+def _square_and_pid(x: int) -> tuple[int, int]:
+    os.kill(os.getpid(), signal.SIGINT)   # a worker ignores Ctrl-C: the parent handles it
+    return x * x, os.getpid()
+
+
+def _zero_fast_one_dies(x: int) -> int:
+    if x == 1:
+        time.sleep(0.5)
+        os.kill(os.getpid(), signal.SIGKILL)
+    time.sleep(0.0 if x == 0 else 3.0)
+    return x
+
+
+def test_local_pool_runs_every_item_once_in_its_workers():
+    got = dict(distributed.map_episodes(_square_and_pid, range(6), num_workers=2, progress=False))
+    assert sorted(got) == list(range(6)) and all(got[i][0] == i * i for i in got)
+    pids = {pid for _, pid in got.values()}
+    assert len(pids) == 2 and os.getpid() not in pids
+    with pytest.raises(RuntimeError, match="episode 'x' failed: ValueError"):   # the item and the first line
+        list(distributed.map_local(int, ["1", "x"], num_workers=2, progress=False))
+    with pytest.raises(ValueError):   # one worker: this process, the exception as it is
+        list(distributed.map_local(int, ["x"], num_workers=1, progress=False))
+
+
+def test_local_pool_dead_worker_is_reported_after_the_finished_results():
+    got = []
+    t0 = time.monotonic()
+    with pytest.raises(distributed.WorkerDied, match=r"a worker process ended abruptly: episode \d+ did not come back"):
+        for index, result in distributed.map_local(_zero_fast_one_dies, range(4), num_workers=2, progress=False):
+            got.append((index, result))
+    assert got == [(0, 0)]
+    assert time.monotonic() - t0 < 2.5   # the other worker's running episode was not waited for
+    assert not [p for p in multiprocessing.active_children() if p.exitcode is None]
+
+
+def test_evaluate_in_two_processes_equals_in_this_one():
+    spec = {"name": "random", "env_kwargs": KW, "seed": 3}
+    seeds = [4, 5, 6]
+    done = []
+    two = run_episodes(spec, seeds, 2, progress=False, on_episode=lambda i, res: done.append(res["seed"]))
+    one = run_episodes(spec, seeds, 1, progress=False)
+    assert sorted(done) == seeds and [e["seed"] for e in two] == seeds
+    for a, b in zip(two, one):
+        _same(a, b)
+
+
 # ============================================================================ episodes as tasks
 def test_episodes_run_on_both_nodes_as_locally(cluster):
     spec = {"name": "heuristic", "env_kwargs": KW}
     seeds = [0, 1, 2, 3]
     nodes: dict = {}
-    got = dict(distributed.map_episodes(partial(spec_episode, spec, None), seeds, progress=False, nodes=nodes))
+    got = dict(distributed.map_episodes(partial(spec_episode, spec, None), seeds, backend="ray", progress=False,
+                                        nodes=nodes))
     assert sorted(got) == [0, 1, 2, 3]
     assert set(nodes.values()) == _alive_nodes() and len(set(nodes.values())) == 2   # both nodes ran episodes
     local = run_episodes(spec, seeds, 1, progress=False)
@@ -113,9 +164,10 @@ def test_collect_ray_equals_local_and_resumes(cluster, tmp_path):
 
     local, _ = by_seed(tmp_path / "local")
     ray_, ds = by_seed(tmp_path / "ray")
-    assert sorted(ray_) == [0, 1, 2]            # seeds 0, 1, then the resumed 2: each once
+    t0, t1, t2 = (training_seed(k) for k in range(3))
+    assert sorted(ray_) == [t0, t1, t2]         # seeds t0, t1, then the resumed t2: each once
     assert [c["backend"] for c in ds.storage.metadata["solostep"]["collections"]] == ["ray", "ray"]
-    for seed in (0, 1):
+    for seed in (t0, t1):
         a, b = local[seed], ray_[seed]
         for key in ("observations", "actions", "rewards", "terminations", "truncations"):
             np.testing.assert_array_equal(getattr(a, key), getattr(b, key), err_msg=key)
@@ -141,9 +193,9 @@ def test_a_task_that_keeps_dying_is_reported(cluster):
     """Its worker process dies at every try: retried, then WorkerDied (no hang)."""
     t0 = time.monotonic()
     with pytest.raises(distributed.WorkerDied, match="died at each of its 2 tries"):
-        list(distributed.map_episodes(os._exit, [3], progress=False, max_retries=1))
+        list(distributed.map_episodes(os._exit, [3], backend="ray", progress=False, max_retries=1))
     with pytest.raises(RuntimeError, match="episode 'x' failed: ValueError"):   # an exception: not retried
-        list(distributed.map_episodes(int, ["x"], progress=False))
+        list(distributed.map_episodes(int, ["x"], backend="ray", progress=False))
     assert time.monotonic() - t0 < 60
 
 
@@ -205,7 +257,7 @@ def test_collect_interrupted_on_ray_keeps_episodes_and_resumes(cluster, tmp_path
 
     def interrupted_run(root):
         cmd = [sys.executable, "-m", "train.collect", "--dataset-id", ds_id, "--episodes", "20", "--env-kwargs", TINY,
-               "--root", str(root), "--backend", "ray", "--quiet"]
+               "--root", str(root), "--backend", "ray"]
         return interrupt_after_first_episode(cmd, {"RAY_ADDRESS": cluster.address}, signal.SIGTERM, wait_s=180)
 
     returncode, out, err = interrupted_run(tmp_path)
@@ -338,7 +390,7 @@ def test_node_removed_mid_evaluation_loses_no_episode(cluster, tmp_path):
 
     def evaluate():
         try:
-            results.extend(distributed.map_episodes(partial(marked_episode, str(marks), spec), seeds,
+            results.extend(distributed.map_episodes(partial(marked_episode, str(marks), spec), seeds, backend="ray",
                                                     progress=False, nodes=nodes))
         except BaseException as exc:  # noqa: BLE001 - re-raised by the test
             failure.append(exc)

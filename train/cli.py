@@ -4,14 +4,21 @@ Each subcommand module exposes ``add_arguments(parser)`` and ``run(args) -> int`
 input ends with a one-line ``error: ...`` and exit code 2, never a traceback. Option
 values may be negative numbers or lists (``solostep walk --command -0.2,0,0``), here and
 in ``python -m train.<name>``.
+
+A command's results (tables, summaries, the paths it wrote) go to stdout; its notes and
+warnings are ``logging`` records of the project's loggers (``train.*``, ``agents.*``, …),
+written to stderr as plain lines, from INFO on (``--quiet``: from WARNING on).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import re
 import sys
+
+from .distributed import WorkerDied
 
 #: subcommand -> (module, one-line help)
 SUBCOMMANDS = {
@@ -20,6 +27,42 @@ SUBCOMMANDS = {
     "evaluate": ("train.evaluate", "evaluate footstep policies on the seeded suites"),
     "train": ("train.train", "train policies (bc, dagger, ppo, residual-ppo)"),
 }
+
+
+#: the loggers of the project's packages, whose records a command writes to stderr
+LOGGERS = ("train", "agents", "envs", "mpc")
+
+
+class StderrHandler(logging.Handler):
+    """Records as plain ``message`` lines on the *current* ``sys.stderr`` (tests and callers
+    may swap it); above an open tqdm progress bar, the line is written through ``tqdm.write``
+    so that the bar is redrawn below it instead of torn."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.setFormatter(logging.Formatter("%(message)s"))
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            line = self.format(record)
+            tqdm = sys.modules.get("tqdm")   # only if a bar may be open: never imported for this
+            if tqdm is not None:
+                tqdm.tqdm.write(line, file=sys.stderr)
+            else:
+                sys.stderr.write(line + "\n")
+            sys.stderr.flush()
+        except Exception:  # noqa: BLE001 - logging's contract: report, never raise
+            self.handleError(record)
+
+
+def configure_logging(quiet: bool = False) -> None:
+    """One :class:`StderrHandler` on each of :data:`LOGGERS`, from INFO on (``quiet``: from
+    WARNING on); calling it again only sets the level."""
+    for name in LOGGERS:
+        log = logging.getLogger(name)
+        log.setLevel(logging.WARNING if quiet else logging.INFO)
+        if not any(isinstance(h, StderrHandler) for h in log.handlers):
+            log.addHandler(StderrHandler())
 
 
 #: a value argparse would take for an option: ``-0.3,0,0``, ``-1e-3``, ``-.5``, ``-inf``
@@ -97,8 +140,7 @@ def run_module(module: str, argv: list[str] | None = None) -> int:
 def _run(prog: str, mod, args: argparse.Namespace) -> int:
     """Run a subcommand; bad input → one line on stderr and exit code 2; a worker lost for
     good (a Ray node gone, :class:`train.distributed.WorkerDied`) → one line and exit code 1."""
-    from .distributed import WorkerDied
-
+    configure_logging(quiet=bool(getattr(args, "quiet", False)))
     try:
         return int(mod.run(args) or 0)
     except (ValueError, FileNotFoundError) as exc:

@@ -11,9 +11,18 @@ others are appended with ``update_dataset_from_buffer``), so Ctrl-C, SIGTERM (bo
 message, exit code 130) or a crash keeps every finished episode. A Ctrl-C or SIGTERM
 during a write waits for its end; a kill inside a write (SIGKILL, power cut) can leave a
 half-written episode, which ``--resume`` drops first (its seed is collected again), also
-setting the counts from the episodes on disk. Episode seeds: the lowest seeds ``>= --seed``
-not yet in the dataset (``--resume`` continues a dataset with new seeds; without it an
-existing dataset is an error). ``--backend ray`` runs the episodes as Ray tasks
+setting the counts from the episodes on disk.
+
+Episode seeds come from the training stream (:mod:`train.seeds`), which no evaluation meets:
+``--seed S`` resets episode ``k`` with ``training_seed(S + k) = 2**32 + S + k``, and the
+dataset records that reset seed (each episode's ``seed``). ``--resume`` continues a dataset
+with new episodes in the same space: the lowest ``training_seed(S + k)``, ``k >= 0``, not yet
+in the dataset (without ``--resume`` an existing dataset is an error). Each episode is a
+function of its seed alone, whichever worker ran it.
+
+``--num-workers N`` runs the episodes in N worker processes
+(:func:`train.distributed.map_local`; a worker that dies ends the collection with exit code
+1, the finished episodes kept). ``--backend ray`` runs them as Ray tasks
 (:mod:`train.distributed`), the same episode function per seed, written as they finish with
 the same interruption and ``--resume`` behaviour; a task whose Ray worker or node dies is run
 again.
@@ -49,18 +58,31 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import getpass
+import json
+import logging
 import os
+import re
 import sys
 import time
+import warnings
+from dataclasses import asdict
+from datetime import datetime, timezone
+from functools import partial
 
+import h5py
 import numpy as np
 
 from .checks import check_episodes, check_folder, check_seeds
-from .distributed import WorkerDied, add_backend_args, backend_from_args, session
-from .interrupts import STOP_SIGNALS, last_stop_signal, signals_held, stop_signals_interrupt
+from .cli import run_module
+from .distributed import WorkerDied, add_backend_args, backend_from_args, map_episodes, session, worker_state
+from .interrupts import last_stop_signal, signals_held, stop_signals_interrupt
 from .jsonio import to_jsonable
 from .provenance import code_permalink, git, host, package_version, requirements
-from .suites import SUITES, make_env, parse_env_kwargs
+from .seeds import training_seed
+from .suites import SUITES, make_env, make_expert_env, parse_env_kwargs, suite_kwargs
+
+logger = logging.getLogger(__name__)
 
 ENV_ID = "envs:Solo12Footstep-v0"
 INFO_KEYS = {  # key -> (shape, dtype, fill of the final entry)
@@ -118,134 +140,28 @@ def to_buffer(ep: dict):
                          truncations=list(ep["truncations"]), infos=ep["infos"])
 
 
-_WORKER: dict = {}
-
-
-def _init(env_kwargs: dict, worker: bool = True) -> None:
-    import signal
-
-    if worker:
-        # The parent handles Ctrl-C (the terminal sends it to the whole group) and SIGTERM;
-        # a worker dies quietly of a SIGTERM sent to it. Both were blocked across the fork
-        # (see _worker_results) so that neither reaches the parent's handlers here.
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
-        if hasattr(signal, "pthread_sigmask"):
-            signal.pthread_sigmask(signal.SIG_UNBLOCK, set(STOP_SIGNALS))
-    from agents import MPCExpert
-
-    _WORKER["env"] = env = make_env(env_kwargs)
-    _WORKER["expert"] = MPCExpert(env)
-
-
-def _episode(seed: int) -> dict:
-    """Episode ``seed`` with this process's env and expert: what every backend runs."""
-    return expert_episode(_WORKER["env"], _WORKER["expert"], seed)
-
-
 def collect_episode(env_kwargs: dict, seed: int) -> dict:
-    """Episode ``seed`` in this process (a Ray task of ``--backend ray``): the env and the
-    expert are built at the first task of these kwargs and kept for the next ones."""
-    if _WORKER.get("env_kwargs") != env_kwargs:
-        if _WORKER.get("env") is not None:
-            _WORKER["env"].close()
-        _init(env_kwargs, worker=False)
-        _WORKER["env_kwargs"] = env_kwargs
-    return _episode(seed)
+    """Episode of reset seed ``seed`` in this process, what every backend runs: the env and
+    the expert are built at the first episode of these kwargs in a process and kept for the
+    next ones."""
+    rollout = worker_state(("expert", env_kwargs), partial(make_expert_env, env_kwargs))
+    return expert_episode(rollout.env, rollout.expert, seed)
 
 
-def _ray_results(env_kwargs: dict, seeds: list, max_in_flight: int | None):
-    """Episodes of ``seeds`` as Ray tasks, as they finish; closing it cancels the rest."""
-    from functools import partial
-
-    from .distributed import map_episodes
-
-    episodes = map_episodes(partial(collect_episode, env_kwargs), seeds, progress=False,
-                            max_in_flight=max_in_flight)
-    try:
-        for _, ep in episodes:
-            yield ep
-    finally:
-        episodes.close()
-
-
-def _worker_main(env_kwargs: dict, tasks, results, parent: int) -> None:
-    """A worker process: episodes for the seeds of ``tasks`` until ``None`` (or an orphan)."""
-    import traceback
-
-    seed = None
-    try:
-        _init(env_kwargs)
-        while True:
-            seed = tasks.get()
-            if seed is None:
-                return                      # at exit the queue's thread sends what is left
-            if os.getppid() != parent:      # an orphan: nobody reads the results
-                results.cancel_join_thread()
-                return
-            results.put(("episode", _episode(seed)))
-    except Exception:
-        results.put(("error", seed, traceback.format_exc()))
-
-
-def _worker_results(env_kwargs: dict, seeds: list, n: int):
-    """Episodes of ``seeds`` from ``n`` worker processes, as they finish.
-
-    Its own small pool rather than ``multiprocessing.Pool``: a worker killed while it held
-    one of the Pool's queue locks (a SIGTERM sent to the process group) makes
-    ``Pool.terminate`` wait forever. Here the parent never waits on a worker's lock: closing
-    the generator (an interrupt, the end) kills the workers that are left.
-    """
-    import multiprocessing as mp
-    import queue
-    import signal
-
-    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-    tasks, results = ctx.Queue(), ctx.Queue()
-    for s in seeds:
-        tasks.put(int(s))
-    for _ in range(n):
-        tasks.put(None)
-    tasks.cancel_join_thread()
-    stop = set(STOP_SIGNALS)
-    masked = hasattr(signal, "pthread_sigmask")
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, stop) if masked else None
-    procs = []
-    try:
-        for _ in range(n):
-            procs.append(ctx.Process(target=_worker_main, args=(env_kwargs, tasks, results, os.getpid()),
-                                     daemon=True))
-            procs[-1].start()
-    finally:
-        if masked:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old)
-    try:
-        for _ in seeds:
-            while True:
-                try:
-                    msg = results.get(timeout=0.5)
-                    break
-                except queue.Empty:
-                    codes = [p.exitcode for p in procs]
-                    dead = [c for c in codes if c not in (None, 0)]
-                    if dead:
-                        how = f"signal {-dead[0]}" if dead[0] < 0 else f"exit code {dead[0]}"
-                        raise WorkerDied(f"a worker process ended ({how})") from None
-                    if None not in codes:
-                        raise WorkerDied("the worker processes ended before every episode came back") from None
-            if msg[0] == "error":
-                raise RuntimeError(f"worker failed on seed {msg[1]}:\n{msg[2]}")
-            yield msg[1]
-    finally:
-        for p in procs:
-            if p.exitcode is None:
-                p.kill()
-        for p in procs:
-            p.join()
-        results.cancel_join_thread()
+def collection_seeds(first: int, episodes: int, used: set) -> list[int]:
+    """The reset seeds of a collection: ``training_seed(first + k)`` for ``k = 0, 1, …``, the
+    ``episodes`` lowest not in ``used`` (the dataset's reset seeds)."""
+    seeds, index = [], int(first)
+    while len(seeds) < episodes:
+        seed = training_seed(index)
+        if seed not in used:
+            seeds.append(seed)
+        index += 1
+    return seeds
 
 
 def existing_seeds(dataset) -> set:
+    """The reset seeds of a dataset's episodes."""
     seeds = set()
     for meta in dataset.storage.get_episode_metadata(range(dataset.storage.total_episodes)):
         if meta.get("seed") is not None:
@@ -256,7 +172,9 @@ def existing_seeds(dataset) -> set:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dataset-id", required=True, help="Minari dataset id, e.g. solostep/flat-mpc-v0")
     parser.add_argument("--episodes", type=int, default=10, help="episodes to collect (default 10)")
-    parser.add_argument("--seed", type=int, default=0, help="lowest episode seed (default 0)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="first episode index S (default 0): episode k resets with the training seed "
+                             "2**32 + S + k (train.seeds)")
     parser.add_argument("--suite", default="flat", metavar="SUITE",
                         help=f"scenario suite of train/suites.py: {', '.join(SUITES)} (default flat)")
     parser.add_argument("--env-kwargs", default=None, metavar="JSON", help="env kwargs overriding the suite's")
@@ -276,8 +194,6 @@ ALGORITHM_NAME = "MPCExpert (footstep-optimising MPC)"
 
 
 def expert_parameters(expert) -> dict:
-    from dataclasses import asdict
-
     iterations = expert.max_iterations
     return to_jsonable({
         "class": f"{type(expert).__module__}.{type(expert).__name__}",
@@ -293,9 +209,6 @@ def expert_parameters(expert) -> dict:
 
 def dataset_metadata(args, env, expert) -> tuple[dict, dict]:
     """Minari's standard metadata fields and this package's own ``solostep`` entry."""
-    import getpass
-    import json
-
     version = package_version()
     kwargs = _norm(env.spec.kwargs)
     author = args.author or git("config", "user.name") or getpass.getuser()
@@ -320,11 +233,10 @@ def dataset_metadata(args, env, expert) -> tuple[dict, dict]:
 
 
 def collection_entry(args, seeds) -> dict:
-    from datetime import datetime, timezone
-
     return {"started": datetime.now(timezone.utc).isoformat(timespec="seconds"),
             "solostep": package_version(), "code_permalink": code_permalink(),
-            "requirements": requirements(), "first_seed": int(args.seed), "episodes_asked": len(seeds),
+            "requirements": requirements(), "first_seed": int(args.seed),
+            "first_reset_seed": training_seed(args.seed), "episodes_asked": len(seeds),
             "backend": getattr(args, "backend", "local") or "local", "host": dict(host())}
 
 
@@ -351,8 +263,6 @@ EPISODE_KEYS = ("observations", "actions", "rewards", "terminations", "truncatio
 
 def _episode_complete(group) -> bool:
     """Every array of :func:`expert_episode` written, with consistent lengths."""
-    import h5py
-
     if not all(k in group for k in EPISODE_KEYS) or "total_steps" not in group.attrs:
         return False
     n = int(group.attrs["total_steps"])
@@ -373,11 +283,6 @@ def repair_dataset(dataset_id: str, path: str) -> list[str]:
     again), the rest renumbered ``0..n-1`` and the counts set from the groups. Returns
     one note per change; a dataset that cannot be read at all → ``ValueError``.
     """
-    import json
-    import re
-
-    import h5py
-
     data = os.path.join(path, "data")
     meta_path, h5_path = os.path.join(data, "metadata.json"), os.path.join(data, "main_data.hdf5")
     delete = f"delete {path} and collect again"
@@ -433,9 +338,7 @@ def _collect(args: argparse.Namespace) -> int:
     import minari
     from minari.storage.datasets_root_dir import get_dataset_path
 
-    from agents import MPCExpert
-
-    from .suites import suite_kwargs
+    from agents import MPCExpert   # agents loads torch (its BC student)
 
     env_kwargs = suite_kwargs(args.suite, parse_env_kwargs(args.env_kwargs))
     backend, address = backend_from_args(args)   # also checks --num-workers
@@ -462,19 +365,14 @@ def _collect_into(args: argparse.Namespace, env_kwargs: dict, env, standard: dic
     if os.path.exists(path):   # with --resume (checked by _collect)
         with signals_held():
             for note in repair_dataset(args.dataset_id, path):
-                print(f"dataset {args.dataset_id}: {note}", flush=True)
+                logger.warning(f"dataset {args.dataset_id}: {note}")
         dataset = minari.load_dataset(args.dataset_id)
         stored = dataset.spec.env_spec.kwargs if dataset.spec.env_spec is not None else {}
         want = env.spec.kwargs
         if _norm(stored) != _norm(want):
             raise ValueError(f"--resume: dataset {args.dataset_id!r} was collected with env kwargs "
                              f"{_norm(stored)}, not {_norm(want)}")
-    used = existing_seeds(dataset) if dataset is not None else set()
-    seeds, s = [], args.seed
-    while len(seeds) < args.episodes:
-        if s not in used:
-            seeds.append(s)
-        s += 1
+    seeds = collection_seeds(args.seed, args.episodes, existing_seeds(dataset) if dataset is not None else set())
     collection = collection_entry(args, seeds)
     if dataset is not None:
         with signals_held():
@@ -482,8 +380,6 @@ def _collect_into(args: argparse.Namespace, env_kwargs: dict, env, standard: dic
 
     def write(ep: dict):
         nonlocal dataset
-        import warnings
-
         buf = [to_buffer(ep)]
         if dataset is None:
             with warnings.catch_warnings():
@@ -502,26 +398,19 @@ def _collect_into(args: argparse.Namespace, env_kwargs: dict, env, standard: dic
     written, falls = 0, 0
     bar = tqdm(total=len(seeds), desc=f"collect {args.dataset_id}", unit="ep", disable=args.quiet, file=sys.stderr)
     t0 = time.perf_counter()
-    results = None
-    workers = 1 if args.num_workers is None else args.num_workers
     try:
         with contextlib.ExitStack() as stack:
-            if backend == "ray":
-                results = _ray_results(env_kwargs, seeds, args.num_workers)
-            elif workers <= 1:
-                _init(env_kwargs, worker=False)
-                results = (_episode(s) for s in seeds)
-            else:
-                results = _worker_results(env_kwargs, seeds, min(workers, len(seeds)))
+            results = map_episodes(partial(collect_episode, env_kwargs), seeds, backend=backend,
+                                   num_workers=args.num_workers, progress=False)
             stack.callback(results.close)   # ends the workers (or cancels the tasks) left
-            for ep in results:
+            for _, ep in results:
                 with signals_held():   # an episode is written whole, and counted, or not at all
                     write(ep)
                     written += 1
                     falls += int(ep["terminations"][-1])
                     bar.update(1)
-                    print(f"episode {written} written (seed {ep['seed']}, {len(ep['actions'])} decisions"
-                          f"{', fell' if ep['terminations'][-1] else ''})", flush=True)
+                    logger.info(f"episode {written} written (seed {ep['seed']}, {len(ep['actions'])} decisions"
+                                f"{', fell' if ep['terminations'][-1] else ''})")
     except (KeyboardInterrupt, WorkerDied) as exc:
         bar.close()
         total = dataset.total_episodes if dataset is not None else 0
@@ -566,7 +455,6 @@ def _norm(kwargs: dict) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .cli import run_module
     return run_module("train.collect", argv)
 
 

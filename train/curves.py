@@ -22,6 +22,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from .stats import wilson
 
@@ -65,8 +66,6 @@ def training_returns(run: Path):
     files = sorted((run / "tb").rglob("events.out.tfevents.*")) if (run / "tb").is_dir() else []
     if not files:
         return None
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-
     points = {}
     for f in files:
         acc = EventAccumulator(str(f), size_guidance={"scalars": 0})

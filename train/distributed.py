@@ -1,44 +1,59 @@
-"""The Ray backend of the ``solostep`` tools: ``--backend ray`` runs episodes as Ray tasks
-(``evaluate``, ``collect``, the DAgger labelling of ``train dagger``) and PPO's envs as Ray
-actors (``train ppo|residual-ppo``), on a cluster or on a Ray instance started in-process.
+"""How the ``solostep`` tools run many episodes: this machine's worker processes
+(``--backend local``, the default) or Ray tasks and actors (``--backend ray``) on a cluster
+or on a Ray instance started in-process. ``evaluate``, ``collect`` and the DAgger labelling
+of ``train dagger`` run their episodes through :func:`map_episodes`; ``train
+ppo|residual-ppo`` runs its envs as Ray actors (:class:`RayVecEnv`).
 
-Everything that touches Ray is here; ``import ray`` happens only when a command asks for it,
-so the default ``--backend local`` (the tools' own worker processes) needs no cluster.
+``import ray`` happens only when a command asks for Ray, so the default backend needs no
+cluster.
 
-- :func:`add_backend_args` / :func:`backend_from_args`: ``--backend {local,ray}`` and
-  ``--ray-address`` (else the ``RAY_ADDRESS`` variable, else a local instance);
+- :func:`add_backend_args` / :func:`backend_from_args`: ``--backend {local,ray}``,
+  ``--ray-address`` (else the ``RAY_ADDRESS`` variable, else a local instance) and
+  ``--num-workers``;
 - :func:`session`: connect (:func:`connect`: an unreachable address is one ``ValueError``
   line within :data:`CONNECT_TIMEOUT_S`), and disconnect at the end;
-- :func:`map_episodes`: ``episode(item)`` for every item as Ray tasks, yielded as they finish,
-  with a progress bar; a task whose worker or node dies is run again (``max_retries``), a
-  task that keeps failing or a cluster left without CPUs raises :class:`WorkerDied`;
+- :func:`map_episodes`: ``episode(item)`` for every item, yielded as they finish, with a
+  progress bar, on either backend: :func:`map_local` (a ``ProcessPoolExecutor``, or this
+  process for one worker) or Ray tasks (a task whose worker or node dies is run again,
+  ``max_retries``). A worker lost for good, or a cluster left without CPUs, raises
+  :class:`WorkerDied`;
+- :func:`worker_state`: what an episode function keeps in its process between episodes (its
+  env and policy), one holder per process whichever backend started it;
 - :class:`RayVecEnv`: SB3's ``SubprocVecEnv`` with one Ray actor per env instead of one
   process: the same commands, the same auto-reset, so the same rollouts for the same seeds.
 
 Determinism: an episode is a function of its seed alone (every episode function resets its
-env with the episode's seed and re-seeds whatever else draws), so which worker or node ran
-it, and in which order, does not change its result.
+env with the episode's seed and re-seeds whatever else draws, and runs torch on one thread),
+so which worker, process or node ran it, and in which order, does not change its result.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import logging
+import multiprocessing
 import os
+import queue
 import signal
 import socket
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+import warnings
+from collections.abc import Callable, Hashable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
 
 from .checks import check_choice, check_number
+from .interrupts import STOP_SIGNALS
 
 __all__ = ["BACKENDS", "RayVecEnv", "WorkerDied", "add_backend_args", "backend_from_args", "connect",
-           "map_episodes", "probe", "session"]
+           "map_episodes", "map_local", "probe", "release_worker_state", "session", "worker_state"]
 
 BACKENDS = ("local", "ray")
 #: seconds an unreachable ``--ray-address`` may take before its one-line error
@@ -158,8 +173,6 @@ def connect(address: str | None = None, *, num_cpus: int | None = None,
     The caller's SIGINT / SIGTERM handlers are kept: ``ray.init`` installs its own, and
     ``collect`` and ``train ppo`` need theirs to save what they have on Ctrl-C or SIGTERM.
     """
-    import logging
-
     import ray
 
     if ray.is_initialized():
@@ -235,7 +248,186 @@ def _require_connection() -> None:
         raise RuntimeError("the Ray backend is used outside a train.distributed.session()")
 
 
-# ============================================================================ episodes as tasks
+# ============================================================================ worker state
+#: this process's state of an episode function (an env, a policy): ``{"key": …, "state": …}``,
+#: and ``"episode"``, the function of the pool this process serves (:func:`map_local`)
+_WORKER: dict[str, Any] = {}
+
+
+def worker_state(key: Hashable, build: Callable[[], Any]) -> Any:
+    """This process's state for ``key``: ``build()`` at the first call with that key, kept
+    for the next calls (worker processes and Ray workers run many episodes); a call with
+    another key closes the old state (its ``close()``, if it has one) and builds anew.
+
+    Torch, where loaded, runs on one thread, so that an episode's numbers do not depend on
+    the process that ran it (nor compete with its sibling workers for the cores).
+
+    :param key: what the state is a function of (compared with ``==``: a dict of kwargs will do).
+    :param build: makes the state; runs in the process that runs the episodes.
+    """
+    if "state" in _WORKER and _WORKER["key"] == key:
+        return _WORKER["state"]
+    release_worker_state()
+    state = build()
+    torch = sys.modules.get("torch")   # never imported for this: policies that need it have loaded it
+    if torch is not None:
+        torch.set_num_threads(1)
+    _WORKER.update(key=key, state=state)
+    return state
+
+
+def release_worker_state() -> None:
+    """Close and forget this process's :func:`worker_state` (nothing if there is none)."""
+    state = _WORKER.pop("state", None)
+    _WORKER.pop("key", None)
+    close = getattr(state, "close", None)
+    if callable(close):
+        close()
+
+
+# ============================================================================ episodes in local processes
+def _pool_init(episode: Callable[[Any], Any]) -> None:
+    """A pool worker's start: the parent handles Ctrl-C (the terminal sends it to the whole
+    process group) and SIGTERM; a worker ignores SIGINT and dies quietly of a SIGTERM sent to it.
+
+    The stop signals were blocked across the fork (:func:`map_local`), so that none ran the
+    parent's handlers in this process before these lines."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, set(STOP_SIGNALS))
+    _WORKER["episode"] = episode
+
+
+def _pool_call(item):
+    """A pool worker's task: the pool's episode function (sent once, by the initializer) on ``item``."""
+    return _WORKER["episode"](item)
+
+
+@contextlib.contextmanager
+def _stop_signals_blocked() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM in this thread while worker processes are forked (they start
+    with the mask; :func:`_pool_init` lifts it once their own handlers are set)."""
+    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, set(STOP_SIGNALS))
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def _task_error(item, exc: BaseException) -> RuntimeError:
+    return RuntimeError(f"episode {item!r} failed: {type(exc).__name__}: {_first_line(exc)}")
+
+
+def map_local(episode: Callable[[Any], Any], items: Sequence, *, num_workers: int | None = 1,
+              desc: str = "", progress: bool = True) -> Iterator[tuple[int, Any]]:
+    """``(index, episode(items[index]))`` for every item, run by ``num_workers`` processes of
+    this machine, yielded as they finish, each index exactly once.
+
+    With ``num_workers`` 1 (or ``None``) the episodes run in this process, in order, and an
+    exception raised by ``episode`` propagates as it is. Otherwise a
+    ``concurrent.futures.ProcessPoolExecutor`` (forked where the platform can) of at most
+    ``len(items)`` processes runs them; ``episode`` (a module-level function or a
+    ``functools.partial`` of one) reaches each process once, through its initializer.
+
+    :raises WorkerDied: a worker process ended abruptly (killed, out of memory); the results
+        that came back before are yielded first.
+    :raises RuntimeError: ``episode`` raised in a worker (its item and first line; the cause chained).
+
+    Closing the generator (an interrupt, an error, the end) cancels the episodes not started
+    and kills the worker processes at once, without waiting for the running episodes.
+    """
+    from tqdm import tqdm
+
+    items = list(items)
+    workers = min(1 if num_workers is None else int(num_workers), len(items))
+    if workers <= 1:
+        with tqdm(total=len(items), desc=desc, unit="ep", disable=not progress, file=sys.stderr) as bar:
+            for index, item in enumerate(items):
+                result = episode(item)
+                bar.update(1)
+                yield index, result
+        return
+    ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
+    before = set(multiprocessing.active_children())
+    pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_pool_init, initargs=(episode,))
+    finished: queue.SimpleQueue = queue.SimpleQueue()   # (index, future), put by the pool's thread
+    bar = None
+    try:
+        with _stop_signals_blocked():   # the processes are forked during the submits
+            for index, item in enumerate(items):
+                future = pool.submit(_pool_call, item)
+                future.add_done_callback(lambda f, i=index: finished.put((i, f)))
+        # the bar after the fork: its monitor thread is not copied into the workers
+        bar = tqdm(total=len(items), desc=desc, unit="ep", disable=not progress, file=sys.stderr)
+        for _ in items:
+            # a short wait on a queue (never on the futures' locks), so that Ctrl-C and
+            # SIGTERM handlers run at once and leave nothing of the pool's locked
+            while True:
+                try:
+                    index, future = finished.get(timeout=0.5)
+                    break
+                except queue.Empty:
+                    continue
+            exc = future.exception()
+            if isinstance(exc, BrokenProcessPool):
+                raise WorkerDied(f"a worker process ended abruptly: episode {items[index]!r} did not come "
+                                 f"back") from None
+            if exc is not None:
+                raise _task_error(items[index], exc) from exc
+            bar.update(1)
+            yield index, future.result()
+    finally:
+        if bar is not None:
+            bar.close()
+        pool.shutdown(wait=False, cancel_futures=True)
+        processes = [p for p in multiprocessing.active_children() if p not in before]
+        for process in processes:   # not waiting for the running episodes: killed
+            if process.exitcode is None:
+                process.kill()
+        for process in processes:
+            process.join()
+
+
+# ============================================================================ either backend
+def map_episodes(episode: Callable[[Any], Any], items: Sequence, *, backend: str = "local",
+                 num_workers: int | None = None, desc: str = "", progress: bool = True,
+                 max_retries: int = MAX_RETRIES, nodes: dict[int, str] | None = None,
+                 no_cpu_timeout_s: float = NO_CPU_TIMEOUT_S) -> Iterator[tuple[int, Any]]:
+    """``(index, episode(items[index]))`` for every item, yielded as they finish, each index
+    exactly once, with a progress bar (stderr) unless ``progress`` is false.
+
+    ``episode`` must be picklable by reference (a module-level function, or a
+    ``functools.partial`` of one): it is sent once to each worker process or to the cluster
+    (``ray.put``), whose processes keep what it caches (:func:`worker_state`) for the next items.
+
+    :param backend: ``"local"``: :func:`map_local`, ``num_workers`` processes (``None``: 1,
+        this process); ``"ray"``: Ray tasks inside a :func:`session`, one CPU each, spread
+        over the nodes, ``num_workers`` of them submitted at once (``None``: all; Ray runs
+        as many as the cluster has CPUs).
+    :param max_retries: Ray: runs again of a task whose worker process or node died (Ray's
+        ``max_retries``); an exception raised by ``episode`` is not retried.
+    :param nodes: Ray: filled with ``{index: node id}`` of the node each result came from.
+    :param no_cpu_timeout_s: Ray: pending tasks with no CPU in the whole cluster for this long
+        (every worker node gone) raise :class:`WorkerDied` instead of waiting forever.
+    :raises WorkerDied: a worker lost (a local process ended abruptly; a Ray task lost beyond
+        its retries, or no CPU left).
+    :raises RuntimeError: ``episode`` raised in a worker (its item and first line; the cause
+        chained); in this process (local, one worker) its own exception.
+
+    Closing the generator (an interrupt, an error) cancels the episodes still pending.
+    """
+    check_choice("backend", backend, BACKENDS)
+    if backend == "local":
+        return map_local(episode, items, num_workers=num_workers, desc=desc, progress=progress)
+    return _map_ray(episode, list(items), desc=desc, progress=progress, max_in_flight=num_workers,
+                    max_retries=max_retries, nodes=nodes, no_cpu_timeout_s=no_cpu_timeout_s)
+
+
+# ============================================================================ episodes as Ray tasks
 def _call(episode: Callable, item) -> tuple[str, Any]:
     """The Ray task: ``episode(item)`` and the node it ran on."""
     import ray
@@ -259,34 +451,14 @@ def _first_line(exc: BaseException) -> str:
     return lines[0].strip() if lines else type(exc).__name__
 
 
-def map_episodes(episode: Callable[[Any], Any], items: Sequence, *, desc: str = "", progress: bool = True,
-                 max_in_flight: int | None = None, max_retries: int = MAX_RETRIES,
-                 nodes: dict[int, str] | None = None,
-                 no_cpu_timeout_s: float = NO_CPU_TIMEOUT_S) -> Iterator[tuple[int, Any]]:
-    """``(index, episode(items[index]))`` for every item, run as Ray tasks (one CPU each,
-    spread over the nodes), yielded as they finish, each index exactly once.
-
-    ``episode`` must be picklable by reference (a module-level function, or a
-    ``functools.partial`` of one): it is sent once (``ray.put``) and run in the cluster's
-    worker processes, which keep what it caches (an env, a policy) for the next tasks.
-
-    :param max_in_flight: tasks submitted at once (``None``: all; Ray runs as many as the
-        cluster has CPUs).
-    :param max_retries: runs again of a task whose worker process or node died (Ray's
-        ``max_retries``); an exception raised by ``episode`` is not retried.
-    :param nodes: filled with ``{index: node id}`` of the node each result came from.
-    :param no_cpu_timeout_s: pending tasks with no CPU in the whole cluster for this long
-        (every worker node gone) raise :class:`WorkerDied` instead of waiting forever.
-    :raises WorkerDied: a task lost beyond its retries, or no CPU left.
-    :raises RuntimeError: ``episode`` raised (its item and first line; the cause chained).
-
-    Closing the generator (an interrupt, an error) cancels the tasks still pending.
-    """
+def _map_ray(episode: Callable[[Any], Any], items: list, *, desc: str, progress: bool,
+             max_in_flight: int | None, max_retries: int, nodes: dict[int, str] | None,
+             no_cpu_timeout_s: float) -> Iterator[tuple[int, Any]]:
+    """:func:`map_episodes` on Ray: one task (one CPU) per item, spread over the nodes."""
     import ray
     from tqdm import tqdm
 
     _require_connection()
-    items = list(items)
     remote = _remote_call().options(max_retries=int(max_retries), scheduling_strategy="SPREAD")
     fn_ref = ray.put(episode)
     limit = len(items) if max_in_flight is None else max(1, int(max_in_flight))
@@ -316,8 +488,7 @@ def map_episodes(episode: Callable[[Any], Any], items: Sequence, *, desc: str = 
                     node, result = ray.get(ref)
                 except ray.exceptions.RayTaskError as exc:
                     cause = exc.cause if isinstance(exc.cause, BaseException) else exc
-                    raise RuntimeError(f"episode {items[index]!r} failed: {type(cause).__name__}: "
-                                       f"{_first_line(cause)}") from cause
+                    raise _task_error(items[index], cause) from cause
                 except ray.exceptions.RayError as exc:
                     raise WorkerDied(f"episode {items[index]!r} lost: its worker or node died at each of its "
                                      f"{max_retries + 1} tries ({type(exc).__name__}: {_first_line(exc)})") from None
@@ -393,8 +564,6 @@ class _EnvWorker:
 
 def _stack_obs(obs: Sequence, space):
     """Observations of the envs stacked along a first axis (Dict / Tuple spaces per key)."""
-    from gymnasium import spaces
-
     if isinstance(space, spaces.Dict):
         return {k: np.stack([o[k] for o in obs]) for k in space.spaces}
     if isinstance(space, spaces.Tuple):
@@ -512,7 +681,6 @@ def _ray_vec_env_cls():
 
         def get_images(self):
             if self.render_mode != "rgb_array":
-                import warnings
                 warnings.warn(f"The render mode is {self.render_mode}, but this method assumes it is `rgb_array` "
                               f"to obtain images.")
                 return [None for _ in self.actors]

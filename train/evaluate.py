@@ -19,16 +19,20 @@ evaluate as ``residual``; the residual base and scale used are printed and recor
 simulated second, between decisions too.
 
 Episode ``j`` of every policy uses seed ``--seed + j``, so all policies meet identical
-scenarios (commands, pushes, friction, mass: ``info["scenario"]``). Success = the episode
-reaches its time limit (``episode_seconds``) without a fall. ``--backend ray`` runs the
+scenarios (commands, pushes, friction, mass: ``info["scenario"]``). The seeds lie in
+``[0, 2**32 − 1]``: the seeds above are the training stream of ``collect``, ``train dagger``
+and ``train ppo`` (:mod:`train.seeds`), which an evaluation never meets. Success = the episode
+reaches its time limit (``episode_seconds``) without a fall. ``--num-workers N`` runs the
+episodes in N worker processes (:func:`train.distributed.map_local`). ``--backend ray`` runs the
 episodes as Ray tasks (:mod:`train.distributed`; ``--ray-address``, else ``RAY_ADDRESS``,
 else a Ray instance started here), each a function of its seed: ``results.json`` is the
 local one, wall times aside. On a cluster of several machines, ``--checkpoint`` must be
 readable at the same path on every node.
 
 Every finished episode is appended at once to ``<out>/episodes.partial.jsonl`` (removed
-when ``results.json`` is written), so an interrupted evaluation loses only the episodes that
-were running: ``--resume`` takes over the recorded episodes of the same policy, suite, env
+when ``results.json`` is written), so an interrupted evaluation (Ctrl-C, or SIGTERM, which
+stops it the same way: exit code 130, never inside the write of a record) loses only the
+episodes that were running: ``--resume`` takes over the recorded episodes of the same policy, suite, env
 kwargs and checkpoint and runs the other seeds (each episode depends on its seed alone, so
 the result is that of an uninterrupted run, wall times aside). ``results.json`` also records
 its ``"provenance"``: the code (commit), the installed packages and the host (CPU model, torch's
@@ -56,23 +60,37 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import logging
 import math
 import os
 import sys
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
+from typing import Any
 
+import imageio.v2 as imageio
 import numpy as np
+import pybullet
 
 from envs.kinematics import yaw_from_quat
 from mpc.references import rotate_xy
 
-from .checks import check_choice, check_episodes, check_folder, check_number, check_seeds
-from .distributed import add_backend_args, backend_from_args, session
+from .checkpoints import (RESIDUAL_BASES, build_actor_critic, find_residual_meta, find_run_config, find_vecnormalize,
+                          infer_kind, load_vecnormalize, read_residual_meta, read_sb3_zip)
+from .checks import MAX_SEED, check_choice, check_episodes, check_folder, check_number, check_seeds
+from .cli import run_module
+from .distributed import add_backend_args, backend_from_args, map_episodes, session, worker_state
+from .interrupts import signals_held, stop_signals_interrupt
 from .jsonio import json_default
 from .provenance import provenance
+from .seeds import is_training_seed
 from .stats import wilson
 from .suites import SUITES, make_env, parse_env_kwargs, resolve_suites, suite_kwargs
+
+logger = logging.getLogger(__name__)
 
 POLICIES = ("heuristic", "heuristic-snap", "scan-snap", "mpc", "bc", "dagger", "ppo", "residual", "random", "zero", "nominal")
 METRICS = ("success_rate", "mean_episode_s", "vel_rmse", "yaw_rmse", "cost_of_transport",
@@ -82,7 +100,6 @@ METRICS = ("success_rate", "mean_episode_s", "vel_rmse", "yaw_rmse", "cost_of_tr
 # ============================================================================ policies
 def _find_vecnormalize(zip_path: Path) -> Path | None:
     """The statistics file of a model zip (:func:`train.checkpoints.find_vecnormalize`)."""
-    from .checkpoints import find_vecnormalize
     return find_vecnormalize(zip_path)
 
 
@@ -103,8 +120,6 @@ class SB3Policy:
     """
 
     def __init__(self, path: Path, observation_space=None, action_space=None, trust: bool = False):
-        from .checkpoints import build_actor_critic, find_run_config, load_vecnormalize, read_sb3_zip
-
         path = Path(path)
         _, run_cfg = find_run_config(path)
         ppo_cfg = (run_cfg or {}).get("ppo")
@@ -140,7 +155,6 @@ def infer_policy(checkpoint: str) -> str:
     ``bc`` (``dagger`` per its ``config.json``); a ``.zip`` is ``residual`` when its run's
     ``config.json`` says ``residual-ppo`` or a ``residual.json`` is beside it or in the
     parent folder (``checkpoints/``, ``best/``), else ``ppo``."""
-    from .checkpoints import infer_kind
     return infer_kind(checkpoint)
 
 
@@ -164,8 +178,6 @@ def resolve_residual(checkpoint: str | None, base: str = "heuristic", scale: flo
         ``"command line"``.
     :raises ValueError: a bad ``residual.json`` (naming it and the allowed bases) or ``base``.
     """
-    from .checkpoints import RESIDUAL_BASES, find_residual_meta, read_residual_meta
-
     meta = find_residual_meta(checkpoint) if checkpoint else None
     if meta is not None:
         return {**read_residual_meta(meta), "source": str(meta)}
@@ -178,20 +190,19 @@ def build(name: str, env_kwargs: dict, checkpoint: str | None = None, seed: int 
           trust: bool = False):
     """``(env, policy)`` for policy ``name`` (the env is wrapped for ``residual``; its base
     and scale: :func:`resolve_residual`). ``trust`` allows checkpoints that need unpickling."""
-    from agents import BCPolicy, HeuristicPolicy, MPCExpert, RandomPolicy, ResidualWrapper, ZeroPolicy
+    # agents loads torch (its BC student): only when a policy is built
+    from agents import (BCPolicy, HeuristicPolicy, HeuristicSnapPolicy, MPCExpert, NominalPolicy, RandomPolicy,
+                        ResidualWrapper, ScanSnapPolicy, ZeroPolicy)
 
     env = make_env(env_kwargs, render_mode=render_mode)
     try:
         if name == "heuristic":
             return env, HeuristicPolicy(env)
         if name == "heuristic-snap":
-            from agents import HeuristicSnapPolicy
             return env, HeuristicSnapPolicy(env)
         if name == "scan-snap":
-            from agents import ScanSnapPolicy
             return env, ScanSnapPolicy(action_scale=env.unwrapped.action_scale)
         if name == "nominal":
-            from agents import NominalPolicy
             return env, NominalPolicy(env)
         if name == "mpc":
             return env, MPCExpert(env)
@@ -270,119 +281,60 @@ def run_episode(env, policy, seed: int, recorder: "VideoRecorder | None" = None)
     }
 
 
-_WORKER: dict = {}
+@dataclass
+class _Rollout:
+    """The env and policy of one spec in a process (its :func:`train.distributed.worker_state`)."""
+
+    env: Any
+    policy: Any
+
+    def close(self) -> None:
+        self.env.close()
 
 
-def _setup(spec: dict, episode=None) -> None:
-    """This process's env and policy for ``spec`` (kwargs of :func:`build`), one at a time."""
-    try:
-        import torch
-        torch.set_num_threads(1)
-    except ImportError:
-        pass
-    if _WORKER.get("env") is not None:
-        _WORKER["env"].close()
-    _WORKER.clear()
-    _WORKER["env"], _WORKER["policy"] = build(**spec)
-    _WORKER["expert_failures"] = 0
-    _WORKER["episode"] = episode or run_episode
-    _WORKER["key"] = (spec, episode)
-
-
-def _worker_init(spec: dict, episode=None) -> None:
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _setup(spec, episode)
-
-
-def _worker_episode(seed: int) -> dict:
-    """Episode ``seed`` with this process's env and policy: what every backend runs."""
-    pol = _WORKER["policy"]
-    if hasattr(pol, "seed_episode"):   # RandomPolicy: its draws depend on the seed, not on the episodes before
-        pol.seed_episode(seed)
-    before = getattr(pol, "failures", 0)
-    res = _WORKER["episode"](_WORKER["env"], pol, seed)
-    res["mpc_failures"] += getattr(pol, "failures", 0) - before
+def spec_episode(spec: dict, episode: Callable | None, seed: int) -> dict:
+    """Episode ``seed`` of ``spec`` (kwargs of :func:`build`), run by ``episode`` (default
+    :func:`run_episode`) in this process: what every backend runs. The env and policy are
+    built at the first episode of a spec in a process and kept for its next ones."""
+    rollout = worker_state(("evaluate", spec), lambda: _Rollout(*build(**spec)))
+    policy = rollout.policy
+    if hasattr(policy, "seed_episode"):   # RandomPolicy: its draws depend on the seed, not on the episodes before
+        policy.seed_episode(seed)
+    before = getattr(policy, "failures", 0)
+    res = (episode or run_episode)(rollout.env, policy, seed)
+    res["mpc_failures"] += getattr(policy, "failures", 0) - before
     return res
 
 
-def spec_episode(spec: dict, episode, seed: int) -> dict:
-    """Episode ``seed`` of ``spec`` in this process (a Ray task of ``--backend ray``): the env
-    and policy are built at the first task of a spec and kept for the next ones."""
-    if _WORKER.get("key") != (spec, episode):
-        _setup(spec, episode)
-    return _worker_episode(seed)
-
-
 def run_episodes(spec: dict, seeds: list, num_workers: int | None = 1, progress: bool = True, desc: str = "",
-                 episode=None, backend: str = "local", on_episode=None, done: dict | None = None) -> list:
+                 episode: Callable | None = None, backend: str = "local", on_episode: Callable | None = None,
+                 done: dict | None = None) -> list:
     """Episodes of ``spec`` (kwargs of :func:`build`) for ``seeds``, in order.
 
-    :param num_workers: ``backend="local"``: worker processes (``None``: 1); ``"ray"``:
-        episodes at once (``None``: as many as the cluster's CPUs run).
+    :param num_workers: ``backend="local"``: worker processes (``None``: 1, this process);
+        ``"ray"``: episodes at once (``None``: as many as the cluster's CPUs run).
     :param episode: ``episode(env, policy, seed) -> dict`` run per seed (a module-level
         function, so that worker processes can import it); default :func:`run_episode`. Its
         dict must have ``mpc_failures`` (expert failures are added to it).
     :param backend: ``"local"`` (this machine's processes) or ``"ray"`` (Ray tasks, inside a
-        :func:`train.distributed.session`); both run :func:`_worker_episode` per seed, so
-        the results are the same.
+        :func:`train.distributed.session`); both run :func:`spec_episode` per seed
+        (:func:`train.distributed.map_episodes`), so the results are the same.
     :param on_episode: called as ``on_episode(index, result)`` when each episode that runs
-        finishes (to save progress; the order of the calls is that of completion).
+        finishes (to save progress; ``index`` into the seeds that run, the calls in the
+        order of completion).
     :param done: ``{seed: result}`` of episodes already run (an interrupted run's records):
         taken as they are, and only the other seeds run (an episode depends on its seed
         alone, so the list equals that of running them all).
     """
-    if not done:
-        return _run_seeds(spec, seeds, num_workers, progress, desc, episode, backend, on_episode)
+    done = done or {}
     todo = [s for s in seeds if s not in done]
-    ran = dict(zip(todo, _run_seeds(spec, todo, num_workers, progress, desc, episode, backend, on_episode)
-                   if todo else []))
+    ran = {}
+    for index, res in map_episodes(partial(spec_episode, spec, episode), todo, backend=backend,
+                                   num_workers=num_workers, desc=desc, progress=progress):
+        ran[todo[index]] = res
+        if on_episode is not None:
+            on_episode(index, res)
     return [done[s] if s in done else ran[s] for s in seeds]
-
-
-def _run_seeds(spec: dict, seeds: list, num_workers, progress: bool, desc: str, episode, backend: str,
-               on_episode) -> list:
-    """:func:`run_episodes` of every seed in ``seeds``, on ``backend``."""
-    from tqdm import tqdm
-
-    if backend == "ray":
-        from functools import partial
-
-        from .distributed import map_episodes
-
-        out: list = [None] * len(seeds)
-        for i, res in map_episodes(partial(spec_episode, spec, episode), seeds, desc=desc, progress=progress,
-                                   max_in_flight=num_workers):
-            out[i] = res
-            if on_episode is not None:
-                on_episode(i, res)
-        return out
-    num_workers = 1 if num_workers is None else num_workers
-    bar = tqdm(total=len(seeds), desc=desc, unit="ep", disable=not progress, file=sys.stderr)
-    out = []
-    try:
-        if num_workers <= 1:
-            _worker_init(spec, episode)
-            import signal
-            signal.signal(signal.SIGINT, signal.default_int_handler)
-            for s in seeds:
-                out.append(_worker_episode(s))
-                if on_episode is not None:
-                    on_episode(len(out) - 1, out[-1])
-                bar.update(1)
-        else:
-            import multiprocessing as mp
-            ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-            with ctx.Pool(min(num_workers, len(seeds)), initializer=_worker_init, initargs=(spec, episode)) as pool:
-                for res in pool.imap(_worker_episode, seeds):
-                    out.append(res)
-                    if on_episode is not None:
-                        on_episode(len(out) - 1, res)
-                    bar.update(1)
-    finally:
-        bar.close()
-    return out
 
 
 # ============================================================================ aggregation
@@ -544,10 +496,15 @@ def run(args: argparse.Namespace) -> int:
     residual = None
     if "residual" in policies:
         residual = resolve_residual(args.checkpoint, args.residual_base, args.residual_scale)
+        # part of the result (results.json records it too): which residual policy was evaluated
         print(f"residual: base {residual['base']}, scale {residual['scale']:g} (from {residual['source']})")
     suites = resolve_suites(args.suite)
     overrides = parse_env_kwargs(args.env_kwargs)
-    check_seeds("--seed", args.seed, check_episodes(args.episodes))
+    episodes = check_episodes(args.episodes)
+    if is_training_seed(args.seed):   # the streams are disjoint: evaluation never meets a training scenario
+        raise ValueError(f"--seed must be in [0, {MAX_SEED - episodes + 1}], got {args.seed}: seeds above {MAX_SEED} "
+                         f"are the training stream (collect, train dagger, train ppo)")
+    check_seeds("--seed", args.seed, episodes)
     check_folder("--out", args.out)
     backend, address = backend_from_args(args)   # also checks --num-workers
     for suite in suites:   # validate the env kwargs before any rollout
@@ -556,7 +513,8 @@ def run(args: argparse.Namespace) -> int:
         env, _ = build(name, suite_kwargs(suites[0], overrides), args.checkpoint, args.seed,
                        residual_base=args.residual_base, residual_scale=args.residual_scale, trust=trust)
         env.close()
-    with session(backend, address):
+    # SIGTERM stops it as Ctrl-C does (exit code 130), never inside the write of a record
+    with stop_signals_interrupt(), session(backend, address):
         return _evaluate(args, policies, suites, overrides, residual, trust, video_size, video_fps, backend)
 
 
@@ -569,8 +527,7 @@ def _evaluate(args: argparse.Namespace, policies: list, suites: list, overrides:
     resume = bool(getattr(args, "resume", False))
     recorded = read_partial(partial_path) if resume else {}
     if partial_path.is_file() and not resume:
-        print(f"{partial_path}: the episodes of an interrupted run are replaced (--resume takes them over)",
-              file=sys.stderr)
+        logger.warning(f"{partial_path}: the episodes of an interrupted run are replaced (--resume takes them over)")
     # resuming appends (the records stay for a later resume), after the line an interruption cut
     cut = resume and _ends_mid_line(partial_path)
     with open(partial_path, "a" if resume else "w", encoding="utf-8") as partial:
@@ -587,11 +544,13 @@ def _evaluate(args: argparse.Namespace, policies: list, suites: list, overrides:
                 resumed = {s: e for s, e in recorded.get(key, {}).items() if s in seeds}
 
                 def record(_index, ep, key=key):
-                    partial.write(json.dumps({"key": key, "episode": ep}, default=json_default) + "\n")
-                    partial.flush()
+                    with signals_held():   # a record is written whole
+                        partial.write(json.dumps({"key": key, "episode": ep}, default=json_default) + "\n")
+                        partial.flush()
 
                 if resumed:
-                    print(f"{name}/{suite}: {len(resumed)} of {len(seeds)} episodes taken over from {partial_path}")
+                    logger.info(f"{name}/{suite}: {len(resumed)} of {len(seeds)} episodes taken over from "
+                                f"{partial_path}")
                 t0 = time.perf_counter()
                 eps = run_episodes(spec, seeds, args.num_workers, progress=not args.quiet, desc=f"{name}/{suite}",
                                    backend=backend, on_episode=record, done=resumed)
@@ -664,17 +623,15 @@ class VideoRecorder:
             self._capture(state)
 
     def _capture(self, state) -> None:
-        import pybullet as p
-
         cam, W, H = self.CAMERA, self.width, self.height
         target = np.asarray(state.base_pos, dtype=float)
         img = self.env.sim.render(width=W, height=H, target=target, **cam)
         ctrl = self.env.controller
         if ctrl is not None:
-            view = np.array(p.computeViewMatrixFromYawPitchRoll(
+            view = np.array(pybullet.computeViewMatrixFromYawPitchRoll(
                 cameraTargetPosition=target.tolist(), distance=cam["distance"], yaw=cam["yaw"],
                 pitch=cam["pitch"], roll=0.0, upAxisIndex=2)).reshape(4, 4).T
-            proj = np.array(p.computeProjectionMatrixFOV(fov=cam["fov"], aspect=W / H, nearVal=0.01,
+            proj = np.array(pybullet.computeProjectionMatrixFOV(fov=cam["fov"], aspect=W / H, nearVal=0.01,
                                                          farVal=20.0)).reshape(4, 4).T
             xy = np.asarray(ctrl.targets, dtype=float).reshape(4, 2)
             clip = np.column_stack([xy, np.zeros(4), np.ones(4)]) @ (proj @ view).T
@@ -694,8 +651,6 @@ class VideoRecorder:
 def _video(spec: dict, seed: int, path: Path, size: tuple[int, int] = (640, 480), fps: int = 30) -> int:
     """Write the mp4 of episode ``seed`` of ``spec`` (:class:`VideoRecorder`); returns the
     number of frames."""
-    import imageio.v2 as imageio
-
     env, policy = build(**spec)
     path.parent.mkdir(parents=True, exist_ok=True)
     try:
@@ -709,7 +664,6 @@ def _video(spec: dict, seed: int, path: Path, size: tuple[int, int] = (640, 480)
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .cli import run_module
     return run_module("train.evaluate", argv)
 
 

@@ -12,8 +12,10 @@ the same record (results of ``--backend local`` and ``ray`` compare equal).
 from __future__ import annotations
 
 import functools
+import os
 import platform
 import subprocess
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 __all__ = ["REQUIREMENT_NAMES", "RUN_REQUIREMENT_NAMES", "code_permalink", "git", "host", "package_version",
@@ -39,8 +41,6 @@ def git(*argv: str) -> str | None:
 @functools.lru_cache(maxsize=None)
 def package_version() -> str:
     """The installed ``solostep`` version (``"unknown"`` when it is not installed)."""
-    from importlib.metadata import PackageNotFoundError, version
-
     try:
         return version("solostep")
     except PackageNotFoundError:
@@ -66,8 +66,6 @@ def code_permalink() -> str:
 
 def requirements(names: tuple[str, ...] = REQUIREMENT_NAMES) -> list[str]:
     """``name==version`` of the installed packages among ``names`` (absent ones left out)."""
-    from importlib.metadata import PackageNotFoundError, version
-
     out = []
     for name in names:
         try:
@@ -94,10 +92,8 @@ def host() -> dict:
     ``AVX512``; ``None`` without torch) and ``python``. With ``--backend ray`` the episodes
     may run on other nodes: it is the driver's machine, and the cluster should be of one CPU
     type where results must match."""
-    import os
-
     try:
-        import torch
+        import torch   # heavy: only when a record is written
 
         capability = torch.backends.cpu.get_cpu_capability()
     except ImportError:  # pragma: no cover - torch is a dependency

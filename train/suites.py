@@ -27,6 +27,10 @@ which a policy trained on flat ground cannot read, so they are named explicitly.
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
 
 SUITES: dict[str, dict] = {
     "flat": {},
@@ -94,14 +98,32 @@ def make_env(env_kwargs: dict, render_mode: str | None = None):
     """``gym.make("envs:Solo12Footstep-v0", max_episode_steps=-1, **env_kwargs)``: the env's
     own truncation at ``episode_seconds`` applies (any decision mode); bad kwargs →
     ``ValueError`` naming ``--env-kwargs``."""
-    import gymnasium as gym
-
     try:
         return gym.make("envs:Solo12Footstep-v0", max_episode_steps=-1, render_mode=render_mode, **env_kwargs)
     except TypeError as exc:
         raise ValueError(f"--env-kwargs: {exc}") from None
     except ValueError as exc:
         raise ValueError(f"--env-kwargs: {exc}") from None
+
+
+@dataclass
+class ExpertEnv:
+    """An env (:func:`make_env`) and the MPC expert on it: what ``collect`` and the DAgger
+    labelling keep in each worker process (:func:`train.distributed.worker_state`)."""
+
+    env: Any
+    expert: Any
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def make_expert_env(env_kwargs: dict) -> ExpertEnv:
+    """:class:`ExpertEnv` of ``env_kwargs`` (bad kwargs → ``ValueError``, as :func:`make_env`)."""
+    from agents import MPCExpert   # agents loads torch (its BC student): only where episodes run
+
+    env = make_env(env_kwargs)
+    return ExpertEnv(env, MPCExpert(env))
 
 
 def suite_scenario(spec: str, overrides: dict | None = None) -> tuple[dict, float]:

@@ -8,6 +8,7 @@ Examples::
 
     solostep train bc --dataset-id solostep/flat-mpc-v0 --epochs 100 --out out/bc
     solostep train dagger --iterations 5 --episodes-per-iteration 10 --out out/dagger
+    solostep train dagger --iterations 5 --episodes-per-iteration 10 --num-workers 2   # 2 worker processes
     solostep train dagger --iterations 5 --episodes-per-iteration 64 --backend ray   # labelling as Ray tasks
 
 Writes ``DIR/model.pt`` (:meth:`agents.BCPolicy.save`: data only, it loads with
@@ -15,24 +16,42 @@ Writes ``DIR/model.pt`` (:meth:`agents.BCPolicy.save`: data only, it loads with
 resolved hyper-parameters and arguments), ``DIR/history.json`` and TensorBoard logs in
 ``DIR/tb``. Hyper-parameters: :class:`agents.bc.BCConfig` (BC, and every DAgger
 retraining) and :class:`agents.bc.DAggerConfig`, with their documented defaults.
+
+DAgger's rollouts reset from the training stream (:mod:`train.seeds`): round ``r``, episode
+``e`` has the reset seed ``training_seed(seed + r·episodes + e)``, never an evaluation seed.
+They run through :func:`train.distributed.map_episodes`: in this process, in
+``--num-workers`` worker processes, or as Ray tasks (``--backend ray``), with the same
+labels (an episode is a function of its seed and the round's learner).
 """
 
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
+import logging
 import os
 import sys
 import time
 from dataclasses import asdict
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
-from .checks import check_number
-from .distributed import add_backend_args, backend_from_args, session
+from envs.footstep.env import Solo12FootstepEnv
+from envs.footstep.observation import SCAN_SPACING
+
+from .checks import check_number, check_seeds
+from .cli import run_module
+from .distributed import add_backend_args, backend_from_args, map_episodes, session, worker_state
 from .jsonio import json_default
+from .ppo import add_arguments as add_ppo_arguments
+from .ppo import run as run_ppo
 from .provenance import provenance
+from .suites import make_env, make_expert_env, parse_env_kwargs, suite_kwargs
+
+logger = logging.getLogger(__name__)
 
 ALGORITHMS = ("bc", "dagger", "ppo", "residual-ppo")
 
@@ -69,10 +88,6 @@ def check_same_task(source: str, data_kwargs: dict, env_kwargs: dict) -> None:
     """Raise ``ValueError`` when the env kwargs that data (``source``: a dataset id or a
     labels file) was recorded with give actions or observations of another meaning than
     the training env's (terrain or action scale differ)."""
-    import inspect
-
-    from envs.footstep.env import Solo12FootstepEnv
-
     params = inspect.signature(Solo12FootstepEnv.__init__).parameters
     for key in ("terrain", "action_scale"):
         default = params[key].default
@@ -99,7 +114,7 @@ def load_training_labels(args, env_kwargs: dict | None = None):
     order: ``((obs, actions, masks) or None, dataset episodes, env_kwargs)``. Each source is
     checked (:func:`check_same_task`) against ``env_kwargs`` (dagger: the training env) or,
     without it, against the first source; the kwargs returned are the last source's."""
-    from agents.bc import load_labels
+    from agents.bc import load_labels   # agents loads torch
 
     sources, n_eps = [], 0          # (name, (obs, actions, masks), env kwargs recorded with it)
     if args.dataset_id:
@@ -116,41 +131,30 @@ def load_training_labels(args, env_kwargs: dict | None = None):
     return labels, n_eps, sources[-1][2]
 
 
-_WORKER: dict = {}
-
-
 def dagger_label_episode(env_kwargs: dict, learner, beta: float, mix_seed: int, seed: int):
-    """:func:`agents.bc.label_episode` of ``seed`` in this process (a Ray task of ``train dagger
-    --backend ray``): the env and the MPC expert are built at the first task of these kwargs
-    and kept for the next ones."""
-    from agents import MPCExpert
-    from agents.bc import label_episode
+    """:func:`agents.bc.label_episode` of reset seed ``seed`` in this process, what every
+    backend runs: the env and the MPC expert are built at the first episode of these kwargs
+    in a process and kept for the next ones."""
+    from agents.bc import label_episode   # agents loads torch (in a worker: the learner needs it anyway)
 
-    from .suites import make_env
-
-    if _WORKER.get("env_kwargs") != env_kwargs:
-        import torch
-        torch.set_num_threads(1)
-        if _WORKER.get("env") is not None:
-            _WORKER["env"].close()
-        _WORKER["env"] = env = make_env(env_kwargs)
-        _WORKER.update(expert=MPCExpert(env), env_kwargs=env_kwargs)
-    return label_episode(_WORKER["env"], _WORKER["expert"], learner, beta, seed, mix_seed)
+    rollout = worker_state(("expert", env_kwargs), partial(make_expert_env, env_kwargs))
+    return label_episode(rollout.env, rollout.expert, learner, beta, seed, mix_seed)
 
 
-def ray_rollout(env_kwargs: dict, mix_seed: int, progress: bool = True):
-    """The ``rollout`` of :func:`agents.bc.dagger` that runs a round's episodes as Ray tasks
-    (:func:`dagger_label_episode`), stacked in seed order as the local rollout stacks them."""
-    from functools import partial
+def labelling_rollout(env_kwargs: dict, mix_seed: int, backend: str = "local", num_workers: int | None = None,
+                      progress: bool = True):
+    """The ``rollout`` of :func:`agents.bc.dagger`: a round's episodes through
+    :func:`train.distributed.map_episodes` (:func:`dagger_label_episode`), stacked in seed
+    order whichever worker finished first.
 
-    from agents.bc import stack_labels
-
-    from .distributed import map_episodes
+    :param backend: ``"local"`` (``num_workers`` processes, ``None``: this one) or ``"ray"``.
+    """
+    from agents.bc import stack_labels   # agents loads torch
 
     def rollout(learner, beta: float, seeds: list, desc: str):
         episodes: list = [None] * len(seeds)
         fn = partial(dagger_label_episode, env_kwargs, learner, beta, mix_seed)
-        for i, ep in map_episodes(fn, seeds, desc=desc, progress=progress):
+        for i, ep in map_episodes(fn, seeds, backend=backend, num_workers=num_workers, desc=desc, progress=progress):
             episodes[i] = ep
         return stack_labels(episodes)
 
@@ -202,36 +206,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "stones (default flat: the env defaults)")
     parser.add_argument("--env-kwargs", default=None, metavar="JSON",
                         help="dagger/ppo/residual-ppo: env kwargs overriding the suite's")
-    parser.add_argument("--quiet", action="store_true", help="no progress bars")
-    add_backend_args(parser)   # dagger: the labelling episodes as Ray tasks; ppo: the envs as Ray actors
-    from .ppo import add_arguments as add_ppo_arguments
+    parser.add_argument("--quiet", action="store_true", help="no progress bars, no notes (warnings only)")
+    # dagger: the labelling episodes in worker processes or as Ray tasks; ppo: the envs as Ray actors
+    add_backend_args(parser, num_workers=True)
     add_ppo_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     if args.algorithm not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {args.algorithm!r}; known: {', '.join(ALGORITHMS)}")
+    if getattr(args, "num_workers", None) is not None and args.algorithm != "dagger":
+        raise ValueError(f"--num-workers: train {args.algorithm} runs no episode workers (train dagger does; "
+                         f"ppo's envs are --num-envs)")
     if args.algorithm in ("ppo", "residual-ppo"):
-        from .ppo import run as run_ppo
         return run_ppo(args)
+    # bc: the fits' torch seed; dagger: also the first index of its training-stream episodes
+    check_seeds("--seed", args.seed)
     backend, address = backend_from_args(args)
     if args.algorithm == "bc" and backend != "local":
         raise ValueError("--backend ray: train bc runs no episodes (it serves dagger, ppo and residual-ppo)")
     import torch
     from torch.utils.tensorboard import SummaryWriter
 
-    from agents.bc import BCConfig, BCPolicy, DAggerConfig, dagger
-
-    from .suites import make_env, parse_env_kwargs, suite_kwargs
+    from agents.bc import MAX_ENSEMBLE, BCConfig, BCPolicy, DAggerConfig, dagger
 
     torch.set_num_threads(1)
     if args.epochs is not None:
         check_number("--epochs", args.epochs, 0)
     if args.ensemble is not None:
-        from agents.bc import MAX_ENSEMBLE
         check_number("--ensemble", args.ensemble, 1, MAX_ENSEMBLE)
     if args.edge_margin is not None:
-        from envs.footstep.observation import SCAN_SPACING
         check_number("--edge-margin", args.edge_margin, 0.0, SCAN_SPACING)
     bc_kw = {k: v for k, v in (("epochs", args.epochs), ("head", args.head), ("ensemble", args.ensemble),
                                ("edge_margin", args.edge_margin)) if v is not None}
@@ -262,11 +266,11 @@ def run(args: argparse.Namespace) -> int:
         dcfg = DAggerConfig(seed=args.seed, bc=bc_cfg, **kw)
         out.mkdir(parents=True, exist_ok=True)
         writer = SummaryWriter(str(out / "tb"))
-        rollout = ray_rollout(env_kwargs, dcfg.seed, progress=not args.quiet) if backend == "ray" else None
+        rollout = labelling_rollout(env_kwargs, dcfg.seed, backend, args.num_workers, progress=not args.quiet)
         try:
             with session(backend, address):
                 policy, rounds = dagger(env, config=dcfg, initial=initial, writer=writer, progress=not args.quiet,
-                                        log=print, labels_path=out / "labels.npz", rollout=rollout)
+                                        log=logger.info, labels_path=out / "labels.npz", rollout=rollout)
         finally:
             env.close()
         history = {"rounds": rounds, "labels": rounds[-1]["labels"]}
@@ -285,7 +289,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .cli import run_module
     return run_module("train.train", argv)
 
 

@@ -10,12 +10,20 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import sys
 
 from envs.controller import PLANNERS
+from envs.terrain import KINDS, make_terrain
+from envs.walking import run_walk, scenario_walk_kwargs
 
 from .checks import check_choice, check_number, check_seeds
+from .cli import run_module
+from .plots import plot_walk
+from .suites import suite_scenario
+
+logger = logging.getLogger(__name__)
 
 
 def _triple(text: str) -> tuple[float, float, float]:
@@ -79,8 +87,6 @@ def check_display() -> None:
 def make_walk_terrain(kind: str, difficulty: float, seed: int):
     """The terrain of ``--terrain``/``--terrain-difficulty``/``--terrain-seed`` (``None`` for
     flat); bad values → ``ValueError`` naming the option."""
-    from envs.terrain import KINDS, make_terrain
-
     check_choice("--terrain", kind, KINDS)
     if kind == "flat":
         return None
@@ -90,8 +96,6 @@ def make_walk_terrain(kind: str, difficulty: float, seed: int):
 
 
 def run(args: argparse.Namespace) -> int:
-    from envs.walking import run_walk
-
     check_seeds("--seed", args.seed)
     for option, path in (("--json", args.json), ("--plot", args.plot)):
         if path:
@@ -103,8 +107,6 @@ def run(args: argparse.Namespace) -> int:
     kwargs = {"command": args.command, "friction": args.friction, "pushes": args.push, "terrain": terrain}
     duration = args.duration
     if args.scenario:
-        from envs.walking import scenario_walk_kwargs
-        from .suites import suite_scenario
         if args.terrain != "flat":
             raise ValueError("--terrain: a --scenario brings its own terrain (the suite's), leave --terrain out")
         scenario, seconds = suite_scenario(args.scenario)
@@ -113,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
         # A shorter --duration replays the scenario's beginning: drop its later events.
         kwargs["pushes"] = tuple(p for p in kwargs["pushes"] if p[0] < duration)
         kwargs["command_changes"] = tuple(c for c in kwargs["command_changes"] if c[0] < duration)
-        print(f"scenario {args.scenario}: command {tuple(round(c, 3) for c in scenario['command'])}, "
+        logger.info(f"scenario {args.scenario}: command {tuple(round(c, 3) for c in scenario['command'])}, "
               f"{len(scenario['command_changes'])} command changes, {len(scenario['pushes'])} pushes, "
               f"friction {scenario['friction']:.3f}, added mass {scenario['added_mass']:.3f} kg"
               + (f", terrain {scenario['terrain']} (difficulty {scenario['terrain_difficulty']:.3f}, "
@@ -128,7 +130,6 @@ def run(args: argparse.Namespace) -> int:
         with open(args.json, "w") as fh:
             json.dump(summary, fh, indent=2)
     if args.plot:
-        from .plots import plot_walk
         plot_walk(result, args.plot)
         print(f"plot written to {args.plot}")
     return 0
@@ -151,7 +152,6 @@ def _print_summary(s: dict) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .cli import run_module
     return run_module("train.walk", argv)
 
 
