@@ -81,6 +81,7 @@ def test_export_writes_a_data_only_pruned_run(run_dir, baseline):
     curve = np.load(baseline / "eval" / "evaluations.npz", allow_pickle=False)
     assert curve["timesteps"].tolist() == [1, 32, 64] and curve["results"].shape == (3, 1)
     assert verify(baseline) == []
+    assert main(["baseline", "verify", str(baseline)]) == 0   # the solostep subcommand
 
 
 def test_training_command_rebuilds_the_config(run_dir, baseline):

@@ -143,3 +143,11 @@ def test_no_files_and_bad_input(tree, tmp_path, capsys):
 def test_committed_leaderboard_is_current():
     """docs/results.md's section is what results/ and baselines/ give (regenerate it after adding results)."""
     assert leaderboard.main(["--root", str(ROOT), "--check"]) == 0
+
+
+def test_solostep_leaderboard_subcommand(tree, capsys):
+    from train.cli import main
+
+    assert main(["leaderboard", "--root", str(tree)]) == 0
+    assert main(["leaderboard", "--root", str(tree), "--check"]) == 0
+    assert "up to date (4 rows)" in capsys.readouterr().out

@@ -57,10 +57,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .checkpoints import (SB3Archive, VecNormStats, find_vecnormalize, read_json_object, read_sb3_zip,
-                          resolve_checkpoint, steps_from_name)
+from .checkpoints import (SB3Archive, VecNormStats, find_vecnormalize, read_json_object, read_residual_meta,
+                          read_sb3_zip, resolve_checkpoint, steps_from_name)
 from .checks import check_episodes, check_seeds
+from .cli import module_parser, run_module
 from .jsonio import json_default
+from .ppo import PPOConfig, config_options, eval_history
+from .suites import suite_kwargs
 
 logger = logging.getLogger(__name__)
 
@@ -121,7 +124,7 @@ def pick_checkpoint(run: Path, source: str = "newest") -> tuple[Path, SB3Archive
             continue
         found.append((steps, path.name == "model.zip", path, archive, stats))
     if skipped:
-        logger.warning(f"note: passed over in {run}: " + "; ".join(skipped))
+        logger.warning("passed over in %s: %s", run, "; ".join(skipped))
     if not found:
         where = "best/best_model.zip" if source == "best" else "model.zip or checkpoints/*_steps.zip"
         raise FileNotFoundError(f"{run}: no {where} that reads whole with its _vecnormalize.npz statistics")
@@ -134,9 +137,6 @@ def training_command(cfg: dict) -> str:
     algorithm, suite, env kwargs (when they differ from the suite's), envs, seed, budget,
     resume source and every :class:`train.ppo.PPOConfig` field that differs from its default
     (the others are the defaults the command then takes)."""
-    from .ppo import PPOConfig, config_options
-    from .suites import suite_kwargs
-
     algorithm = str(cfg.get("algorithm"))
     argv = ["solostep", "train", algorithm, "--suite", str(cfg.get("suite", "flat"))]
     env_kwargs = cfg.get("env_kwargs") or {}
@@ -214,8 +214,6 @@ def write_data_only_zip(archive: SB3Archive, path: Path) -> None:
 
 def _write_curve(run: Path, steps: int, dest: Path) -> bool:
     """The run's evaluation curve up to ``steps`` as ``dest/eval/{evaluations,tracking}.npz``."""
-    from .ppo import eval_history
-
     hist = eval_history(run, steps)
     if hist is None:
         return False
@@ -280,8 +278,8 @@ def export(run, dest, source: str = "newest", results=None, command: str | None 
         "optimizer": archive.optimizer is not None,
     }
     if archive.optimizer is None:
-        logger.warning(f"note: the optimizer state of {path} does not load with weights_only; the baseline "
-                       f"has none (a resumed run starts Adam afresh)")
+        logger.warning("the optimizer state of %s does not load with weights_only; the baseline has none "
+                       "(a resumed run starts Adam afresh)", path)
     dest.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent))
     try:
@@ -289,7 +287,6 @@ def export(run, dest, source: str = "newest", results=None, command: str | None 
         write_data_only_zip(archive, tmp / "model.zip")
         stats.save(tmp / "model_vecnormalize.npz")
         if (run / "residual.json").is_file():
-            from .checkpoints import read_residual_meta
             meta = read_residual_meta(run / "residual.json")   # checked: a bad one is not shipped
             (tmp / "residual.json").write_text(json.dumps(meta) + "\n")
         _write_curve(run, steps, tmp)
@@ -429,8 +426,7 @@ def run(args: argparse.Namespace) -> int:
     if not folders:
         print(f"no baselines in {args.root}/: nothing to evaluate")
         return 0
-    from . import evaluate
-    from .cli import module_parser
+    from . import evaluate   # loads the simulator: only when something is evaluated
 
     for folder in folders:
         record = read_json_object(folder / "config.json")["baseline"]
@@ -445,7 +441,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .cli import run_module
     return run_module("train.baselines", argv)
 
 

@@ -26,6 +26,8 @@ SUBCOMMANDS = {
     "collect": ("train.collect", "collect MPC-expert rollouts into a Minari dataset"),
     "evaluate": ("train.evaluate", "evaluate footstep policies on the seeded suites"),
     "train": ("train.train", "train policies (bc, dagger, ppo, residual-ppo)"),
+    "baseline": ("train.baselines", "export, verify and evaluate shipped baselines (data-only policy folders)"),
+    "leaderboard": ("train.leaderboard", "regenerate the leaderboard in docs/results.md from the committed results"),
 }
 
 

@@ -79,7 +79,7 @@ from envs.kinematics import yaw_from_quat
 from mpc.references import rotate_xy
 
 from .checkpoints import (RESIDUAL_BASES, build_actor_critic, find_residual_meta, find_run_config, find_vecnormalize,
-                          infer_kind, load_vecnormalize, read_residual_meta, read_sb3_zip)
+                          infer_kind, load_vecnormalize, read_residual_meta, read_sb3_zip, resolve_checkpoint)
 from .checks import MAX_SEED, check_choice, check_episodes, check_folder, check_number, check_seeds
 from .cli import run_module
 from .distributed import add_backend_args, backend_from_args, map_episodes, session, worker_state
@@ -486,6 +486,8 @@ def parse_video_size(text: str) -> tuple[int, int]:
 
 def run(args: argparse.Namespace) -> int:
     trust = bool(getattr(args, "trust_checkpoint", False))
+    if args.checkpoint and Path(args.checkpoint).is_dir():   # a run or baseline folder: its model file
+        args.checkpoint = str(resolve_checkpoint(args.checkpoint))
     if args.checkpoint and not args.policy and not Path(args.checkpoint).is_file():
         raise FileNotFoundError(f"checkpoint not found: {args.checkpoint}")
     policies = args.policy or ([infer_policy(args.checkpoint)] if args.checkpoint else ["heuristic"])

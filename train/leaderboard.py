@@ -32,12 +32,15 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from .checkpoints import read_json_object
+from .cli import run_module
 from .stats import paired, wilson
+from .suites import SUITES
 
 __all__ = ["BEGIN", "END", "Entry", "collect_entries", "generate", "render_section", "replace_section"]
 
@@ -127,8 +130,6 @@ def _host_text(prov: dict) -> str:
 
 
 def _commit_text(prov: dict) -> str:
-    import re
-
     code = str(prov.get("code") or "")
     m = re.search(r"(?:git |/tree/)([0-9a-f]{7,40})", code)
     if not m:
@@ -194,8 +195,6 @@ def collect_entries(root, results_dir: str = "results", baselines_dir: str = "ba
 
 
 def _suite_order(suites) -> list[str]:
-    from .suites import SUITES
-
     known = [s for s in SUITES if s in suites]
     return known + sorted(s for s in suites if s not in SUITES)
 
@@ -364,7 +363,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .cli import run_module
     return run_module("train.leaderboard", argv)
 
 
