@@ -9,6 +9,9 @@
  *               stance_force, stance, kp, kd, limit) -> tau (12,)   (envs.controller)
  *   state_vector(base_pos, base_quat, lin_vel, ang_vel, joint_states) -> (37,)
  *       (envs.sim.Solo12Sim.state: PyBullet's tuples as one array)
+ *   quat_to_matrix(quat (4,): x y z w) -> rotation (3,3)   (envs.kinematics)
+ *   STATE_LAYOUT: ((name, start, size), ...) of the state vector, the one definition
+ *       envs.sim.STATE_SLICES is built from
  *
  * `model` is the flat float64 vector that envs.kinematics.Kinematics builds from the
  * pinocchio model at construction (layout below): the robot's numbers come from the URDF
@@ -37,6 +40,11 @@ enum { J_ROT = 0, J_TRANS = 9, J_AXIS = 12, J_MASS = 13, J_LEVER = 14, J_SIZE = 
 enum { L_FOOT = 3 * J_SIZE, L_SIZE = 3 * J_SIZE + 3 };
 #define MODEL_SIZE (M_LEGS + 4 * L_SIZE)
 
+/* state vector layout (SimState.vector, exported as STATE_LAYOUT): base position 3,
+ * quaternion 4 (x y z w), linear and angular velocity 3 + 3 (world), joint positions 12,
+ * joint velocities 12 */
+enum { S_POS = 0, S_QUAT = 3, S_LIN = 7, S_ANG = 10, S_Q = 13, S_DQ = 25, S_SIZE = 37 };
+
 /* ------------------------------------------------------------------ small 3-vector math */
 static void matvec(const double *R, const double *v, double *out) {
     for (int i = 0; i < 3; i++) out[i] = R[3 * i] * v[0] + R[3 * i + 1] * v[1] + R[3 * i + 2] * v[2];
@@ -56,6 +64,15 @@ static void cross(const double *a, const double *b, double *out) {
 
 static double dot(const double *a, const double *b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
 
+/* rotation matrix (row-major) of the quaternion x y z w as given: not normalised, as
+ * pinocchio's Quaternion.toRotationMatrix */
+static void quat_matrix(const double *quat, double *R) {
+    double x = quat[0], y = quat[1], z = quat[2], w = quat[3];
+    R[0] = 1 - 2 * (y * y + z * z); R[1] = 2 * (x * y - z * w);     R[2] = 2 * (x * z + y * w);
+    R[3] = 2 * (x * y + z * w);     R[4] = 1 - 2 * (x * x + z * z); R[5] = 2 * (y * z - x * w);
+    R[6] = 2 * (x * z - y * w);     R[7] = 2 * (y * z + x * w);     R[8] = 1 - 2 * (x * x + y * y);
+}
+
 /* R = Rp * rot(axis, angle): a revolute joint about one axis of its own frame */
 static void joint_rotation(const double *Rp, int axis, double angle, double *R) {
     double c = cos(angle), s = sin(angle), J[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
@@ -68,7 +85,7 @@ static void joint_rotation(const double *Rp, int axis, double angle, double *R) 
 /* ------------------------------------------------------------------------- kinematics */
 static PyObject *kinematics(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     static const char *const names[] = {"model", "state"};
-    static const npy_intp sizes[] = {MODEL_SIZE, 37};
+    static const npy_intp sizes[] = {MODEL_SIZE, S_SIZE};
     static const int types[] = {NPY_DOUBLE, NPY_DOUBLE};
     PyArrayObject *in[2];
     if (nargs != 2) {
@@ -76,10 +93,8 @@ static PyObject *kinematics(PyObject *self, PyObject *const *args, Py_ssize_t na
         return NULL;
     }
     if (parse_arrays(args, in, types, sizes, names, 2) < 0) return NULL;
-    /* the state in SimState.vector's layout: base pos 3, quat 4 (x y z w), linear and
-     * angular velocity 3 + 3 (world), joint positions 12, joint velocities 12 */
     const double *model = DATA(in[0]), *st = DATA(in[1]);
-    const double *pb = st, *quat = st + 3, *vb = st + 7, *wb = st + 10, *q = st + 13, *dq = st + 25;
+    const double *pb = st + S_POS, *vb = st + S_LIN, *wb = st + S_ANG, *q = st + S_Q, *dq = st + S_DQ;
 
     npy_intp d43[2] = {4, 3}, d433[3] = {4, 3, 3}, d12[1] = {12}, d3[1] = {3}, d33[2] = {3, 3};
     PyArrayObject *out[7] = {
@@ -98,11 +113,7 @@ static PyObject *kinematics(PyObject *self, PyObject *const *args, Py_ssize_t na
     double *gravity = PyArray_DATA(out[3]), *com = PyArray_DATA(out[4]), *Rb = PyArray_DATA(out[5]);
     double *base_pos = PyArray_DATA(out[6]);
 
-    /* base rotation of the quaternion x y z w as given (pinocchio does not normalise either) */
-    double x = quat[0], y = quat[1], z = quat[2], w = quat[3];
-    Rb[0] = 1 - 2 * (y * y + z * z); Rb[1] = 2 * (x * y - z * w);     Rb[2] = 2 * (x * z + y * w);
-    Rb[3] = 2 * (x * y + z * w);     Rb[4] = 1 - 2 * (x * x + z * z); Rb[5] = 2 * (y * z - x * w);
-    Rb[6] = 2 * (x * z - y * w);     Rb[7] = 2 * (y * z + x * w);     Rb[8] = 1 - 2 * (x * x + y * y);
+    quat_matrix(st + S_QUAT, Rb);
     for (int i = 0; i < 3; i++) base_pos[i] = pb[i];
 
     const double *g_vec = model + M_GRAVITY;
@@ -241,7 +252,7 @@ static PyObject *leg_torques(PyObject *self, PyObject *const *args, Py_ssize_t n
 /* ----------------------------------------------------------------------- simulator state */
 /* state_vector(base_pos, base_quat, lin_vel, ang_vel, joint_states) -> (37,): PyBullet's
  * tuples (getBasePositionAndOrientation, getBaseVelocity, getJointStates: per joint
- * (q, dq, reaction, torque)) as one float array [pos 3, quat 4, lin 3, ang 3, q 12, dq 12] */
+ * (q, dq, reaction, torque)) as one float array in the state layout (S_*) */
 static int floats_into(PyObject *seq, Py_ssize_t n, double *out, const char *name) {
     PyObject *fast = PySequence_Fast(seq, name);
     if (fast == NULL) return -1;
@@ -267,19 +278,17 @@ static PyObject *state_vector(PyObject *self, PyObject *const *args, Py_ssize_t 
         PyErr_Format(PyExc_TypeError, "state_vector() takes 5 arguments (%zd given)", nargs);
         return NULL;
     }
-    npy_intp d[1] = {37};
+    npy_intp d[1] = {S_SIZE};
     PyArrayObject *out = (PyArrayObject *)PyArray_SimpleNew(1, d, NPY_DOUBLE);
     if (out == NULL) return NULL;
     double *v = PyArray_DATA(out);
     static const char *const names[] = {"base_pos", "base_quat", "lin_vel", "ang_vel"};
-    static const Py_ssize_t sizes[] = {3, 4, 3, 3};
-    double *at = v;
+    static const Py_ssize_t starts[] = {S_POS, S_QUAT, S_LIN, S_ANG}, sizes[] = {3, 4, 3, 3};
     for (int i = 0; i < 4; i++) {
-        if (floats_into(args[i], sizes[i], at, names[i]) < 0) {
+        if (floats_into(args[i], sizes[i], v + starts[i], names[i]) < 0) {
             Py_DECREF(out);
             return NULL;
         }
-        at += sizes[i];
     }
     PyObject *joints = PySequence_Fast(args[4], "joint_states");
     if (joints == NULL || PySequence_Fast_GET_SIZE(joints) != 12) {
@@ -297,14 +306,32 @@ static PyObject *state_vector(PyObject *self, PyObject *const *args, Py_ssize_t 
             Py_DECREF(out);
             return NULL;
         }
-        v[13 + j] = PyFloat_AsDouble(PyTuple_GET_ITEM(js, 0));
-        v[25 + j] = PyFloat_AsDouble(PyTuple_GET_ITEM(js, 1));
+        v[S_Q + j] = PyFloat_AsDouble(PyTuple_GET_ITEM(js, 0));
+        v[S_DQ + j] = PyFloat_AsDouble(PyTuple_GET_ITEM(js, 1));
     }
     Py_DECREF(joints);
     if (PyErr_Occurred()) {
         Py_DECREF(out);
         return NULL;
     }
+    return (PyObject *)out;
+}
+
+/* ---------------------------------------------------------------------- quaternion */
+static PyObject *quat_to_matrix(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    static const char *const names[] = {"quat"};
+    static const npy_intp sizes[] = {4};
+    static const int types[] = {NPY_DOUBLE};
+    PyArrayObject *in[1];
+    if (nargs != 1) {
+        PyErr_Format(PyExc_TypeError, "quat_to_matrix() takes 1 argument (%zd given)", nargs);
+        return NULL;
+    }
+    if (parse_arrays(args, in, types, sizes, names, 1) < 0) return NULL;
+    npy_intp d33[2] = {3, 3};
+    PyArrayObject *out = (PyArrayObject *)PyArray_SimpleNew(2, d33, NPY_DOUBLE);
+    if (out != NULL) quat_matrix(DATA(in[0]), PyArray_DATA(out));
+    release(in, 1);
     return (PyObject *)out;
 }
 
@@ -317,18 +344,28 @@ static PyMethodDef methods[] = {
      "stance, kp, kd, limit) -> tau (12,)"},
     {"state_vector", (PyCFunction)(void (*)(void))state_vector, METH_FASTCALL,
      "state_vector(base_pos, base_quat, lin_vel, ang_vel, joint_states) -> (37,)"},
+    {"quat_to_matrix", (PyCFunction)(void (*)(void))quat_to_matrix, METH_FASTCALL,
+     "quat_to_matrix(quat (4,): x y z w, not normalised) -> rotation (3, 3)"},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "envs._native",
-                                    "The robot's arithmetic of the control tick in C (kinematics, leg torques, simulator state).",
+                                    "The robot's arithmetic of the control tick in C (kinematics, leg torques, simulator state, quaternion matrix).",
                                     -1, methods};
 
 PyMODINIT_FUNC PyInit__native(void) {
     import_array();
     PyObject *m = PyModule_Create(&module);
     if (m == NULL) return NULL;
+    PyObject *layout = Py_BuildValue("((sii)(sii)(sii)(sii)(sii)(sii))", "base_pos", S_POS, S_QUAT - S_POS,
+                                     "base_quat", S_QUAT, S_LIN - S_QUAT, "base_lin_vel", S_LIN, S_ANG - S_LIN,
+                                     "base_ang_vel", S_ANG, S_Q - S_ANG, "q", S_Q, S_DQ - S_Q, "dq", S_DQ, S_SIZE - S_DQ);
+    if (layout == NULL || PyModule_AddObject(m, "STATE_LAYOUT", layout) < 0) {
+        Py_XDECREF(layout);
+        Py_DECREF(m);
+        return NULL;
+    }
     if (PyModule_AddIntConstant(m, "MODEL_SIZE", MODEL_SIZE) < 0 || PyModule_AddIntConstant(m, "JOINT_SIZE", J_SIZE) < 0 ||
-        PyModule_AddIntConstant(m, "LEG_SIZE", L_SIZE) < 0) {
+        PyModule_AddIntConstant(m, "LEG_SIZE", L_SIZE) < 0 || PyModule_AddIntConstant(m, "STATE_SIZE", S_SIZE) < 0) {
         Py_DECREF(m);
         return NULL;
     }

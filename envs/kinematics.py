@@ -31,6 +31,7 @@ import pinocchio as pin
 
 from envs import _native
 from envs.robot_model import FOOT_NAMES, LEG_NAMES, STANDING_Q, stock_urdf_path
+from envs.validation import check_vector
 
 __all__ = ["Kinematics", "native_model", "quat_to_matrix", "rpy_from_quat", "rpy_from_quats", "yaw_from_quat"]
 
@@ -76,19 +77,19 @@ def rpy_from_quats(quats_xyzw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.n
     return _rpy(*np.asarray(quats_xyzw, dtype=float).T, np.arctan2, _np_asin_clipped)
 
 
-def quat_to_matrix(quat_xyzw: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a quaternion x, y, z, w (plain numpy; not on the hot path).
+def quat_to_matrix(quat_xyzw) -> np.ndarray:
+    """Rotation matrix of a quaternion x, y, z, w: the formula of the compiled kinematics
+    (``envs._native.quat_to_matrix``, which takes the quaternion as given), on the
+    normalised quaternion.
 
-    :param quat_xyzw: (4,) quaternion; normalised here.
+    :param quat_xyzw: (4,) finite, non-zero quaternion; normalised here.
+    :raises ValueError: naming ``quat_xyzw`` if it is not four finite numbers or is zero.
     """
-    x, y, z, w = np.asarray(quat_xyzw, dtype=float) / np.linalg.norm(quat_xyzw)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    quat = check_vector("quat_xyzw", quat_xyzw, (4,), "4 finite real numbers x, y, z, w")
+    norm = np.linalg.norm(quat)
+    if norm == 0.0:
+        raise ValueError("quat_xyzw must be a non-zero quaternion, got (0, 0, 0, 0)")
+    return _native.quat_to_matrix(quat / norm)
 
 
 _AXES = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}

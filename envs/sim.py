@@ -15,12 +15,12 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 import pybullet as p
+import pybullet_data
 
-from envs._native import state_vector
+from envs._native import STATE_LAYOUT, STATE_SIZE, state_vector
 from envs.robot_model import (
     ACTUATED_JOINTS,
     FOOT_LINKS,
@@ -28,12 +28,10 @@ from envs.robot_model import (
     standing_base_height,
     urdf_path,
 )
+from envs.terrain import Terrain
 from envs.validation import check_scalar
 
-if TYPE_CHECKING:
-    from envs.terrain import Terrain
-
-__all__ = ["STATE_SLICES", "Contacts", "SimState", "Solo12Sim"]
+__all__ = ["STATE_SIZE", "STATE_SLICES", "Contacts", "SimState", "Solo12Sim"]
 
 #: Largest push (N·s) accepted by :meth:`Solo12Sim.apply_push` (≈ 8 m/s on 2.5 kg).
 MAX_PUSH_IMPULSE = 20.0
@@ -44,11 +42,11 @@ _FOOT_SLOT = np.full(_N_LINKS + 1, -1, dtype=int)
 _FOOT_SLOT[np.asarray(FOOT_LINKS) + 1] = np.arange(4)
 
 
-_POS, _QUAT, _LIN, _ANG, _Q, _DQ = (slice(0, 3), slice(3, 7), slice(7, 10), slice(10, 13),
-                                    slice(13, 25), slice(25, 37))
-#: Where each named part of a :class:`SimState` lies in ``SimState.vector``.
-STATE_SLICES = {"base_pos": _POS, "base_quat": _QUAT, "base_lin_vel": _LIN, "base_ang_vel": _ANG,
-                "q": _Q, "dq": _DQ}
+#: Where each named part of a :class:`SimState` lies in ``SimState.vector``: the layout
+#: the compiled kernels read and write (``envs._native.STATE_LAYOUT``), defined there once.
+STATE_SLICES = {name: slice(start, start + size) for name, start, size in STATE_LAYOUT}
+_POS, _QUAT, _LIN, _ANG, _Q, _DQ = (STATE_SLICES[name] for name in
+                                    ("base_pos", "base_quat", "base_lin_vel", "base_ang_vel", "q", "dq"))
 
 
 @dataclass(frozen=True, slots=True)
@@ -148,8 +146,6 @@ class Solo12Sim:
             raise ValueError(f"ground must be one of {{'plane', 'stock'}}, got {ground!r}")
         self.ground = ground
         if terrain is not None:
-            from envs.terrain import Terrain
-
             if not isinstance(terrain, Terrain):
                 raise ValueError(f"terrain must be an envs.terrain.Terrain or None, got {terrain!r}")
             if not terrain.is_flat and ground != "plane":
@@ -214,20 +210,13 @@ class Solo12Sim:
         ``ground="stock"`` pybullet_data's ``plane.urdf`` itself."""
         cid = self._client
         if self.ground == "stock":
-            import pybullet_data
-
             return p.loadURDF(os.path.join(pybullet_data.getDataPath(), "plane.urdf"),
                               physicsClientId=cid)
         shape = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid)
         visual = -1
-        try:
-            import pybullet_data
-
-            mesh = os.path.join(pybullet_data.getDataPath(), "plane100.obj")
-            if os.path.isfile(mesh):
-                visual = p.createVisualShape(p.GEOM_MESH, fileName=mesh, physicsClientId=cid)
-        except ImportError:  # rendering without a textured floor is still fine
-            pass
+        mesh = os.path.join(pybullet_data.getDataPath(), "plane100.obj")
+        if os.path.isfile(mesh):  # rendering without a textured floor is still fine
+            visual = p.createVisualShape(p.GEOM_MESH, fileName=mesh, physicsClientId=cid)
         return p.createMultiBody(
             baseMass=0.0,
             baseCollisionShapeIndex=shape,

@@ -55,6 +55,7 @@ import os
 from dataclasses import dataclass
 
 import numpy as np
+import pybullet as p
 
 from envs.validation import check_scalar
 
@@ -407,11 +408,17 @@ class Terrain:
         :param xy: (..., 2) world points.
         :returns: (...) float array.
         """
+        return self._measure_off_flat(xy, lambda pts, region: np.where(
+            region >= 0, self._to_sides(pts, region).min(axis=-1), np.nan))
+
+    def _measure_off_flat(self, xy, measure) -> np.ndarray:
+        """``measure(points, regions)`` of the points ``xy`` (float array) and their
+        :meth:`region_at`; NaN everywhere on flat ground, which has no edges or pits."""
         pts = np.asarray(xy, dtype=float)
         region = self.region_at(pts)
         if self.is_flat:
             return np.full(region.shape, np.nan)
-        return np.where(region >= 0, self._to_sides(pts, region).min(axis=-1), np.nan)
+        return measure(pts, region)
 
     def _to_sides(self, pts: np.ndarray, region: np.ndarray) -> np.ndarray:
         """(..., 4) distances from each point to the sides of its region's rectangle, in the
@@ -429,10 +436,10 @@ class Terrain:
         :param xy: (..., 2) world points.
         :returns: (...) float array.
         """
-        pts = np.asarray(xy, dtype=float)
-        region = self.region_at(pts)
-        if self.is_flat:
-            return np.full(region.shape, np.nan)
+        return self._measure_off_flat(xy, self._gap_width)
+
+    def _gap_width(self, pts: np.ndarray, region: np.ndarray) -> np.ndarray:
+        """:meth:`gap_width` of points ``pts`` in regions ``region`` of a non-flat terrain."""
         flat, own = pts.reshape(-1, 2), region.reshape(-1)
         rows = np.arange(len(flat))
         # from a stone, the ray starts on its nearest edge and leaves along that edge's normal
@@ -514,20 +521,18 @@ class Terrain:
         :param client: PyBullet physics client id.
         :returns: the body id; ``None`` for flat (nothing to add: keep the plane).
         """
-        import pybullet as p
-
         if self.is_flat:
             return None
         key = (os.getpid(), int(client))
         body = self._bodies.get(key)
-        if body is not None and self._still_built(p, client, body):
+        if body is not None and self._still_built(client, body):
             return body
         vertices, triangles = self.mesh()
         shape = p.createCollisionShape(p.GEOM_MESH, vertices=vertices.tolist(),
                                        indices=triangles.ravel().tolist(), physicsClientId=client)
         if shape < 0:
             raise RuntimeError("PyBullet refused the terrain mesh")
-        visual, floor_visual = self._visual_shapes(p, client)
+        visual, floor_visual = self._visual_shapes(client)
         body = p.createMultiBody(
             baseMass=0.0, baseCollisionShapeIndex=shape, baseVisualShapeIndex=visual,
             # The pit floor's darker visual rides on one fixed, collision-free link.
@@ -542,7 +547,7 @@ class Terrain:
 
     load_into = build  #: alias of :meth:`build`
 
-    def _still_built(self, p, client: int, body: int) -> bool:
+    def _still_built(self, client: int, body: int) -> bool:
         """Whether ``body`` in ``client`` is still this terrain (a closed client's id may
         come back for a new world): same AABB as the mesh."""
         if not p.isConnected(physicsClientId=client):
@@ -555,7 +560,7 @@ class Terrain:
         return bool(np.allclose(lo, vertices.min(axis=0), atol=0.1)
                     and np.allclose(hi, vertices.max(axis=0), atol=0.1))
 
-    def _visual_shapes(self, p, client: int) -> tuple[int, int]:
+    def _visual_shapes(self, client: int) -> tuple[int, int]:
         """Tops (light) and pit floor + walls (dark) as two visual meshes with normals."""
         verts = self._vertices
         n = len(verts)

@@ -1,37 +1,45 @@
 """Closed-loop walking runs: simulator + controller, pushes, fall detection and metrics.
 
 :func:`run_walk` is what ``solostep walk`` and the acceptance measurements call; the
-Gymnasium env uses :func:`period_velocity_rmse` too; the fall criteria are in :mod:`envs.termination`.
+Gymnasium env uses :func:`period_velocity_rmse` too. The ticks run in the env's own loop
+(:mod:`envs.tick_loop`: the same push, command-change and fall-check rules); the fall
+criteria are in :mod:`envs.termination`.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
+from tqdm import tqdm
 
 from mpc.references import rotate_xy
 
 from .controller import ControllerConfig, LocomotionController, check_command
 from .kinematics import Kinematics, rpy_from_quats
 from .robot_model import STANDING_Q
-from .sim import Solo12Sim
-from .termination import fall_cause, is_fallen
+from .sim import MAX_PUSH_IMPULSE, STATE_SLICES, Solo12Sim
+from .terrain import make_terrain
+from .tick_loop import TickLoop, event_tick
 from .validation import check_scalar
+
+#: Ticks per :meth:`TickLoop.run` call of a walk: the progress bar's unit of update.
+_CHUNK_TICKS = 1000
 
 
 def check_push(push) -> tuple[float, float, float]:
-    """Validate a push ``(t, ix, iy)``: time >= 0 s, |impulse| <= 20 N·s."""
+    """Validate a push ``(t, ix, iy)``: time >= 0 s, |impulse| <= ``MAX_PUSH_IMPULSE`` (20 N·s)."""
     values = np.asarray(push, dtype=float).reshape(-1)
     if values.size != 3 or not np.all(np.isfinite(values)):
         raise ValueError(f"push must be three finite numbers T,IX,IY, got {push!r}")
     t, ix, iy = values
     if t < 0:
         raise ValueError(f"push time must be >= 0 s, got {t}")
-    if math.hypot(ix, iy) > 20.0:
-        raise ValueError(f"push impulse must be at most 20 N·s in magnitude, got {math.hypot(ix, iy):.3g}")
+    if math.hypot(ix, iy) > MAX_PUSH_IMPULSE:
+        raise ValueError(f"push impulse must be at most {MAX_PUSH_IMPULSE:g} N·s in magnitude, "
+                         f"got {math.hypot(ix, iy):.3g}")
     return float(t), float(ix), float(iy)
 
 
@@ -87,8 +95,6 @@ def scenario_walk_kwargs(scenario: dict) -> dict:
               "pushes": tuple(tuple(p) for p in scenario["pushes"]),
               "joint_noise": tuple(scenario["joint_noise"])}
     if scenario.get("terrain") is not None:
-        from .terrain import make_terrain
-
         kwargs["terrain"] = make_terrain(scenario["terrain"], scenario["terrain_difficulty"],
                                          scenario["terrain_seed"])
     return kwargs
@@ -106,10 +112,13 @@ def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: floa
     :param duration: simulated seconds, in (0, 600].
     :param seed: seeds the initial joint perturbation (±0.01 rad) so runs are reproducible.
     :param friction: ground friction coefficient, in (0, 5].
-    :param pushes: ``(t, ix, iy)`` impulses (N·s) applied to the base at time t.
+    :param pushes: ``(t, ix, iy)`` impulses (N·s) applied to the base on the tick
+        ``round(t / dt)`` (:mod:`envs.tick_loop`, the env's rule), which must be before the end.
     :param collision: ``"lean"`` (primitive shapes, default) or ``"mesh"`` (stock URDF).
     :param config: controller configuration (``planner`` and ``gait`` override its fields).
-    :param command_changes: ``(t, vx, vy, wz)`` new commands (ramped in) at time t.
+    :param command_changes: ``(t, vx, vy, wz)`` new commands (ramped in) from the tick
+        ``round(t / dt)``.
+    :param log_every: keep every this many ticks' states (an integer >= 1).
     :param added_mass: mass added at the base origin (kg, in [0, 5]); the controller is not told.
     :param joint_noise: 12 initial joint offsets (rad) from the standing pose; ``None``:
         ``U(±0.01)`` drawn from ``seed``.
@@ -121,10 +130,10 @@ def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: floa
     check_scalar("duration", duration, 0.0, 600.0, lo_open=True)
     check_scalar("friction", friction, 0.0, 5.0, lo_open=True)
     push_list = sorted(check_push(p) for p in pushes)
-    from dataclasses import replace
     cfg = replace(config or ControllerConfig(), planner=planner, gait=gait)
-    t_last = (int(round(duration / cfg.dt)) - 1) * cfg.dt   # the last tick a push can act on
-    late = [p for p in push_list if p[0] > t_last + 1e-12]
+    n_ticks = int(round(duration / cfg.dt))
+    # A push acts on tick round(t / dt) (envs.tick_loop): it must be one of the run's ticks.
+    late = [p for p in push_list if event_tick(p[0], cfg.dt) > n_ticks - 1]
     if late:
         raise ValueError(f"push time must be before the end of the run (duration {duration:g} s), got {late[0][0]:g}")
     changes = sorted((float(c[0]), *check_command(c[1:])) for c in command_changes)
@@ -134,7 +143,7 @@ def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: floa
         if noise.shape != (12,) or not np.all(np.isfinite(noise)):
             raise ValueError(f"joint_noise must be 12 finite numbers, got shape {noise.shape}")
     rng = np.random.default_rng(seed)
-    sim = Solo12Sim(gui=gui, collision=collision, friction=friction, torque_limit=cfg.torque_limit,
+    sim = Solo12Sim(gui=gui, collision=collision, friction=friction, dt=cfg.dt, torque_limit=cfg.torque_limit,
                     added_mass=added_mass, terrain=terrain)
     try:
         kin = Kinematics()
@@ -147,53 +156,37 @@ def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: floa
         state = sim.reset(q=q0)
         ctrl.reset(state)
         ctrl.set_command(cmd, ramp=True)
-        n_ticks = int(round(duration / cfg.dt))
-        n_log = n_ticks // log_every + 1
-        # Raw state per logged tick; the yaw-frame velocities and the commands in effect are
-        # computed after the loop, vectorised (the loop itself only copies).
-        pos_log = np.zeros((n_log, 3))
-        quat_log = np.zeros((n_log, 4))
-        lin_log = np.zeros((n_log, 3))
-        wz_log = np.zeros(n_log)
+        # The state after each logged tick; the yaw-frame velocities and the commands in
+        # effect are computed after the loop, vectorised (the loop itself only copies).
+        loop = TickLoop(sim, ctrl, pushes=push_list, command_changes=changes, record=("next_state",),
+                        log_every=log_every)
+        bar = tqdm(total=n_ticks, desc=f"walk {planner}", unit="ms", mininterval=1.0) if progress else None
+        logs = []
         fell, fall_time, cause = False, None, None
-        next_push = next_change = 0
         wall0 = time.perf_counter()
-        iterator = range(n_ticks)
-        if progress:
-            from tqdm import tqdm
-            iterator = tqdm(iterator, desc=f"walk {planner}", unit="ms", mininterval=1.0)
-        j = 0
-        for tick in iterator:
-            now = tick * cfg.dt
-            while next_push < len(push_list) and push_list[next_push][0] <= now + 1e-12:
-                _, ix, iy = push_list[next_push]
-                sim.apply_push((ix, iy, 0.0))
-                next_push += 1
-            while next_change < len(changes) and int(round(changes[next_change][0] / cfg.dt)) <= tick:
-                ctrl.set_command(changes[next_change][1:], ramp=True)
-                next_change += 1
-            tau = ctrl.step(state)
-            sim.step(tau)
-            state = sim.state()
-            if tick % log_every == 0:
-                pos_log[j] = state.base_pos
-                quat_log[j] = state.base_quat
-                lin_log[j] = state.base_lin_vel
-                wz_log[j] = state.base_ang_vel[2]
-                j += 1
-            if tick % 10 == 9 and is_fallen(sim, state.base_pos, state.base_quat):
-                fell, fall_time = True, (tick + 1) * cfg.dt
-                cause = fall_cause(sim, state.base_pos, state.base_quat)
-                break
+        while loop.tick < n_ticks and not fell:
+            run = loop.run(state, min(_CHUNK_TICKS, n_ticks - loop.tick))
+            state = run.state
+            logs.append(run.log["next_state"])
+            if bar is not None:
+                bar.update(run.ticks)
+            if run.fallen:
+                fell, fall_time, cause = True, loop.tick * cfg.dt, run.fall_cause
         wall = time.perf_counter() - wall0
-        sim_time = (tick + 1) * cfg.dt
+        if bar is not None:
+            bar.close()
+        sim_time = loop.tick * cfg.dt
     finally:
         sim.close()
+    states = np.concatenate(logs)
+    j = len(states)
     logged = np.arange(j) * log_every                       # tick index of each sample
     t_log = logged * cfg.dt + cfg.dt                        # time after the logged step
     cmd_log = ctrl.command_at((logged + 1) * cfg.dt)        # = ctrl.current_command() then
-    pos_log, quat_log, lin_log, wz_log = (a[:j] for a in (pos_log, quat_log, lin_log, wz_log))
-    vel_log = rotate_xy(-rpy_from_quats(quat_log)[2], lin_log[:, :2])     # yaw frame
+    pos_log = states[:, STATE_SLICES["base_pos"]]
+    lin_log = states[:, STATE_SLICES["base_lin_vel"]]
+    wz_log = states[:, STATE_SLICES["base_ang_vel"].start + 2]
+    vel_log = rotate_xy(-rpy_from_quats(states[:, STATE_SLICES["base_quat"]])[2], lin_log[:, :2])   # yaw frame
     period = cfg.n_nodes * cfg.mpc_dt
     vx_rmse, vy_rmse, wz_rmse, mean_vel = period_velocity_rmse(
         t_log, vel_log, wz_log, cmd_log, period, t_from=duration / 2)

@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
+from scipy.spatial.transform import Rotation
 
+from envs import _native
 from envs.kinematics import Kinematics, native_model, quat_to_matrix
 from envs.robot_model import (
     FOOT_RADIUS,
@@ -40,6 +42,12 @@ def _random_state(rng: np.random.Generator) -> dict:
     )
 
 
+def _pin_rotation(quat_xyzw) -> np.ndarray:
+    """The oracle: pinocchio's rotation of a quaternion (its constructor takes w, x, y, z)."""
+    x, y, z, w = quat_xyzw
+    return pin.Quaternion(w, x, y, z).toRotationMatrix()
+
+
 def _update(kin: Kinematics, s) -> None:
     kin.update(s.base_pos, s.base_quat, s.q, s.base_lin_vel, s.base_ang_vel, s.dq)
 
@@ -55,7 +63,7 @@ def test_update_equals_pinocchio_at_random_states(kin):
         s = _random_state(rng)
         kin.update(s["base_pos"], s["base_quat"], s["q"], s["base_lin_vel"], s["base_ang_vel"], s["dq"])
         cfg = np.concatenate([s["base_pos"], s["base_quat"], s["q"]])
-        rot = quat_to_matrix(s["base_quat"])
+        rot = _pin_rotation(s["base_quat"])
         v = np.concatenate([rot.T @ s["base_lin_vel"], rot.T @ s["base_ang_vel"], s["dq"]])
         pin.computeJointJacobians(model, data, cfg)
         pin.updateFramePlacements(model, data)
@@ -71,6 +79,33 @@ def test_update_equals_pinocchio_at_random_states(kin):
         np.testing.assert_allclose(kin.com, pin.centerOfMass(model, data, cfg), rtol=0, atol=1e-14)
         np.testing.assert_allclose(kin.rotation, rot, rtol=0, atol=1e-14)
         np.testing.assert_array_equal(kin.base_pos, s["base_pos"])
+
+
+def test_quat_to_matrix_equals_scipy_and_normalises():
+    """The one quaternion formula (compiled) against scipy's Rotation, on unit and on scaled
+    quaternions (normalised first); the compiled kernel itself takes a scaled one as given,
+    like pinocchio."""
+    rng = np.random.default_rng(12)
+    for _ in range(50):
+        quat = rng.normal(size=4)
+        scale = rng.uniform(0.2, 5.0)
+        expected = Rotation.from_quat(quat).as_matrix()   # scipy: x, y, z, w, normalised
+        np.testing.assert_allclose(quat_to_matrix(scale * quat), expected, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(_native.quat_to_matrix(scale * quat), _pin_rotation(scale * quat),
+                                   rtol=0, atol=1e-12 * scale ** 2)
+
+
+@pytest.mark.parametrize(("quat", "message"), [
+    ((0.0, 0.0, 0.0, 0.0), "quat_xyzw must be a non-zero quaternion"),
+    ((0.0, 0.0, 1.0), r"quat_xyzw must be 4 finite real numbers x, y, z, w, got shape \(3,\)"),
+    ((0.0, 0.0, float("nan"), 1.0), "quat_xyzw must be 4 finite real numbers x, y, z, w, with no NaN"),
+])
+def test_quat_to_matrix_refuses_bad_quaternions(quat, message):
+    with pytest.raises(ValueError, match=message):
+        quat_to_matrix(quat)
+    if len(quat) != 4:
+        with pytest.raises(ValueError, match="quat must have 4 values, got 3"):
+            _native.quat_to_matrix(np.asarray(quat))
 
 
 def test_model_of_another_shape_is_refused(kin):
@@ -171,7 +206,7 @@ def test_com_base_frame_helpers_and_constants(kin):
     cfg = np.concatenate([s["base_pos"], s["base_quat"], s["q"]])
     data = kin.model.createData()
     np.testing.assert_allclose(kin.com, pin.centerOfMass(kin.model, data, cfg), atol=1e-12)
-    rot = quat_to_matrix(s["base_quat"])
+    rot = _pin_rotation(s["base_quat"])
     np.testing.assert_allclose(kin.rotation, rot, atol=1e-12)
     np.testing.assert_allclose(kin.foot_pos_base(), (kin.foot_pos - s["base_pos"]) @ rot, atol=1e-12)
     np.testing.assert_allclose(

@@ -21,7 +21,7 @@ from envs.robot_model import (
     standing_base_height,
     stock_urdf_path,
 )
-from envs.sim import Contacts, SimState, Solo12Sim
+from envs.sim import STATE_SIZE, STATE_SLICES, Contacts, SimState, Solo12Sim
 
 
 def _pd(state: SimState) -> np.ndarray:
@@ -209,6 +209,29 @@ def test_reset_sets_velocities(sim):
     np.testing.assert_allclose(st.base_lin_vel, [0.1, 0.2, 0.3], atol=1e-9)
     np.testing.assert_allclose(st.base_ang_vel, [0.4, 0.5, 0.6], atol=1e-9)
     np.testing.assert_allclose(st.dq, np.arange(12.0), atol=1e-9)
+
+
+def test_state_layout_holds_what_pybullet_reports(sim):
+    """STATE_SLICES (the compiled module's layout) tiles the state vector, and each slice
+    holds what PyBullet's own getters report for that part."""
+    spans = sorted((sl.start, sl.stop) for sl in STATE_SLICES.values())
+    assert spans[0][0] == 0 and spans[-1][1] == STATE_SIZE == 37
+    assert all(stop == start for (_, stop), (start, _) in zip(spans, spans[1:]))
+    quat = np.array([0.1, -0.2, 0.3, 0.9]) / np.linalg.norm([0.1, -0.2, 0.3, 0.9])
+    q = STANDING_Q + np.linspace(-0.1, 0.1, 12)
+    st = sim.reset(base_pos=(0.1, 0.2, 1.0), base_quat=quat, q=q, dq=np.arange(12.0),
+                   base_lin_vel=(0.1, 0.2, 0.3), base_ang_vel=(0.4, 0.5, 0.6))
+    pos, orn = p.getBasePositionAndOrientation(sim.robot, physicsClientId=sim.client)
+    lin, ang = p.getBaseVelocity(sim.robot, physicsClientId=sim.client)
+    joints = p.getJointStates(sim.robot, ACTUATED_JOINTS, physicsClientId=sim.client)
+    reported = {"base_pos": pos, "base_quat": orn, "base_lin_vel": lin, "base_ang_vel": ang,
+                "q": [j[0] for j in joints], "dq": [j[1] for j in joints]}
+    assert set(STATE_SLICES) == set(reported)
+    for name, value in reported.items():
+        np.testing.assert_array_equal(st.vector[STATE_SLICES[name]], value, err_msg=name)
+        np.testing.assert_array_equal(getattr(st, name), value, err_msg=name)
+    np.testing.assert_allclose(st.base_quat, quat, atol=1e-9)
+    np.testing.assert_allclose(st.q, q, atol=1e-9)
 
 
 @pytest.mark.slow

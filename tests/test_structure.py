@@ -65,13 +65,57 @@ def test_each_compiled_kernel_lives_in_its_layer():
     def kernels(module):
         return {name for name in dir(module) if not name.startswith("_") and callable(getattr(module, name))}
 
-    assert kernels(envs._native) == {"kinematics", "leg_torques", "state_vector"}
-    assert kernels(mpc._native) == {"reference", "footholds", "swing_fit", "swing_evaluate"}
+    assert kernels(envs._native) == {"kinematics", "leg_torques", "state_vector", "quat_to_matrix"}
+    assert kernels(mpc._native) == {"arc_displacement", "reference", "footholds", "swing_fit", "swing_evaluate"}
     assert envs._native.MODEL_SIZE == 7 + 4 * (3 * envs._native.JOINT_SIZE + 3)
     for source in ("envs/_native.c", "mpc/_native.c"):
         text = (ROOT / source).read_text(encoding="utf-8")
         assert '#include "native_common.h"' in text
         assert "static int parse_arrays(" not in text and "static PyArrayObject *as_array(" not in text
+
+
+#: What envs/ may import inside a function: plotting, the learning and cluster stacks.
+LAZY_IMPORTS = ("matplotlib", "torch", "ray")
+
+
+def test_envs_import_at_module_level_and_log_without_print():
+    """envs/ imports its dependencies once, at the top of each module (the plotting and the
+    learning and cluster stacks excepted: not every user of the simulator has them loaded),
+    and reports through logging, never print."""
+    bad = []
+    for path in (ROOT / "envs").rglob("*.py"):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for func in ast.walk(tree):
+            if not isinstance(func, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                continue
+            for node in ast.walk(func):
+                if isinstance(node, ast.Import):
+                    names = [alias.name for alias in node.names]
+                elif isinstance(node, ast.ImportFrom):
+                    names = ["." * node.level + (node.module or "")]
+                elif isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "print":
+                    bad.append(f"{path.relative_to(ROOT)}:{node.lineno}: print")
+                    continue
+                else:
+                    continue
+                bad += [f"{path.relative_to(ROOT)}:{node.lineno}: {name}" for name in names
+                        if name.split(".")[0] not in LAZY_IMPORTS]
+    assert not bad, bad
+
+
+def test_one_definition_of_the_quaternion_matrix_and_the_state_layout():
+    """The quaternion's rotation matrix and the state vector's layout are written once, in
+    envs/_native.c; the Python names are derived from the compiled module."""
+    import envs._native
+    from envs.sim import STATE_SLICES
+
+    formula = "2 * (x * y - z * w)"   # an entry of the matrix only (the yaw formula shares others)
+    holders = [str(path.relative_to(ROOT)) for package in PRODUCT for path in (ROOT / package).rglob("*.py")
+               if formula in path.read_text(encoding="utf-8")]
+    assert holders == [], holders
+    assert (ROOT / "envs" / "_native.c").read_text(encoding="utf-8").count(formula) == 1
+    assert {name: (sl.start, sl.stop - sl.start) for name, sl in STATE_SLICES.items()} == \
+        {name: (start, size) for name, start, size in envs._native.STATE_LAYOUT}
 
 
 @pytest.mark.parametrize("package", ["train", "benchmarks"])
@@ -166,3 +210,9 @@ def test_one_quaternion_formula_serves_the_scalar_and_vector_helpers():
         assert (r, p_, y) == pytest.approx((roll[i], pitch[i], yaw[i]), abs=1e-12)
         assert yaw_from_quat(q[i]) == y and yaw_from_quat(tuple(q[i])) == y
     assert pitch[0] == pytest.approx(np.pi / 2)
+    # the oracle: scipy's intrinsic ZYX angles (yaw, pitch, roll), away from the gimbal lock
+    from scipy.spatial.transform import Rotation
+
+    oracle = Rotation.from_quat(q[1:]).as_euler("ZYX")[:, ::-1]
+    wrapped = np.angle(np.exp(1j * (np.column_stack([roll, pitch, yaw])[1:] - oracle)))
+    np.testing.assert_allclose(wrapped, 0.0, atol=1e-9)

@@ -24,9 +24,10 @@ from ..controller import COMMAND_LIMITS, ControllerConfig, LocomotionController
 from ..kinematics import Kinematics, yaw_from_quat
 from ..robot_model import STANDING_Q
 from ..sim import MAX_PUSH_IMPULSE, STATE_SLICES, Solo12Sim
-from ..termination import fall_cause, feet_below_ground, is_fallen
+from ..termination import feet_below_ground
 from ..terrain import KINDS as TERRAINS
 from ..terrain import Terrain
+from ..tick_loop import TickLoop
 from ..validation import check_range, check_scalar, check_vector, is_real_number
 from .gait_tables import GaitTables
 from .observation import OBS_LAYOUT, build_observation, height_scan, observation_space
@@ -40,8 +41,8 @@ __all__ = ["DECISIONS", "DEFAULT_REWARD_WEIGHTS", "OBS_LAYOUT", "TERRAINS", "Sol
 #: Accepted values of ``decision``.
 DECISIONS = ("step", "cycle")
 
-#: Fall checks every this many 1 kHz ticks (10 ms).
-_FALL_CHECK_TICKS = 10
+#: What the env keeps of each tick (:data:`envs.tick_loop.CHANNELS`): the reward terms' inputs.
+_RECORDED = ("state", "tau", "command", "com_z", "foot_pos", "foot_vel", "stance")
 
 
 def check_command_option(value) -> np.ndarray:
@@ -421,6 +422,7 @@ class Solo12FootstepEnv(gym.Env):
         self._kin_ctrl = Kinematics()   # shared by the per-episode controllers
         self._kin_obs = Kinematics()    # observation / nominal footholds
         self._ctrl: LocomotionController | None = None
+        self._ticks: TickLoop | None = None   # the episode's 1 kHz loop (its tick count is the clock)
         self._sim_key: tuple | None = None   # (added mass, terrain) the simulator was built with
         self._terrain: Terrain | None = None
         self._snapshot = -1
@@ -462,6 +464,11 @@ class Solo12FootstepEnv(gym.Env):
         to ``gym.make`` for this configuration), for gaits with evenly spaced lift-offs."""
         return int(math.floor(self.episode_seconds / (self._nominal_decision_ticks * self._dt) + 1e-9))
 
+    @property
+    def _tick(self) -> int:
+        """Ticks since the reset: the count of the episode's 1 kHz loop, the env's clock."""
+        return 0 if self._ticks is None else self._ticks.tick
+
     def _upcoming_node(self) -> int:
         """Gait node of the next MPC cycle (the controller advances before each but the first)."""
         ctrl = self._ctrl
@@ -495,9 +502,8 @@ class Solo12FootstepEnv(gym.Env):
         self._command = np.array(scen.command, dtype=float)
         self._ctrl.set_command(self._command, ramp=True)
         self._state = state
-        self._tick = 0
-        self._push_idx = 0
-        self._change_idx = 0
+        self._ticks = TickLoop(sim, self._ctrl, pushes=scen.pushes, command_changes=scen.command_changes,
+                               record=_RECORDED)
         self._chosen = self._ctrl.targets.copy()
         self._offsets = np.zeros((4, 2))          # chosen offsets (horizontal frame, m)
         self._prev_action = np.zeros(8, dtype=np.float32)
@@ -611,70 +617,22 @@ class Solo12FootstepEnv(gym.Env):
 
     def _run_ticks(self, n_ticks: int) -> dict:
         """Run the controller and the physics for ``n_ticks`` 1 kHz ticks (stops at a fall)."""
-        sim, ctrl = self._sim, self._ctrl
-        dt = self._dt
-        pushes, changes = self._scenario.pushes, self._scenario.command_changes
-        # Tick of the next push / command change (a sentinel past this call when none).
-        never = self._tick + n_ticks + 1
-
-        def tick_of(events, i: int) -> int:
-            return int(round(events[i][0] / dt)) if i < len(events) else never
-
-        next_push, next_change = tick_of(pushes, self._push_idx), tick_of(changes, self._change_idx)
-        states = np.empty((n_ticks, 37))       # SimState.vector of each tick (one copy)
-        com_z = np.empty(n_ticks)
-        foot_vel = np.empty((n_ticks, 4, 3))   # whole rows: no per-tick slicing
-        stance = np.empty((n_ticks, 4), dtype=bool)
-        tau_log = np.empty((n_ticks, 12))
-        cmd = np.empty((n_ticks, 3))
-        foot_pos = np.empty((n_ticks, 4, 3))
-        applied = []
-        state = self._state
-        fallen = False
-        n = 0
-        for n in range(1, n_ticks + 1):
-            tick = self._tick
-            while next_push <= tick:
-                t_push, ix, iy = pushes[self._push_idx]
-                sim.apply_push((ix, iy, 0.0))
-                applied.append((t_push, ix, iy))
-                self._push_idx += 1
-                next_push = tick_of(pushes, self._push_idx)
-            while next_change <= tick:
-                self._command = np.array(changes[self._change_idx][1:], dtype=float)
-                ctrl.set_command(self._command, ramp=True)
-                self._change_idx += 1
-                next_change = tick_of(changes, self._change_idx)
-            tau = ctrl.step(state)
-            j = n - 1
-            kin = ctrl.kin
-            states[j] = state.vector
-            com_z[j] = kin.com[2]
-            foot_vel[j] = kin.foot_vel
-            stance[j] = ctrl.stance
-            tau_log[j] = tau
-            cmd[j] = ctrl.current_command()
-            foot_pos[j] = kin.foot_pos
-            sim.step(tau)
-            self._tick = tick + 1
-            state = sim.state()
-            if self.frame_callback is not None:
-                self.frame_callback(self._tick, state)
-            if self._tick % _FALL_CHECK_TICKS == 0 and is_fallen(sim, state.base_pos, state.base_quat):
-                fallen = True
-                break
-        self._state = state
-        sl = slice(0, n)
-        saturated = np.abs(tau_log[sl]) >= self.controller_config.torque_limit - 1e-9
-        states = states[sl]
+        run = self._ticks.run(self._state, n_ticks, on_tick=self.frame_callback)
+        if run.command is not None:
+            self._command = run.command
+        self._state = run.state
+        n, log = run.ticks, run.log
+        saturated = np.abs(log["tau"]) >= self.controller_config.torque_limit - 1e-9
+        states = log["state"]
         dq = states[:, STATE_SLICES["dq"]]
-        return {"fall_cause": fall_cause(sim, state.base_pos, state.base_quat) if fallen else None,
+        return {"fall_cause": run.fall_cause,
                 "torque_saturation": float(saturated.mean()) if n else 0.0,
                 "quat": states[:, STATE_SLICES["base_quat"]], "lin": states[:, STATE_SLICES["base_lin_vel"]],
-                "wz": states[:, STATE_SLICES["base_ang_vel"].start + 2], "com_z": com_z[sl],
-                "foot_v": foot_vel[sl, :, :2], "stance": stance[sl], "power": np.abs(tau_log[sl] * dq).sum(axis=1),
-                "cmd": cmd[sl], "foot_z": foot_pos[sl, :, 2],
-                "pushes": tuple(applied), "fallen": fallen, "ticks": n}
+                "wz": states[:, STATE_SLICES["base_ang_vel"].start + 2], "com_z": log["com_z"],
+                "foot_v": log["foot_vel"][:, :, :2], "stance": log["stance"],
+                "power": np.abs(log["tau"] * dq).sum(axis=1),
+                "cmd": log["command"], "foot_z": log["foot_pos"][:, :, 2],
+                "pushes": run.pushes, "fallen": run.fallen, "ticks": n}
 
     # ======================================================================= decisions
     def _prepare_decision(self) -> None:

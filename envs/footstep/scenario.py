@@ -9,6 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from envs.terrain import make_terrain
+
 __all__ = ["Scenario", "sample_scenario"]
 
 #: Sub-stream of each draw (``np.random.default_rng([base, k])``): changing one range does
@@ -47,8 +49,6 @@ class Scenario:
 
     def make_terrain(self):
         """The episode's :class:`envs.terrain.Terrain` (the flat one on flat ground)."""
-        from envs.terrain import make_terrain
-
         if self.terrain is None:
             return make_terrain("flat")
         return make_terrain(self.terrain, self.terrain_difficulty, self.terrain_seed)
