@@ -99,7 +99,7 @@ class Problem(NamedTuple):
     feet: np.ndarray                #: (4, 2) xy of each foot now
     x_ref: np.ndarray               #: (N+1, 12) reference states
     shoulders: np.ndarray           #: (N+1, 4, 2) shoulder references
-    feet_last: np.ndarray | None    #: (4, 2) previous footholds (the freeze term), or None
+    feet_last: np.ndarray | None    #: (4, 2) previous footholds, or None: no freeze term (§6)
     footholds: np.ndarray | None    #: (S, 4, 2) fixed footholds (force MPC), or None
 
 
@@ -629,7 +629,7 @@ class FootstepMPC:
         # Cost gradient terms that do not depend on the iterate.
         q = np.zeros(pat.n)
         q[:pat.nX] = -(pat.count_w[1:] * x_ref[1:]).ravel()
-        freeze = feet_last is not None and pat.S > 0 and pat.nd > 0
+        freeze = feet_last is not None
         if pat.nd:
             res_dyn = feet[pat.pi] - shoulders[pat.pk, pat.pi]            # (K, 2) at dp = 0
             res_step = feet[pat.di] - shoulders[pat.step_nodes[pat.ds], pat.di]
@@ -734,8 +734,7 @@ class FootstepMPC:
             plan = self._fallback(pat, x0, feet, x_ref, status)
             self._prev_z = None                      # the next cycle linearises cold
         else:
-            plan = self._extract(pat, z, prob if freeze else prob._replace(feet_last=None), P_fixed,
-                                 region_rows)
+            plan = self._extract(pat, z, prob, P_fixed, region_rows)
             plan.status = status
             if params.osqp_warm_start == "shifted":
                 plan.duals = y.copy()
@@ -760,8 +759,9 @@ class FootstepMPC:
                regions=None) -> tuple[_Pattern, Problem, RegionSet | None]:
         """Validate the arguments of :meth:`solve` (ValueError naming the argument).
 
-        :returns: the gait's pattern, the validated :class:`Problem` and the prepared
-            regions (None without terrain).
+        :returns: the gait's pattern, the validated :class:`Problem` (its ``feet_last`` None
+            where the gait has no landing to freeze) and the prepared regions (None without
+            terrain).
         """
         gait = np.asarray(gait)
         if gait.ndim != 2 or gait.shape[1] != 5 or gait.dtype.kind not in "iu":
@@ -819,6 +819,8 @@ class FootstepMPC:
             raise ValueError(f"{bad} must be finite (no NaN or inf)")
         if int(max_iterations) < 1:
             raise ValueError(f"max_iterations must be >= 1, got {max_iterations}")
+        if pat.S == 0 or pat.nd == 0:              # no step node: the freeze term has nothing to hold
+            feet_last = None
         return pat, Problem(x0, feet, x_ref, shoulders, feet_last, footholds), rset
 
     @staticmethod
