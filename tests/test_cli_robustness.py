@@ -214,3 +214,32 @@ def test_notes_go_to_stderr_and_quiet_keeps_only_warnings(capsys):
         configure_logging()
     out, err = capsys.readouterr()
     assert out == "" and err.splitlines() == ["a note", "a warning"]
+
+
+#: What the tools may import inside a function: the heavy or optional stacks (agents loads torch).
+LAZY_IMPORTS = ("ray", "torch", "stable_baselines3", "minari", "matplotlib", "tqdm", "rich", "agents")
+#: The tools held to it (train/ppo.py, checkpoints.py, baselines.py and leaderboard.py have their own rules).
+TOOL_MODULES = ("evaluate", "collect", "distributed", "train", "pool", "curves", "plots", "walk", "cli", "checks",
+                "jsonio", "provenance", "suites", "stats", "interrupts", "seeds")
+
+
+def test_tools_import_at_module_level():
+    import ast
+
+    bad = []
+    for name in TOOL_MODULES:
+        path = ROOT / "train" / f"{name}.py"
+        for func in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if not isinstance(func, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                continue
+            for node in ast.walk(func):
+                if isinstance(node, ast.Import):
+                    names = [alias.name for alias in node.names]
+                elif isinstance(node, ast.ImportFrom):
+                    names = ["." * node.level + (node.module or "")]
+                else:
+                    continue
+                bad += [f"train/{name}.py:{node.lineno}: {module}" for module in names
+                        if module.split(".")[0] not in LAZY_IMPORTS]
+    # evaluate.run's lookup of a run folder's model file (checkpoints.resolve_checkpoint) is not yet at the top
+    assert [b for b in bad if not b.startswith("train/evaluate.py") or not b.endswith(".checkpoints")] == [], bad

@@ -81,6 +81,7 @@ def _without_wall_times(doc: dict) -> dict:
 # ============================================================================ the local pool
 def _square_and_pid(x: int) -> tuple[int, int]:
     os.kill(os.getpid(), signal.SIGINT)   # a worker ignores Ctrl-C: the parent handles it
+    time.sleep(0.3)                       # long enough for both workers to take items
     return x * x, os.getpid()
 
 
