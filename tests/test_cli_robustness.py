@@ -241,5 +241,4 @@ def test_tools_import_at_module_level():
                     continue
                 bad += [f"train/{name}.py:{node.lineno}: {module}" for module in names
                         if module.split(".")[0] not in LAZY_IMPORTS]
-    # evaluate.run's lookup of a run folder's model file (checkpoints.resolve_checkpoint) is not yet at the top
-    assert [b for b in bad if not b.startswith("train/evaluate.py") or not b.endswith(".checkpoints")] == [], bad
+    assert bad == []
