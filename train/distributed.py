@@ -319,6 +319,7 @@ def _stop_signals_blocked() -> Iterator[None]:
 
 
 def _task_error(item, exc: BaseException) -> RuntimeError:
+    """The one-line error of an episode that raised in a worker (its item, the exception's first line)."""
     return RuntimeError(f"episode {item!r} failed: {type(exc).__name__}: {_first_line(exc)}")
 
 
@@ -327,8 +328,8 @@ def map_local(episode: Callable[[Any], Any], items: Sequence, *, num_workers: in
     """``(index, episode(items[index]))`` for every item, run by ``num_workers`` processes of
     this machine, yielded as they finish, each index exactly once.
 
-    With ``num_workers`` 1 (or ``None``) the episodes run in this process, in order, and an
-    exception raised by ``episode`` propagates as it is. Otherwise a
+    With one worker (``num_workers`` 1 or ``None``, or a single item) the episodes run in
+    this process, in order, and an exception raised by ``episode`` propagates as it is. Otherwise a
     ``concurrent.futures.ProcessPoolExecutor`` (forked where the platform can) of at most
     ``len(items)`` processes runs them; ``episode`` (a module-level function or a
     ``functools.partial`` of one) reaches each process once, through its initializer.
