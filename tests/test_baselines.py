@@ -124,6 +124,8 @@ def test_resume_from_the_baseline_continues_steps_adam_and_curve(baseline, tmp_p
     before = read_sb3_zip(baseline / "model.zip").optimizer["state"][0]["step"]
     after = read_sb3_zip(out / "model.zip").optimizer["state"][0]["step"]
     assert float(before) >= 1 and float(after) == float(before) + 1
+    again = export(out, tmp_path / "again")   # the resumed run exports in turn, its budget said to be partial
+    assert again["env_steps"] == 96 and again["wall_source"].endswith("resumed at 64 env steps)")
 
 
 def test_choice_passes_over_a_checkpoint_being_written(run_dir, tmp_path, capsys):

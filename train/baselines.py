@@ -260,6 +260,8 @@ def export(run, dest, source: str = "newest", results=None, command: str | None 
             raise ValueError(f"{results}: not a solostep evaluate results.json (no 'results' object)")
     path, archive, stats, steps = pick_checkpoint(run, source)
     wall_s, wall_source = _wall_seconds(run, cfg, path, steps)
+    if cfg.get("start_timesteps"):   # the steps before the resume were trained elsewhere
+        wall_source += f" (this session only: it resumed at {cfg['start_timesteps']} env steps)"
     prov = cfg.get("provenance") or {}
     host = prov.get("host") or {}
     cores = host.get("cpu_count")
