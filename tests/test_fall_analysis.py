@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
-from agents import ZeroPolicy
-from benchmarks.fall_analysis import fall_episode, main, summarize
+from agents import MPCExpert, ZeroPolicy
+from benchmarks.fall_analysis import (capture_point, compare_fatal, fall_episode, main, reach_excess, summarize,
+                                      summarize_pushes)
 from envs.footstep_env import Solo12FootstepEnv
 
 
@@ -57,3 +58,114 @@ def test_terrain_landings_are_counted():
     # the pits between d = 0.5 stones are 3.5-7.5 cm wide (envs.terrain's table, jitter included)
     assert 0.035 - 1e-9 <= out["fall"]["gap_width"] <= 0.075 + 1e-9
     assert isinstance(out["fall"]["scan_saw_pit"], bool)
+
+
+# ---------------------------------------------------------------- pushes and the decisions after them
+
+STILL = ((0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+
+
+def _pushed(impulse: float, expert: bool = False, seed: int = 3) -> dict:
+    """A trot in place with one push of ``impulse`` N·s at 0.955 s, 5 ms before a decision,
+    walked by the zero action or the MPC expert."""
+    env = Solo12FootstepEnv(episode_seconds=1.8, command_range=STILL, command_change_prob=0.0,
+                            push_impulse_range=(impulse, impulse), push_interval_range=(0.955, 0.955))
+    try:
+        out = fall_episode(env, MPCExpert(env) if expert else ZeroPolicy(), seed=seed)
+        out["mass"] = env.unwrapped.controller.kin.total_mass
+        out["height"] = env.unwrapped.controller.config.height
+    finally:
+        env.close()
+    return out
+
+
+def test_reach_excess_and_capture_point_have_their_formulas():
+    centre = np.array([[0.19, 0.15], [0.19, -0.15], [-0.19, 0.15], [-0.19, -0.15]])
+    reach = (0.15, 0.12, 0.04)
+    rel = centre + np.array([[0.20, 0.0],      # 5 cm past the forward bound
+                             [0.0, 0.05],      # FR 5 cm inward: 1 cm past r_in
+                             [0.0, 0.13],      # HL 13 cm outward: 1 cm past r_out
+                             [-0.1, -0.1]])    # HR inside
+    np.testing.assert_allclose(reach_excess(rel, centre, reach), [0.05, 0.01, 0.01, 0.0], atol=1e-12)
+    np.testing.assert_allclose(reach_excess(centre, centre, reach), 0.0)
+    # p + v·sqrt(h/g): 1 m/s at h = g / 100 moves it 0.1 m
+    np.testing.assert_allclose(capture_point([1.0, 2.0], [1.0, -2.0], 9.81 / 100, 9.81), [1.1, 1.8])
+
+
+@pytest.mark.slow
+def test_a_push_moves_the_capture_point_by_impulse_over_mass():
+    strong, faint = _pushed(2.0), _pushed(0.01)
+    p, q = strong["pushes"][0], faint["pushes"][0]
+    assert p["t"] == pytest.approx(0.955) and p["impulse"] == pytest.approx(2.0) and not p["fatal"]
+    # the faint push is the same scenario without the impulse: its jump is the trot's own drift
+    expected = 2.0 / strong["mass"] * np.sqrt(strong["height"] / 9.81)          # 0.119 m
+    assert abs(p["cp_jump"] - q["cp_jump"] - expected) < 0.1 * expected
+    assert abs(q["cp_jump"]) < 0.02
+    assert len(p["decisions"]) == 3 and p["decisions"][0]["t"] == pytest.approx(0.96)
+    # 0.8 m/s · 0.148 s = 0.119 m along the push: past the reach box of some landing foot
+    # (±0.15 m along x, 0.04 m inward), while the faint push leaves every one inside
+    assert max(max(d["cp_excess"]) for d in p["decisions"][:1]) > 0.01
+    assert all(max(d["cp_excess"]) == 0.0 for d in q["decisions"])
+    for d in p["decisions"]:                   # the zero action steps on the nominal
+        assert d["offset"] == [[0.0, 0.0]] * len(d["feet"]) and not any(d["clipped"])
+        assert d["chosen_excess"] == d["nominal_excess"] and "fallback" not in d
+    # the trot's schedule: lift-offs and touchdowns on the 20 ms grid, each within a period
+    for times in (p["liftoff"], p["touchdown"]):
+        assert all(0.0 < x <= 0.32 + 1e-9 for x in times)
+        nodes = (np.array(times) + 0.955) / 0.02
+        np.testing.assert_allclose(nodes, np.round(nodes), atol=1e-6)
+    # shares of the 500 ticks of the window
+    sat = np.array(p["saturation"]) * 500
+    assert np.all((0 <= sat) & (sat <= 500)) and np.allclose(sat, np.round(sat), atol=1e-6)
+    # a 2 N·s push brings the feet closer together laterally than trotting in place does
+    assert q["min_lateral_gap"] > 0.25 and p["min_lateral_gap"] < q["min_lateral_gap"]
+
+
+@pytest.mark.slow
+def test_landings_on_flat_ground_hit_their_targets():
+    q = _pushed(0.01)["pushes"][0]
+    errors = [e["error"] for e in q["landing_error"]]
+    assert len(errors) >= 6                    # 0.5 s of a 0.32 s trot: three pairs of touchdowns
+    assert max(errors) < 0.035                 # the swing's landing error (the region margin's 2-3 cm)
+    assert all(0.0 <= e["t"] < 0.5 for e in q["landing_error"])
+    assert all(e["vs_plan"] is None for e in q["landing_error"])
+
+
+@pytest.mark.slow
+def test_the_expert_records_its_plan_status_and_offsets():
+    out = _pushed(2.0, expert=True)
+    p = out["pushes"][0]
+    for d in p["decisions"]:
+        assert isinstance(d["fallback"], bool) and isinstance(d["converged"], bool) and d["status"]
+        assert all(len(o) == 2 for o in d["offset"]) and len(d["clipped"]) == len(d["feet"])
+        # the action box: a clipped foot sits at the box's edge, 0.1 m from the nominal per axis
+        for off, clipped in zip(d["offset"], d["clipped"]):
+            assert max(abs(x) for x in off) <= 0.1 + 1e-9
+            assert not clipped or max(abs(x) for x in off) == pytest.approx(0.1)
+    assert any(e["vs_plan"] is not None and e["vs_plan"] < 0.2 for e in p["landing_error"])
+
+
+def test_push_summaries_and_the_comparison():
+    def push(fatal, excess, err):
+        dec = {"feet": [0, 3], "cp_excess": [excess, 0.0], "nominal_excess": [excess, 0.0], "chosen_excess": [0.0, 0.0],
+               "offset": [[0.03, 0.04], [0.0, 0.0]], "along_push": [0.05, 0.0], "clipped": [True, False]}
+        return {"t": 1.0, "impulse": 3.0, "fatal": fatal, "cp_jump": 0.2, "decisions": [dec],
+                "liftoff": [0.1, 0.2, 0.2, 0.1], "touchdown": [0.2, 0.1, 0.1, 0.2], "saturation": [0.5, 0.0, 0.0, 0.1],
+                "min_lateral_gap": -0.01 if fatal else 0.2, "force_mpc_failures": 0,
+                "landing_error": [{"t": 0.1, "foot": 1, "error": err, "vs_chosen": err, "vs_plan": None}]}
+    falls = [{"seed": 7, "success": False, "pushes": [push(True, 0.06, 0.04)]}]
+    walks = [{"seed": 7, "success": True, "pushes": [push(False, 0.02, 0.01)]}]
+    rows = summarize_pushes(falls + [dict(w, seed=8) for w in walks])
+    assert [r["outcome"] for r in rows] == ["fatal", "survived"]
+    fatal = rows[0]
+    assert fatal["cp_excess"] == pytest.approx(0.03) and fatal["cp_out_of_reach"] == pytest.approx(0.5)
+    assert fatal["offset"] == pytest.approx(0.025) and fatal["clipped"] == pytest.approx(0.5)
+    # FL's nominal 6 cm beyond the reach box (more than REACH_OUT), HR's inside it
+    assert fatal["nominal_beyond_reach"] == 0.5 and rows[1]["nominal_beyond_reach"] == 0.0
+    assert fatal["along_push_beyond"] == pytest.approx(0.05) and fatal["along_push_within"] == pytest.approx(0.0)
+    assert fatal["crossed"] == 1.0 and rows[1]["crossed"] == 0.0 and fatal["saturation_max_leg"] == 0.5
+    assert fatal["first_touchdown"] == pytest.approx(0.1) and fatal["landing_error"] == pytest.approx(0.04)
+    cmp = compare_fatal(falls, walks)
+    assert [(r["seed"], r["who"]) for r in cmp] == [(7, "this"), (7, "other")]
+    assert cmp[0]["cp_excess"] == pytest.approx(0.03) and cmp[1]["cp_excess"] == pytest.approx(0.01)
+    assert compare_fatal(walks, falls) == []
