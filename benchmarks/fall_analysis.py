@@ -41,7 +41,13 @@ see and the 1 kHz ticks that follow it:
 | ``min_lateral_gap`` | over those ticks, the smallest lateral distance (m, yaw frame) of a left foot from the right foot at the same end (front, hind); below 0: the legs crossed |
 | ``force_mpc_failures`` | fallbacks of the env controller's force MPC over those ticks |
 
-:func:`summarize_pushes` aggregates them by outcome (fatal, survived); ``--compare OTHER.json``
+The capture point uses the whole body's CoM velocity (its change over the last tick), not the
+base velocity the controller feeds back, which a push on the base raises more at first.
+:func:`summarize_pushes` aggregates the records by outcome (fatal, survived): means over the
+landing feet of the decisions after each push, and the share of feet whose nominal lies more
+than ``REACH_OUT`` (2 cm) outside the reach box (``nominal_beyond_reach``) with the offset
+along the push on those feet and on the others (``along_push_beyond``, ``along_push_within``:
+how much shorter a planner steps where the heuristic leaves the box); ``--compare OTHER.json``
 (the ``--json`` of another policy on the same seeds) prints, for the seeds on which the other
 walks and this one falls, the fatal push of both side by side.
 
@@ -69,8 +75,8 @@ from train.suites import parse_env_kwargs, suite_kwargs
 
 from .common import bench_parser, write_json
 
-__all__ = ["NEAR_EDGE", "PUSH_DECISIONS", "PUSH_WINDOW", "REACH_OUT", "capture_point", "compare_fatal", "fall_episode", "main",
-           "push_records", "reach_excess", "summarize", "summarize_pushes"]
+__all__ = ["NEAR_EDGE", "PUSH_DECISIONS", "PUSH_WINDOW", "REACH_OUT", "capture_point", "compare_fatal", "fall_episode",
+           "main", "push_records", "reach_excess", "summarize", "summarize_pushes"]
 
 #: A landing this close (m) to its stone's edge counts as near the edge.
 NEAR_EDGE = 0.02
@@ -164,7 +170,8 @@ def _decision_state(u, kin: Kinematics, ticks: _TickRecorder, policy, raw_action
     raw = np.asarray(raw_action, dtype=float).reshape(4, 2)
     record = getattr(policy, "last_record", None) or {}
     return {"t": float(ctrl.time), "com": x0[:2].copy(), "v": v, "yaw": float(x0[5]),
-            "settable": u.settable_feet().copy(), "ttd": np.asarray(ttd, dtype=float).copy(), "nominal": nominal, "chosen": chosen,
+            "settable": u.settable_feet().copy(), "ttd": np.asarray(ttd, dtype=float).copy(),
+            "nominal": nominal, "chosen": chosen,
             "clipped": np.any(np.abs(raw) > 1.0, axis=1),
             "expert": {k: record.get(k) for k in ("fallback", "converged", "status")} if record else None,
             "planned": np.asarray(record["footholds"], dtype=float).copy() if record.get("footholds") is not None
@@ -302,8 +309,10 @@ def _push_before(pushes, t: float):
 
 
 def fall_episode(env, policy, seed: int) -> dict:
-    """One episode of ``policy``; returns ``{"seed", "success", "mpc_failures", "fall"}`` where
-    ``fall`` is ``None`` or the record of the module docstring."""
+    """One episode of ``policy``; returns ``{"seed", "success", "mpc_failures", "fall",
+    "landings", "pushes"}`` where ``fall`` is ``None`` or the fall record of the module
+    docstring, ``landings`` the terrain counts (``None`` on flat ground) and ``pushes`` one push
+    record (module docstring) per push before the episode's end."""
     u = env.unwrapped
     obs, info = env.reset(seed=int(seed))
     scenario = info["scenario"]
@@ -312,8 +321,9 @@ def fall_episode(env, policy, seed: int) -> dict:
     total_clipped = 0
     terrain = None if u.terrain.is_flat else u.terrain
     landings = {"n": 0, "pit": 0, "near_edge": 0}
+    # The env builds a new controller at every reset, so the wrapper never outlives the episode.
     ticks = _TickRecorder(u.controller)
-    kin = Kinematics()
+    kin = Kinematics()          # the decisions' own, so that reading the state changes nothing
     decisions = []
     while True:
         nominal, command_holds = u.nominal_footholds(), u.command_footholds()
