@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import os
 import subprocess
 import time
@@ -53,3 +54,22 @@ def osqp_info_copy(info, **changes):
     """OSQP's info as a namespace, with some fields changed (the compiled object is read-only)."""
     fields = ("status", "status_val", "iter", "setup_time", "solve_time", "update_time", "polish_time")
     return SimpleNamespace(**{k: getattr(info, k) for k in fields} | changes)
+
+
+def function_imports_and_prints(path: Path) -> tuple[list[tuple[str, str, int]], list[int]]:
+    """``(imports, prints)`` of a source file: ``(function, module, line)`` of every import
+    inside a function (relative imports with their dots), ``line`` of every call of ``print``."""
+    tree = ast.parse(Path(path).read_text(encoding="utf-8"))
+    imports, prints = [], []
+    for func in ast.walk(tree):
+        if not isinstance(func, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            continue
+        for node in ast.walk(func):
+            if isinstance(node, ast.Import):
+                imports += [(func.name, alias.name, node.lineno) for alias in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                imports.append((func.name, "." * node.level + (node.module or ""), node.lineno))
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "print":
+            prints.append(node.lineno)
+    return imports, prints

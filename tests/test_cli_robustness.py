@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from tests.helpers import ROOT
+from tests.helpers import ROOT, function_imports_and_prints
 from train.cli import (
     SUBCOMMANDS,
     build_parser,
@@ -224,21 +224,7 @@ TOOL_MODULES = ("evaluate", "collect", "distributed", "train", "pool", "curves",
 
 
 def test_tools_import_at_module_level():
-    import ast
-
-    bad = []
-    for name in TOOL_MODULES:
-        path = ROOT / "train" / f"{name}.py"
-        for func in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-            if not isinstance(func, (ast.FunctionDef, ast.AsyncFunctionDef)):
-                continue
-            for node in ast.walk(func):
-                if isinstance(node, ast.Import):
-                    names = [alias.name for alias in node.names]
-                elif isinstance(node, ast.ImportFrom):
-                    names = ["." * node.level + (node.module or "")]
-                else:
-                    continue
-                bad += [f"train/{name}.py:{node.lineno}: {module}" for module in names
-                        if module.split(".")[0] not in LAZY_IMPORTS]
+    bad = [f"train/{name}.py:{line}: {module}" for name in TOOL_MODULES
+           for _, module, line in function_imports_and_prints(ROOT / "train" / f"{name}.py")[0]
+           if module.split(".")[0] not in LAZY_IMPORTS]
     assert bad == []

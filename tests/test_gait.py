@@ -3,16 +3,8 @@
 import numpy as np
 import pytest
 
-from mpc.gait import (
-    GAIT_NAMES,
-    GaitSchedule,
-    contacts_to_gait,
-    gait_contacts,
-    landing_feet,
-    make_gait,
-    roll_gait,
-    validate_gait,
-)
+from mpc.gait import (GAIT_NAMES, GaitSchedule, contacts_to_gait, gait_contacts, landing_feet, make_gait, roll_gait,
+                      validate_gait)
 
 TROT = [[8, 1, 0, 0, 1], [8, 0, 1, 1, 0]]
 TROT_DS = [[1, 1, 1, 1, 1], [7, 1, 0, 0, 1], [1, 1, 1, 1, 1], [7, 0, 1, 1, 0]]

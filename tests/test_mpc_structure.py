@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.helpers import function_imports_and_prints
+
 ROOT = Path(__file__).resolve().parents[1]
 
 #: What may be imported inside a function: the learning, cluster, plotting, progress-bar
@@ -27,25 +29,6 @@ def _sources(*patterns: str) -> list[Path]:
     return sorted(path for pattern in patterns for path in ROOT.glob(pattern))
 
 
-def _function_imports_and_prints(path: Path):
-    """``(imports, prints)``: ``(function, module, line)`` of every import inside a function,
-    ``line`` of every call of ``print``."""
-    tree = ast.parse(path.read_text(encoding="utf-8"))
-    imports, prints = [], []
-    for func in ast.walk(tree):
-        if not isinstance(func, (ast.FunctionDef, ast.AsyncFunctionDef)):
-            continue
-        for node in ast.walk(func):
-            if isinstance(node, ast.Import):
-                imports += [(func.name, alias.name, node.lineno) for alias in node.names]
-            elif isinstance(node, ast.ImportFrom):
-                imports.append((func.name, "." * node.level + (node.module or ""), node.lineno))
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "print":
-            prints.append(node.lineno)
-    return imports, prints
-
-
 @pytest.mark.parametrize("group", ["mpc/*.py", "agents", "benchmarks/*.py"])
 def test_imports_at_module_level(group):
     files = _sources(*AGENT_FILES) if group == "agents" else _sources(group)
@@ -53,7 +36,7 @@ def test_imports_at_module_level(group):
     bad = []
     for path in files:
         rel = str(path.relative_to(ROOT))
-        imports, _ = _function_imports_and_prints(path)
+        imports, _ = function_imports_and_prints(path)
         bad += [f"{rel}:{line}: {module} in {func}" for func, module, line in imports
                 if module.split(".")[0] not in LAZY_IMPORTS and (rel, func, module) not in LAZY_BY_DESIGN]
     assert not bad, bad
@@ -63,14 +46,14 @@ def test_lazy_imports_by_design_exist():
     """The exceptions above name imports that are there (a stale entry would hide nothing)."""
     found = set()
     for rel in {rel for rel, _, _ in LAZY_BY_DESIGN}:
-        imports, _ = _function_imports_and_prints(ROOT / rel)
+        imports, _ = function_imports_and_prints(ROOT / rel)
         found |= {(rel, func, module) for func, module, _ in imports}
     assert LAZY_BY_DESIGN <= found
 
 
 def test_mpc_and_policies_log_without_print():
     bad = [f"{path.relative_to(ROOT)}:{line}" for path in _sources("mpc/*.py", *AGENT_FILES)
-           for line in _function_imports_and_prints(path)[1]]
+           for line in function_imports_and_prints(path)[1]]
     assert not bad, bad
 
 

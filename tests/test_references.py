@@ -4,14 +4,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad_vec
 
-from mpc.references import (
-    SOLO12_SHOULDERS,
-    ReferenceHorizon,
-    arc_displacement,
-    build_reference,
-    rotate_xy,
-    yaw_rotation,
-)
+from mpc.references import SOLO12_SHOULDERS, ReferenceHorizon, arc_displacement, build_reference, rotate_xy, yaw_rotation
 
 
 def twist_integral(yaw0: float, v_xy, wz: float, t: float) -> np.ndarray:

@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.helpers import function_imports_and_prints
+
 ROOT = Path(__file__).resolve().parents[1]
 PRODUCT = ("envs", "mpc", "agents", "train", "benchmarks")
 
@@ -84,22 +86,10 @@ def test_envs_import_at_module_level_and_log_without_print():
     and reports through logging, never print."""
     bad = []
     for path in (ROOT / "envs").rglob("*.py"):
-        tree = ast.parse(path.read_text(encoding="utf-8"))
-        for func in ast.walk(tree):
-            if not isinstance(func, (ast.FunctionDef, ast.AsyncFunctionDef)):
-                continue
-            for node in ast.walk(func):
-                if isinstance(node, ast.Import):
-                    names = [alias.name for alias in node.names]
-                elif isinstance(node, ast.ImportFrom):
-                    names = ["." * node.level + (node.module or "")]
-                elif isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "print":
-                    bad.append(f"{path.relative_to(ROOT)}:{node.lineno}: print")
-                    continue
-                else:
-                    continue
-                bad += [f"{path.relative_to(ROOT)}:{node.lineno}: {name}" for name in names
-                        if name.split(".")[0] not in LAZY_IMPORTS]
+        imports, prints = function_imports_and_prints(path)
+        rel = path.relative_to(ROOT)
+        bad += [f"{rel}:{line}: {module}" for _, module, line in imports if module.split(".")[0] not in LAZY_IMPORTS]
+        bad += [f"{rel}:{line}: print" for line in prints]
     assert not bad, bad
 
 

@@ -39,9 +39,16 @@ STATS_FORMAT = "solostep-vecnormalize-v1"
 #: allowed ``base`` values of a ``residual.json`` (training writes mpc or heuristic)
 RESIDUAL_BASES = ("mpc", "heuristic", "zero")
 
-__all__ = ["RESIDUAL_BASES", "SB3Archive", "TRUST_FLAG", "VecNormStats", "build_actor_critic",
+__all__ = ["RESIDUAL_BASES", "SB3Archive", "TRUST_FLAG", "VecNormStats", "add_trust_argument", "build_actor_critic",
            "find_run_config", "find_vecnormalize", "infer_kind", "load_vecnormalize", "read_json_object",
            "read_residual_meta", "read_sb3_zip", "resolve_checkpoint", "stats_path"]
+
+
+def add_trust_argument(parser, allows: str) -> None:
+    """Add :data:`TRUST_FLAG` to a command's ``parser`` (or argument group): it allows
+    ``allows``, files whose loading unpickles, which can run code."""
+    parser.add_argument(TRUST_FLAG, action="store_true",
+                        help=f"allow {allows}: unpickling can run code, so only for files you trust")
 
 
 def _first_line(exc: BaseException) -> str:

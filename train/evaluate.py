@@ -78,8 +78,9 @@ import pybullet
 from envs.kinematics import yaw_from_quat
 from mpc.references import rotate_xy
 
-from .checkpoints import (RESIDUAL_BASES, build_actor_critic, find_residual_meta, find_run_config, find_vecnormalize,
-                          infer_kind, load_vecnormalize, read_residual_meta, read_sb3_zip, resolve_checkpoint)
+from .checkpoints import (RESIDUAL_BASES, add_trust_argument, build_actor_critic, find_residual_meta, find_run_config,
+                          find_vecnormalize, infer_kind, load_vecnormalize, read_residual_meta, read_sb3_zip,
+                          resolve_checkpoint)
 from .checks import MAX_SEED, check_choice, check_episodes, check_folder, check_number, check_seeds
 from .cli import run_module
 from .distributed import add_backend_args, backend_from_args, map_episodes, session, worker_state
@@ -413,11 +414,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="model for bc/dagger (model.pt) or ppo/residual (SB3 zip, with the VecNormalize "
                              "statistics <stem>_vecnormalize.npz next to it if present); alone, its kind is "
                              "inferred (residual when the run's config.json or a residual.json says so)")
-    parser.add_argument("--trust-checkpoint", action="store_true",
-                        help="allow checkpoints that need unpickling (an old VecNormalize .pkl, a BC .pt with "
-                             "pickled objects, and an SB3 zip whose policy.pth is not a plain state dict, which "
-                             "is then opened with SB3's PPO.load and its pickled 'data'): unpickling can run "
-                             "code, so only for files you trust")
+    add_trust_argument(parser, "checkpoints that need unpickling (an old VecNormalize .pkl, a BC .pt with "
+                               "pickled objects, and an SB3 zip whose policy.pth is not a plain state dict, which "
+                               "is then opened with SB3's PPO.load and its pickled 'data')")
     parser.add_argument("--suite", nargs="+", default=["flat"], metavar="SUITE",
                         help=f"suites: {', '.join(list(SUITES) + ['all'])} (default flat)")
     parser.add_argument("--env-kwargs", default=None, metavar="JSON", help="env kwargs overriding the suite's")

@@ -84,6 +84,7 @@ import tyro
 from .checks import check_choice, check_number
 from .checkpoints import (
     VecNormStats,
+    add_trust_argument,
     find_residual_meta,
     find_run_config,
     load_vecnormalize,
@@ -445,9 +446,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="SB3 zip to continue (its <stem>_vecnormalize.npz statistics are loaded; the step "
                         "count and the checkpoint's hyper-parameters continue; nothing is unpickled), or a "
                         "run folder: its model.zip or checkpoints/ zip with the most steps")
-    g.add_argument("--trust-checkpoint", action="store_true",
-                   help="--resume: allow an old pickled <stem>_vecnormalize.pkl (unpickling can run code: "
-                        "only for files you trust)")
+    add_trust_argument(g, "--resume from an old pickled <stem>_vecnormalize.pkl")
     for opt in cli_options():
         # default None: "not given", so that resolve_config keeps a resumed run's residual.json
         # and --resume can name the flags it did not use
