@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ast
 import os
+import signal
 import subprocess
 import time
 from pathlib import Path
@@ -35,8 +36,11 @@ def interrupt_after_first_episode(cmd: list, env: dict, sig: int, wait_s: float)
     send ``sig`` once it has written its first episode (its note on stderr, within
     ``wait_s``); ``(returncode, stdout, the rest of stderr)``."""
     assert "--quiet" not in cmd, "--quiet hides the note of the first episode"
+    # the child handles the signal as a terminal's Ctrl-C would, also where this test runs in
+    # the background (a shell's background job starts with SIGINT ignored, which collect keeps)
     proc = subprocess.Popen(cmd, cwd=ROOT, env={**os.environ, **env}, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline, line = time.monotonic() + wait_s, ""
     while time.monotonic() < deadline:
         line = proc.stderr.readline()

@@ -106,13 +106,14 @@ def test_local_pool_runs_every_item_once_in_its_workers():
 
 def test_local_pool_dead_worker_is_reported_after_the_finished_results():
     got = []
+    before = set(multiprocessing.active_children())   # other tests' pools may still be winding down
     t0 = time.monotonic()
     with pytest.raises(distributed.WorkerDied, match=r"a worker process ended abruptly: episode \d+ did not come back"):
         for index, result in distributed.map_local(_zero_fast_one_dies, range(4), num_workers=2, progress=False):
             got.append((index, result))
     assert got == [(0, 0)]
     assert time.monotonic() - t0 < 2.5   # the other worker's running episode was not waited for
-    assert not [p for p in multiprocessing.active_children() if p.exitcode is None]
+    assert not [p for p in multiprocessing.active_children() if p not in before and p.exitcode is None]
 
 
 def test_evaluate_in_two_processes_equals_in_this_one():
