@@ -385,11 +385,21 @@ def map_local(episode: Callable[[Any], Any], items: Sequence, *, num_workers: in
         if bar is not None:
             bar.close()
         pool.shutdown(wait=False, cancel_futures=True)
-        processes = [p for p in multiprocessing.active_children() if p not in before]
-        for process in processes:   # not waiting for the running episodes: killed
-            if process.exitcode is None:
-                process.kill()
-        for process in processes:
+        _kill_children_since(before)   # not waiting for the running episodes: killed
+        # The pool's thread may fork a replacement for a worker that died (CPython gh-90622):
+        # once it has ended, nothing else starts a process, and what it started is killed too.
+        manager = getattr(pool, "_executor_manager_thread", None)
+        if manager is not None:
+            manager.join(timeout=10.0)
+        _kill_children_since(before)
+
+
+def _kill_children_since(before: set) -> None:
+    """Kill and reap every child process of this one that is not in ``before``."""
+    while alive := [p for p in multiprocessing.active_children() if p not in before]:
+        for process in alive:
+            process.kill()
+        for process in alive:
             process.join()
 
 
