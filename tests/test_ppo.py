@@ -130,6 +130,25 @@ def test_critic_warmup_freezes_actor(residual_run, tmp_path):
 
 
 @pytest.mark.slow
+def test_resume_keeps_the_runs_scenarios(ppo_run, tmp_path, caplog):
+    """Without --suite and --env-kwargs a resumed run trains on its own suite and env kwargs
+    (not the default flat suite); given either, the flags win."""
+    earlier = json.loads((ppo_run / "config.json").read_text())
+    assert earlier["env_kwargs"]["episode_seconds"] == json.loads(ENV)["episode_seconds"]
+    small = [a for a in TINY if a not in ("--env-kwargs", ENV, "--quiet")]
+    out = tmp_path / "resumed"
+    with caplog.at_level("INFO", logger="train.ppo"):
+        assert main(["train", "ppo", "--timesteps", "32", "--resume", str(ppo_run), "--out", str(out), *small]) == 0
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["suite"] == earlier["suite"] and cfg["env_kwargs"] == earlier["env_kwargs"]
+    assert "training on the run's suite" in caplog.text
+    given = tmp_path / "given"
+    assert main(["train", "ppo", "--timesteps", "32", "--resume", str(ppo_run), "--out", str(given), *small,
+                 "--env-kwargs", '{"episode_seconds": 0.4}']) == 0
+    assert json.loads((given / "config.json").read_text())["env_kwargs"]["episode_seconds"] == 0.4
+
+
+@pytest.mark.slow
 def test_resume_continues_step_count(ppo_run, tmp_path, capsys, caplog):
     out = tmp_path / "resumed"
     with caplog.at_level("WARNING", logger="train.ppo"):

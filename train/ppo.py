@@ -646,7 +646,13 @@ def run(args: argparse.Namespace) -> int:
         ckpt = read_resume_checkpoint(resume, trust=bool(getattr(args, "trust_checkpoint", False)))
     cfg = resolve_config(args, resume_meta)
 
-    env_kwargs = suite_kwargs(args.suite, parse_env_kwargs(args.env_kwargs))
+    suite, env_kwargs = args.suite or "flat", suite_kwargs(args.suite or "flat", parse_env_kwargs(args.env_kwargs))
+    earlier = (ckpt.run_config or {}) if ckpt is not None else {}
+    if args.suite is None and args.env_kwargs is None and isinstance(earlier.get("env_kwargs"), dict):
+        # a resumed run goes on with the scenarios it trained on, not the default suite
+        suite = str(earlier.get("suite") or "flat")
+        env_kwargs = suite_kwargs(suite, earlier["env_kwargs"])
+        logger.info("--resume: training on the run's suite %s (its env kwargs)", suite)
     probe = make_env(env_kwargs)  # bad kwargs → one-line error before any worker starts
     max_decisions = int(probe.unwrapped.max_decisions)
     probe.close()
@@ -682,7 +688,7 @@ def run(args: argparse.Namespace) -> int:
             if residual_meta is not None:
                 (out / "residual.json").write_text(json.dumps(residual_meta))
             # written now (an interrupted run keeps it) and again with the final step count
-            config = {"algorithm": args.algorithm, "ppo": asdict(cfg), "suite": args.suite, "env_kwargs": env_kwargs,
+            config = {"algorithm": args.algorithm, "ppo": asdict(cfg), "suite": suite, "env_kwargs": env_kwargs,
                       "max_decisions": max_decisions, "num_envs": args.num_envs, "seed": args.seed,
                       "timesteps": timesteps, "resume": str(resume) if resume else None, "start_timesteps": start,
                       "num_timesteps": None, "eval_seeds": eval_seeds, "residual": residual_meta,

@@ -201,9 +201,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "the env): dagger aggregates them before round 0, after the --dataset-id data, to "
                              "continue a run with more rounds (give it another --seed, so that its episodes are "
                              "new ones); bc fits them (with or instead of --dataset-id)")
-    parser.add_argument("--suite", default="flat", metavar="SUITE",
+    parser.add_argument("--suite", default=None, metavar="SUITE",
                         help="dagger/ppo/residual-ppo: scenario suite of train/suites.py to train on, e.g. "
-                             "stones (default flat: the env defaults)")
+                             "stones (default flat: the env defaults; ppo/residual-ppo with --resume and "
+                             "neither --suite nor --env-kwargs: the resumed run's suite and env kwargs)")
     parser.add_argument("--env-kwargs", default=None, metavar="JSON",
                         help="dagger/ppo/residual-ppo: env kwargs overriding the suite's")
     parser.add_argument("--quiet", action="store_true", help="no progress bars, no notes (warnings only)")
@@ -256,7 +257,7 @@ def run(args: argparse.Namespace) -> int:
         config = {"algorithm": "bc", "dataset_id": args.dataset_id, "initial_labels": args.initial_labels,
                   "env_kwargs": data_kwargs, "bc": asdict(bc_cfg)}
     else:
-        env_kwargs = suite_kwargs(args.suite, parse_env_kwargs(args.env_kwargs))
+        env_kwargs = suite_kwargs(args.suite or "flat", parse_env_kwargs(args.env_kwargs))
         kw = {k: v for k, v in (("iterations", args.iterations),
                                 ("episodes_per_iteration", args.episodes_per_iteration),
                                 ("beta0", args.beta0), ("beta_decay", args.beta_decay)) if v is not None}
@@ -275,7 +276,7 @@ def run(args: argparse.Namespace) -> int:
             env.close()
         history = {"rounds": rounds, "labels": rounds[-1]["labels"]}
         config = {"algorithm": "dagger", "dataset_id": args.dataset_id, "initial_labels": args.initial_labels,
-                  "suite": args.suite, "env_kwargs": env_kwargs,
+                  "suite": args.suite or "flat", "env_kwargs": env_kwargs,
                   "dagger": asdict(dcfg), "backend": backend}
     writer.close()
     policy.save(out / "model.pt")
