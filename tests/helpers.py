@@ -31,16 +31,13 @@ def load_dataset(root, dataset_id):
             os.environ["MINARI_DATASETS_PATH"] = old
 
 
-def interrupt_after_first_episode(cmd: list, env: dict, sig: int, wait_s: float) -> tuple[int, str, str]:
-    """Run a ``collect`` command line without ``--quiet`` (``env`` added to the environment),
-    send ``sig`` once it has written its first episode (its note on stderr, within
-    ``wait_s``); ``(returncode, stdout, the rest of stderr)``."""
+def start_until_first_episode(cmd: list, env: dict, wait_s: float, **popen) -> subprocess.Popen:
+    """Start a ``collect`` command line without ``--quiet`` (``env`` added to the environment;
+    ``popen``: more ``subprocess.Popen`` arguments) and return it once it has written its first
+    episode (its note on stderr, within ``wait_s``), else kill it and fail with its stderr."""
     assert "--quiet" not in cmd, "--quiet hides the note of the first episode"
-    # the child handles the signal as a terminal's Ctrl-C would, also where this test runs in
-    # the background (a shell's background job starts with SIGINT ignored, which collect keeps)
     proc = subprocess.Popen(cmd, cwd=ROOT, env={**os.environ, **env}, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+                            stderr=subprocess.PIPE, text=True, **popen)
     deadline, line = time.monotonic() + wait_s, ""
     while time.monotonic() < deadline:
         line = proc.stderr.readline()
@@ -49,6 +46,16 @@ def interrupt_after_first_episode(cmd: list, env: dict, sig: int, wait_s: float)
     if "episode 1 written" not in line:
         proc.kill()
         raise AssertionError(line + proc.communicate()[1])
+    return proc
+
+
+def interrupt_after_first_episode(cmd: list, env: dict, sig: int, wait_s: float) -> tuple[int, str, str]:
+    """Run a ``collect`` command line (:func:`start_until_first_episode`) and send ``sig`` once it
+    has written its first episode; ``(returncode, stdout, the rest of stderr)``."""
+    # the child handles the signal as a terminal's Ctrl-C would, also where this test runs in
+    # the background (a shell's background job starts with SIGINT ignored, which collect keeps)
+    proc = start_until_first_episode(cmd, env, wait_s,
+                                     preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     proc.send_signal(sig)
     out, err = proc.communicate(timeout=60)
     return proc.returncode, out, err

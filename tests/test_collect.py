@@ -12,7 +12,7 @@ import h5py
 import numpy as np
 import pytest
 
-from tests.helpers import ROOT, TINY, load_dataset
+from tests.helpers import ROOT, TINY, load_dataset, start_until_first_episode
 from train.cli import main
 from train.collect import collection_seeds
 from train.seeds import TRAINING_SEED_BASE, training_seed
@@ -133,17 +133,7 @@ def _start_workers(tmp_path):
     note on stderr, beside the progress bar)."""
     cmd = [sys.executable, "-m", "train.collect", "--dataset-id", ID, "--episodes", "30", "--env-kwargs", TINY,
            "--root", str(tmp_path), "--num-workers", "2"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
-    deadline, line = time.time() + 120, ""
-    while time.time() < deadline:
-        line = proc.stderr.readline()
-        if "episode 1 written" in line or not line:
-            break
-    if "episode 1 written" not in line:
-        proc.kill()
-        pytest.fail(line + proc.communicate()[1])
-    return proc
+    return start_until_first_episode(cmd, {"PYTHONPATH": str(ROOT)}, 120, start_new_session=True)
 
 
 @pytest.mark.slow

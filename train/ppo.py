@@ -646,7 +646,8 @@ def run(args: argparse.Namespace) -> int:
         ckpt = read_resume_checkpoint(resume, trust=bool(getattr(args, "trust_checkpoint", False)))
     cfg = resolve_config(args, resume_meta)
 
-    suite, env_kwargs = args.suite or "flat", suite_kwargs(args.suite or "flat", parse_env_kwargs(args.env_kwargs))
+    suite = args.suite or "flat"
+    env_kwargs = suite_kwargs(suite, parse_env_kwargs(args.env_kwargs))
     earlier = (ckpt.run_config or {}) if ckpt is not None else {}
     if args.suite is None and args.env_kwargs is None and isinstance(earlier.get("env_kwargs"), dict):
         # a resumed run goes on with the scenarios it trained on, not the default suite
