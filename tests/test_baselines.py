@@ -1,6 +1,9 @@
 """Shipped baselines (``python -m train.baselines``): a tiny residual-PPO run exported as a
 data-only folder, evaluated and resumed from it by the existing loaders, the checkpoint
-choice, an interrupted export, the training command, and tampered or pickled files refused."""
+choice, an interrupted export, the training command, and tampered or pickled files refused;
+a tiny BC student (and one read as DAgger) exported, verified, evaluated and shown on the
+leaderboard with its budget in expert labels, a pickled ``model.pt`` refused, a run folder
+without its model one line."""
 
 import io
 import json
@@ -229,13 +232,152 @@ def test_pickled_statistics_are_refused(baseline, tmp_path, capsys):
     assert not marker.exists()
 
 
-def test_evaluate_all_baselines(baseline, tmp_path, capsys):
+def test_evaluate_all_baselines(baseline, student_run, tmp_path, capsys):
     assert baselines.main(["evaluate", "--root", str(tmp_path / "none")]) == 0
     assert "no baselines in" in capsys.readouterr().out
     root = tmp_path / "baselines"
     shutil.copytree(baseline, root / baseline.name)
+    export(student_run, root / "tiny_bc")
     (root / "not_a_baseline").mkdir()
     assert baselines.main(["evaluate", "--root", str(root), "--episodes", "1", "--out", str(tmp_path / "ev")]) == 0
     doc = json.loads((tmp_path / "ev" / baseline.name / "results.json").read_text())
     assert doc["seeds"] == [200000] and list(doc["results"]["residual"]) == ["flat"]
+    doc = json.loads((tmp_path / "ev" / "tiny_bc" / "results.json").read_text())   # a student, on its suite
+    assert doc["seeds"] == [200000] and list(doc["results"]) == ["bc"] and list(doc["results"]["bc"]) == ["flat"]
     assert baselines.main(["evaluate", "--root", str(root), "--episodes", "0"]) == 2
+
+
+# ============================================================================ students (bc / dagger)
+@pytest.fixture(scope="module")
+def student_run(tmp_path_factory):
+    """A ``train bc --initial-labels`` run (2 epochs) on the 32 labels of a (hand-written)
+    2-episode DAgger run whose config.json and history.json lie beside its labels."""
+    from agents.bc import save_labels
+
+    root = tmp_path_factory.mktemp("student")
+    rng = np.random.default_rng(0)
+    dagger_run = root / "dagger"
+    save_labels(dagger_run / "labels.npz", rng.normal(size=(32, 67)).astype(np.float32),
+                np.zeros((32, 8), np.float32), np.ones((32, 4), bool))
+    (dagger_run / "config.json").write_text(json.dumps({"algorithm": "dagger", "suite": "flat", "env_kwargs": {},
+                                                        "dagger": {"seed": 3, "bc": {"seed": 3}}, "wall_s": 5.0}))
+    (dagger_run / "history.json").write_text(json.dumps({"rounds": [{"iteration": 0, "episodes": 2, "labels": 32}],
+                                                         "labels": 32}))
+    out = root / "bc"
+    assert main(["train", "bc", "--initial-labels", str(dagger_run / "labels.npz"), "--epochs", "2", "--seed", "4",
+                 "--quiet", "--out", str(out)]) == 0
+    return out
+
+
+def test_a_student_round_trips_export_verify_evaluate(student_run, tmp_path):
+    dest = tmp_path / "baselines" / "tiny_bc"
+    record = export(student_run, dest)
+    files = sorted(p.relative_to(dest).as_posix() for p in dest.rglob("*") if p.is_file())
+    assert files == ["config.json", "history.json", "model.pt"]
+    assert (dest / "model.pt").read_bytes() == (student_run / "model.pt").read_bytes()
+    import torch
+    blob = torch.load(dest / "model.pt", weights_only=True)
+    assert blob["config"]["epochs"] == 2 and blob["config"]["seed"] == 4
+    cfg = json.loads((dest / "config.json").read_text())
+    run_cfg = json.loads((student_run / "config.json").read_text())
+    assert cfg["algorithm"] == "bc" and cfg["model"] == str(dest / "model.pt") and cfg["baseline"] == record
+    assert (record["policy"], record["suite"], record["training_seed"], record["env_steps"]) == ("bc", "flat", 4, None)
+    assert record["budget_unit"] == "expert labels" and record["expert_labels"] == 32
+    # the labels came from the DAgger run beside them: its episodes and wall-clock time count
+    assert (record["dataset_episodes"], record["rollout_episodes"], record["expert_episodes"]) == (0, 2, 2)
+    assert record["upstream"]["run"] == str(student_run.parent / "dagger")
+    assert record["wall_s"] == pytest.approx(run_cfg["wall_s"] + 5.0)
+    assert record["core_hours"] == pytest.approx(record["wall_s"] * record["cores"] / 3600)
+    assert shlex.split(record["training_command"]) == [
+        "solostep", "train", "bc", "--initial-labels", str(student_run.parent / "dagger" / "labels.npz"),
+        "--epochs", "2", "--seed", "4", "--out", str(student_run)]
+    assert set(record["files"]) == {"history.json", "model.pt"} and len(record["commit"].split()[0]) == 40
+    assert verify(dest) == [] and baselines.main(["verify", str(dest)]) == 0
+    # the folder evaluates as the run's model.pt does, as a bc policy (read from its config.json)
+    assert _evaluate(dest, tmp_path / "b") == 0
+    assert _evaluate(student_run / "model.pt", tmp_path / "r") == 0
+    got = json.loads((tmp_path / "b" / "results.json").read_text())
+    ref = json.loads((tmp_path / "r" / "results.json").read_text())
+    assert list(got["results"]) == ["bc"]
+    a, b = got["episodes"]["bc"]["flat"][0], ref["episodes"]["bc"]["flat"][0]
+    assert a["seed"] == 7 and a["return"] == pytest.approx(b["return"], abs=1e-9) and a["decisions"] == b["decisions"]
+    # shipped with its results, the leaderboard shows it with its budget in labels / episodes
+    assert baselines.main(["export", str(student_run), str(dest), "--force", "--results",
+                           str(tmp_path / "b" / "results.json")]) == 0
+    from train.leaderboard import _budget_text, collect_entries
+    entries, _ = collect_entries(tmp_path)
+    assert [(e.label, e.suite, e.n) for e in entries] == [("tiny_bc", "flat", 1)]
+    assert _budget_text(entries[0].budget)[0] == "32 labels / 2 episodes"
+
+
+def test_a_dagger_student_is_read_as_dagger(student_run, tmp_path):
+    run = tmp_path / "dagger_run"
+    shutil.copytree(student_run, run)
+    bc_cfg = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({
+        **bc_cfg, "algorithm": "dagger", "dataset_id": None, "initial_labels": None, "suite": "flat",
+        "dagger": {"iterations": 2, "episodes_per_iteration": 3, "beta0": 1.0, "beta_decay": 0.5, "seed": 9,
+                   "bc": bc_cfg["bc"]}, "backend": "local"}))
+    (run / "history.json").write_text(json.dumps({"rounds": [{"episodes": 3, "labels": 20},
+                                                             {"episodes": 3, "labels": 32}], "labels": 32}))
+    dest = tmp_path / "baselines" / "tiny_dagger"
+    record = export(run, dest)
+    assert (record["policy"], record["training_seed"], record["expert_episodes"]) == ("dagger", 9, 6)
+    assert record["wall_source"].startswith("config.json wall_s (the DAgger rounds' expert labelling")
+    argv = shlex.split(record["training_command"])
+    assert argv[:5] == ["solostep", "train", "dagger", "--suite", "flat"]
+    assert argv[5:] == ["--iterations", "2", "--episodes-per-iteration", "3", "--epochs", "2", "--seed", "4",
+                        "--out", str(run)]
+    assert _evaluate(dest, tmp_path / "ev") == 0
+    assert list(json.loads((tmp_path / "ev" / "results.json").read_text())["results"]) == ["dagger"]
+
+
+def test_a_pickled_student_is_refused_without_running_code(student_run, tmp_path, capsys):
+    import torch
+
+    good = tmp_path / "good"
+    export(student_run, good)
+    bad = tmp_path / "bad"
+    shutil.copytree(good, bad)
+    marker = tmp_path / "pwned"
+    blob = torch.load(good / "model.pt", weights_only=True)
+    torch.save({**blob, "extra": _Payload(marker)}, bad / "model.pt")
+    torch.save({"w": torch.zeros(2)}, bad / "other.pt")   # plain tensors, but no file a baseline holds
+    problems = verify(bad)
+    assert any("model.pt: changed since export" in p for p in problems)
+    assert any("model.pt: does not load with weights_only" in p for p in problems)
+    assert any("other.pt: a file kind a baseline does not hold" in p for p in problems)
+    assert baselines.main(["verify", str(bad)]) == 1
+    capsys.readouterr()
+    assert _evaluate(bad, tmp_path / "ev") == 2
+    assert "not data-only" in capsys.readouterr().err
+    assert baselines.main(["export", str(bad), str(tmp_path / "again")]) == 2   # export checks it too
+    assert "not data-only" in capsys.readouterr().err
+    assert not marker.exists()
+
+
+@pytest.mark.parametrize("missing, message", [("model.pt", "no model.pt (a solostep train bc run writes"),
+                                              ("history.json", "no history.json")])
+def test_a_student_run_without_its_files_is_one_line(student_run, tmp_path, capsys, missing, message):
+    run = tmp_path / "run"
+    shutil.copytree(student_run, run)
+    (run / missing).unlink()
+    capsys.readouterr()
+    assert baselines.main(["export", str(run), str(tmp_path / "bl")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0] and str(run) in err[0], err
+    assert not (tmp_path / "bl").exists()
+
+
+def test_student_export_options_checked(student_run, tmp_path, capsys):
+    assert baselines.main(["export", str(student_run), str(tmp_path / "bl"), "--best"]) == 2
+    assert "has one model, its model.pt" in capsys.readouterr().err
+    assert baselines.main(["export", str(student_run), str(tmp_path / "bl"), "--suite", "moon"]) == 2
+    assert "--suite: unknown suite 'moon'" in capsys.readouterr().err
+    run = tmp_path / "run"
+    shutil.copytree(student_run, run)
+    cfg = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**cfg, "env_kwargs": {"friction_range": [0.1, 0.2]}}))
+    assert baselines.main(["export", str(run), str(tmp_path / "bl")]) == 2
+    assert "pass --suite SUITE" in capsys.readouterr().err
+    assert export(run, tmp_path / "bl", suite="low-friction")["suite"] == "low-friction"

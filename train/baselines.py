@@ -4,14 +4,16 @@ Examples::
 
     python -m train.baselines export out/residual_mpc_pushes_hard_s0 baselines/residual_mpc_pushes_hard_s0
     python -m train.baselines export RUN baselines/NAME --best --results out/eval_run/results.json
+    python -m train.baselines export out/bc_flat baselines/bc_flat --command "solostep train bc ..."
     solostep evaluate --checkpoint baselines/NAME --suite pushes-hard --episodes 200 --seed 200000 --out baselines/NAME
     solostep train residual-ppo --timesteps 50000 --resume baselines/NAME --out out/more
     python -m train.baselines verify baselines/NAME
     python -m train.baselines evaluate --episodes 3        # every baseline on its own suite
 
-A baseline folder is a pruned ``solostep train ppo|residual-ppo`` run folder, so the loaders
-that read a run (``solostep evaluate --checkpoint``, ``solostep train ... --resume``) read it
-as they are. Every file is data; none is unpickled when it is read:
+A baseline folder is a pruned ``solostep train`` run folder, so the loaders that read a run
+(``solostep evaluate --checkpoint``, ``solostep train ppo|residual-ppo ... --resume``) read it
+as they are. Every file is data; none is unpickled when it is read. Of a ``ppo`` /
+``residual-ppo`` run:
 
 - ``model.zip``: a zip of ``policy.pth`` (the policy's state dict), ``policy.optimizer.pth``
   (Adam's state, when it loads with ``weights_only``, so that training continues from it)
@@ -20,23 +22,40 @@ as they are. Every file is data; none is unpickled when it is read:
   ``torch.load(zipfile.ZipFile("model.zip").open("policy.pth"), weights_only=True)``;
 - ``model_vecnormalize.npz``: the observation and return statistics
   (:class:`train.checkpoints.VecNormStats`, ``np.load(allow_pickle=False)``);
-- ``config.json``: the run's configuration (what ``--resume`` rebuilds PPO from), with a
-  ``"baseline"`` record: suite, budget (env steps, wall-clock seconds, cores, core-hours),
-  training seed, the training command, host (CPU model, cores) and commit, the source
-  checkpoint, and the SHA-256 of every exported file;
 - ``residual.json`` (residual-ppo): base policy and scale;
 - ``eval/evaluations.npz``, ``eval/tracking.npz``: the training run's evaluation curve up to
-  the exported step (returns, episode lengths, tracking terms; what a resumed run continues);
+  the exported step (returns, episode lengths, tracking terms; what a resumed run continues).
+
+Of a ``bc`` / ``dagger`` run (a student of the MPC expert):
+
+- ``model.pt``: the student (:meth:`agents.BCPolicy.save`: weights, normalisation and
+  config as tensors and plain values), checked to load with ``torch.load(weights_only=True)``
+  and copied byte for byte;
+- ``history.json``: the run's losses, rounds and expert-label count.
+
+Both kinds have:
+
+- ``config.json``: the run's configuration, with a ``"baseline"`` record: suite, budget,
+  wall-clock seconds, cores, core-hours, training seed, the training command, host (CPU
+  model, cores) and commit, the source checkpoint, and the SHA-256 of every exported file.
+  The budget of a PPO run is ``env_steps``; that of a student is ``expert_labels`` (the
+  expert-labelled decisions it was fitted on) and ``expert_episodes`` (the episodes they come
+  from: ``dataset_episodes`` of ``--dataset-id`` plus the DAgger rounds' ``rollout_episodes``),
+  with ``env_steps`` null;
 - ``results.json`` (``--results``, or ``solostep evaluate --out baselines/NAME``): evaluation
   results with their provenance, read by the leaderboard (:mod:`train.leaderboard`).
 
 ``export`` writes into a temporary folder beside the destination and renames it into place,
-so an interrupted export leaves no half folder. It copies from the run's ``checkpoints/``
-(or ``best/`` with ``--best``, or its ``model.zip``): the zip with the most steps whose zip
-reads whole and whose statistics file is there (a checkpoint being written is passed over).
-The core-hours are wall-clock hours times the training host's cores (the run's
-``config.json`` ``wall_s`` when the exported model is its final one, else the time from
-the run's first TensorBoard event file to the checkpoint's modification time).
+so an interrupted export leaves no half folder. Of a PPO run it copies from the run's
+``checkpoints/`` (or ``best/`` with ``--best``, or its ``model.zip``): the zip with the most
+steps whose zip reads whole and whose statistics file is there (a checkpoint being written
+is passed over); of a student, its final ``model.pt``. The core-hours are wall-clock hours
+times the training host's cores. For PPO the hours are the run's ``config.json`` ``wall_s``
+when the exported model is its final one, else the time from the run's first TensorBoard
+event file to the checkpoint's modification time. For a student they are its ``wall_s`` (the
+fits and the DAgger rounds' expert labelling), plus that of the DAgger run whose
+``labels.npz`` a ``train bc --initial-labels`` run refitted; collecting the ``--dataset-id``
+episodes is not in them (their count is in the budget).
 """
 
 from __future__ import annotations
@@ -63,17 +82,21 @@ from .checks import check_episodes, check_seeds
 from .cli import module_parser, run_module
 from .jsonio import json_default
 from .ppo import PPOConfig, config_options, eval_history
-from .suites import suite_kwargs
+from .suites import SUITES, suite_kwargs
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["BASELINE_FORMAT", "SOURCE_KINDS", "export", "find_baselines", "training_command", "verify",
-           "write_data_only_zip"]
+__all__ = ["BASELINE_FORMAT", "SOURCE_KINDS", "STUDENTS", "export", "find_baselines", "student_command",
+           "training_command", "verify", "write_data_only_zip"]
 
 #: ``config.json["baseline"]["format"]`` of a folder written by :func:`export`
 BASELINE_FORMAT = "solostep-baseline-v1"
 #: where :func:`export` takes the model of a run folder from
 SOURCE_KINDS = ("newest", "best")
+#: the algorithms of ``solostep train`` whose run folder holds a ``model.pt`` (students of the expert)
+STUDENTS = ("bc", "dagger")
+#: the algorithms :func:`export` takes
+ALGORITHMS = ("ppo", "residual-ppo", *STUDENTS)
 #: a tensorboard event file's name holds its creation time: ``events.out.tfevents.<unix s>.<host>...``
 _TFEVENTS_TIME = re.compile(r"^events\.out\.tfevents\.(\d+(?:\.\d+)?)\.")
 
@@ -174,6 +197,50 @@ def training_command(cfg: dict) -> str:
     return shlex.join(argv)
 
 
+def student_command(cfg: dict, run=None) -> str:
+    """A ``solostep train bc|dagger`` command that trains the run of ``config.json`` ``cfg``:
+    its data (``--dataset-id``, ``--initial-labels``), suite and env kwargs (dagger), DAgger
+    rounds, seed and every :class:`agents.bc.BCConfig` field with a flag that differs from its
+    default (``action_scale`` comes from the data or the env, not from a flag); ``--out``
+    is ``run`` (the run folder), else the folder of ``cfg["model"]``."""
+    algorithm = str(cfg.get("algorithm"))
+    argv = ["solostep", "train", algorithm]
+    for key, flag in (("dataset_id", "--dataset-id"), ("initial_labels", "--initial-labels")):
+        if cfg.get(key):
+            argv += [flag, str(cfg[key])]
+    bc = dict(cfg.get("bc") or {})
+    if algorithm == "dagger":
+        dagger = dict(cfg.get("dagger") or {})
+        bc = dict(dagger.get("bc") or {})
+        suite = str(cfg.get("suite", "flat"))
+        argv += ["--suite", suite]
+        env_kwargs = cfg.get("env_kwargs") or {}
+        try:
+            default_env = json.loads(json.dumps(suite_kwargs(suite)))
+        except ValueError:
+            default_env = None
+        if env_kwargs and env_kwargs != default_env:
+            argv += ["--env-kwargs", json.dumps(env_kwargs, separators=(",", ":"))]
+        defaults = {"iterations": 4, "episodes_per_iteration": 5, "beta0": 1.0, "beta_decay": 0.5}
+        for key, default in defaults.items():   # agents.bc.DAggerConfig's, written out: no torch import
+            if key in dagger and dagger[key] != default:
+                argv += ["--" + key.replace("_", "-"), str(dagger[key])]
+    for key, default in (("epochs", 100), ("head", "auto"), ("ensemble", 1), ("edge_margin", 0.0)):
+        if key in bc and bc[key] != default:   # BCConfig's defaults
+            argv += ["--" + key.replace("_", "-"), str(bc[key])]
+    for key in ("skip_off_grid", "walkable_cells"):
+        if bc.get(key):
+            argv.append("--" + key.replace("_", "-"))
+    if bc.get("seed") is not None:
+        argv += ["--seed", str(bc["seed"])]
+    if cfg.get("backend") not in (None, "local"):
+        argv += ["--backend", str(cfg["backend"])]
+    out = run if run is not None else (Path(str(cfg["model"])).parent if cfg.get("model") else None)
+    if out is not None:
+        argv += ["--out", str(out)]
+    return shlex.join(argv)
+
+
 def _commit(code: str | None) -> str | None:
     """The commit in a provenance ``code`` entry (``... git <sha>`` or ``.../tree/<sha>``)."""
     m = re.search(r"(?:git |/tree/)([0-9a-f]{7,40})", str(code or ""))
@@ -232,59 +299,103 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def export(run, dest, source: str = "newest", results=None, command: str | None = None,
-           force: bool = False) -> dict:
-    """Write baseline folder ``dest`` from run folder ``run`` (see the module docstring).
+def _int_or_none(value) -> int | None:
+    return value if isinstance(value, int) and not isinstance(value, bool) and value >= 0 else None
 
-    :param source: ``newest`` or ``best`` (:func:`pick_checkpoint`).
-    :param results: an evaluation ``results.json`` to ship with it, or None.
-    :param command: the training command, when known exactly (else :func:`training_command`).
-    :param force: replace an existing ``dest``.
-    :returns: the ``"baseline"`` record written into ``dest/config.json``.
-    :raises FileNotFoundError: ``run`` is not a run folder, or holds no readable model.
-    :raises ValueError: ``dest`` exists (without ``force``), or a file of the run is unsafe or
-        malformed (one line naming it).
-    """
-    run, dest = Path(run), Path(dest)
-    if not (run / "config.json").is_file():
-        raise FileNotFoundError(f"run folder {run} has no config.json (a solostep train ppo|residual-ppo output)")
+
+def _infer_suite(cfg: dict) -> str | None:
+    """The suite of a run: its ``config.json`` ``suite``, else the suite of train/suites.py
+    whose env kwargs are the run's (a ``train bc`` run records its data's env kwargs only)."""
+    if isinstance(cfg.get("suite"), str):
+        return cfg["suite"]
+    env_kwargs = cfg.get("env_kwargs")
+    if not isinstance(env_kwargs, dict):
+        return None
+    env_kwargs = {k: v for k, v in env_kwargs.items() if k != "render_mode"}   # a Minari env spec's
+    for name, kwargs in SUITES.items():
+        if json.loads(json.dumps(kwargs)) == env_kwargs:
+            return name
+    return None
+
+
+def _dataset_episodes(dataset_id) -> int | None:
+    """Episodes of Minari dataset ``dataset_id`` when it is on this machine, else None."""
+    if not dataset_id:
+        return 0
+    try:
+        import minari
+        from minari.storage.datasets_root_dir import get_dataset_path
+
+        if not os.path.exists(get_dataset_path(dataset_id)):
+            return None
+        return int(minari.load_dataset(dataset_id).total_episodes)
+    except Exception:  # noqa: BLE001 - the count is then "not recorded"
+        return None
+
+
+def _student_history(run: Path) -> tuple[dict, int, int | None, int]:
+    """``(history.json, expert labels, dataset episodes or None, rollout episodes)`` of a
+    ``train bc|dagger`` run folder; the dataset episodes of a dagger run are counted in its
+    Minari dataset (when it is on this machine: the run does not record them)."""
+    path = run / "history.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{run}: no history.json (a finished solostep train bc|dagger run writes it)")
+    history = read_json_object(path)
+    labels = _int_or_none(history.get("labels"))
+    if labels is None:
+        raise ValueError(f"{path}: labels must be a count of expert labels, got {history.get('labels')!r}")
     cfg = read_json_object(run / "config.json")
-    if cfg.get("algorithm") not in ("ppo", "residual-ppo"):
-        raise ValueError(f"{run / 'config.json'}: algorithm must be ppo or residual-ppo, got {cfg.get('algorithm')!r}")
-    if dest.exists() and not force:
-        raise ValueError(f"destination {dest} exists (pass --force to replace it)")
-    results_doc = None
-    if results is not None:
-        results_doc = read_json_object(results)
-        if not isinstance(results_doc.get("results"), dict):
-            raise ValueError(f"{results}: not a solostep evaluate results.json (no 'results' object)")
+    if cfg.get("algorithm") == "dagger":
+        rounds = history.get("rounds")
+        if not isinstance(rounds, list) or not all(isinstance(r, dict) and _int_or_none(r.get("episodes")) is not None
+                                                   for r in rounds):
+            raise ValueError(f"{path}: rounds must be a list of rounds with their episodes")
+        return history, labels, _dataset_episodes(cfg.get("dataset_id")), sum(r["episodes"] for r in rounds)
+    return history, labels, _int_or_none(history.get("episodes")), 0
+
+
+def _upstream(cfg: dict) -> dict | None:
+    """The DAgger run whose ``labels.npz`` a ``train bc --initial-labels`` run fitted (its
+    ``config.json`` and ``history.json`` beside the labels): its folder, wall-clock seconds
+    and episodes; None for other runs or when those files are not there."""
+    labels = cfg.get("initial_labels")
+    if not labels:
+        return None
+    folder = Path(str(labels)).parent
+    if not (folder / "config.json").is_file() or not (folder / "history.json").is_file():
+        return None
+    up = read_json_object(folder / "config.json")
+    if up.get("algorithm") != "dagger":
+        return None
+    _, up_labels, dataset_eps, rollout_eps = _student_history(folder)
+    wall = up.get("wall_s")
+    return {"run": str(folder), "algorithm": "dagger", "expert_labels": up_labels, "dataset_episodes": dataset_eps,
+            "rollout_episodes": rollout_eps,
+            "wall_s": float(wall) if isinstance(wall, (int, float)) and not isinstance(wall, bool) else None,
+            "training_command": student_command(up, folder)}
+
+
+def _sb3_parts(run: Path, cfg: dict, source: str, command: str | None):
+    """The baseline record (without ``files``), the writer of the folder's files and the
+    ``config.json`` entries of a ppo / residual-ppo run."""
     path, archive, stats, steps = pick_checkpoint(run, source)
     wall_s, wall_source = _wall_seconds(run, cfg, path, steps)
     if cfg.get("start_timesteps"):   # the steps before the resume were trained elsewhere
         wall_source += f" (this session only: it resumed at {cfg['start_timesteps']} env steps)"
-    prov = cfg.get("provenance") or {}
-    host = prov.get("host") or {}
-    cores = host.get("cpu_count")
     algorithm = cfg["algorithm"]
     record = {
-        "format": BASELINE_FORMAT, "name": dest.name, "policy": "residual" if algorithm == "residual-ppo" else "ppo",
-        "algorithm": algorithm, "suite": cfg.get("suite"), "env_steps": int(steps),
-        "wall_s": wall_s, "wall_source": wall_source, "cores": cores,
-        "core_hours": wall_s * cores / 3600 if wall_s is not None and isinstance(cores, int) else None,
-        "training_seed": cfg.get("seed"),
+        "policy": "residual" if algorithm == "residual-ppo" else "ppo", "algorithm": algorithm,
+        "suite": cfg.get("suite"), "budget_unit": "env steps", "env_steps": int(steps),
+        "wall_s": wall_s, "wall_source": wall_source,
         "training_command": command or training_command(cfg),
-        "command_source": "given" if command else "rebuilt from the run's config.json",
-        "host": {"cpu": host.get("cpu"), "cores": cores, "torch_cpu_capability": host.get("torch_cpu_capability")},
-        "commit": _commit(prov.get("code")),
         "source": {"run": str(run), "checkpoint": str(path.relative_to(run)), "selection": source},
         "optimizer": archive.optimizer is not None,
     }
     if archive.optimizer is None:
         logger.warning("the optimizer state of %s does not load with weights_only; the baseline has none "
                        "(a resumed run starts Adam afresh)", path)
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent))
-    try:
+
+    def write(tmp: Path) -> None:
         archive.data["num_timesteps"] = int(steps)
         write_data_only_zip(archive, tmp / "model.zip")
         stats.save(tmp / "model_vecnormalize.npz")
@@ -292,10 +403,121 @@ def export(run, dest, source: str = "newest", results=None, command: str | None 
             meta = read_residual_meta(run / "residual.json")   # checked: a bad one is not shipped
             (tmp / "residual.json").write_text(json.dumps(meta) + "\n")
         _write_curve(run, steps, tmp)
+
+    return record, write, {"model": "model.zip", "num_timesteps": int(steps)}
+
+
+def _student_parts(run: Path, cfg: dict, command: str | None, suite: str | None):
+    """The baseline record (without ``files``), the writer of the folder's files and the
+    ``config.json`` entries of a bc / dagger run."""
+    model = run / "model.pt"
+    if not model.is_file():
+        raise FileNotFoundError(f"{run}: no model.pt (a solostep train {cfg['algorithm']} run writes DIR/model.pt "
+                                f"when it finishes)")
+    from agents.bc import BCPolicy   # loads torch
+
+    BCPolicy.load(model)   # weights_only: a file that needs pickle, or a malformed one, raises ValueError
+    history, labels, dataset_eps, rollout_eps = _student_history(run)
+    suite = suite or _infer_suite(cfg)
+    if suite is None:
+        raise ValueError(f"{run / 'config.json'}: its env kwargs are none of train/suites.py's suites "
+                         f"(pass --suite SUITE, the suite its data was collected on)")
+    wall = cfg.get("wall_s")
+    wall_s = float(wall) if isinstance(wall, (int, float)) and not isinstance(wall, bool) else None
+    what = "the DAgger rounds' expert labelling and fits" if cfg["algorithm"] == "dagger" else "the BC fit"
+    wall_source = (f"config.json wall_s ({what}; collecting the dataset's episodes is not in it)"
+                   if wall_s is not None else "not recorded")
+    up = _upstream(cfg)
+    if up is not None:
+        rollout_eps += up["rollout_episodes"]
+        dataset_eps = None if dataset_eps is None or up["dataset_episodes"] is None \
+            else dataset_eps + up["dataset_episodes"]
+        wall_s = None if wall_s is None or up["wall_s"] is None else wall_s + up["wall_s"]
+        wall_source = (f"config.json wall_s of this fit plus that of the dagger run {up['run']} whose labels it "
+                       f"fitted; collecting the dataset's episodes is not in it" if wall_s is not None
+                       else "not recorded")
+    seed = (cfg.get("dagger") or {}).get("seed") if cfg["algorithm"] == "dagger" else (cfg.get("bc") or {}).get("seed")
+    record = {
+        "policy": cfg["algorithm"], "algorithm": cfg["algorithm"], "suite": suite,
+        "budget_unit": "expert labels", "env_steps": None, "expert_labels": labels,
+        "expert_episodes": None if dataset_eps is None else dataset_eps + rollout_eps,
+        "dataset_episodes": dataset_eps, "rollout_episodes": rollout_eps,
+        "wall_s": wall_s, "wall_source": wall_source, "training_seed_override": seed,
+        "training_command": command or student_command(cfg, run),
+        "source": {"run": str(run), "checkpoint": "model.pt", "selection": "final"},
+        "upstream": up,
+    }
+
+    def write(tmp: Path) -> None:
+        shutil.copyfile(model, tmp / "model.pt")
+        (tmp / "history.json").write_text(json.dumps(history, indent=2, default=json_default) + "\n")
+
+    return record, write, {"model": "model.pt", "suite": suite}
+
+
+def export(run, dest, source: str = "newest", results=None, command: str | None = None,
+           force: bool = False, suite: str | None = None) -> dict:
+    """Write baseline folder ``dest`` from run folder ``run`` (see the module docstring).
+
+    :param source: ppo / residual-ppo: ``newest`` or ``best`` (:func:`pick_checkpoint`);
+        a bc / dagger run has one model, its final ``model.pt`` (``newest``).
+    :param results: an evaluation ``results.json`` to ship with it, or None.
+    :param command: the training command, when known exactly (else :func:`training_command`
+        or :func:`student_command`).
+    :param force: replace an existing ``dest``.
+    :param suite: bc / dagger: the suite, when the run's ``config.json`` neither names it nor
+        has the env kwargs of one (default: read from it).
+    :returns: the ``"baseline"`` record written into ``dest/config.json``.
+    :raises FileNotFoundError: ``run`` is not a run folder, or holds no readable model.
+    :raises ValueError: ``dest`` exists (without ``force``), or a file of the run is unsafe or
+        malformed (one line naming it).
+    """
+    run, dest = Path(run), Path(dest)
+    if not (run / "config.json").is_file():
+        raise FileNotFoundError(f"run folder {run} has no config.json (a solostep train "
+                                f"{'|'.join(ALGORITHMS)} output)")
+    cfg = read_json_object(run / "config.json")
+    if cfg.get("algorithm") not in ALGORITHMS:
+        raise ValueError(f"{run / 'config.json'}: algorithm must be one of {', '.join(ALGORITHMS)}, "
+                         f"got {cfg.get('algorithm')!r}")
+    student = cfg["algorithm"] in STUDENTS
+    if student and source != "newest":
+        raise ValueError(f"{run}: a {cfg['algorithm']} run has one model, its model.pt (--best is for ppo runs)")
+    if suite is not None and suite not in SUITES:
+        raise ValueError(f"--suite: unknown suite {suite!r}; known: {', '.join(SUITES)}")
+    if dest.exists() and not force:
+        raise ValueError(f"destination {dest} exists (pass --force to replace it)")
+    results_doc = None
+    if results is not None:
+        results_doc = read_json_object(results)
+        if not isinstance(results_doc.get("results"), dict):
+            raise ValueError(f"{results}: not a solostep evaluate results.json (no 'results' object)")
+    if student:
+        parts, write, entries = _student_parts(run, cfg, command, suite)
+        training_seed = parts.pop("training_seed_override")
+    else:
+        parts, write, entries = _sb3_parts(run, cfg, source, command)
+        training_seed = cfg.get("seed")
+    prov = cfg.get("provenance") or {}
+    host = prov.get("host") or {}
+    cores = host.get("cpu_count")
+    wall_s = parts["wall_s"]
+    record = {
+        "format": BASELINE_FORMAT, "name": dest.name, **parts, "cores": cores,
+        "core_hours": wall_s * cores / 3600 if wall_s is not None and isinstance(cores, int) else None,
+        "training_seed": training_seed,
+        "command_source": "given" if command else "rebuilt from the run's config.json",
+        "host": {"cpu": host.get("cpu"), "cores": cores, "torch_cpu_capability": host.get("torch_cpu_capability")},
+        "commit": _commit(prov.get("code")),
+    }
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent))
+    try:
+        write(tmp)
         if results_doc is not None:
             (tmp / "results.json").write_text(json.dumps(results_doc, indent=2, default=json_default))
         record["files"] = {p.relative_to(tmp).as_posix(): _sha256(p) for p in sorted(tmp.rglob("*")) if p.is_file()}
-        run_cfg = {**cfg, "model": str(dest / "model.zip"), "num_timesteps": int(steps), "baseline": record}
+        run_cfg = {**cfg, **entries, "model": str(dest / entries["model"]), "baseline": record}
         (tmp / "config.json").write_text(json.dumps(run_cfg, indent=2, default=json_default) + "\n")
         tmp.chmod(0o755)   # mkdtemp's folder is private
         if dest.exists():   # --force: the old folder goes only once the new one is whole
@@ -335,10 +557,29 @@ def _check_zip(path: Path) -> list[str]:
     return problems
 
 
+def _check_student(path: Path) -> list[str]:
+    """Problems of a baseline ``model.pt``: it must load with ``weights_only`` (nothing in it is
+    unpickled) and be a :meth:`agents.BCPolicy.save` file."""
+    import torch
+
+    try:
+        torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - any failure means "not plain tensors"
+        return [f"{path}: does not load with weights_only ({str(exc).splitlines()[0][:80]})"]
+    from agents.bc import BCPolicy
+
+    try:
+        BCPolicy.load(path)
+    except ValueError as exc:
+        return [f"{path}: not a BC student ({str(exc).splitlines()[0][:120]})"]
+    return []
+
+
 def verify(folder) -> list[str]:
     """Problems of baseline folder ``folder`` (empty when it is whole and data-only): every
     file listed in ``config.json``'s ``baseline.files`` is there with its SHA-256, and every
-    file loads as data (zip entries with ``weights_only``, ``.npz`` without pickles, JSON)."""
+    file loads as data (zip entries and ``model.pt`` with ``weights_only``, ``.npz`` without
+    pickles, JSON); any other ``.pt`` / ``.pth`` / pickle is refused."""
     folder = Path(folder)
     try:
         record = read_json_object(folder / "config.json").get("baseline")
@@ -368,6 +609,13 @@ def verify(folder) -> list[str]:
                         z[k]
             except Exception as exc:  # noqa: BLE001
                 problems.append(f"{p}: not a plain .npz ({str(exc).splitlines()[0][:80]})")
+        elif p.suffix == ".json":
+            try:
+                json.loads(p.read_text(encoding="utf-8"))
+            except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+                problems.append(f"{p}: not JSON ({exc})")
+        elif p.relative_to(folder).as_posix() == "model.pt":
+            problems += _check_student(p)
         elif p.suffix in (".pkl", ".pickle", ".pt", ".pth"):
             problems.append(f"{p}: a file kind a baseline does not hold")
     return problems
@@ -388,15 +636,17 @@ def find_baselines(root) -> list[Path]:
 # ============================================================================ command line
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="action", required=True, metavar="{export,verify,evaluate}")
-    p = sub.add_parser("export", help="write a baseline folder from a ppo / residual-ppo run folder")
+    p = sub.add_parser("export", help="write a baseline folder from a ppo / residual-ppo / bc / dagger run folder")
     p.add_argument("run", metavar="RUN_DIR", help="the run folder (solostep train ... --out RUN_DIR)")
     p.add_argument("dest", metavar="DEST", help="the baseline folder to write (baselines/NAME)")
-    p.add_argument("--best", action="store_true", help="export best/best_model.zip (default: the checkpoint "
-                   "with the most env steps)")
+    p.add_argument("--best", action="store_true", help="ppo / residual-ppo: export best/best_model.zip (default: "
+                   "the checkpoint with the most env steps; bc / dagger: the run's model.pt)")
     p.add_argument("--results", metavar="RESULTS_JSON", help="an evaluation results.json to ship with it")
     p.add_argument("--command", metavar="TEXT", help="the exact training command (default: rebuilt from the "
                    "run's config.json)")
     p.add_argument("--force", action="store_true", help="replace DEST if it exists")
+    p.add_argument("--suite", default=None, metavar="SUITE", help="bc / dagger: the suite of its data, when the "
+                   "run's config.json neither names it nor has one suite's env kwargs (default: read from it)")
     p = sub.add_parser("verify", help="check that baseline folders are whole and data-only")
     p.add_argument("folders", nargs="+", metavar="DIR")
     p = sub.add_parser("evaluate", help="evaluate every baseline under --root on its own suite")
@@ -409,10 +659,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.action == "export":
         record = export(args.run, args.dest, "best" if args.best else "newest", args.results, args.command,
-                        args.force)
+                        args.force, args.suite)
         size = sum(p.stat().st_size for p in Path(args.dest).rglob("*") if p.is_file())
         hours = "unknown" if record["core_hours"] is None else f"{record['core_hours']:.2f}"
-        print(f"{args.dest}: {record['algorithm']} on {record['suite']}, {record['env_steps']} env steps, "
+        if record["env_steps"] is not None:
+            budget = f"{record['env_steps']} env steps"
+        else:
+            eps = "unknown" if record["expert_episodes"] is None else record["expert_episodes"]
+            budget = f"{record['expert_labels']} expert labels from {eps} episodes"
+        print(f"{args.dest}: {record['algorithm']} on {record['suite']}, {budget}, "
               f"{hours} core-hours, from {record['source']['checkpoint']} ({size / 1e6:.2f} MB)")
         return 0
     if args.action == "verify":

@@ -18,7 +18,8 @@ per-episode records, for each policy and suite:
   exact McNemar p-value (:func:`train.stats.paired`);
 - mean return, velocity RMSE (m/s), cost of transport (Σ joint energy / Σ m·g·distance) and
   foot slip (m/s), defined as in :mod:`train.evaluate`;
-- for a baseline, its budget: env steps and core-hours;
+- for a baseline, its budget and core-hours: env steps of a PPO run; expert labels and the
+  episodes they come from of a BC / DAgger student (the budget column says which);
 - the source file, listed under the table with its seeds, host and commit.
 
 The table goes between ``<!-- leaderboard:begin -->`` and ``<!-- leaderboard:end -->`` in the
@@ -60,7 +61,8 @@ class Entry:
     :param suite: the suite.
     :param source: index of its file in the source list (1-based).
     :param episodes: the per-episode records (seed, success, return, vel_mse, energy, mgd, foot_slip).
-    :param budget: ``{"env_steps", "core_hours"}`` of a baseline, else None.
+    :param budget: ``{"env_steps", "expert_labels", "expert_episodes", "core_hours"}`` of a
+        baseline (a student's ``env_steps`` is None), else None.
     """
 
     label: str
@@ -152,7 +154,7 @@ def _budget(folder: Path) -> dict | None:
     record = read_json_object(cfg_path).get("baseline")
     if not isinstance(record, dict):
         return None
-    return {"env_steps": record.get("env_steps"), "core_hours": record.get("core_hours")}
+    return {k: record.get(k) for k in ("env_steps", "expert_labels", "expert_episodes", "core_hours")}
 
 
 def collect_entries(root, results_dir: str = "results", baselines_dir: str = "baselines") -> tuple[list, list]:
@@ -223,12 +225,22 @@ def _paired_text(entry: Entry, reference: Entry | None) -> str:
     return f"{_signed(r['diff'])} ({r['a_only']} / {r['b_only']}, p = {_p_text(r['mcnemar_p'])}{n})"
 
 
+def _count(n: int) -> str:
+    return f"{int(n):,}".replace(",", " ")
+
+
 def _budget_text(budget: dict | None) -> tuple[str, str]:
+    """``(budget, core-hours)`` cells: env steps (PPO), else ``N labels / E episodes`` (a student)."""
     if budget is None:
         return "—", "—"
-    steps, hours = budget.get("env_steps"), budget.get("core_hours")
-    return (f"{int(steps):,}".replace(",", " ") if isinstance(steps, int) else "not recorded",
-            f"{hours:.2f}" if isinstance(hours, (int, float)) else "not recorded")
+    steps, labels, eps, hours = (budget.get(k) for k in ("env_steps", "expert_labels", "expert_episodes", "core_hours"))
+    if isinstance(steps, int):
+        text = _count(steps)
+    elif isinstance(labels, int):
+        text = f"{_count(labels)} labels / " + (f"{_count(eps)} episodes" if isinstance(eps, int) else "episodes not recorded")
+    else:
+        text = "not recorded"
+    return text, f"{hours:.2f}" if isinstance(hours, (int, float)) else "not recorded"
 
 
 def render_section(entries: list, sources: list, plot_link: str | None) -> str:
@@ -238,7 +250,13 @@ def render_section(entries: list, sources: list, plot_link: str | None) -> str:
     if not entries:
         return "\n".join(lines + ["No results files yet.", ""])
     cols = ["policy", "episodes", "success [95 % CI]", f"− {REFERENCE}, paired (only this / only {REFERENCE}, McNemar p)",
-            "mean return", "vel RMSE (m/s)", "CoT", "foot slip (m/s)", "env steps", "core-hours", "source"]
+            "mean return", "vel RMSE (m/s)", "CoT", "foot slip (m/s)", "budget: env steps, or expert labels / episodes",
+            "core-hours", "source"]
+    if any(e.budget is not None for e in entries):
+        lines += ["Budget of a shipped baseline: env steps of a PPO run; of a BC / DAgger student the expert "
+                  "labels (expert-labelled decisions) it was fitted on and the episodes they come from. Core-hours: "
+                  "wall-clock hours of training times the host's cores (a student's exclude collecting its "
+                  "dataset).", ""]
     for suite in _suite_order({e.suite for e in entries}):
         rows = _rows(entries, suite)
         reference = next((e for e in rows if e.label == REFERENCE), None)
