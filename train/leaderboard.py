@@ -240,7 +240,9 @@ def _budget_text(budget: dict | None) -> tuple[str, str]:
         text = f"{_count(labels)} labels / " + (f"{_count(eps)} episodes" if isinstance(eps, int) else "episodes not recorded")
     else:
         text = "not recorded"
-    return text, f"{hours:.2f}" if isinstance(hours, (int, float)) else "not recorded"
+    if not isinstance(hours, (int, float)):
+        return text, "not recorded"
+    return text, f"{hours:.2f}" if hours >= 0.01 or hours == 0 else f"{hours:.1g}"   # a short fit: 0.004
 
 
 def render_section(entries: list, sources: list, plot_link: str | None) -> str:
@@ -315,7 +317,7 @@ def plot(entries: list, path: Path) -> None:
         ax.set_xlim(-0.02, 1.02)
         ax.set_title(suite, fontsize=10)
         ax.grid(axis="x", alpha=0.3)
-    axes[-1, 0].set_xlabel("success rate (95 % Wilson interval); orange: shipped baselines")
+    axes[-1, 0].set_xlabel("success rate (95 % Wilson interval)\norange: shipped baselines")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.stem + ".writing.png")
