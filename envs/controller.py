@@ -123,6 +123,15 @@ MPC_PLANNER_REGION_MARGIN = 0.04
 #: cost (``force_params=None``) instead.
 FORCE_PLANNER_W_STATE = (4.0, 4.0, 400.0, 0.0625, 0.0625, 100.0, 0.04, 0.04, 0.04, 0.0, 0.0, 0.09)
 
+#: How long before touchdown the heuristic planner locks a swing target (s; the env's
+#: controller, whose nominal footholds zero actions and the experts' offsets build on). 0:
+#: the target follows the feedback at every MPC cycle of the swing, the last one a cycle
+#: (20 ms) before touchdown. Locked 0.07 s early, a push in the last third of a swing
+#: landed that foot where the pre-push state had put it, and the next step came a whole
+#: step later: on pushes-hard (60 paired episodes, diagnosis seeds 94000-94059) zero
+#: walked 0.78 at 0.07, 0.87 at 0.03 and 0.90 at 0; the MPC expert 0.65, 0.80 and 0.93.
+HEURISTIC_LOCK_TIME = 0.0
+
 #: Largest |vx|, |vy|, |wz| accepted as a command.
 COMMAND_LIMITS = (1.5, 1.0, 2.0)
 
@@ -144,8 +153,9 @@ class ControllerConfig:
     :param apex: swing apex height (m).
     :param k_heuristic: velocity-feedback gain of the heuristic footholds (s).
     :param max_offset: clamp of the heuristic deviation from the shoulder (m).
-    :param t_lock: the swing target is locked this long before touchdown (s);
-        ``None``: 0.07 s for the heuristic, ``mpc_params.t_freeze`` for ``"mpc"``.
+    :param t_lock: the swing target is locked this long before touchdown (s), >= 0;
+        ``None``: :data:`HEURISTIC_LOCK_TIME` (0: re-planned at every MPC cycle of the
+        swing) for the heuristic, ``mpc_params.t_freeze`` for ``"mpc"``.
     :param command_ramp: time over which a new command is ramped in (s).
     :param anchor_gain: odometry feedback (1/s): an anchor integrates the command, and the
         reference velocity is the command plus ``anchor_gain`` times the anchor's offset
@@ -225,6 +235,8 @@ class ControllerConfig:
             value = getattr(self, name)
             if not np.isfinite(value) or value < 0:
                 raise ValueError(f"ControllerConfig.{name} must be finite and >= 0, got {value}")
+        if self.t_lock is not None and not (np.isfinite(self.t_lock) and self.t_lock >= 0):
+            raise ValueError(f"ControllerConfig.t_lock must be None or a finite number >= 0 (s), got {self.t_lock}")
         if int(self.mpc_iterations) < 1:
             raise ValueError(f"mpc_iterations must be >= 1, got {self.mpc_iterations}")
 
@@ -245,7 +257,7 @@ class ControllerConfig:
     def lock_time(self) -> float:
         if self.t_lock is not None:
             return self.t_lock
-        return self.mpc_params.t_freeze if self.planner == "mpc" else 0.07
+        return self.mpc_params.t_freeze if self.planner == "mpc" else HEURISTIC_LOCK_TIME
 
 
 def robot_mpc_params(params: MPCParams, mpc_dt: float, kin: Kinematics) -> MPCParams:

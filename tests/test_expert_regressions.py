@@ -6,15 +6,16 @@ import math
 import numpy as np
 import pytest
 
-from agents import MPCExpert
+from agents import MPCExpert, ZeroPolicy
+from envs.controller import HEURISTIC_LOCK_TIME, ControllerConfig
 from envs.walking import run_walk, scenario_walk_kwargs
 from train.suites import make_env, suite_kwargs, suite_scenario
 
 pytestmark = pytest.mark.slow
 
 
-def _episode(suite: str, seed: int, policy_cls):
-    env = make_env(suite_kwargs(suite))
+def _episode(suite: str, seed: int, policy_cls, **env_kwargs):
+    env = make_env({**suite_kwargs(suite), **env_kwargs})
     try:
         policy = policy_cls(env)
         obs, info = env.reset(seed=seed)
@@ -93,4 +94,22 @@ def test_expert_steps_out_of_a_strong_push():
     first = scenario["pushes"][0]
     assert first[0] == pytest.approx(2.08, abs=0.01) and math.hypot(first[1], first[2]) > 3.0
     fell, info = _episode("pushes-hard", 96008, MPCExpert)
+    assert not fell, f"fell at {info['t']:.2f} s ({info['fall_cause']})"
+
+
+@pytest.mark.parametrize("policy_cls", [lambda env: ZeroPolicy(), MPCExpert], ids=["zero", "mpc"])
+def test_a_push_late_in_a_swing_retargets_the_landing(policy_cls):
+    """pushes-hard seed 94021: a 2.75 N·s push at 2.33 s, in the last 0.07 s of a swing. With
+    the target locked 0.07 s before touchdown (the former default) that foot landed where
+    the pre-push state had put it, the next step came a whole step later, and both the
+    heuristic (zero action) and the expert fell at 2.52 s; re-planned at every MPC cycle
+    until touchdown (``HEURISTIC_LOCK_TIME`` = 0) both walk the episode."""
+    assert ControllerConfig().lock_time == HEURISTIC_LOCK_TIME == 0.0
+    scenario, _ = suite_scenario("pushes-hard:94021")
+    first = scenario["pushes"][0]
+    assert first[0] == pytest.approx(2.33, abs=0.01) and math.hypot(first[1], first[2]) == pytest.approx(2.75, abs=0.01)
+    locked_early = ControllerConfig(force_params=None, t_lock=0.07)
+    fell, info = _episode("pushes-hard", 94021, policy_cls, controller_config=locked_early)
+    assert fell and info["t"] < 2.6, f"t = {info['t']:.2f} s, fell: {fell}"
+    fell, info = _episode("pushes-hard", 94021, policy_cls)
     assert not fell, f"fell at {info['t']:.2f} s ({info['fall_cause']})"

@@ -103,7 +103,7 @@ class Solo12FootstepEnv(gym.Env):
     | decision | one env step is | period (trot) | action entries that apply |
     |----------|-----------------|---------------|---------------------------|
     | ``"step"`` (default) | one footstep: from a lift-off of the gait to the next | 0.16 s (160 ticks) | feet lifting off at the start of the step (``info["liftoff"]``) |
-    | ``"cycle"`` | one MPC cycle | 0.02 s (20 ticks) | feet in the air during the cycle whose target is not locked yet, lifting feet included (``info["settable"]``); a target locks ``t_lock`` (0.07 s) before touchdown |
+    | ``"cycle"`` | one MPC cycle | 0.02 s (20 ticks) | feet in the air during the cycle whose target is not locked yet, lifting feet included (``info["settable"]``); a target locks ``t_lock`` before touchdown (default 0: it follows the feedback until the last cycle before touchdown) |
 
     Entries of the other feet are **ignored** (and not counted as clipped).
 
@@ -762,7 +762,8 @@ class Solo12FootstepEnv(gym.Env):
         dt = self._gait.node_dt
         if self.decision == "step":
             lock = self.controller_config.lock_time
-            k = np.ceil((self._t_td - lock - 1e-9) / dt)
+            # the cycle that locks the target, at the latest the last one before touchdown
+            k = np.minimum(np.ceil((self._t_td - lock - 1e-9) / dt), np.ceil(self._t_td / dt - 1e-9) - 1)
             k = np.clip(k, 0, states.shape[0] - 1).astype(int)
         else:
             k = np.zeros(4, dtype=int)
