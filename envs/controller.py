@@ -354,9 +354,11 @@ class LocomotionController:
 
     def current_command(self) -> np.ndarray:
         """The ramped command in effect now."""
-        if self.config.command_ramp <= 0 or self.time - self._cmd_t0 >= self.config.command_ramp:
+        ramp = self.config.command_ramp
+        if ramp <= 0 or self.time - self._cmd_t0 >= ramp:
             return self.command.copy()       # the usual case, without command_at's arrays
-        return self.command_at(self.time)
+        # one time (read every tick while a command ramps in): command_at without its arrays
+        return self._ramp_blend((self.time - self._cmd_t0) / ramp)
 
     def command_at(self, t) -> np.ndarray:
         """The ramped command in effect at time(s) ``t`` (s) since reset, given the last
@@ -366,7 +368,11 @@ class LocomotionController:
         if ramp <= 0:
             return np.broadcast_to(self.command, t.shape + (3,)).copy()
         a = ((t - self._cmd_t0) / ramp)[..., None]
-        return np.where(a >= 1.0, self.command, (1 - a) * self._cmd_from + a * self.command)
+        return np.where(a >= 1.0, self.command, self._ramp_blend(a))
+
+    def _ramp_blend(self, a):
+        """The command a fraction ``a`` (< 1) into the ramp from the previous one."""
+        return (1 - a) * self._cmd_from + a * self.command
 
     def set_footholds(self, targets: np.ndarray | None) -> None:
         """Override the world xy landing targets (4, 2) of the next swing of each foot

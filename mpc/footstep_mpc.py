@@ -19,13 +19,15 @@ With foothold regions (§11, ``solve(regions=...)``) every landing gets a fixed 
 region rows ``A_r·p_i − s ≤ b_r`` with one slack each (``s ≥ 0``, cost ``w_region·s``).
 
 The sparsity pattern (``_Pattern``) is built once per gait matrix (and number of region
-rows per landing) and cached together with its OSQP workspace; each cycle only recomputes
+rows per landing) and cached together with its OSQP workspace (its index structure also
+across planners with equal parameters: the env builds a planner per episode); each cycle only recomputes
 value arrays with numpy and scatters them into the CSC data through precomputed
 permutations (``update(Px=, Ax=, q=, l=, u=)``).
 """
 
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -180,6 +182,27 @@ def _csc_from_coo(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]):
     return mat, perm
 
 
+def _osqp_setup(P: sp.csc_matrix, q, A: sp.csc_matrix, l, u, **settings) -> osqp.OSQP:
+    """``osqp.OSQP().setup(P, q, A, l, u, **settings)`` for this module's problems, without the
+    interface's ≈ 0.8 ms: ``OSQP()`` probes for the CUDA and MKL algebras by failing imports
+    and ``setup`` re-checks the matrices (triangle, format, sorted indices, bounds clipped to
+    OSQP's infinity), which ``_Pattern`` builds so. The same compiled setup with the same
+    arguments and the same ``update_rho`` after it; tests/test_mpc.py checks the two agree."""
+    solver = osqp.OSQP(algebra="builtin")
+    ext = solver.ext
+    solver.m, solver.n = A.shape[0], P.shape[0]
+    solver._derivative_cache.update(P=P, q=q, A=A, l=l, u=u)   # what its update() keeps in step
+    solver.settings = ext.OSQPSettings()
+    ext.osqp_set_default_settings(solver.settings)
+    solver.update_settings(**settings)
+    solver._solver = solver.raises_error(ext.OSQPSolver, ext.CSC(P.astype(float)), q.astype(float),
+                                         ext.CSC(A.astype(float)), l.astype(float), u.astype(float),
+                                         solver.m, solver.n, solver.settings)
+    if "rho" in settings:
+        solver._solver.update_rho(settings["rho"])
+    return solver
+
+
 def _limit(v):
     """OSQP's limits on a scaling factor: tiny norms (empty rows/columns) leave it alone."""
     v = np.where(v < _MIN_SCALING, 1.0, v)
@@ -213,6 +236,24 @@ def _ruiz(P: sp.csc_matrix, A: sp.csc_matrix, q: np.ndarray):
         q_norm = _limit(np.array([np.max(np.abs(c * D * q))]))[0]
         c = c / _limit(np.array([max(c_norm, q_norm)]))[0]
     return D, E, c
+
+
+#: Pristine patterns (never solved) by ``(params, gait, region rows)``: a planner copies its
+#: patterns from here (:func:`_new_pattern`), so that a new planner with the parameters of
+#: an old one (the env builds one per episode) skips the index building (~1 ms a pattern).
+_TEMPLATES: dict = {}
+_MAX_TEMPLATES = 512
+
+
+def _new_pattern(params: MPCParams, gait: np.ndarray, n_region_rows: int) -> "_Pattern":
+    """A fresh :class:`_Pattern` (no workspace, initial values) of ``gait`` (int64, C order)."""
+    key = (params, gait.shape, gait.tobytes(), n_region_rows)
+    template = _TEMPLATES.get(key)
+    if template is None:
+        if len(_TEMPLATES) >= _MAX_TEMPLATES:
+            _TEMPLATES.clear()
+        template = _TEMPLATES[key] = _Pattern(params, gait, n_region_rows)
+    return template.fresh_copy()
 
 
 class _Pattern:
@@ -461,6 +502,15 @@ class _Pattern:
         self.scaling: tuple | None = None              # (D, E, c) of a region pattern (setup)
         self.guess_maps: dict = {}
 
+    def fresh_copy(self) -> "_Pattern":
+        """This pattern as built: the index structure shared, the arrays a solve writes
+        copied, no workspace."""
+        new = copy.copy(self)
+        new.P, new.A = self.P.copy(), self.A.copy()
+        new.P_vals, new.A_vals, new.l, new.u = self.P_vals.copy(), self.A_vals.copy(), self.l.copy(), self.u.copy()
+        new.solver, new.scaling, new.guess_maps = None, None, {}
+        return new
+
     # ------------------------------------------------------------------ helpers
     def feet_at_nodes(self, feet: np.ndarray, dp: np.ndarray) -> np.ndarray:
         """(N, 4, 2) foot positions at every dynamic node for a given dp."""
@@ -477,7 +527,6 @@ class _Pattern:
         p = self.params
         self.P.data = self.P_vals[self.P_perm]
         self.A.data = self.A_vals[self.A_perm]
-        self.solver = osqp.OSQP()
         # The region slacks have no curvature: the polishing KKT system regularises them by
         # OSQP's delta only, and 3 refinement steps (the default) leave it inaccurate, so the
         # polish is rejected; 20 make it succeed (only patterns with regions, only if polishing).
@@ -498,13 +547,13 @@ class _Pattern:
             A = sp.csc_matrix((A.data * self.A_fac, A.indices, A.indptr), shape=A.shape)
             q, l, u = self._scale_vectors(q, l, u)
             extra["scaling"] = 0
-        self.solver.setup(P, q, A, l, u, verbose=False,
-                          eps_abs=p.eps_abs, eps_rel=p.eps_rel, polishing=p.polishing,
-                          max_iter=int(p.max_osqp_iter), warm_starting=True,
-                          check_termination=int(p.check_termination), rho=float(p.rho),
-                          # a fixed interval keeps the iterations (and results) deterministic;
-                          # OSQP's default adapts rho on a wall-clock criterion
-                          adaptive_rho_interval=25, **extra)
+        self.solver = _osqp_setup(P, q, A, l, u, verbose=False,
+                                  eps_abs=p.eps_abs, eps_rel=p.eps_rel, polishing=p.polishing,
+                                  max_iter=int(p.max_osqp_iter), warm_starting=True,
+                                  check_termination=int(p.check_termination), rho=float(p.rho),
+                                  # a fixed interval keeps the iterations (and results) deterministic;
+                                  # OSQP's default adapts rho on a wall-clock criterion
+                                  adaptive_rho_interval=25, **extra)
 
     def _scale_vectors(self, q, l, u):
         D, E, c = self.scaling
@@ -788,8 +837,8 @@ class FootstepMPC:
         if pat is None:
             if np.any(gait[:, 0] < 1) or np.any((gait[:, 1:] != 0) & (gait[:, 1:] != 1)):
                 raise ValueError("gait rows must be [n >= 1, c_FL, c_FR, c_HL, c_HR] with c in {0, 1}")
-            pat = self._patterns[key] = _Pattern(self.params, np.ascontiguousarray(gait),
-                                                 0 if rset is None else rset.n_rows)
+            pat = self._patterns[key] = _new_pattern(self.params, np.ascontiguousarray(gait),
+                                                     0 if rset is None else rset.n_rows)
         N = pat.N
 
         def arr(name, value, shape):

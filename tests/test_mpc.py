@@ -516,10 +516,16 @@ def test_non_converged_sqp_falls_back_and_is_counted():
 
 def test_direct_osqp_calls_equal_the_osqp_interface(monkeypatch):
     """``_Pattern.update`` / ``solve`` call OSQP's compiled solver directly (the interface's
-    overhead is ≈ 60 µs a cycle); through ``osqp.OSQP.update`` / ``solve`` the same sequence of
+    overhead is ≈ 60 µs a cycle) and ``_osqp_setup`` sets it up without the interface's
+    checks; through ``osqp.OSQP.setup`` / ``update`` / ``solve`` the same sequence of
     warm-started solves (a nudged problem each time, both friction modes, footstep RTI and
     force MPC) gives bit-identical plans and ADMM iterations."""
     import mpc.footstep_mpc as fm
+
+    def interface_setup(P, q, A, l, u, **settings):
+        solver = osqp.OSQP()
+        solver.setup(P, q, A, l, u, **settings)
+        return solver
 
     def interface_update(self, q, l, u, Ax, Px=None):
         if self.scaling is not None:
@@ -550,9 +556,38 @@ def test_direct_osqp_calls_equal_the_osqp_interface(monkeypatch):
             with monkeypatch.context() as m:
                 m.setattr(fm._Pattern, "update", interface_update)
                 m.setattr(fm._Pattern, "solve", interface_solve)
+                m.setattr(fm, "_osqp_setup", interface_setup)
                 via_interface = run(optimize, mode)
             for a, b in zip(direct, via_interface):
                 assert a.osqp_iterations == b.osqp_iterations > 0
                 np.testing.assert_array_equal(a.forces, b.forces)
                 np.testing.assert_array_equal(a.states, b.states)
                 np.testing.assert_array_equal(a.footholds, b.footholds)
+
+
+def test_new_planner_copies_pristine_patterns(monkeypatch):
+    """A planner with the parameters of an earlier one copies its patterns from the shared
+    templates (no workspace, nothing of the earlier planner's solves): its plans are
+    bit-identical to those of a planner that builds every pattern itself."""
+    import mpc.footstep_mpc as fm
+
+    def sequence():
+        mpc = FootstepMPC(MPCParams())
+        prob = rest_problem((0.3, 0.1, 0.2))
+        plans = []
+        for k, G in enumerate(all_phases()[:3] * 2):
+            prob = _nudged(prob, 0.01 * (k + 1))
+            plans.append(mpc.solve(prob["x0"], prob["feet"], G, prob["x_ref"], prob["shoulders"]))
+        return mpc, plans
+
+    first, _ = sequence()                        # fills the templates, then solves on copies
+    second, copied = sequence()
+    assert all(a is not b and a.solver is not b.solver and a.A_vals is not b.A_vals
+               for a, b in zip(first._patterns.values(), second._patterns.values()))
+    monkeypatch.setattr(fm, "_TEMPLATES", {})
+    monkeypatch.setattr(fm, "_new_pattern", lambda params, gait, rows: fm._Pattern(params, gait, rows))
+    _, built = sequence()
+    for a, b in zip(copied, built):
+        assert a.osqp_iterations == b.osqp_iterations > 0
+        np.testing.assert_array_equal(a.forces, b.forces)
+        np.testing.assert_array_equal(a.footholds, b.footholds)
