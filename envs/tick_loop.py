@@ -12,8 +12,9 @@ One rule for each thing both of them do:
   stops at the first fall.
 
 What a caller wants to keep of each tick it names from :data:`CHANNELS`; a run returns those
-rows as arrays (one copy per tick and channel, the derived quantities left to numpy after
-the loop).
+rows as arrays: each tick keeps a reference per channel (the readers hand out arrays that
+nothing writes afterwards: the simulator and the kinematics make new ones every tick), copied
+into the arrays once after the loop, and the derived quantities are left to numpy.
 """
 
 from __future__ import annotations
@@ -47,7 +48,8 @@ CHANNELS: dict[str, tuple[tuple[int, ...], type]] = {
     "next_state": ((STATE_SIZE,), float),
 }
 
-# How each channel reads a tick: from the controller, the state it stepped from and its torques.
+# How each channel reads a tick: from the controller, the state it stepped from and its torques
+# (an object that is not written after the tick: the run keeps it until its end).
 _READERS: dict[str, Callable[[LocomotionController, SimState, np.ndarray], object]] = {
     "state": lambda ctrl, state, tau: state.vector,
     "tau": lambda ctrl, state, tau: tau,
@@ -57,6 +59,12 @@ _READERS: dict[str, Callable[[LocomotionController, SimState, np.ndarray], objec
     "foot_vel": lambda ctrl, state, tau: ctrl.kin.foot_vel,
     "stance": lambda ctrl, state, tau: ctrl.stance,
 }
+
+
+def _rows(name: str, rows: list) -> np.ndarray:
+    """The recorded rows of channel ``name`` as one array (``(0, ...)`` for none)."""
+    shape, dtype = CHANNELS[name]
+    return np.array(rows, dtype=dtype) if rows else np.empty((0, *shape), dtype=dtype)
 
 
 def _next_tick(ticks: list[int], i: int, never: int) -> int:
@@ -143,14 +151,11 @@ class TickLoop:
         never = start + n_ticks + 1          # past this run: no event left in it
         next_push = _next_tick(self._push_ticks, self._push_idx, never)
         next_change = _next_tick(self._change_ticks, self._change_idx, never)
-        first = -(-start // every) * every   # first recorded tick
-        rows = len(range(first, start + n_ticks, every))
-        log = {name: np.empty((rows, *CHANNELS[name][0]), dtype=CHANNELS[name][1]) for name in self._record}
-        before = [(log[name], _READERS[name]) for name in self._record if name != "next_state"]
-        after = log.get("next_state")
+        rows = {name: [] for name in self._record}
+        before = [(rows[name].append, _READERS[name]) for name in self._record if name != "next_state"]
+        after = rows["next_state"].append if "next_state" in rows else None
         applied, command = [], None
         fallen = False
-        j = 0
         for tick in range(start, start + n_ticks):
             while next_push <= tick:
                 push = self._pushes[self._push_idx]
@@ -166,15 +171,13 @@ class TickLoop:
             tau = ctrl.step(state)
             recorded = tick % every == 0
             if recorded:
-                for rows_of, read in before:
-                    rows_of[j] = read(ctrl, state, tau)
+                for keep, read in before:
+                    keep(read(ctrl, state, tau))
             sim.step(tau)
             self.tick = tick + 1
             state = sim.state()
-            if recorded:
-                if after is not None:
-                    after[j] = state.vector
-                j += 1
+            if recorded and after is not None:
+                after(state.vector)
             if on_tick is not None:
                 on_tick(self.tick, state)
             if self.tick % FALL_CHECK_TICKS == 0 and is_fallen(sim, state.base_pos, state.base_quat):
@@ -182,4 +185,5 @@ class TickLoop:
                 break
         return TickRun(state=state, ticks=self.tick - start, fallen=fallen,
                        fall_cause=fall_cause(sim, state.base_pos, state.base_quat) if fallen else None,
-                       pushes=tuple(applied), command=command, log={name: a[:j] for name, a in log.items()})
+                       pushes=tuple(applied), command=command,
+                       log={name: _rows(name, kept) for name, kept in rows.items()})
