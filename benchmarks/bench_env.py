@@ -6,9 +6,12 @@
   ``decision="step"`` and ``decision="cycle"`` (zero actions, default arguments), and their
   ratio to bare ``stepSimulation`` of the standing stock (mesh) URDF held by POSITION_CONTROL
   motors at 1 kHz on pybullet_data's ``plane.urdf`` (and, a harsher bar, on this package's
-  infinite plane; :func:`benchmarks.bench_sim.bare_stepping_rtf`), measured alternately in
-  the same run (medians of ``--repeats``);
-* ``N`` (default 200) resets, each followed by one step, of one env with default arguments
+  infinite plane; :func:`benchmarks.bench_sim.bare_stepping_rtf`), and to the env's own
+  physics alone: ``stepSimulation`` of the lean model on the infinite plane under torque
+  control (:func:`benchmarks.bench_sim.pd_physics_rtf`, only the physics step timed), so
+  that ratio is the share of an env step spent in physics; all measured alternately in the
+  same run (medians of ``--repeats``);
+* ``N`` (default 200; 0 skips it) resets, each followed by one step, of one env with default arguments
   and of one with ``added_mass_range=(0, 0.5)`` (the simulator is rebuilt at every reset):
   connected PyBullet clients before/after (``pybullet.getConnectionInfo``) and the growth of
   the process's resident memory (``VmRSS`` of ``/proc/self/status``), target < 50 MB.
@@ -27,7 +30,7 @@ import time
 import numpy as np
 import pybullet as p
 
-from benchmarks.bench_sim import BASELINES, bare_baselines
+from benchmarks.bench_sim import BASELINES, bare_baselines, pd_physics_rtf
 from benchmarks.common import bench_parser, write_json
 from envs.footstep_env import Solo12FootstepEnv
 from mpc.heuristic import heuristic_footholds
@@ -175,33 +178,42 @@ def run(sim_seconds: float = 10.0, resets: int = 200, repeats: int = 3) -> dict:
     """All figures except survival (see the module docstring); the speeds and both bare
     baselines are measured alternately, ``repeats`` times, and reported as medians."""
     bare = {g: [] for g in BASELINES}
+    physics = []
     speeds = {"step": [], "cycle": []}
     for _ in range(repeats):
         for ground, rtf in bare_baselines().items():
             bare[ground].append(rtf)
+        physics.append(pd_physics_rtf("lean", 2.0, 1))
         for decision, vals in speeds.items():
             vals.append(env_speed(decision, sim_seconds))
     out = {f"bare_rtf_{g}": float(np.median(v)) for g, v in bare.items()}
+    out["physics_rtf_lean"] = float(np.median(physics))
     for decision, runs in speeds.items():
         speed = {k: float(np.median([r[k] for r in runs])) for k in ("steps_per_s", "rtf")}
         speed.update({k: runs[0][k] for k in ("steps", "sim_s", "falls")})
         for g in bare:
             speed[f"rtf_over_bare_{g}"] = speed["rtf"] / out[f"bare_rtf_{g}"]
+        speed["rtf_over_physics_lean"] = speed["rtf"] / out["physics_rtf_lean"]
         out[f"speed_{decision}"] = speed
-    out["reset_leak_default"] = reset_leak(resets)
-    out["reset_leak_added_mass"] = reset_leak(resets, added_mass_range=(0.0, 0.5))
+    if resets > 0:
+        out["reset_leak_default"] = reset_leak(resets)
+        out["reset_leak_added_mass"] = reset_leak(resets, added_mass_range=(0.0, 0.5))
     return out
 
 
 def _print(res: dict) -> None:
     print(f"bare stepSimulation, stock mesh URDF standing (motors), 1 kHz: {res['bare_rtf_stock']:.2f}x "
           f"real time on plane.urdf, {res['bare_rtf_plane']:.2f}x on the infinite plane (medians)")
+    print(f"the env's physics alone (lean model, infinite plane, torque control): {res['physics_rtf_lean']:.2f}x real time")
     for decision in ("step", "cycle"):
         s = res[f"speed_{decision}"]
         print(f"decision={decision:5s}: {s['steps_per_s']:8.1f} env steps/s, {s['rtf']:.2f} sim-s per wall-s "
               f"= {s['rtf_over_bare_stock']:.2f} x bare stock stepping ({s['rtf_over_bare_plane']:.2f} x on "
-              f"the infinite plane; {s['steps']} steps, {s['sim_s']:.1f} sim-s, {s['falls']} falls per repeat)")
+              f"the infinite plane; {s['steps']} steps, {s['sim_s']:.1f} sim-s, {s['falls']} falls per repeat) "
+              f"= {s['rtf_over_physics_lean']:.2f} x its physics alone")
     for key, label in (("reset_leak_default", "default"), ("reset_leak_added_mass", "added_mass (0, 0.5): new simulator every reset")):
+        if key not in res:
+            continue
         r = res[key]
         print(f"{r['resets']} resets [{label}]: clients before {r['clients_before']}, with env "
               f"{r['clients_with_env_warm']} -> {r['clients_after_resets']} after resets, "
@@ -216,7 +228,7 @@ def main(argv: list[str] | None = None) -> dict:
     """
     parser = bench_parser(__doc__)
     parser.add_argument("--seconds", type=float, default=10.0, help="simulated s timed per decision mode")
-    parser.add_argument("--resets", type=int, default=200, help="resets of the leak check")
+    parser.add_argument("--resets", type=int, default=200, help="resets of the leak check (0: none)")
     parser.add_argument("--repeats", type=int, default=3, help="alternated speed/baseline repeats (medians)")
     parser.add_argument("--survival", type=int, default=0, metavar="N",
                         help="instead: zero-action survival over N seeded 10 s episodes")
