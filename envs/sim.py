@@ -363,7 +363,7 @@ class Solo12Sim:
         p.setJointMotorControlArray(
             self._robot, ACTUATED_JOINTS, p.TORQUE_CONTROL, forces=forces, physicsClientId=cid
         )
-        p.stepSimulation(physicsClientId=cid)
+        p.stepSimulation(cid)          # positionally, as in state()
         self._t += self._dt
 
     def _clipped_torques(self, tau) -> list:
@@ -415,11 +415,12 @@ class Solo12Sim:
         if cid < 0:
             raise RuntimeError("Solo12Sim is closed")
         robot = self._robot
-        pos, quat = p.getBasePositionAndOrientation(robot, physicsClientId=cid)
-        lin, ang = p.getBaseVelocity(robot, physicsClientId=cid)
+        # the client id positionally: PyBullet's keyword parsing costs ~0.4 µs a call here
+        pos, quat = p.getBasePositionAndOrientation(robot, cid)
+        lin, ang = p.getBaseVelocity(robot, cid)
         # PyBullet's tuples straight into one array (compiled, envs/_native.c), handed out as
         # views: the state is read every physics step.
-        flat = state_vector(pos, quat, lin, ang, p.getJointStates(robot, ACTUATED_JOINTS, physicsClientId=cid))
+        flat = state_vector(pos, quat, lin, ang, p.getJointStates(robot, ACTUATED_JOINTS, cid))
         return SimState(flat, self._t)
 
     def _foot_link_states(self) -> list:
