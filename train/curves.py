@@ -1,6 +1,6 @@
 """Training curves of PPO runs: evaluation reward and success rate vs env steps.
 
-``python -m train.curves out/residual_ppo out/ppo --out docs/ppo_curves.png`` reads each
+``python -m train.curves out/residual_ppo out/ppo --out curves.png`` reads each
 run's ``eval/evaluations.npz`` (SB3 ``EvalCallback``: rewards and lengths of the fixed
 seeded evaluation episodes) and ``config.json``; an episode counts as a success when it
 lasts the env's full number of decisions (no fall). The success panel shows the 95 %
