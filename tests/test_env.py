@@ -15,6 +15,7 @@ import pytest
 import torch
 
 import envs  # noqa: F401  (registers Solo12Footstep-v0)
+from envs.controller import ControllerConfig
 from envs.footstep_env import DEFAULT_REWARD_WEIGHTS, OBS_LAYOUT, Solo12FootstepEnv
 from mpc.heuristic import heuristic_footholds
 
@@ -266,8 +267,6 @@ def test_bad_arguments(kwargs, name):
 
 
 def test_bad_controller_config_and_options(env):
-    from envs.controller import ControllerConfig
-
     with pytest.raises(ValueError, match="controller_config"):
         Solo12FootstepEnv(controller_config=ControllerConfig(planner="mpc"))
     with pytest.raises(ValueError, match="controller_config"):
@@ -583,8 +582,13 @@ def test_pushes_applied_at_scheduled_times():
 
 
 @pytest.mark.slow
-def test_cycle_decisions_are_20ms_and_lock_targets():
-    e = Solo12FootstepEnv(decision="cycle", episode_seconds=1.0)
+@pytest.mark.parametrize("t_lock", [None, 0.07])
+def test_cycle_decisions_are_20ms_and_lock_targets(t_lock):
+    """One decision per MPC cycle; applied entries reach the controller. A target locks
+    ``t_lock`` before touchdown (a locked foot is not settable and keeps its target); by
+    default (``HEURISTIC_LOCK_TIME`` = 0) none locks: every foot in the air is settable."""
+    cfg = ControllerConfig(force_params=None, t_lock=t_lock)
+    e = Solo12FootstepEnv(decision="cycle", episode_seconds=1.0, controller_config=cfg)
     try:
         obs, info = e.reset(seed=0)
         assert e.metadata["render_fps"] == pytest.approx(50.0)
@@ -612,7 +616,7 @@ def test_cycle_decisions_are_20ms_and_lock_targets():
                 np.testing.assert_array_equal(info["targets"][locked], before[locked])
             if term or trunc:
                 break
-        assert locked_seen and trunc and not term and steps == 50
+        assert locked_seen == (t_lock is not None) and trunc and not term and steps == 50
     finally:
         e.close()
 

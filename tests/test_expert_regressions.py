@@ -89,11 +89,16 @@ def test_expert_steps_out_of_a_strong_push():
     """pushes-hard seed 96008: a 3.2 N·s push at 2.08 s toppled the expert 0.2 s later (a hind
     upper leg on the ground) with an xy position weight of 20 (after a push the position error
     along the horizon dominated the plan) and a 0.7 friction pyramid (more than the
-    torque-limited legs hold); with 2 and 0.5 it walks the episode."""
+    torque-limited legs hold); with 2 and 0.5 it walks the episode. Measured with the swing
+    target locked 0.07 s before touchdown, as here: with the targets open until touchdown (the
+    default since) this mostly lateral push makes the hind-left upper leg touch the ground at
+    2.3 s, for the expert and the zero action alike (a case the open targets lose; on the
+    held-out pushes-hard seeds they gain 59 and lose 17)."""
     scenario, _ = suite_scenario("pushes-hard:96008")
     first = scenario["pushes"][0]
     assert first[0] == pytest.approx(2.08, abs=0.01) and math.hypot(first[1], first[2]) > 3.0
-    fell, info = _episode("pushes-hard", 96008, MPCExpert)
+    fell, info = _episode("pushes-hard", 96008, MPCExpert,
+                          controller_config=ControllerConfig(force_params=None, t_lock=0.07))
     assert not fell, f"fell at {info['t']:.2f} s ({info['fall_cause']})"
 
 
