@@ -155,20 +155,25 @@ def pick_checkpoint(run: Path, source: str = "newest") -> tuple[Path, SB3Archive
     return path, archive, stats, steps
 
 
+def _env_kwargs_options(suite: str, env_kwargs: dict | None) -> list[str]:
+    """``["--env-kwargs", JSON]`` when a run's env kwargs differ from those of its suite, else ``[]``."""
+    try:
+        default_env = json.loads(json.dumps(suite_kwargs(suite)))
+    except ValueError:
+        default_env = None
+    if env_kwargs and env_kwargs != default_env:
+        return ["--env-kwargs", json.dumps(env_kwargs, separators=(",", ":"))]
+    return []
+
+
 def training_command(cfg: dict) -> str:
     """A ``solostep train`` command that trains the run of ``config.json`` ``cfg``: its
     algorithm, suite, env kwargs (when they differ from the suite's), envs, seed, budget,
     resume source and every :class:`train.ppo.PPOConfig` field that differs from its default
     (the others are the defaults the command then takes)."""
     algorithm = str(cfg.get("algorithm"))
-    argv = ["solostep", "train", algorithm, "--suite", str(cfg.get("suite", "flat"))]
-    env_kwargs = cfg.get("env_kwargs") or {}
-    try:
-        default_env = json.loads(json.dumps(suite_kwargs(str(cfg.get("suite", "flat")))))
-    except ValueError:
-        default_env = None
-    if env_kwargs and env_kwargs != default_env:
-        argv += ["--env-kwargs", json.dumps(env_kwargs, separators=(",", ":"))]
+    suite = str(cfg.get("suite", "flat"))
+    argv = ["solostep", "train", algorithm, "--suite", suite, *_env_kwargs_options(suite, cfg.get("env_kwargs"))]
     for key, flag in (("timesteps", "--timesteps"), ("num_envs", "--num-envs"), ("seed", "--seed"),
                       ("resume", "--resume")):
         if cfg.get(key) is not None:
@@ -203,6 +208,8 @@ def student_command(cfg: dict, run=None) -> str:
     rounds, seed and every :class:`agents.bc.BCConfig` field with a flag that differs from its
     default (``action_scale`` comes from the data or the env, not from a flag); ``--out``
     is ``run`` (the run folder), else the folder of ``cfg["model"]``."""
+    from agents.bc import BCConfig, DAggerConfig   # loads torch
+
     algorithm = str(cfg.get("algorithm"))
     argv = ["solostep", "train", algorithm]
     for key, flag in (("dataset_id", "--dataset-id"), ("initial_labels", "--initial-labels")):
@@ -213,20 +220,14 @@ def student_command(cfg: dict, run=None) -> str:
         dagger = dict(cfg.get("dagger") or {})
         bc = dict(dagger.get("bc") or {})
         suite = str(cfg.get("suite", "flat"))
-        argv += ["--suite", suite]
-        env_kwargs = cfg.get("env_kwargs") or {}
-        try:
-            default_env = json.loads(json.dumps(suite_kwargs(suite)))
-        except ValueError:
-            default_env = None
-        if env_kwargs and env_kwargs != default_env:
-            argv += ["--env-kwargs", json.dumps(env_kwargs, separators=(",", ":"))]
-        defaults = {"iterations": 4, "episodes_per_iteration": 5, "beta0": 1.0, "beta_decay": 0.5}
-        for key, default in defaults.items():   # agents.bc.DAggerConfig's, written out: no torch import
-            if key in dagger and dagger[key] != default:
+        argv += ["--suite", suite, *_env_kwargs_options(suite, cfg.get("env_kwargs"))]
+        defaults = DAggerConfig()
+        for key in ("iterations", "episodes_per_iteration", "beta0", "beta_decay"):
+            if key in dagger and dagger[key] != getattr(defaults, key):
                 argv += ["--" + key.replace("_", "-"), str(dagger[key])]
-    for key, default in (("epochs", 100), ("head", "auto"), ("ensemble", 1), ("edge_margin", 0.0)):
-        if key in bc and bc[key] != default:   # BCConfig's defaults
+    defaults = BCConfig()
+    for key in ("epochs", "head", "ensemble", "edge_margin"):
+        if key in bc and bc[key] != getattr(defaults, key):
             argv += ["--" + key.replace("_", "-"), str(bc[key])]
     for key in ("skip_off_grid", "walkable_cells"):
         if bc.get(key):
@@ -303,6 +304,11 @@ def _int_or_none(value) -> int | None:
     return value if isinstance(value, int) and not isinstance(value, bool) and value >= 0 else None
 
 
+def _seconds_or_none(value) -> float | None:
+    """A recorded ``wall_s`` as a float, None when it is not a number."""
+    return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else None
+
+
 def _infer_suite(cfg: dict) -> str | None:
     """The suite of a run: its ``config.json`` ``suite``, else the suite of train/suites.py
     whose env kwargs are the run's (a ``train bc`` run records its data's env kwargs only)."""
@@ -368,10 +374,8 @@ def _upstream(cfg: dict) -> dict | None:
     if up.get("algorithm") != "dagger":
         return None
     _, up_labels, dataset_eps, rollout_eps = _student_history(folder)
-    wall = up.get("wall_s")
     return {"run": str(folder), "algorithm": "dagger", "expert_labels": up_labels, "dataset_episodes": dataset_eps,
-            "rollout_episodes": rollout_eps,
-            "wall_s": float(wall) if isinstance(wall, (int, float)) and not isinstance(wall, bool) else None,
+            "rollout_episodes": rollout_eps, "wall_s": _seconds_or_none(up.get("wall_s")),
             "training_command": student_command(up, folder)}
 
 
@@ -386,7 +390,7 @@ def _sb3_parts(run: Path, cfg: dict, source: str, command: str | None):
     record = {
         "policy": "residual" if algorithm == "residual-ppo" else "ppo", "algorithm": algorithm,
         "suite": cfg.get("suite"), "budget_unit": "env steps", "env_steps": int(steps),
-        "wall_s": wall_s, "wall_source": wall_source,
+        "wall_s": wall_s, "wall_source": wall_source, "training_seed": cfg.get("seed"),
         "training_command": command or training_command(cfg),
         "source": {"run": str(run), "checkpoint": str(path.relative_to(run)), "selection": source},
         "optimizer": archive.optimizer is not None,
@@ -422,8 +426,7 @@ def _student_parts(run: Path, cfg: dict, command: str | None, suite: str | None)
     if suite is None:
         raise ValueError(f"{run / 'config.json'}: its env kwargs are none of train/suites.py's suites "
                          f"(pass --suite SUITE, the suite its data was collected on)")
-    wall = cfg.get("wall_s")
-    wall_s = float(wall) if isinstance(wall, (int, float)) and not isinstance(wall, bool) else None
+    wall_s = _seconds_or_none(cfg.get("wall_s"))
     what = "the DAgger rounds' expert labelling and fits" if cfg["algorithm"] == "dagger" else "the BC fit"
     wall_source = (f"config.json wall_s ({what}; collecting the dataset's episodes is not in it)"
                    if wall_s is not None else "not recorded")
@@ -442,7 +445,7 @@ def _student_parts(run: Path, cfg: dict, command: str | None, suite: str | None)
         "budget_unit": "expert labels", "env_steps": None, "expert_labels": labels,
         "expert_episodes": None if dataset_eps is None else dataset_eps + rollout_eps,
         "dataset_episodes": dataset_eps, "rollout_episodes": rollout_eps,
-        "wall_s": wall_s, "wall_source": wall_source, "training_seed_override": seed,
+        "wall_s": wall_s, "wall_source": wall_source, "training_seed": seed,
         "training_command": command or student_command(cfg, run),
         "source": {"run": str(run), "checkpoint": "model.pt", "selection": "final"},
         "upstream": up,
@@ -494,10 +497,8 @@ def export(run, dest, source: str = "newest", results=None, command: str | None 
             raise ValueError(f"{results}: not a solostep evaluate results.json (no 'results' object)")
     if student:
         parts, write, entries = _student_parts(run, cfg, command, suite)
-        training_seed = parts.pop("training_seed_override")
     else:
         parts, write, entries = _sb3_parts(run, cfg, source, command)
-        training_seed = cfg.get("seed")
     prov = cfg.get("provenance") or {}
     host = prov.get("host") or {}
     cores = host.get("cpu_count")
@@ -505,7 +506,6 @@ def export(run, dest, source: str = "newest", results=None, command: str | None 
     record = {
         "format": BASELINE_FORMAT, "name": dest.name, **parts, "cores": cores,
         "core_hours": wall_s * cores / 3600 if wall_s is not None and isinstance(cores, int) else None,
-        "training_seed": training_seed,
         "command_source": "given" if command else "rebuilt from the run's config.json",
         "host": {"cpu": host.get("cpu"), "cores": cores, "torch_cpu_capability": host.get("torch_cpu_capability")},
         "commit": _commit(prov.get("code")),
