@@ -35,7 +35,9 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
+from dataclasses import fields as dataclass_fields
 
 import numpy as np
 
@@ -239,6 +241,32 @@ class ControllerConfig:
             raise ValueError(f"ControllerConfig.t_lock must be None or a finite number >= 0 (s), got {self.t_lock}")
         if int(self.mpc_iterations) < 1:
             raise ValueError(f"mpc_iterations must be >= 1, got {self.mpc_iterations}")
+
+    def with_fields(self, fields) -> ControllerConfig:
+        """This config with the fields of a mapping replaced (what ``--env-kwargs`` JSON can
+        say): ``{"dt": 0.002, "t_lock": 0.03, "mpc_params": {"reach": [0.2, 0.16, 0.08]}}``.
+        ``mpc_params`` / ``force_params`` mappings replace fields of this config's own
+        parameters (``force_params`` ``None`` stays ``None`` only without one).
+
+        :raises ValueError: naming the field, for a name the config (or :class:`MPCParams`)
+            does not have, or a value its checks reject.
+        """
+        if not isinstance(fields, Mapping):
+            raise ValueError(f"controller_config must be a mapping of ControllerConfig fields, got {fields!r}")
+        names = [f.name for f in dataclass_fields(self)]
+        changes = {}
+        for name, value in fields.items():
+            if name not in names:
+                raise ValueError(f"controller_config has no field {name!r}; fields: {', '.join(names)}")
+            if name in ("mpc_params", "force_params") and isinstance(value, Mapping):
+                params = getattr(self, name) or getattr(type(self)(), name)   # None: the default's
+                known = [f.name for f in dataclass_fields(params)]
+                unknown = [k for k in value if k not in known]
+                if unknown:
+                    raise ValueError(f"controller_config.{name} has no field {unknown[0]!r}; fields: {', '.join(known)}")
+                value = replace(params, **value)
+            changes[name] = value
+        return replace(self, **changes)
 
     @property
     def force_mpc_params(self) -> MPCParams:

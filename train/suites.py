@@ -82,8 +82,11 @@ def parse_env_kwargs(text: str | None) -> dict:
         raise ValueError(f"--env-kwargs is not valid JSON ({exc.msg} at char {exc.pos}): {text!r}") from None
     if not isinstance(value, dict):
         raise ValueError(f"--env-kwargs must be a JSON object, got {text!r}")
-    if "render_mode" in value or "controller_config" in value:
-        raise ValueError("--env-kwargs may not set render_mode or controller_config")
+    if "render_mode" in value:
+        raise ValueError("--env-kwargs may not set render_mode")
+    if "controller_config" in value and not isinstance(value["controller_config"], dict):
+        raise ValueError("--env-kwargs: controller_config must be a JSON object of ControllerConfig fields, "
+                         f"got {value['controller_config']!r}")
     return value
 
 

@@ -264,7 +264,7 @@ class Solo12FootstepEnv(gym.Env):
     | ``reward_weights`` | dict or None | ``None`` | overrides of :data:`DEFAULT_REWARD_WEIGHTS` (keys as in the reward table) |
     | ``tracking_sigma`` | (float, float) | ``(0.05, 0.1)`` | ``σ_lin`` ((m/s)²), ``σ_yaw`` ((rad/s)²) of the tracking terms, > 0 |
     | ``render_mode`` | str or None | ``None`` | ``"rgb_array"`` (320×240 headless camera following the robot, footholds drawn) or ``"human"`` (PyBullet GUI) |
-    | ``controller_config`` | ControllerConfig or None | ``None`` | controller parameters (default ``ControllerConfig(force_params=None)``: the force MPC plans with the footstep MPC's cost, footholds fixed, see :class:`envs.controller.ControllerConfig`); ``planner`` must be ``"heuristic"`` and the gait must lift feet off |
+    | ``controller_config`` | ControllerConfig, mapping or None | ``None`` | controller parameters (default ``ControllerConfig(force_params=None)``: the force MPC plans with the footstep MPC's cost, footholds fixed, see :class:`envs.controller.ControllerConfig`); a mapping replaces fields of that default (:meth:`~envs.controller.ControllerConfig.with_fields`, e.g. ``{"dt": 0.002}`` or ``{"mpc_params": {"reach": [0.2, 0.16, 0.08]}}``: what ``--env-kwargs`` JSON can say); ``planner`` must be ``"heuristic"`` and the gait must lift feet off |
     | ``terrain`` | str | ``"flat"`` | ground: ``"flat"`` (the infinite plane; the observation has 67 entries), ``"stones"`` or ``"gaps"`` (:mod:`envs.terrain`, a new layout each episode; the height scan is appended) |
     | ``terrain_difficulty`` | float or (min, max) | ``0.5`` | terrain difficulty in [0, 1], or a range within [0, 1] drawn from per episode; ignored on flat ground |
     | ``track_nominal`` | bool | ``True`` | the chosen offset of a foot in the air is re-applied, at every MPC cycle until its target locks, to the heuristic foothold re-computed from the measured state (the action stays *relative to the feedback reference* while the swing unfolds); ``False``: the world target is fixed at the decision |
@@ -359,12 +359,13 @@ class Solo12FootstepEnv(gym.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
                              f"got {render_mode!r}")
-        if controller_config is None:
+        if controller_config is None or isinstance(controller_config, Mapping):
             # One cost for the force MPC and the footstep MPC (force_params=None): footholds
             # chosen by the MPC expert are then executed by forces planned for its own cost.
-            controller_config = ControllerConfig(force_params=None)
+            default = ControllerConfig(force_params=None)
+            controller_config = default if controller_config is None else default.with_fields(controller_config)
         if not isinstance(controller_config, ControllerConfig):
-            raise ValueError(f"controller_config must be a ControllerConfig or None, "
+            raise ValueError(f"controller_config must be a ControllerConfig, a mapping of its fields or None, "
                              f"got {type(controller_config).__name__}")
         if controller_config.planner != "heuristic":
             raise ValueError(f"controller_config.planner must be 'heuristic' (the env chooses the "
