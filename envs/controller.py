@@ -33,7 +33,6 @@ the limit is clipped. This arithmetic, like the kinematics, is one compiled call
 
 from __future__ import annotations
 
-import copy
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
@@ -443,7 +442,7 @@ class LocomotionController:
             controller's stays as the 1 kHz loop left it.
         """
         kin.update_vector(state.vector)
-        sched = copy.deepcopy(self.schedule)
+        sched = self.schedule.copy()
         if self.tick > 0:
             sched.advance()
         x0 = np.concatenate([kin.com, quat_to_rpy(state.base_quat), state.base_lin_vel, state.base_ang_vel])

@@ -11,6 +11,8 @@ construction.
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
 __all__ = [
@@ -302,6 +304,13 @@ class GaitSchedule:
         """Current horizon: ``G`` rolled so that its first row starts at the current node
         (a copy, ``(R', 5)`` int64, one period long)."""
         return self._matrix.copy()
+
+    def copy(self) -> GaitSchedule:
+        """An independent clock at the same node: advancing either leaves the other where it
+        is. The tables are shared (built once, never written) and so is the memo of rolled
+        matrices (a pure function of the matrix); ``copy.deepcopy`` duplicated both every
+        env decision (≈ 1 ms each)."""
+        return copy.copy(self)
 
     def advance(self) -> None:
         """Roll by one node (call once per MPC cycle)."""

@@ -200,3 +200,23 @@ def test_schedule_errors_and_reset():
         ref.advance()
     assert s.node == 9 and np.array_equal(s.matrix, ref.matrix)
     np.testing.assert_allclose(s.time_to_touchdown(0.004), ref.time_to_touchdown(0.004))
+
+
+def test_a_copied_schedule_is_an_independent_clock():
+    """Advancing a copy leaves the original at its node (and vice versa); both then give the
+    timings of a fresh schedule advanced as far."""
+    sched = GaitSchedule(make_gait("trot", 16), dt=0.02)
+    for _ in range(3):
+        sched.advance()
+    twin = sched.copy()
+    for _ in range(5):
+        twin.advance()
+    assert (sched.node, twin.node) == (3, 8)
+    fresh = GaitSchedule(make_gait("trot", 16), dt=0.02)
+    fresh.reset(8)
+    np.testing.assert_array_equal(twin.matrix, fresh.matrix)
+    np.testing.assert_array_equal(twin.time_to_touchdown(0.01), fresh.time_to_touchdown(0.01))
+    fresh.reset(3)
+    np.testing.assert_array_equal(sched.matrix, fresh.matrix)
+    sched.advance()
+    assert (sched.node, twin.node) == (4, 8)
