@@ -104,3 +104,15 @@ def test_controller_config_must_be_an_object():
         parse_env_kwargs('{"controller_config": 3}')
     with pytest.raises(ValueError, match="may not set render_mode"):
         parse_env_kwargs('{"render_mode": "human"}')
+
+
+def test_with_fields_replaces_nested_parameters_and_keeps_the_rest():
+    base = ControllerConfig(force_params=None)
+    cfg = base.with_fields({"t_lock": 0.05, "force_params": {"fz_max": 20.0}, "mpc_params": {"w_step": 0.32}})
+    assert cfg.t_lock == 0.05 and cfg.mpc_params.w_step == 0.32 and cfg.mpc_params.reach == base.mpc_params.reach
+    # force_params None: the mapping replaces fields of the default plain force MPC's parameters
+    assert cfg.force_params.fz_max == 20.0 and not cfg.force_params.optimize_footsteps
+    assert cfg.force_params.w_state == ControllerConfig().force_params.w_state
+    assert base.with_fields({}) == base
+    with pytest.raises(ValueError, match="controller_config must be a mapping"):
+        base.with_fields([("dt", 0.002)])
