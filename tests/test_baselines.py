@@ -127,8 +127,22 @@ def test_resume_from_the_baseline_continues_steps_adam_and_curve(baseline, tmp_p
     before = read_sb3_zip(baseline / "model.zip").optimizer["state"][0]["step"]
     after = read_sb3_zip(out / "model.zip").optimizer["state"][0]["step"]
     assert float(before) >= 1 and float(after) == float(before) + 1
-    again = export(out, tmp_path / "again")   # the resumed run exports in turn, its budget said to be partial
+    again = export(out, tmp_path / "again")   # the resumed run exports in turn
     assert again["env_steps"] == 96 and again["wall_source"].endswith("resumed at 64 env steps)")
+    # its budget counts the baseline's training too, and names where it came from
+    first = json.loads((baseline / "config.json").read_text())["baseline"]
+    lineage = again["resumed_from"]
+    assert lineage["baseline"] == str(baseline) and lineage["env_steps"] == 64
+    assert lineage["training_commands"] == [first["training_command"]] and lineage["commits"] == [first["commit"]]
+    own = again["wall_s"] * again["cores"] / 3600
+    assert again["core_hours"] == pytest.approx(first["core_hours"] + own)
+    # grown once more from that export: the chain goes on, the hours add up once each
+    rc = main(["train", "residual-ppo", "--timesteps", "32", "--resume", str(tmp_path / "again"),
+               "--out", str(tmp_path / "more2"), *TINY])
+    third = export(tmp_path / "more2", tmp_path / "third")
+    assert rc == 0 and third["env_steps"] == 128
+    assert third["resumed_from"]["training_commands"] == [first["training_command"], again["training_command"]]
+    assert third["core_hours"] == pytest.approx(again["core_hours"] + third["wall_s"] * third["cores"] / 3600)
 
 
 def test_choice_passes_over_a_checkpoint_being_written(run_dir, tmp_path, capsys):

@@ -38,6 +38,9 @@ Both kinds have:
 - ``config.json``: the run's configuration, with a ``"baseline"`` record: suite, budget,
   wall-clock seconds, cores, core-hours, training seed, the training command, host (CPU
   model, cores) and commit, the source checkpoint, and the SHA-256 of every exported file.
+  A run resumed from a baseline (``--resume baselines/NAME``) adds ``resumed_from``: that
+  baseline's env steps, core-hours, training commands and commits; its ``core_hours`` then
+  counts all the training behind the model (``wall_s`` only the last run's).
   The budget of a PPO run is ``env_steps``; that of a student is ``expert_labels`` (the
   expert-labelled decisions it was fitted on) and ``expert_episodes`` (the episodes they come
   from: ``dataset_episodes`` of ``--dataset-id`` plus the DAgger rounds' ``rollout_episodes``),
@@ -379,6 +382,29 @@ def _upstream(cfg: dict) -> dict | None:
             "training_command": student_command(up, folder)}
 
 
+def _resumed_baseline(cfg: dict) -> dict | None:
+    """The baseline a ``--resume baselines/NAME`` run grew from (read before an export
+    ``--force`` replaces that folder): its env steps, wall-clock seconds, core-hours, training
+    command(s) and commit, so that a baseline grown over several sessions counts all of its
+    training. None when the run did not resume a baseline folder."""
+    resume = cfg.get("resume")
+    if not resume:
+        return None
+    folder = Path(str(resume))
+    folder = folder if folder.is_dir() else folder.parent
+    if not (folder / "config.json").is_file():
+        return None
+    prev = read_json_object(folder / "config.json").get("baseline")
+    if not isinstance(prev, dict) or prev.get("format") != BASELINE_FORMAT:
+        return None
+    earlier = prev.get("resumed_from") or {}
+    hours = prev.get("core_hours")      # all of its training: its own lineage included
+    return {"baseline": str(folder), "env_steps": prev.get("env_steps"),
+            "core_hours": hours if isinstance(hours, (int, float)) else None,
+            "training_commands": [*(earlier.get("training_commands") or []), prev.get("training_command")],
+            "commits": [*(earlier.get("commits") or []), prev.get("commit")]}
+
+
 def _sb3_parts(run: Path, cfg: dict, source: str, command: str | None):
     """The baseline record (without ``files``), the writer of the folder's files and the
     ``config.json`` entries of a ppo / residual-ppo run."""
@@ -386,6 +412,7 @@ def _sb3_parts(run: Path, cfg: dict, source: str, command: str | None):
     wall_s, wall_source = _wall_seconds(run, cfg, path, steps)
     if cfg.get("start_timesteps"):   # the steps before the resume were trained elsewhere
         wall_source += f" (this session only: it resumed at {cfg['start_timesteps']} env steps)"
+    lineage = _resumed_baseline(cfg)
     algorithm = cfg["algorithm"]
     record = {
         "policy": "residual" if algorithm == "residual-ppo" else "ppo", "algorithm": algorithm,
@@ -395,6 +422,8 @@ def _sb3_parts(run: Path, cfg: dict, source: str, command: str | None):
         "source": {"run": str(run), "checkpoint": str(path.relative_to(run)), "selection": source},
         "optimizer": archive.optimizer is not None,
     }
+    if lineage is not None:
+        record["resumed_from"] = lineage
     if archive.optimizer is None:
         logger.warning("the optimizer state of %s does not load with weights_only; the baseline has none "
                        "(a resumed run starts Adam afresh)", path)
@@ -458,6 +487,18 @@ def _student_parts(run: Path, cfg: dict, command: str | None, suite: str | None)
     return record, write, {"model": "model.pt", "suite": suite}
 
 
+def _core_hours(wall_s, cores, lineage: dict | None) -> float | None:
+    """Core-hours of all the training behind the exported model: this run's (wall-clock ×
+    the host's cores) plus those of the baseline it was resumed from; None when a part is unknown."""
+    if wall_s is None or not isinstance(cores, int):
+        return None
+    if lineage is None:
+        return wall_s * cores / 3600
+    if lineage.get("core_hours") is None:
+        return None
+    return lineage["core_hours"] + wall_s * cores / 3600
+
+
 def export(run, dest, source: str = "newest", results=None, command: str | None = None,
            force: bool = False, suite: str | None = None) -> dict:
     """Write baseline folder ``dest`` from run folder ``run`` (see the module docstring).
@@ -505,7 +546,7 @@ def export(run, dest, source: str = "newest", results=None, command: str | None 
     wall_s = parts["wall_s"]
     record = {
         "format": BASELINE_FORMAT, "name": dest.name, **parts, "cores": cores,
-        "core_hours": wall_s * cores / 3600 if wall_s is not None and isinstance(cores, int) else None,
+        "core_hours": _core_hours(wall_s, cores, parts.get("resumed_from")),
         "command_source": "given" if command else "rebuilt from the run's config.json",
         "host": {"cpu": host.get("cpu"), "cores": cores, "torch_cpu_capability": host.get("torch_cpu_capability")},
         "commit": _commit(prov.get("code")),
