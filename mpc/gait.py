@@ -308,8 +308,8 @@ class GaitSchedule:
     def copy(self) -> GaitSchedule:
         """An independent clock at the same node: advancing either leaves the other where it
         is. The tables are shared (built once, never written) and so is the memo of rolled
-        matrices (a pure function of the matrix); ``copy.deepcopy`` duplicated both every
-        env decision (≈ 1 ms each)."""
+        matrices (a pure function of the matrix); ``copy.deepcopy`` duplicated both at every
+        env decision's preview (106 µs against 5.5 µs here)."""
         return copy.copy(self)
 
     def advance(self) -> None:
