@@ -245,7 +245,7 @@ class ControllerConfig:
         """This config with the fields of a mapping replaced (what ``--env-kwargs`` JSON can
         say): ``{"dt": 0.002, "t_lock": 0.03, "mpc_params": {"reach": [0.2, 0.16, 0.08]}}``.
         ``mpc_params`` / ``force_params`` mappings replace fields of this config's own
-        parameters (``force_params`` ``None`` stays ``None`` only without one).
+        parameters; where ``force_params`` is ``None``, of the default config's plain force MPC.
 
         :raises ValueError: naming the field, for a name the config (or :class:`MPCParams`)
             does not have, or a value its checks reject.

@@ -384,9 +384,9 @@ def _upstream(cfg: dict) -> dict | None:
 
 def _resumed_baseline(cfg: dict) -> dict | None:
     """The baseline a ``--resume baselines/NAME`` run grew from (read before an export
-    ``--force`` replaces that folder): its env steps, wall-clock seconds, core-hours, training
-    command(s) and commit, so that a baseline grown over several sessions counts all of its
-    training. None when the run did not resume a baseline folder."""
+    ``--force`` replaces that folder): its env steps, core-hours (all of its training) and the
+    training commands and commits of every run behind it, so that a baseline grown over several
+    runs counts all of its training. None when the run did not resume a baseline folder."""
     resume = cfg.get("resume")
     if not resume:
         return None
@@ -411,7 +411,7 @@ def _sb3_parts(run: Path, cfg: dict, source: str, command: str | None):
     path, archive, stats, steps = pick_checkpoint(run, source)
     wall_s, wall_source = _wall_seconds(run, cfg, path, steps)
     if cfg.get("start_timesteps"):   # the steps before the resume were trained elsewhere
-        wall_source += f" (this session only: it resumed at {cfg['start_timesteps']} env steps)"
+        wall_source += f" (this run only: it resumed at {cfg['start_timesteps']} env steps)"
     lineage = _resumed_baseline(cfg)
     algorithm = cfg["algorithm"]
     record = {
@@ -490,13 +490,10 @@ def _student_parts(run: Path, cfg: dict, command: str | None, suite: str | None)
 def _core_hours(wall_s, cores, lineage: dict | None) -> float | None:
     """Core-hours of all the training behind the exported model: this run's (wall-clock ×
     the host's cores) plus those of the baseline it was resumed from; None when a part is unknown."""
-    if wall_s is None or not isinstance(cores, int):
+    before = 0.0 if lineage is None else lineage.get("core_hours")
+    if wall_s is None or not isinstance(cores, int) or before is None:
         return None
-    if lineage is None:
-        return wall_s * cores / 3600
-    if lineage.get("core_hours") is None:
-        return None
-    return lineage["core_hours"] + wall_s * cores / 3600
+    return before + wall_s * cores / 3600
 
 
 def export(run, dest, source: str = "newest", results=None, command: str | None = None,
