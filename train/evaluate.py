@@ -186,31 +186,37 @@ def resolve_residual(checkpoint: str | None, base: str = "heuristic", scale: flo
     return {"base": base, "scale": float(scale), "source": "command line"}
 
 
+#: Policies that need no checkpoint (:func:`policy_on` builds them on an env).
+PLANNER_POLICIES = ("heuristic", "heuristic-snap", "scan-snap", "mpc", "random", "zero", "nominal")
+
+
+def policy_on(name: str, env, seed: int = 0):
+    """Policy ``name`` of :data:`PLANNER_POLICIES` acting on ``env`` (planner policies read
+    its simulator state; ``random`` is seeded with ``seed``)."""
+    from agents import (HeuristicPolicy, HeuristicSnapPolicy, MPCExpert, NominalPolicy, RandomPolicy, ScanSnapPolicy,
+                        ZeroPolicy)
+
+    makers = {"heuristic": HeuristicPolicy, "heuristic-snap": HeuristicSnapPolicy, "nominal": NominalPolicy,
+              "mpc": MPCExpert, "zero": lambda _env: ZeroPolicy(),
+              "scan-snap": lambda e: ScanSnapPolicy(action_scale=e.unwrapped.action_scale),
+              "random": lambda e: RandomPolicy(e.action_space, seed=seed)}
+    if name not in makers:
+        raise ValueError(f"policy must be one of {', '.join(PLANNER_POLICIES)} (no checkpoint), got {name!r}")
+    return makers[name](env)
+
+
 def build(name: str, env_kwargs: dict, checkpoint: str | None = None, seed: int = 0,
           render_mode: str | None = None, residual_base: str = "heuristic", residual_scale: float = 0.3,
           trust: bool = False):
     """``(env, policy)`` for policy ``name`` (the env is wrapped for ``residual``; its base
     and scale: :func:`resolve_residual`). ``trust`` allows checkpoints that need unpickling."""
     # agents loads torch (its BC student): only when a policy is built
-    from agents import (BCPolicy, HeuristicPolicy, HeuristicSnapPolicy, MPCExpert, NominalPolicy, RandomPolicy,
-                        ResidualWrapper, ScanSnapPolicy, ZeroPolicy)
+    from agents import BCPolicy, ResidualWrapper
 
     env = make_env(env_kwargs, render_mode=render_mode)
     try:
-        if name == "heuristic":
-            return env, HeuristicPolicy(env)
-        if name == "heuristic-snap":
-            return env, HeuristicSnapPolicy(env)
-        if name == "scan-snap":
-            return env, ScanSnapPolicy(action_scale=env.unwrapped.action_scale)
-        if name == "nominal":
-            return env, NominalPolicy(env)
-        if name == "mpc":
-            return env, MPCExpert(env)
-        if name == "zero":
-            return env, ZeroPolicy()
-        if name == "random":
-            return env, RandomPolicy(env.action_space, seed=seed)
+        if name in PLANNER_POLICIES:
+            return env, policy_on(name, env, seed)
         if name in ("bc", "dagger"):
             policy = BCPolicy.load(checkpoint, trust=trust)
             n_obs, n_act = int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape))
@@ -223,8 +229,7 @@ def build(name: str, env_kwargs: dict, checkpoint: str | None = None, seed: int 
             return env, SB3Policy(Path(checkpoint), env.observation_space, env.action_space, trust=trust)
         if name == "residual":
             res = resolve_residual(checkpoint, residual_base, residual_scale)
-            base = {"heuristic": HeuristicPolicy, "mpc": MPCExpert, "zero": lambda _env: ZeroPolicy()}[res["base"]]
-            wrapped = ResidualWrapper(env, base(env), res["scale"])
+            wrapped = ResidualWrapper(env, policy_on(res["base"], env), res["scale"])
             return wrapped, SB3Policy(Path(checkpoint), wrapped.observation_space, wrapped.action_space, trust=trust)
     except BaseException:
         env.close()
