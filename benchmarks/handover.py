@@ -106,7 +106,8 @@ def handover_episode(env, policy, seed: int, other: str = "zero", max_back: int 
     fall_t, times = mine["t"], np.asarray(mine["decision_t"])
     before = [p for p in mine["pushes"] if p[0] <= fall_t]
     push = before[-1] if before else None
-    push_decision = None if push is None else int(np.searchsorted(times, push[0], side="right") - 1)
+    # on the tick grid (rounded): a push at a decision's time hits the step that decision starts
+    push_decision = None if push is None else int(np.searchsorted(np.round(times, 6), round(push[0], 6), side="right") - 1)
     handover = None
     for k in range(n - 1, max(-1, n - 1 - int(max_back)), -1):
         if _play(env, Handover(policy, evaluate.policy_on(other, env, seed), k), seed)["success"]:
