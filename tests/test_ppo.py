@@ -394,6 +394,8 @@ def test_residual_starts_at_zero():
     (["train", "residual-ppo", "--timesteps", "64", "--critic-warmup", "-1"], "--critic-warmup must be >= 0"),
     (["train", "ppo", "--timesteps", "64", "--target-kl", "0"], "--target-kl must be > 0"),
     (["train", "residual-ppo", "--timesteps", "64", "--log-std-init", "3"], "--log-std-init must be in [-5, 1]"),
+    (["train", "residual-ppo", "--timesteps", "64", "--base", "zero"],
+     "--base must be one of mpc, heuristic or a BC/DAgger checkpoint"),
 ])
 def test_bad_input_one_line(argv, needle, capsys):
     assert main(argv) == 2
@@ -406,7 +408,6 @@ def test_bad_input_one_line(argv, needle, capsys):
     (["--n-steps", "1.5"], "argument --n-steps: invalid INT value: '1.5'"),
     (["--net-arch", "64", "x"], "argument --net-arch: invalid SIZE value: '64 x'"),
     (["--net-arch"], "argument --net-arch: expected at least one argument"),
-    (["--base", "zero"], "argument --base: invalid choice: 'zero'"),
     (["--activation", "gelu"], "argument --activation: invalid choice: 'gelu'"),
     (["--learning-rate", "fast"], "argument --learning-rate: invalid FLOAT value: 'fast'"),
     (["--norm-obs", "yes"], "unrecognized arguments: yes"),
@@ -513,3 +514,24 @@ def test_an_evaluation_write_cut_short_keeps_the_last_whole_curve(tmp_path, monk
     assert main(["train", "ppo", "--timesteps", "64", "--out", str(out), *TINY]) == 130
     assert len(calls) == 3 and all(path.endswith("evaluations.writing") for path in calls)
     assert np.load(out / "eval" / "evaluations.npz")["timesteps"].tolist() == [1, 32]
+
+
+@pytest.mark.slow
+def test_a_residual_over_a_student_fine_tunes_it(tmp_path):
+    """--base with a BC/DAgger checkpoint: the residual's base is the student, recorded in
+    residual.json, and evaluate rebuilds it from there."""
+    student = ROOT / "baselines" / "bc_flat"
+    out = _train("residual-ppo", tmp_path / "res", "--base", str(student))
+    assert json.loads((out / "residual.json").read_text())["base"] == str(student)
+    _evaluate("residual", out / "model.zip", tmp_path / "ev")
+    from agents import ResidualWrapper
+    from train.evaluate import build
+
+    env, _ = build("residual", {"episode_seconds": 1.0}, checkpoint=str(out / "model.zip"))
+    try:
+        assert isinstance(env, ResidualWrapper) and type(env.base_policy).__name__ == "BCPolicy"
+        obs, info = env.reset(seed=3)
+        a, _ = env.base_policy.predict(obs[:env.BASE_ACTION.start])
+        assert np.allclose(info["base_action"], np.clip(a, -1, 1), atol=1e-6)
+    finally:
+        env.close()

@@ -40,6 +40,7 @@ STATS_FORMAT = "solostep-vecnormalize-v1"
 RESIDUAL_BASES = ("mpc", "heuristic", "zero")
 
 __all__ = ["RESIDUAL_BASES", "SB3Archive", "TRUST_FLAG", "VecNormStats", "add_trust_argument", "build_actor_critic",
+           "check_residual_base", "student_checkpoint",
            "find_run_config", "find_vecnormalize", "infer_kind", "load_vecnormalize", "read_json_object",
            "read_residual_meta", "read_sb3_zip", "resolve_checkpoint", "stats_path"]
 
@@ -279,6 +280,25 @@ def find_run_config(checkpoint) -> tuple[Path | None, dict | None]:
     return None, None
 
 
+def student_checkpoint(base) -> Path:
+    """The ``model.pt`` of a BC/DAgger student given as a residual base (the file, or its folder)."""
+    path = Path(base)
+    return path if path.suffix == ".pt" else path / "model.pt"
+
+
+def check_residual_base(flag: str, base, bases=RESIDUAL_BASES) -> str:
+    """``base`` when it is one of ``bases`` or a BC/DAgger student's checkpoint (a ``.pt``
+    file, or a folder with ``model.pt``, e.g. ``baselines/dagger_stones``): a residual over the
+    student fine-tunes it with the student itself as the starting behaviour.
+
+    :raises ValueError: anything else (one line naming ``flag``).
+    """
+    if isinstance(base, str) and (base in bases or student_checkpoint(base).is_file()):
+        return base
+    raise ValueError(f"{flag} must be one of {', '.join(bases)} or a BC/DAgger checkpoint (a .pt file or a "
+                     f"folder with model.pt), got {base!r}")
+
+
 def read_residual_meta(path, bases=RESIDUAL_BASES) -> dict:
     """``{"base": str, "scale": float}`` of a ``residual.json``.
 
@@ -286,9 +306,7 @@ def read_residual_meta(path, bases=RESIDUAL_BASES) -> dict:
     :raises ValueError: unreadable, not an object, or a bad base / scale (naming the file).
     """
     doc = read_json_object(path)
-    base = doc.get("base")
-    if base not in bases:
-        raise ValueError(f"{path}: base must be one of {', '.join(bases)}, got {base!r}")
+    base = check_residual_base(f"{path}: base", doc.get("base"), bases)
     scale = doc.get("scale", 0.3)
     if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not math.isfinite(scale) or scale < 0:
         raise ValueError(f"{path}: scale must be a finite number >= 0, got {scale!r}")

@@ -78,10 +78,10 @@ import pybullet
 from envs.kinematics import yaw_from_quat
 from mpc.references import rotate_xy
 
-from .checkpoints import (RESIDUAL_BASES, add_trust_argument, build_actor_critic, find_residual_meta, find_run_config,
-                          find_vecnormalize, infer_kind, load_vecnormalize, read_residual_meta, read_sb3_zip,
-                          resolve_checkpoint)
-from .checks import MAX_SEED, check_choice, check_episodes, check_folder, check_number, check_seeds
+from .checkpoints import (RESIDUAL_BASES, add_trust_argument, build_actor_critic, check_residual_base,
+                          find_residual_meta, find_run_config, find_vecnormalize, infer_kind, load_vecnormalize,
+                          read_residual_meta, read_sb3_zip, resolve_checkpoint, student_checkpoint)
+from .checks import MAX_SEED, check_episodes, check_folder, check_number, check_seeds
 from .cli import run_module
 from .distributed import add_backend_args, backend_from_args, map_episodes, session, worker_state
 from .interrupts import signals_held, stop_signals_interrupt
@@ -182,7 +182,7 @@ def resolve_residual(checkpoint: str | None, base: str = "heuristic", scale: flo
     meta = find_residual_meta(checkpoint) if checkpoint else None
     if meta is not None:
         return {**read_residual_meta(meta), "source": str(meta)}
-    check_choice("--residual-base", base, RESIDUAL_BASES)
+    check_residual_base("--residual-base", base)
     return {"base": base, "scale": float(scale), "source": "command line"}
 
 
@@ -205,31 +205,47 @@ def policy_on(name: str, env, seed: int = 0):
     return makers[name](env)
 
 
+def load_student(checkpoint, env, trust: bool = False):
+    """The BC/DAgger student of ``checkpoint`` (its ``model.pt``), checked to fit ``env``'s
+    observation and action sizes."""
+    from agents import BCPolicy
+
+    policy = BCPolicy.load(checkpoint, trust=trust)
+    n_obs, n_act = int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape))
+    if (policy.obs_dim, policy.act_dim) != (n_obs, n_act):
+        raise ValueError(f"checkpoint {checkpoint} takes observations of size {policy.obs_dim} and gives "
+                         f"{policy.act_dim} actions; the env of this suite has {n_obs} and {n_act} "
+                         f"(a terrain suite's observation carries the height scan)")
+    return policy
+
+
+def base_policy(base: str, env, trust: bool = False):
+    """A residual's base policy on ``env``: one of :data:`RESIDUAL_BASES`, or a BC/DAgger
+    student (:func:`train.checkpoints.check_residual_base`)."""
+    if base in RESIDUAL_BASES:
+        return policy_on(base, env)
+    return load_student(student_checkpoint(base), env, trust)
+
+
 def build(name: str, env_kwargs: dict, checkpoint: str | None = None, seed: int = 0,
           render_mode: str | None = None, residual_base: str = "heuristic", residual_scale: float = 0.3,
           trust: bool = False):
     """``(env, policy)`` for policy ``name`` (the env is wrapped for ``residual``; its base
     and scale: :func:`resolve_residual`). ``trust`` allows checkpoints that need unpickling."""
     # agents loads torch (its BC student): only when a policy is built
-    from agents import BCPolicy, ResidualWrapper
+    from agents import ResidualWrapper
 
     env = make_env(env_kwargs, render_mode=render_mode)
     try:
         if name in PLANNER_POLICIES:
             return env, policy_on(name, env, seed)
         if name in ("bc", "dagger"):
-            policy = BCPolicy.load(checkpoint, trust=trust)
-            n_obs, n_act = int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape))
-            if (policy.obs_dim, policy.act_dim) != (n_obs, n_act):
-                raise ValueError(f"checkpoint {checkpoint} takes observations of size {policy.obs_dim} and gives "
-                                 f"{policy.act_dim} actions; the env of this suite has {n_obs} and {n_act} "
-                                 f"(a terrain suite's observation carries the height scan)")
-            return env, policy
+            return env, load_student(checkpoint, env, trust)
         if name == "ppo":
             return env, SB3Policy(Path(checkpoint), env.observation_space, env.action_space, trust=trust)
         if name == "residual":
             res = resolve_residual(checkpoint, residual_base, residual_scale)
-            wrapped = ResidualWrapper(env, policy_on(res["base"], env), res["scale"])
+            wrapped = ResidualWrapper(env, base_policy(res["base"], env, trust), res["scale"])
             return wrapped, SB3Policy(Path(checkpoint), wrapped.observation_space, wrapped.action_space, trust=trust)
     except BaseException:
         env.close()

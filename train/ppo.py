@@ -85,6 +85,7 @@ from .checks import check_choice, check_number
 from .checkpoints import (
     VecNormStats,
     add_trust_argument,
+    check_residual_base,
     find_residual_meta,
     find_run_config,
     load_vecnormalize,
@@ -104,9 +105,9 @@ from .suites import make_env, parse_env_kwargs, suite_kwargs
 logger = logging.getLogger(__name__)
 
 ALGORITHMS = ("ppo", "residual-ppo")
-Base = Literal["mpc", "heuristic"]
+#: Planner bases of ``--base`` (a BC/DAgger checkpoint is the other kind).
+BASES = ("mpc", "heuristic")
 Activation = Literal["tanh", "relu"]
-BASES: tuple[str, ...] = get_args(Base)
 ACTIVATIONS: tuple[str, ...] = get_args(Activation)
 
 
@@ -179,8 +180,10 @@ class PPOConfig:
     run records the checkpoint's mean log std, where its exploration continues"""
     residual_scale: Annotated[float, NON_NEGATIVE] = 0.3
     """residual-ppo: action units per residual unit"""
-    residual_base: Annotated[Base, tyro.conf.arg(name="base")] = "mpc"
-    """residual-ppo base policy (a resumed run: its checkpoint's residual.json)"""
+    residual_base: Annotated[str, tyro.conf.arg(name="base", metavar="BASE")] = "mpc"
+    """residual-ppo base policy: mpc, heuristic, or a BC/DAgger student's checkpoint (its model.pt or
+    folder, e.g. baselines/dagger_stones: PPO fine-tunes the student, starting from its behaviour);
+    a resumed run: its checkpoint's residual.json"""
     critic_warmup: Annotated[int, NON_NEGATIVE, tyro.conf.arg(metavar="STEPS")] = 0
     """env steps (all envs) in which only the value net trains, actor and log std frozen: the critic
     first learns the base policy's values, so the actor's first updates follow real advantages
@@ -213,8 +216,10 @@ def make_single_env(env_kwargs: dict, residual: bool, base: str, scale: float, s
     torch.set_num_threads(1)
     env = make_env(env_kwargs)  # gym.make("envs:Solo12Footstep-v0", ...)
     if residual:
-        from agents import HeuristicPolicy, MPCExpert, ResidualWrapper
-        env = ResidualWrapper(env, {"mpc": MPCExpert, "heuristic": HeuristicPolicy}[base](env), scale)
+        from agents import ResidualWrapper
+
+        from .evaluate import base_policy
+        env = ResidualWrapper(env, base_policy(base, env), scale)
     env = Monitor(env)
     return FixedSeeds(env, seeds) if seeds is not None else env
 
@@ -583,6 +588,8 @@ def field_choices(name: str) -> tuple | None:
 def _checked(flag: str, name: str, value):
     """An option's value checked against its field's choices or :class:`Bounds` (ValueError
     naming ``flag`` and the allowed range)."""
+    if name == "residual_base":
+        return check_residual_base(flag, value, BASES)
     choices = field_choices(name)
     if choices is not None:
         return check_choice(flag, value, choices)
