@@ -3,8 +3,9 @@
 import json
 
 import numpy as np
+import pytest
 
-from train.curves import load_run, main
+from train.curves import core_hours_at, group_summary, load_run, main
 
 
 def _run(tmp_path, timesteps, results, ep_lengths):
@@ -88,3 +89,64 @@ def test_tracking_panel_from_eval_tracking(tmp_path, capsys):
     # a run without tracking.npz (older runs) has no tracking curve
     (run / "eval" / "tracking.npz").unlink()
     assert load_run(run)["tracking"] is None
+
+
+def _seed_run(tmp_path, name, timesteps, lengths, config):
+    """A run folder named ``name`` with one evaluation episode per entry of ``lengths``."""
+    run = tmp_path / name
+    (run / "eval").mkdir(parents=True)
+    np.savez(run / "eval" / "evaluations.npz", timesteps=np.array(timesteps),
+             results=np.array([[float(n)] for n in lengths]), ep_lengths=np.array([[n] for n in lengths]))
+    (run / "config.json").write_text(json.dumps({"algorithm": "ppo", "max_decisions": 62, **config}))
+    return run
+
+
+def test_group_band_over_seeds_and_core_hours(tmp_path, capsys):
+    """--group: the mean and lowest-highest band on the steps both runs cover, and core-hours
+    interpolated from each run's recorded wall time and cores."""
+    host = {"provenance": {"host": {"cpu_count": 2}}, "start_timesteps": 0}
+    a = _seed_run(tmp_path, "s0", [0, 100, 200], [62, 62, 40], {**host, "num_timesteps": 200, "wall_s": 3600.0})
+    b = _seed_run(tmp_path, "s1", [0, 50, 150], [40, 62, 62], {**host, "num_timesteps": 150, "wall_s": 1800.0})
+    ra, rb = load_run(a), load_run(b)
+    np.testing.assert_allclose(ra["core_hours"], [0.0, 1.0, 2.0])   # 1 h x 2 cores over 200 steps
+    np.testing.assert_allclose(rb["core_hours"], [0.0, 1 / 3, 1.0])
+    g = group_summary("ppo", [ra, rb])
+    x, mean, low, high = g["success_by_steps"]
+    assert x.tolist() == [0, 50, 100, 150]      # 200 is beyond s1's last evaluation
+    np.testing.assert_allclose(mean, [0.5, 1.0, 1.0, 0.75])   # s0 at 150: halfway from 1 to 0
+    np.testing.assert_allclose(low, [0.0, 1.0, 1.0, 0.5])
+    np.testing.assert_allclose(high, [1.0, 1.0, 1.0, 1.0])
+    assert g["success_by_core_hours"][0][-1] == 1.0 and g["final_success"] == [0.0, 1.0]
+    out = tmp_path / "g.png"
+    assert main(["--group", "ppo", str(a), str(b), "--out", str(out)]) == 0
+    assert out.stat().st_size > 5_000
+    assert "ppo: 2 runs" in capsys.readouterr().out
+
+
+def test_group_run_without_wall_time_is_left_out_of_core_hours(tmp_path, capsys):
+    run = _seed_run(tmp_path, "s0", [0, 100], [62, 62], {"num_timesteps": None, "wall_s": None})
+    assert load_run(run)["core_hours"] is None
+    assert main(["--group", "ppo", str(run), "--out", str(tmp_path / "g.png")]) == 0
+    assert "s0: no core-hours recorded" in capsys.readouterr().err
+
+
+def test_shipped_baseline_core_hours_count_its_lineage():
+    """A baseline grown with --resume: its core-hours pass through the recorded resume point."""
+    from pathlib import Path
+
+    folder = Path(__file__).resolve().parents[1] / "baselines" / "residual_mpc_pushes_hard_s0"
+    record = json.loads((folder / "config.json").read_text())["baseline"]
+    before = record["resumed_from"]
+    hours = core_hours_at(folder, [0, before["env_steps"], record["env_steps"]])
+    np.testing.assert_allclose(hours, [0.0, before["core_hours"], record["core_hours"]])
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--out", "g.png"], "give run folders or --group"),
+    (["--group", "ppo", "--out", "g.png"], "--group needs a label and at least one run folder"),
+    (["run", "--group", "ppo", "run", "--out", "g.png"], "not both"),
+])
+def test_group_bad_input_exit_2(argv, needle, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2 and needle in capsys.readouterr().err

@@ -90,7 +90,7 @@ from .suites import SUITES, suite_kwargs
 logger = logging.getLogger(__name__)
 
 __all__ = ["BASELINE_FORMAT", "SOURCE_KINDS", "STUDENTS", "export", "find_baselines", "student_command",
-           "training_command", "verify", "write_data_only_zip"]
+           "resumed_baseline", "training_command", "verify", "write_data_only_zip"]
 
 #: ``config.json["baseline"]["format"]`` of a folder written by :func:`export`
 BASELINE_FORMAT = "solostep-baseline-v1"
@@ -382,7 +382,7 @@ def _upstream(cfg: dict) -> dict | None:
             "training_command": student_command(up, folder)}
 
 
-def _resumed_baseline(cfg: dict) -> dict | None:
+def resumed_baseline(cfg: dict) -> dict | None:
     """The baseline a ``--resume baselines/NAME`` run grew from (read before an export
     ``--force`` replaces that folder): its env steps, core-hours (all of its training) and the
     training commands and commits of every run behind it, so that a baseline grown over several
@@ -412,7 +412,7 @@ def _sb3_parts(run: Path, cfg: dict, source: str, command: str | None):
     wall_s, wall_source = _wall_seconds(run, cfg, path, steps)
     if cfg.get("start_timesteps"):   # the steps before the resume were trained elsewhere
         wall_source += f" (this run only: it resumed at {cfg['start_timesteps']} env steps)"
-    lineage = _resumed_baseline(cfg)
+    lineage = resumed_baseline(cfg)
     algorithm = cfg["algorithm"]
     record = {
         "policy": "residual" if algorithm == "residual-ppo" else "ppo", "algorithm": algorithm,

@@ -12,6 +12,13 @@ run has ``eval/tracking.npz`` (written by the evaluation callback), a panel show
 velocity-tracking term of the same evaluations (mean raw ``lin_vel`` term, 1 = perfect
 tracking): it moves with tracking alone, where the return also jumps with every fall. A run
 with ``critic_warmup`` shades the steps in which its actor was frozen (the base policy's level).
+
+``--group LABEL RUN RUN ...`` (repeatable) draws one learner over its training seeds instead:
+the mean of its runs and the band from the lowest to the highest, success and return against
+env steps and against core-hours. A run's core-hours at each evaluation are interpolated
+linearly in env steps between the points its ``config.json`` records (the start, the
+baseline it was resumed from, the end: wall-clock × the host's cores); a run without them
+is left out of the core-hours panels (a warning says so).
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ from pathlib import Path
 import numpy as np
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+from .baselines import resumed_baseline
 from .stats import wilson
 
 
@@ -48,7 +56,48 @@ def load_run(run: Path) -> dict:
             "reward_ci": 1.96 * data["results"].std(axis=1, ddof=1) / np.sqrt(max(n_eval, 1))
             if n_eval > 1 else np.zeros(len(data["timesteps"])), "success": wins / max(n_eval, 1),
             "success_ci": np.array([wilson(int(k), n_eval) for k in wins]).reshape(-1, 2),
-            "train": training_returns(run), "tracking": tracking_terms(run), "critic_warmup": warmup}
+            "train": training_returns(run), "tracking": tracking_terms(run), "critic_warmup": warmup,
+            "core_hours": core_hours_at(run, data["timesteps"])}
+
+
+def core_hours_anchors(run: Path) -> list[tuple[float, float]] | None:
+    """``[(env steps, core-hours), ...]`` the run's ``config.json`` records: a shipped baseline's
+    ``baseline`` record (with the baseline it grew from), or a training run's ``wall_s`` and
+    host cores (a resumed run: also the baseline it resumed); None when unknown."""
+    path = run / "config.json"
+    if not path.is_file():
+        return None
+    cfg = json.loads(path.read_text())
+    record = cfg.get("baseline")
+    if isinstance(record, dict):
+        end = (record.get("env_steps"), record.get("core_hours"))
+        lineage = record.get("resumed_from") or None
+    else:
+        cores = (cfg.get("provenance") or {}).get("host", {}).get("cpu_count")
+        wall_s, lineage = cfg.get("wall_s"), resumed_baseline(cfg)
+        if not isinstance(cores, int) or not isinstance(wall_s, (int, float)):
+            return None
+        before = 0.0 if lineage is None else lineage.get("core_hours")
+        end = (cfg.get("num_timesteps"), None if before is None else before + wall_s * cores / 3600)
+        if lineage is None and cfg.get("start_timesteps"):   # resumed from a run folder: its hours are not known
+            return None
+    points = [(0.0, 0.0)]
+    if lineage is not None:
+        points.append((lineage.get("env_steps"), lineage.get("core_hours")))
+    points.append(end)
+    if any(not isinstance(v, (int, float)) for point in points for v in point):
+        return None
+    return [(float(x), float(y)) for x, y in points]
+
+
+def core_hours_at(run: Path, steps) -> np.ndarray | None:
+    """Core-hours of the training behind each of ``steps`` (:func:`core_hours_anchors`,
+    linear in env steps between them), or None."""
+    anchors = core_hours_anchors(run)
+    if anchors is None:
+        return None
+    xs, ys = np.array(anchors).T
+    return np.interp(np.asarray(steps, dtype=float), xs, ys)
 
 
 def tracking_terms(run: Path):
@@ -142,9 +191,77 @@ def plot(runs: list[dict], path: str, references: list | None = None) -> None:
     plt.close(fig)
 
 
+def band(xs: list[np.ndarray], ys: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(x, mean, low, high)`` of several runs' curves on the x values they share (every x of
+    any run within the range all of them cover; linear interpolation between evaluations)."""
+    lo, hi = max(x[0] for x in xs), min(x[-1] for x in xs)
+    grid = np.unique(np.concatenate(xs))
+    grid = grid[(grid >= lo) & (grid <= hi)]
+    values = np.stack([np.interp(grid, x, y) for x, y in zip(xs, ys)])
+    return grid, values.mean(axis=0), values.min(axis=0), values.max(axis=0)
+
+
+def group_summary(label: str, runs: list[dict]) -> dict:
+    """One learner over its seeds: the mean and low–high band of success and return against
+    env steps (and core-hours where every run records them), and each run's last evaluation."""
+    summary = {"label": label, "runs": [r["name"] for r in runs],
+               "final_steps": [int(r["steps"][-1]) for r in runs],
+               "final_success": [float(r["success"][-1]) for r in runs],
+               "final_return": [float(r["reward"][-1]) for r in runs]}
+    for key in ("success", "reward"):
+        summary[f"{key}_by_steps"] = band([r["steps"].astype(float) for r in runs], [r[key] for r in runs])
+        timed = [r for r in runs if r["core_hours"] is not None]
+        summary[f"{key}_by_core_hours"] = (band([r["core_hours"] for r in timed], [r[key] for r in timed])
+                                           if timed else None)
+    summary["timed_runs"] = [r["name"] for r in runs if r["core_hours"] is not None]
+    return summary
+
+
+def plot_groups(groups: list[dict], path: str, references: list | None = None) -> None:
+    """Success and return against env steps and core-hours: each group's mean, its band."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7.5))
+    for g in groups:
+        color = None
+        for row, key in enumerate(("success", "reward")):
+            for col, x_name in enumerate(("steps", "core_hours")):
+                curve = g[f"{key}_by_{x_name}"]
+                if curve is None:
+                    continue
+                ax = axes[row, col]
+                n = len(g["runs"]) if x_name == "steps" else len(g["timed_runs"])
+                line, = ax.plot(curve[0], curve[1], color=color, label=f"{g['label']} (mean of {n})")
+                color = line.get_color()
+                ax.fill_between(curve[0], curve[2], curve[3], color=color, alpha=0.2)
+    for k, (name, ret, success, _) in enumerate(references or []):
+        style = dict(color="k", linestyle=("--", ":", "-.")[k % 3], linewidth=1.2)
+        for col in range(2):
+            axes[0, col].axhline(success, label=name, **style)
+            axes[1, col].axhline(ret, label=name, **style)
+    for col, x_label in enumerate(("env steps", "core-hours (interpolated between recorded points)")):
+        axes[0, col].set_ylabel("evaluation success rate (band: lowest–highest seed)")
+        axes[0, col].set_ylim(-0.05, 1.05)
+        axes[1, col].set_ylabel("evaluation return (band: lowest–highest seed)")
+        axes[1, col].set_xlabel(x_label)
+    for ax in axes.flat:
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("runs", nargs="+", help="run folders written by solostep train ppo|residual-ppo")
+    parser.add_argument("runs", nargs="*", help="run folders written by solostep train ppo|residual-ppo "
+                                                "(or shipped baselines of them)")
+    parser.add_argument("--group", nargs="+", action="append", default=[], metavar=("LABEL", "RUN"),
+                        help="one learner over its training seeds: a label, then its run folders (repeatable); "
+                             "draws the mean and the lowest–highest band instead of each run")
     parser.add_argument("--out", required=True, help="PNG path")
     parser.add_argument("--reference", action="append", default=[], metavar="DIR",
                         help="an evaluate --out folder drawn as horizontal lines (repeatable), e.g. "
@@ -152,12 +269,31 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--reference-suite", default=None, metavar="SUITE",
                         help="draw only this suite's reference lines (default: every suite in the folders)")
     args = parser.parse_args(argv)
+    if bool(args.runs) == bool(args.group):
+        parser.error("give run folders or --group LABEL RUN ..., not both" if args.runs
+                     else "give run folders or --group LABEL RUN ...")
+    if any(len(g) < 2 for g in args.group):
+        parser.error("--group needs a label and at least one run folder")
     try:
         runs = [load_run(Path(r)) for r in args.runs]
+        groups = [group_summary(g[0], [load_run(Path(r)) for r in g[1:]]) for g in args.group]
         refs = [ref for d in args.reference for ref in load_reference(Path(d), args.reference_suite)]
     except (FileNotFoundError, ValueError) as exc:
         print(f"python -m train.curves: error: {exc}", file=sys.stderr)
         return 2
+    if groups:
+        for g in groups:
+            untimed = sorted(set(g["runs"]) - set(g["timed_runs"]))
+            if untimed:
+                print(f"warning: {', '.join(untimed)}: no core-hours recorded, left out of the core-hours panels",
+                      file=sys.stderr)
+        plot_groups(groups, args.out, refs)
+        for g in groups:
+            final = np.array(g["final_success"])
+            print(f"{g['label']}: {len(final)} runs, last evaluation at {g['final_steps']} env steps: success "
+                  f"mean {final.mean():.2f} (lowest {final.min():.2f}, highest {final.max():.2f}), return mean "
+                  f"{np.mean(g['final_return']):.1f}")
+        return 0
     plot(runs, args.out, refs)
     for r in runs:
         print(f"{r['name']}: steps {r['steps'].tolist()} success {np.round(r['success'], 2).tolist()}")

@@ -55,7 +55,7 @@ the step it reached, ``config.json`` with ``"finished": false``, and exits with 
 steps, ``model.zip`` or one of ``checkpoints/``: a run killed outright (no time to write
 ``model.zip``) goes on from its last checkpoint. A resumed run's ``eval/`` files start with
 the evaluations its checkpoint's run recorded up to that step (``train.curves`` then draws
-one curve across the sessions), and in the same folder ``best/`` is replaced only by a
+one curve across the resumed runs), and in the same folder ``best/`` is replaced only by a
 better evaluation.
 """
 
