@@ -70,6 +70,7 @@ from envs.footstep_env import OBS_LAYOUT
 from envs.kinematics import Kinematics, yaw_from_quat
 from mpc.references import rotate_xy
 from train import evaluate       # the module, so that its run_episodes can be replaced in tests
+from train.checkpoints import resolve_checkpoint
 from train.checks import check_number
 from train.suites import parse_env_kwargs, suite_kwargs
 
@@ -504,7 +505,10 @@ def main(argv: list[str] | None = None) -> dict:
     try:
         check_number("--episodes", args.episodes, 1)
         env_kwargs = suite_kwargs(args.suite, parse_env_kwargs(args.env_kwargs))
-    except ValueError as exc:
+        if args.checkpoint:   # a run or baseline folder stands for its model file, as in evaluate
+            args.checkpoint = str(resolve_checkpoint(args.checkpoint))
+        evaluate.check_policy(args.policy, args.checkpoint)
+    except (ValueError, FileNotFoundError) as exc:
         parser.exit(2, f"fall_analysis: error: {exc}\n")
     spec = {"name": args.policy, "env_kwargs": env_kwargs, "checkpoint": args.checkpoint, "seed": args.seed}
     seeds = list(range(args.seed, args.seed + args.episodes))

@@ -1,5 +1,7 @@
 """The fall-analysis tool records why and when episodes fall."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -7,6 +9,9 @@ from agents import MPCExpert, ZeroPolicy
 from benchmarks.fall_analysis import (capture_point, compare_fatal, fall_episode, main, reach_excess, summarize,
                                       summarize_pushes)
 from envs.footstep_env import Solo12FootstepEnv
+from train import evaluate
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.slow
@@ -169,3 +174,28 @@ def test_push_summaries_and_the_comparison():
     assert [(r["seed"], r["who"]) for r in cmp] == [(7, "this"), (7, "other")]
     assert cmp[0]["cp_excess"] == pytest.approx(0.03) and cmp[1]["cp_excess"] == pytest.approx(0.01)
     assert compare_fatal(walks, falls) == []
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--policy", "residual"], "--policy residual needs --checkpoint PATH"),
+    (["--policy", "ppo", "--checkpoint", "no/such/run"], "checkpoint not found: no/such/run"),
+    (["--policy", "ppo", "--checkpoint", "tests"], "checkpoint folder tests holds none of"),
+])
+def test_a_learned_policy_needs_its_checkpoint(argv, needle, capsys):
+    """Checked before any episode, as evaluate checks it (a folder stands for its model file)."""
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2 and needle in capsys.readouterr().err
+
+
+def test_a_baseline_folder_stands_for_its_model(monkeypatch):
+    seen = {}
+
+    def fake_run_episodes(spec, seeds, **_):
+        seen.update(spec)
+        return [{"success": True, "fall": None, "pushes": [], "seed": s} for s in seeds]
+
+    monkeypatch.setattr(evaluate, "run_episodes", fake_run_episodes)
+    main(["--policy", "residual", "--checkpoint", str(ROOT / "baselines" / "residual_mpc_pushes_hard_s0"),
+          "--episodes", "1", "--num-workers", "1"])
+    assert seen["checkpoint"].endswith("residual_mpc_pushes_hard_s0/model.zip")
