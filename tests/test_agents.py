@@ -92,6 +92,36 @@ def test_residual_zero_reproduces_base():
     plain.close(), wrapped.close()
 
 
+class _Constant:
+    """A policy that always answers ``value`` (clipped by the env to the action box)."""
+
+    def __init__(self, value):
+        self.value = np.full(8, value, dtype=np.float32)
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return self.value, state
+
+
+@pytest.mark.parametrize("policy, residual, action_abs, residual_abs", [
+    (ZeroPolicy(), None, 0.0, None),
+    (_Constant(2.0), None, 1.0, None),                 # clipped to the box
+    (_Constant(1.0), ZeroPolicy(), 0.3, 0.3),          # full residual at scale 0.3 on the zero base
+    (_Constant(1.0), _Constant(0.9), 1.0, 0.1),        # the base at 0.9: 0.9 + 0.3 clipped to 1
+])
+def test_evaluate_records_the_applied_action_and_the_residual(policy, residual, action_abs, residual_abs):
+    from train.evaluate import run_episode
+
+    env = make()
+    if residual is not None:
+        env = ResidualWrapper(env, residual, residual_scale=0.3)
+    try:
+        ep = run_episode(env, policy, seed=5)
+    finally:
+        env.close()
+    assert ep["action_abs"] == pytest.approx(action_abs, abs=1e-6)
+    assert ep["residual_abs"] == (None if residual_abs is None else pytest.approx(residual_abs, abs=1e-6))
+
+
 @pytest.mark.slow
 def test_dagger_one_iteration(tmp_path):
     env = make(episode_seconds=0.4)

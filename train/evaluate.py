@@ -51,6 +51,9 @@ Metrics per policy and suite (means over episodes unless said otherwise):
 - ``lin_vel_term``: mean over all decisions (pooled) of the raw velocity-tracking reward
   term ``info["reward_raw"]["lin_vel"]`` (1 = perfect tracking), the quantity that
   ``train ppo`` evaluations log in ``eval/tracking.npz``;
+- ``action_abs``: mean over decisions of the mean |applied action| (the footholds' offset
+  from the heuristic ones in action units: 0 for ``zero``); ``residual_abs`` (``residual``
+  only): the same of the residual's correction, |applied action − base action|;
 - ``mean_return``; ``mpc_failures``: force-MPC fallbacks of the env's controller plus, for
   ``mpc``, failed expert solves (a sum); ``wall_s``: wall-clock seconds of the evaluation.
 """
@@ -266,6 +269,7 @@ def run_episode(env, policy, seed: int, recorder: "VideoRecorder | None" = None)
         recorder.start()
     ret, n, fell = 0.0, 0, False
     v_err2, w_err2, slip, lin_vel_term, energy, dist = [], [], [], [], 0.0, 0.0
+    applied, correction, base = [], [], info.get("base_action")   # base_action: a ResidualWrapper's
     s = u.sim.state()
     pos, yaw, t, cmd = s.base_pos[:2].copy(), yaw_from_quat(s.base_quat), info["t"], info["command_in_effect"]
     while True:
@@ -273,6 +277,11 @@ def run_episode(env, policy, seed: int, recorder: "VideoRecorder | None" = None)
         obs, r, term, trunc, info = env.step(action)
         n += 1
         ret += float(r)
+        a_env = np.asarray(info.get("env_action", np.clip(action, -1.0, 1.0)), dtype=float)
+        applied.append(float(np.abs(a_env).mean()))
+        if base is not None:
+            correction.append(float(np.abs(a_env - base).mean()))
+        base = info.get("base_action")
         s = u.sim.state()
         pos1, yaw1, t1, cmd1 = s.base_pos[:2].copy(), yaw_from_quat(s.base_quat), info["t"], info["command_in_effect"]
         dt = max(t1 - t, 1e-9)
@@ -298,7 +307,8 @@ def run_episode(env, policy, seed: int, recorder: "VideoRecorder | None" = None)
         "seed": int(seed), "success": not fell, "episode_s": float(info["t"]), "decisions": n,
         "return": ret, "vel_mse": float(np.mean(v_err2)), "yaw_mse": float(np.mean(w_err2)),
         "foot_slip": float(np.mean(slip)), "lin_vel_term_sum": float(np.sum(lin_vel_term)), "energy": energy,
-        "mgd": mass * 9.81 * dist,
+        "mgd": mass * 9.81 * dist, "action_abs": float(np.mean(applied)),
+        "residual_abs": float(np.mean(correction)) if correction else None,
         "mpc_failures": failures, "wall_s": time.perf_counter() - t0, "scenario": scenario,
     }
 
@@ -377,6 +387,10 @@ def aggregate(eps: list, wall_s: float) -> dict:
         "lin_vel_term": float(sum(e["lin_vel_term_sum"] for e in eps) / sum(e["decisions"] for e in eps))
         if all("lin_vel_term_sum" in e for e in eps) else float("nan"),
         "mean_return": float(np.mean([e["return"] for e in eps])),
+        "action_abs": float(np.mean([e["action_abs"] for e in eps]))
+        if all("action_abs" in e for e in eps) else float("nan"),
+        **({"residual_abs": float(np.mean([e["residual_abs"] for e in eps]))}
+           if all(e.get("residual_abs") is not None for e in eps) else {}),
         "mpc_failures": int(sum(e["mpc_failures"] for e in eps)),
         "wall_s": float(wall_s),
     }
