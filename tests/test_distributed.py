@@ -104,6 +104,21 @@ def test_local_pool_runs_every_item_once_in_its_workers():
         list(distributed.map_local(int, ["x"], num_workers=1, progress=False))
 
 
+@pytest.mark.slow
+def test_two_workers_evaluate_a_ppo_checkpoint(tmp_path):
+    """Workers forked from a parent whose torch had run its threads spun forever building the
+    policy (SB3's orthogonal init): an evaluation with --num-workers 2 never finished."""
+    cmd = [sys.executable, "-m", "train.evaluate", "--checkpoint", str(ROOT / "baselines" / "residual_mpc_pushes_hard_s0"),
+           "--suite", "flat", "--episodes", "2", "--num-workers", "2",
+           "--out", str(tmp_path / "ev"), "--quiet"]
+    env = {k: v for k, v in os.environ.items() if k not in ("OMP_NUM_THREADS", "MKL_NUM_THREADS")}   # as users run it
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd=ROOT,
+                         env={**env, "PYTHONPATH": str(ROOT)})
+    assert out.returncode == 0, out.stderr[-2000:]
+    doc = json.loads((tmp_path / "ev" / "results.json").read_text())
+    assert len(doc["episodes"]["residual"]["flat"]) == 2
+
+
 def test_local_pool_dead_worker_is_reported_after_the_finished_results():
     got = []
     before = set(multiprocessing.active_children())   # other tests' pools may still be winding down

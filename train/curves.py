@@ -14,8 +14,9 @@ tracking): it moves with tracking alone, where the return also jumps with every 
 with ``critic_warmup`` shades the steps in which its actor was frozen (the base policy's level).
 
 ``--group LABEL RUN RUN ...`` (repeatable) draws one learner over its training seeds instead:
-the mean of its runs and the band from the lowest to the highest, success and return against
-env steps and against core-hours. A run's core-hours at each evaluation are interpolated
+the mean of its runs and the band from the lowest to the highest on the steps all of them
+cover (each run also as a thin line), success and return against env steps and against
+core-hours. A run's core-hours at each evaluation are interpolated
 linearly in env steps between the points its ``config.json`` records (the start, the
 baseline it was resumed from, the end: wall-clock × the host's cores); a run without them
 is left out of the core-hours panels (a warning says so).
@@ -214,6 +215,8 @@ def group_summary(label: str, runs: list[dict]) -> dict:
         summary[f"{key}_by_core_hours"] = (band([r["core_hours"] for r in timed], [r[key] for r in timed])
                                            if timed else None)
     summary["timed_runs"] = [r["name"] for r in runs if r["core_hours"] is not None]
+    summary["each"] = [{"steps": r["steps"], "core_hours": r["core_hours"], "success": r["success"],
+                        "reward": r["reward"]} for r in runs]
     return summary
 
 
@@ -236,6 +239,9 @@ def plot_groups(groups: list[dict], path: str, references: list | None = None) -
                 line, = ax.plot(curve[0], curve[1], color=color, label=f"{g['label']} (mean of {n})")
                 color = line.get_color()
                 ax.fill_between(curve[0], curve[2], curve[3], color=color, alpha=0.2)
+                for run in g["each"]:   # each seed thin, also beyond the range all of them cover
+                    if run[x_name] is not None and n > 1:
+                        ax.plot(run[x_name], run[key], color=color, linewidth=0.6, alpha=0.5)
     for k, (name, ret, success, _) in enumerate(references or []):
         style = dict(color="k", linestyle=("--", ":", "-.")[k % 3], linewidth=1.2)
         for col in range(2):

@@ -260,7 +260,10 @@ def worker_state(key: Hashable, build: Callable[[], Any]) -> Any:
     another key closes the old state (its ``close()``, if it has one) and builds anew.
 
     Torch, where loaded, runs on one thread, so that an episode's numbers do not depend on
-    the process that ran it (nor compete with its sibling workers for the cores).
+    the process that ran it (nor compete with its sibling workers for the cores). It is set
+    before ``build`` too: a worker forked from a parent whose torch had run its OpenMP threads
+    spins forever in its first parallel operation (SB3's orthogonal weight init, building a
+    policy) unless it runs on one thread.
 
     :param key: what the state is a function of (compared with ``==``: a dict of kwargs will do).
     :param build: makes the state; runs in the process that runs the episodes.
@@ -268,12 +271,17 @@ def worker_state(key: Hashable, build: Callable[[], Any]) -> Any:
     if "state" in _WORKER and _WORKER["key"] == key:
         return _WORKER["state"]
     release_worker_state()
+    _torch_on_one_thread()
     state = build()
-    torch = sys.modules.get("torch")   # never imported for this: policies that need it have loaded it
-    if torch is not None:
-        torch.set_num_threads(1)
+    _torch_on_one_thread()   # build may have loaded it
     _WORKER.update(key=key, state=state)
     return state
+
+
+def _torch_on_one_thread() -> None:
+    torch = sys.modules.get("torch")   # never imported for this: policies that need it load it
+    if torch is not None:
+        torch.set_num_threads(1)
 
 
 def release_worker_state() -> None:
