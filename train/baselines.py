@@ -90,7 +90,7 @@ from .suites import SUITES, suite_kwargs
 logger = logging.getLogger(__name__)
 
 __all__ = ["BASELINE_FORMAT", "SOURCE_KINDS", "STUDENTS", "export", "find_baselines", "student_command",
-           "resumed_baseline", "training_command", "verify", "write_data_only_zip"]
+           "core_hours", "resumed_baseline", "training_command", "verify", "write_data_only_zip"]
 
 #: ``config.json["baseline"]["format"]`` of a folder written by :func:`export`
 BASELINE_FORMAT = "solostep-baseline-v1"
@@ -487,7 +487,7 @@ def _student_parts(run: Path, cfg: dict, command: str | None, suite: str | None)
     return record, write, {"model": "model.pt", "suite": suite}
 
 
-def _core_hours(wall_s, cores, lineage: dict | None) -> float | None:
+def core_hours(wall_s, cores, lineage: dict | None) -> float | None:
     """Core-hours of all the training behind the exported model: this run's (wall-clock ×
     the host's cores) plus those of the baseline it was resumed from; None when a part is unknown."""
     before = 0.0 if lineage is None else lineage.get("core_hours")
@@ -543,7 +543,7 @@ def export(run, dest, source: str = "newest", results=None, command: str | None 
     wall_s = parts["wall_s"]
     record = {
         "format": BASELINE_FORMAT, "name": dest.name, **parts, "cores": cores,
-        "core_hours": _core_hours(wall_s, cores, parts.get("resumed_from")),
+        "core_hours": core_hours(wall_s, cores, parts.get("resumed_from")),
         "command_source": "given" if command else "rebuilt from the run's config.json",
         "host": {"cpu": host.get("cpu"), "cores": cores, "torch_cpu_capability": host.get("torch_cpu_capability")},
         "commit": _commit(prov.get("code")),

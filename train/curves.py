@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from .baselines import resumed_baseline
+from .baselines import core_hours, resumed_baseline
 from .stats import wilson
 
 
@@ -75,11 +75,8 @@ def core_hours_anchors(run: Path) -> list[tuple[float, float]] | None:
         lineage = record.get("resumed_from") or None
     else:
         cores = (cfg.get("provenance") or {}).get("host", {}).get("cpu_count")
-        wall_s, lineage = cfg.get("wall_s"), resumed_baseline(cfg)
-        if not isinstance(cores, int) or not isinstance(wall_s, (int, float)):
-            return None
-        before = 0.0 if lineage is None else lineage.get("core_hours")
-        end = (cfg.get("num_timesteps"), None if before is None else before + wall_s * cores / 3600)
+        lineage = resumed_baseline(cfg)
+        end = (cfg.get("num_timesteps"), core_hours(cfg.get("wall_s"), cores, lineage))
         if lineage is None and cfg.get("start_timesteps"):   # resumed from a run folder: its hours are not known
             return None
     points = [(0.0, 0.0)]
