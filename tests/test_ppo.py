@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -434,13 +435,16 @@ def test_unreadable_checkpoint_subprocess(tmp_path):
 
 
 @pytest.mark.slow
-def test_sigterm_saves_the_model(tmp_path):
-    """A run stopped by SIGTERM keeps what it trained: model.zip at the step reached, exit 130."""
+@pytest.mark.parametrize("num_envs", ["1", "2"])
+def test_sigterm_saves_the_model(tmp_path, num_envs):
+    """A run stopped by SIGTERM keeps what it trained: model.zip at the step reached, exit 130;
+    with 2 envs (SubprocVecEnv workers) the signal reaches the learner alone."""
     import signal
     import time
 
     out = tmp_path / "stopped"
-    argv = [sys.executable, "-m", "train.cli", "train", "ppo", "--timesteps", "100000", "--out", str(out), *TINY]
+    argv = [sys.executable, "-m", "train.cli", "train", "ppo", "--timesteps", "100000", "--out", str(out), *TINY,
+            "--num-envs", num_envs]
     proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
     while not (out / "checkpoints" / "rl_model_64_steps.zip").is_file():
@@ -454,6 +458,29 @@ def test_sigterm_saves_the_model(tmp_path):
     assert cfg["finished"] is False and cfg["num_timesteps"] >= 64
     assert _num_timesteps(out / "model.zip") == cfg["num_timesteps"]
     assert (out / "model_vecnormalize.npz").is_file()
+
+
+def test_closing_after_a_step_cut_short_does_not_wait_for_it():
+    """A signal inside SubprocVecEnv.step_wait after the first worker's result was read left
+    ``waiting`` set: close() then waited on that worker for ever (a SIGTERM to the learner of a
+    2-env run hung it). ``_forget_pending_step`` drops the step; the workers still exit."""
+    import threading
+
+    from stable_baselines3.common.vec_env import SubprocVecEnv, VecNormalize
+
+    from train.ppo import _forget_pending_step
+
+    venv = VecNormalize(SubprocVecEnv([lambda: gym.make("CartPole-v1")] * 2))
+    venv.reset()
+    base = venv.unwrapped
+    base.step_async(np.zeros(2, dtype=int))
+    base.remotes[0].recv()   # step_wait interrupted between its two reads
+    _forget_pending_step(venv)
+    closer = threading.Thread(target=venv.close, daemon=True)
+    closer.start()
+    closer.join(timeout=30)
+    assert not closer.is_alive(), "close() still waits for the step the interrupt cut short"
+    assert all(not proc.is_alive() for proc in base.processes)
 
 
 def test_signal_waits_for_a_save():

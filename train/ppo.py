@@ -631,6 +631,16 @@ def resolve_config(args: argparse.Namespace, resume_meta: dict | None) -> PPOCon
     return cfg
 
 
+def _forget_pending_step(venv) -> None:
+    """Drop the step an interrupt cut short. A signal inside ``step_wait`` can leave the vec
+    env ``waiting`` for results it has already read (SIGTERM to the learner alone: the workers
+    answered and wait for the next command), and ``close()`` would then block on them for ever;
+    the workers still read the close command and exit."""
+    base = venv.unwrapped
+    if getattr(base, "waiting", False):
+        base.waiting = False
+
+
 def run(args: argparse.Namespace) -> int:
     if args.algorithm not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {args.algorithm!r}; known: {', '.join(ALGORITHMS)}")
@@ -731,6 +741,7 @@ def run(args: argparse.Namespace) -> int:
                     VecNormStats.from_vecnormalize(venv).save(out / "model_vecnormalize.npz")
                 interrupted = interrupted or held["pending"]
         finally:
+            _forget_pending_step(venv)   # after a normal end there is none
             try:
                 venv.close()
             except (EOFError, BrokenPipeError, ConnectionResetError):
