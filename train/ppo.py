@@ -632,12 +632,16 @@ def resolve_config(args: argparse.Namespace, resume_meta: dict | None) -> PPOCon
 
 
 def _forget_pending_step(venv) -> None:
-    """Drop the step an interrupt cut short. A signal inside ``step_wait`` can leave the vec
-    env ``waiting`` for results it has already read (SIGTERM to the learner alone: the workers
-    answered and wait for the next command), and ``close()`` would then block on them for ever;
-    the workers still read the close command and exit."""
+    """Drop the step an interrupt cut short in a ``SubprocVecEnv``. A signal inside its
+    ``step_wait`` can leave it ``waiting`` for results it has already read from the pipes
+    (SIGTERM to the learner alone: the workers answered and wait for the next command), and
+    ``close()`` would then block on them for ever; the workers still read the close command
+    and exit. (The Ray vec env keeps its pending results as references: its close gathers
+    them safely.)"""
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
     base = venv.unwrapped
-    if getattr(base, "waiting", False):
+    if isinstance(base, SubprocVecEnv) and base.waiting:
         base.waiting = False
 
 
