@@ -22,6 +22,7 @@ For every fall it records:
 | ``min_clearance`` | on a terrain: the smallest distance (m) of a chosen landing of the last two decisions from its stone's edge (NaN: one in a pit) |
 | ``gap_width`` | on a terrain: the width (m) of the pit beside that landing (or under it), :meth:`envs.terrain.Terrain.gap_width` |
 | ``scan_saw_pit`` | on a terrain: whether the foot's height scan in the observation had a pit point within ``SCAN_NEAR`` (3 cm) of that landing |
+| ``pit`` | for a ``pit`` fall, how the first foot whose sole went below the tops got there (:func:`pit_entry`): ``foot``, ``t``; ``entry`` ``"stance"`` (it had landed: a slip off its stone) or ``"swing"`` (on its way: a swing through a pit, or short or long of its target); for a stance entry ``since_touchdown`` (s), ``slid`` (m, from where it landed), ``landing_error`` (m, the landing against the target the controller had locked), ``touchdown_clearance`` (m, the landing's distance from its stone's edge), ``knee_at_touchdown`` (rad, the absolute knee angle: near 0 the leg landed straight, unable to carry load) and ``knee_flipped`` (the knee bent the other way than it stands during that stance); for a swing entry ``target_clearance`` and ``vs_target`` (m, the foot against its last target) |
 
 On a terrain every episode also counts its landings (the chosen footholds of the settable
 feet): how many lie in a pit and how many within ``NEAR_EDGE`` (2 cm) of an edge (the MPC
@@ -68,6 +69,8 @@ from envs.controller import robot_mpc_params
 from envs.footstep.observation import scan_points
 from envs.footstep_env import OBS_LAYOUT
 from envs.kinematics import Kinematics, yaw_from_quat
+from envs.robot_model import LEG_NAMES, STANDING_Q
+from envs.termination import feet_below_ground
 from mpc.references import rotate_xy
 from train import evaluate       # the module, so that its run_episodes can be replaced in tests
 from train.checkpoints import resolve_checkpoint
@@ -77,7 +80,7 @@ from train.suites import parse_env_kwargs, suite_kwargs
 from .common import bench_parser, write_json
 
 __all__ = ["NEAR_EDGE", "PUSH_DECISIONS", "PUSH_WINDOW", "REACH_OUT", "capture_point", "compare_fatal", "fall_episode",
-           "main", "push_records", "reach_excess", "summarize", "summarize_pushes"]
+           "main", "pit_entry", "push_records", "reach_excess", "summarize", "summarize_pushes"]
 
 #: A landing this close (m) to its stone's edge counts as near the edge.
 NEAR_EDGE = 0.02
@@ -125,12 +128,13 @@ def reach_excess(rel_xy, centre, reach) -> np.ndarray:
 
 class _TickRecorder:
     """Wraps one controller's ``step`` to keep, per 1 kHz tick, its time, torques, stance
-    legs, feet (world xy), CoM, base yaw and force-MPC failure count (the env's tick log is
-    internal to a step and reduced to one saturation figure)."""
+    legs, feet (world xy and z), knee angles, CoM, base yaw and force-MPC failure count (the
+    env's tick log is internal to a step and reduced to one saturation figure)."""
 
     def __init__(self, ctrl) -> None:
         self.ctrl, self._step = ctrl, ctrl.step
         self.t, self.tau, self.stance, self.feet, self.com, self.yaw, self.failures = [], [], [], [], [], [], []
+        self.foot_z, self.knee = [], []
         ctrl.step = self
 
     def __call__(self, state):
@@ -141,6 +145,8 @@ class _TickRecorder:
         self.tau.append(tau)
         self.stance.append(ctrl.stance.copy())
         self.feet.append(ctrl.kin.foot_pos[:, :2].copy())
+        self.foot_z.append(ctrl.kin.foot_pos[:, 2].copy())
+        self.knee.append(state.q[2::3].copy())
         self.com.append(ctrl.kin.com[:2].copy())
         self.yaw.append(ctrl.x0[5])
         self.failures.append(ctrl.stats.mpc_failures)
@@ -153,6 +159,8 @@ class _TickRecorder:
         return {"t": np.asarray(self.t, dtype=float), "tau": np.asarray(self.tau, dtype=float).reshape(n, 12),
                 "stance": np.asarray(self.stance, dtype=bool).reshape(n, 4),
                 "feet": np.asarray(self.feet, dtype=float).reshape(n, 4, 2),
+                "foot_z": np.asarray(self.foot_z, dtype=float).reshape(n, 4),
+                "knee": np.asarray(self.knee, dtype=float).reshape(n, 4),
                 "com": np.asarray(self.com, dtype=float).reshape(n, 2),
                 "yaw": np.asarray(self.yaw, dtype=float), "failures": np.asarray(self.failures, dtype=int)}
 
@@ -301,6 +309,57 @@ def _landings(tp, decisions, t_dec, landed, lt, lfoot, planned, pt, pfoot) -> li
     return out
 
 
+def pit_entry(log: dict, landed: list, planned: list, terrain, final_feet=None) -> dict | None:
+    """How the first foot that went into a pit got there (the ``pit`` record of the module
+    docstring), from the 1 kHz log; ``None`` when no foot's sole went below the tops.
+
+    :param log: :meth:`_TickRecorder.detach`; :param landed: the controller's ``landed``
+        ``(t, foot, xy)``; :param planned: its ``planned_log`` ``(t, foot, target)``;
+        :param terrain: the episode's :class:`envs.terrain.Terrain`; :param final_feet: (4, 3)
+        the feet after the last tick (the log holds each tick's state before its physics
+        step, so a foot that went in on the last tick is only there).
+    """
+    if final_feet is not None:   # one more row: the state after the last tick, the rest carried over
+        final_feet = np.asarray(final_feet, dtype=float)
+        t = log["t"]
+        t_after = t[-1] + (t[-1] - t[-2] if len(t) > 1 else 0.0)
+        log = dict(log, t=np.append(t, t_after),
+                   foot_z=np.vstack([log["foot_z"], final_feet[None, :, 2]]),
+                   feet=np.concatenate([log["feet"], final_feet[None, :, :2]]),
+                   stance=np.vstack([log["stance"], log["stance"][-1:]]),
+                   knee=np.vstack([log["knee"], log["knee"][-1:]]))
+    below = feet_below_ground(log["foot_z"])
+    rows = np.flatnonzero(below.any(axis=1))
+    if not rows.size:
+        return None
+    k = int(rows[0])
+    foot = int(np.argmax(below[k]))
+    t_in = float(log["t"][k])
+    xy_in = log["feet"][k, foot]
+    touchdowns = [x for x in landed if x[1] == foot and x[0] <= t_in + 1e-9]
+    targets = [x for x in planned if x[1] == foot and x[0] <= t_in + 1e-9]
+    out = {"foot": LEG_NAMES[foot], "t": t_in,
+           "entry": "stance" if log["stance"][k, foot] else "swing",
+           "since_touchdown": None, "slid": None, "landing_error": None, "touchdown_clearance": None,
+           "knee_at_touchdown": None, "knee_flipped": None, "target_clearance": None, "vs_target": None}
+    if out["entry"] == "stance" and touchdowns:
+        t_td, _, xy_td = touchdowns[-1]
+        k_td = int(np.searchsorted(log["t"], t_td - 1e-9))
+        locked = [x for x in targets if x[0] < t_td - 1e-9]
+        knee = log["knee"][k_td:k + 1, foot]
+        out.update(since_touchdown=t_in - t_td, slid=float(np.linalg.norm(xy_in - xy_td)),
+                   landing_error=float(np.linalg.norm(xy_td - locked[-1][2])) if locked else None,
+                   touchdown_clearance=float(terrain.edge_clearance(np.asarray(xy_td)[None])[0]),
+                   knee_at_touchdown=float(abs(knee[0])),
+                   # a knee that bent the other way than it stands (through the straight leg)
+                   knee_flipped=bool(np.any(np.sign(knee) != np.sign(STANDING_Q[3 * foot + 2]))))
+    elif targets:
+        target = np.asarray(targets[-1][2])
+        out.update(target_clearance=float(terrain.edge_clearance(target[None])[0]),
+                   vs_target=float(np.linalg.norm(xy_in - target)))
+    return out
+
+
 def _push_before(pushes, t: float):
     before = [p for p in pushes if p[0] <= t + 1e-9]
     if not before:
@@ -349,7 +408,8 @@ def fall_episode(env, policy, seed: int) -> dict:
     failures = getattr(policy, "failures", 0) - before_fail
     ctrl = u.controller
     params = robot_mpc_params(ctrl.config.mpc_params, ctrl.config.mpc_dt, ctrl.kin)
-    pushes = push_records(scenario["pushes"], decisions, ticks.detach(), ctrl.landed, ctrl.planned_log,
+    log = ticks.detach()
+    pushes = push_records(scenario["pushes"], decisions, log, ctrl.landed, ctrl.planned_log,
                           height=ctrl.config.height, reach=params.reach, reach_center=params.reach_center,
                           torque_limit=ctrl.config.torque_limit, fall_t=float(info["t"]) if term else None)
     out = {"seed": int(seed), "success": not term, "mpc_failures": 0, "fall": None,
@@ -375,6 +435,8 @@ def fall_episode(env, policy, seed: int) -> dict:
             out["fall"]["min_clearance"] = None if worst is None else worst["clearance"]
             out["fall"]["gap_width"] = None if worst is None else float(terrain.gap_width(worst["xy"][None])[0])
             out["fall"]["scan_saw_pit"] = None if worst is None else worst["scan_saw_pit"]
+            if info["fall_cause"] == "pit":
+                out["fall"]["pit"] = pit_entry(log, ctrl.landed, ctrl.planned_log, terrain, u.sim.foot_positions())
     return out
 
 
@@ -532,6 +594,13 @@ def main(argv: list[str] | None = None) -> dict:
         print(_table(falls, ["seed", "t", "cause", "phase", "since_push", "push", "vs_nominal", "vs_command",
                              "clipped", "force_mpc_failures", "saturation", "command"]
                      + (["min_clearance", "gap_width", "scan_saw_pit"] if landings is not None else [])))
+    pits = [dict(seed=f["seed"], **f["pit"]) for f in falls if f.get("pit")]
+    if pits:
+        print()
+        print("pit falls, the first foot below the tops:")
+        print(_table(pits, ["seed", "foot", "t", "entry", "since_touchdown", "slid", "landing_error",
+                            "touchdown_clearance", "knee_at_touchdown", "knee_flipped", "target_clearance",
+                            "vs_target"]))
     push_rows = summarize_pushes(eps)
     cols = ["pushes", "impulse", "cp_jump", "cp_out_of_reach", "cp_excess", "nominal_excess", "chosen_excess",
             "offset", "along_push", "nominal_beyond_reach", "along_push_beyond", "along_push_within", "clipped",

@@ -6,9 +6,11 @@ import numpy as np
 import pytest
 
 from agents import MPCExpert, ZeroPolicy
-from benchmarks.fall_analysis import (capture_point, compare_fatal, fall_episode, main, reach_excess, summarize,
-                                      summarize_pushes)
+from benchmarks.fall_analysis import (capture_point, compare_fatal, fall_episode, main, pit_entry, reach_excess,
+                                      summarize, summarize_pushes)
 from envs.footstep_env import Solo12FootstepEnv
+from envs.robot_model import FOOT_RADIUS, STANDING_Q
+from envs.terrain import Terrain
 from train import evaluate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -63,6 +65,61 @@ def test_terrain_landings_are_counted():
     # the pits between d = 0.5 stones are 3.5-7.5 cm wide (envs.terrain's table, jitter included)
     assert 0.035 - 1e-9 <= out["fall"]["gap_width"] <= 0.075 + 1e-9
     assert isinstance(out["fall"]["scan_saw_pit"], bool)
+    pit = out["fall"]["pit"]
+    assert pit["entry"] in ("stance", "swing") and pit["foot"] in ("FL", "FR", "HL", "HR")
+    assert pit["t"] <= out["fall"]["t"] + 1e-9
+
+
+def _pit_log(xy_path, stance, knee_sign=1.0, sink_at=None):
+    """A 1 kHz log of foot FL moving along ``xy_path`` (n, 2) at the standing height, its
+    sole dropping 3 cm below the tops from tick ``sink_at`` on."""
+    n = len(xy_path)
+    feet = np.zeros((n, 4, 2))
+    feet[:, 0] = xy_path
+    z = np.full((n, 4), FOOT_RADIUS)
+    if sink_at is not None:
+        z[sink_at:, 0] = FOOT_RADIUS - 0.03
+    knee = np.tile(STANDING_Q[2::3], (n, 1)) * 0.05   # nearly straight legs
+    knee[:, 0] *= knee_sign
+    return {"t": np.arange(n) * 0.001, "stance": np.tile(np.asarray(stance, dtype=bool)[:, None], (1, 4)),
+            "feet": feet, "foot_z": z, "knee": knee}
+
+
+def test_pit_entry_tells_a_slip_after_landing_from_a_swing_into_the_pit():
+    terrain = Terrain("gaps", 0.9, seed=0)
+    x0, y0, x1, y1 = terrain.rectangles[1]          # the first strip after the platform
+    inside = np.array([x1 - 0.03, (y0 + y1) / 2])
+    pit = np.array([x1 + 0.02, inside[1]])          # 2 cm past its far edge: the pit before the next strip
+    assert np.isnan(terrain.edge_clearance(pit[None])[0])
+    path = np.linspace(inside, pit, 50)
+    landed, target = [(0.0, 0, inside)], [(-0.01, 0, inside + [0.004, 0.003])]
+    # landed 3 cm from the edge, then slid 5 cm in stance with its knee through straight
+    slip = pit_entry(_pit_log(path, [True] * 50, knee_sign=-1.0, sink_at=40), landed, target, terrain)
+    assert slip["entry"] == "stance" and slip["foot"] == "FL"
+    assert slip["t"] == pytest.approx(0.040)
+    assert slip["since_touchdown"] == pytest.approx(0.040)
+    assert slip["slid"] == pytest.approx(np.linalg.norm(path[40] - inside), abs=1e-12)
+    assert slip["landing_error"] == pytest.approx(0.005, abs=1e-12)
+    assert slip["touchdown_clearance"] == pytest.approx(0.03, abs=1e-9)
+    assert slip["knee_at_touchdown"] == pytest.approx(0.05 * 1.6)
+    assert slip["knee_flipped"] is True
+    same_knee = pit_entry(_pit_log(path, [True] * 50, sink_at=40), landed, target, terrain)
+    assert same_knee["knee_flipped"] is False
+    # in the air over the pit, short of a target on the next strip
+    nx0, _, nx1, _ = terrain.rectangles[2]
+    on_next = np.array([(nx0 + nx1) / 2, inside[1]])
+    swing = pit_entry(_pit_log(path, [False] * 50, sink_at=45), [], [(0.0, 0, on_next)], terrain)
+    assert swing["entry"] == "swing" and swing["slid"] is None and swing["knee_flipped"] is None
+    assert swing["vs_target"] == pytest.approx(np.linalg.norm(path[45] - on_next), abs=1e-12)
+    assert swing["target_clearance"] == pytest.approx((nx1 - nx0) / 2, abs=1e-9)
+    assert pit_entry(_pit_log(path, [True] * 50), landed, target, terrain) is None   # no foot went in
+    # a foot that went in on the last tick is only in the state after it
+    last = np.zeros((4, 3))
+    last[:, 2] = FOOT_RADIUS
+    last[0] = [*path[-1], FOOT_RADIUS - 0.03]
+    late = pit_entry(_pit_log(path, [True] * 50), landed, target, terrain, final_feet=last)
+    assert late["entry"] == "stance" and late["t"] == pytest.approx(0.050)
+    assert late["slid"] == pytest.approx(np.linalg.norm(path[-1] - inside), abs=1e-12)
 
 
 # ---------------------------------------------------------------- pushes and the decisions after them
