@@ -331,3 +331,34 @@ def test_collect_metadata_keeps_the_terrain_kind():
                               "terrain_difficulty": 0.4, "terrain_seed": 12})
     assert meta["scenario/terrain"] == "gaps" and meta["scenario/terrain_difficulty"] == 0.4
     assert meta["scenario/terrain_seed"] == 12 and meta["scenario/pushes"].shape == (0, 3)
+
+
+def _expert_until(seed: int, t_max: float, env_kwargs: dict | None) -> tuple[bool, float, str | None]:
+    """The expert on ``stones-hard`` scenario ``seed`` until it falls or passes ``t_max`` s:
+    (fell, time, fall cause)."""
+    from agents import MPCExpert
+    from train.suites import suite_kwargs
+
+    env = Solo12FootstepEnv(**suite_kwargs("stones-hard", env_kwargs))
+    try:
+        policy = MPCExpert(env)
+        obs, info = env.reset(seed=seed)
+        term = trunc = False
+        while not (term or trunc) and info["t"] <= t_max:
+            obs, _, term, trunc, info = env.step(policy.predict(obs, deterministic=True)[0])
+    finally:
+        env.close()
+    return term, info["t"], info.get("fall_cause")
+
+
+@pytest.mark.slow
+def test_a_stance_foot_kept_loaded_does_not_slide_into_the_pit():
+    # Stones-hard scenario 98002: the front-left foot lands 4 cm from its stone's edge with a
+    # nearly straight knee (0.3 rad), the force MPC then gives it no load, it slides 13 cm
+    # in stance with its knee bending through straight and drops into the pit at 2.6 s
+    # (benchmarks.fall_analysis, the "pit" record). A minimum normal force of 2 N on every
+    # stance foot keeps it on the stone.
+    fell, t, cause = _expert_until(98002, 3.2, None)
+    assert fell and cause == "pit" and 2.4 < t < 2.8
+    fell, t, _ = _expert_until(98002, 3.2, {"controller_config": {"force_params": {"fz_min": 2.0}}})
+    assert not fell and t > 3.2
