@@ -6,7 +6,7 @@
  *       -> (foot_pos (4,3), foot_vel (4,3), leg_jacobians (4,3,3), gravity (12,),
  *           com (3,), rotation (3,3), base_pos (3,))   (envs.kinematics.Kinematics.update)
  *   leg_torques(foot_pos, foot_vel, leg_jacobians, gravity, pos_ref, vel_ref,
- *               stance_force, stance, kp, kd, limit) -> tau (12,)   (envs.controller)
+ *               stance_force, stance, kp, kd, limit, kd_stance) -> tau (12,)   (envs.controller)
  *   state_vector(base_pos, base_quat, lin_vel, ang_vel, joint_states) -> (37,)
  *       (envs.sim.Solo12Sim.state: PyBullet's tuples as one array)
  *   quat_to_matrix(quat (4,): x y z w) -> rotation (3,3)   (envs.kinematics)
@@ -186,11 +186,12 @@ static PyObject *leg_torques(PyObject *self, PyObject *const *args, Py_ssize_t n
     static const int types[] = {NPY_DOUBLE, NPY_DOUBLE, NPY_DOUBLE, NPY_DOUBLE,
                                 NPY_DOUBLE, NPY_DOUBLE, NPY_DOUBLE, NPY_BOOL};
     PyArrayObject *in[8];
-    if (nargs != 11) {
-        PyErr_Format(PyExc_TypeError, "leg_torques() takes 11 arguments (%zd given)", nargs);
+    if (nargs != 12) {
+        PyErr_Format(PyExc_TypeError, "leg_torques() takes 12 arguments (%zd given)", nargs);
         return NULL;
     }
     double kp = PyFloat_AsDouble(args[8]), kd = PyFloat_AsDouble(args[9]), lim = PyFloat_AsDouble(args[10]);
+    double kd_stance = PyFloat_AsDouble(args[11]);
     if (PyErr_Occurred()) return NULL;
     if (parse_arrays(args, in, types, sizes, names, 8) < 0) return NULL;
     const double *fp = DATA(in[0]), *fv = DATA(in[1]), *J = DATA(in[2]), *g = DATA(in[3]);
@@ -206,11 +207,13 @@ static PyObject *leg_torques(PyObject *self, PyObject *const *args, Py_ssize_t n
     double *tau = PyArray_DATA(out), a[12];
     int over = 0;
     for (int leg = 0; leg < 4; leg++) {
-        /* stance legs take the MPC's force, swing legs a world-frame PD on the swing reference */
+        /* stance legs take the MPC's force less a damping of the foot's velocity (a foot the
+         * plan barely loads has no friction to hold it), swing legs a world-frame PD on the
+         * swing reference */
         double f[3];
         for (int i = 0; i < 3; i++) {
             int e = 3 * leg + i;
-            f[i] = stance[leg] ? fs[e] : kp * (pr[e] - fp[e]) + kd * (vr[e] - fv[e]);
+            f[i] = stance[leg] ? fs[e] - kd_stance * fv[e] : kp * (pr[e] - fp[e]) + kd * (vr[e] - fv[e]);
         }
         const double *Jl = J + 9 * leg;
         for (int k = 0; k < 3; k++) {

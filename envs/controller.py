@@ -13,7 +13,9 @@ simulator. Every ``mpc_dt`` (20 ms) it runs one *MPC cycle*:
 4. re-fit the swing polynomials of the feet in the air, unless their target is locked
    (``t_lock`` before touchdown), and keep the MPC's first forces for the stance legs.
 
-Every 1 ms (``step``): stance legs ``τ = −Jᵀf + g(q)``, swing legs a world-frame PD on the
+Every 1 ms (``step``): stance legs ``τ = Jᵀ(−f − Kd_stance·v) + g(q)`` (``kd_stance``, default 0:
+a stance foot the MPC barely loads has no friction to hold it, and the damping of its velocity
+``v`` keeps it where it landed), swing legs a world-frame PD on the
 swing trajectory ``τ = Jᵀ(Kp(p* − p) + Kd(v* − v)) + g(q)``, torques saturated. A fault (a
 non-finite joint state or joints faster than ``fault_joint_speed``, checked every tick,
 or a tilt beyond ``fault_tilt``, checked every MPC cycle)
@@ -151,6 +153,9 @@ class ControllerConfig:
     :param kp_swing: swing-foot world PD stiffness (N/m); 600 (QRW's 300 let the hind feet
         lag and rise to 0.15 m at 1.0 m/s, landing late: a fall at 6.7 s).
     :param kd_swing: swing-foot world PD damping (N·s/m).
+    :param kd_stance: damping of a stance foot's world velocity added to its MPC force
+        (N·s/m, >= 0): ``f = f_mpc − kd_stance·v_foot``. A stance foot the force MPC barely
+        loads has no friction to hold it and its torque law alone moves it; 0 (default): none.
     :param apex: swing apex height (m).
     :param k_heuristic: velocity-feedback gain of the heuristic footholds (s).
     :param max_offset: clamp of the heuristic deviation from the shoulder (m).
@@ -204,6 +209,7 @@ class ControllerConfig:
     height: float = 0.216
     kp_swing: float = 600.0
     kd_swing: float = 12.0
+    kd_stance: float = 0.0
     apex: float = 0.05
     k_heuristic: float = 0.03
     max_offset: float = 0.155
@@ -232,7 +238,7 @@ class ControllerConfig:
         ratio = self.mpc_dt / self.dt
         if self.dt <= 0 or self.mpc_dt <= 0 or abs(ratio - round(ratio)) > 1e-9:
             raise ValueError(f"mpc_dt ({self.mpc_dt}) must be a positive multiple of dt ({self.dt})")
-        for name in ("height", "kp_swing", "kd_swing", "torque_limit", "command_ramp"):
+        for name in ("height", "kp_swing", "kd_swing", "kd_stance", "torque_limit", "command_ramp"):
             value = getattr(self, name)
             if not np.isfinite(value) or value < 0:
                 raise ValueError(f"ControllerConfig.{name} must be finite and >= 0, got {value}")
@@ -499,7 +505,7 @@ class LocomotionController:
         # the PD on this tick's swing reference; then Jᵢᵀfᵢ + g per leg, scaled to the limit.
         return leg_torques(kin.foot_pos, kin.foot_vel, kin.leg_jacobians, kin.gravity,
                            self._node_swing_pos[j], self._node_swing_vel[j], self._stance_force_cmd,
-                           self.stance, cfg.kp_swing, cfg.kd_swing, cfg.torque_limit)
+                           self.stance, cfg.kp_swing, cfg.kd_swing, cfg.torque_limit, cfg.kd_stance)
 
     # ------------------------------------------------------------------ internals
     def _reset_state(self) -> None:

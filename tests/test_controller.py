@@ -117,6 +117,8 @@ def test_bad_inputs_of_run_walk():
         run_walk(duration=-1)
     with pytest.raises(ValueError, match="planner"):
         ControllerConfig(planner="magic")
+    with pytest.raises(ValueError, match=r"ControllerConfig.kd_stance must be finite and >= 0, got -1.0"):
+        ControllerConfig(kd_stance=-1.0)
 
 
 def test_period_velocity_rmse_of_known_signal():
@@ -202,10 +204,11 @@ def test_foothold_offsets_ride_on_the_heuristic_every_cycle():
         ctrl.set_foothold_offsets(np.zeros((4, 3)))
 
 
-def _leg_torques_numpy(foot_pos, foot_vel, jac, g, pos_ref, vel_ref, stance_force, stance, kp, kd, lim):
+def _leg_torques_numpy(foot_pos, foot_vel, jac, g, pos_ref, vel_ref, stance_force, stance, kp, kd, lim,
+                       kd_stance=0.0):
     """The control law in numpy, as it read before it was compiled: the test's reference."""
     force = kp * (pos_ref - foot_pos) + kd * (vel_ref - foot_vel)
-    force[stance] = stance_force[stance]
+    force[stance] = stance_force[stance] - kd_stance * foot_vel[stance]
     a = np.einsum("li,lij->lj", force, jac)
     tau = (a + g.reshape(4, 3)).reshape(12)
     if np.abs(tau).max() > lim:
@@ -218,8 +221,9 @@ def _leg_torques_numpy(foot_pos, foot_vel, jac, g, pos_ref, vel_ref, stance_forc
 
 
 def test_leg_torques_equal_the_numpy_control_law():
-    """The compiled 1 kHz control law gives the numpy one's torques (swing PD, stance force,
-    Jᵀf + g, per-leg scaling, clip) to rounding, on random legs half of which saturate."""
+    """The compiled 1 kHz control law gives the numpy one's torques (swing PD, stance force
+    less its foot-velocity damping, Jᵀf + g, per-leg scaling, clip) to rounding, on random legs
+    half of which saturate."""
     from envs._native import leg_torques
 
     rng = np.random.default_rng(5)
@@ -229,7 +233,7 @@ def test_leg_torques_equal_the_numpy_control_law():
         args = [foot_pos, foot_vel, rng.normal(size=(4, 3, 3)) * 0.2, rng.uniform(-0.5, 0.5, 12),
                 foot_pos + rng.normal(size=(4, 3)) * 0.01, foot_vel + rng.normal(size=(4, 3)) * 0.1,
                 rng.normal(size=(4, 3)) * 6, rng.random(4) < 0.5]
-        gains = (600.0, 12.0, 2.7)
+        gains = (600.0, 12.0, 2.7, float(rng.choice([0.0, rng.uniform(0.0, 10.0)])))
         expected = _leg_torques_numpy(*args, *gains)
         saturated += np.abs(expected).max() >= 2.7 - 1e-12
         np.testing.assert_allclose(leg_torques(*args, *gains), expected, rtol=0, atol=1e-12)
@@ -255,7 +259,7 @@ def test_saturating_legs_keep_their_force_direction():
         g = rng.uniform(-0.5, 0.5, 12)
         a = rng.uniform(-6.0, 6.0, 12)
         # All legs in stance with identity Jacobians: Jᵀf is the force itself.
-        tau = leg_torques(zeros, zeros, eye, g, zeros, zeros, a.reshape(4, 3), stance, 600.0, 12.0, lim)
+        tau = leg_torques(zeros, zeros, eye, g, zeros, zeros, a.reshape(4, 3), stance, 600.0, 12.0, lim, 0.0)
         assert np.all(np.abs(tau) <= lim + 1e-12)
         for leg in range(4):
             sl = slice(3 * leg, 3 * leg + 3)
