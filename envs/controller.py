@@ -13,7 +13,7 @@ simulator. Every ``mpc_dt`` (20 ms) it runs one *MPC cycle*:
 4. re-fit the swing polynomials of the feet in the air, unless their target is locked
    (``t_lock`` before touchdown), and keep the MPC's first forces for the stance legs.
 
-Every 1 ms (``step``): stance legs ``τ = Jᵀ(−f − Kd_stance·v) + g(q)`` (``kd_stance``, default 0:
+Every 1 ms (``step``): stance legs ``τ = Jᵀ(−f − Kd_stance·v) + g(q)`` (``kd_stance``, default 8 N·s/m:
 a stance foot the MPC barely loads has no friction to hold it, and the damping of its velocity
 ``v`` keeps it where it landed), swing legs a world-frame PD on the
 swing trajectory ``τ = Jᵀ(Kp(p* − p) + Kd(v* − v)) + g(q)``, torques saturated. A fault (a
@@ -155,7 +155,8 @@ class ControllerConfig:
     :param kd_swing: swing-foot world PD damping (N·s/m).
     :param kd_stance: damping of a stance foot's world velocity added to its MPC force
         (N·s/m, >= 0): ``f = f_mpc − kd_stance·v_foot``. A stance foot the force MPC barely
-        loads has no friction to hold it and its torque law alone moves it; 0 (default): none.
+        loads has no friction to hold it and its torque law alone moves it off its stone; 8
+        (default) holds it (``docs/results.md``, stance feet that slide); 0: none.
     :param apex: swing apex height (m).
     :param k_heuristic: velocity-feedback gain of the heuristic footholds (s).
     :param max_offset: clamp of the heuristic deviation from the shoulder (m).
@@ -209,7 +210,7 @@ class ControllerConfig:
     height: float = 0.216
     kp_swing: float = 600.0
     kd_swing: float = 12.0
-    kd_stance: float = 0.0
+    kd_stance: float = 8.0
     apex: float = 0.05
     k_heuristic: float = 0.03
     max_offset: float = 0.155

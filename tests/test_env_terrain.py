@@ -353,19 +353,20 @@ def _expert_until(seed: int, t_max: float, env_kwargs: dict | None) -> tuple[boo
 
 @pytest.mark.slow
 def test_an_unheld_stance_foot_slides_into_the_pit():
-    # Stones-hard scenario 98002: the front-left foot lands 4 cm from its stone's edge with a
-    # nearly straight knee (0.3 rad), the force MPC then gives it next to no load, it slides
+    # Stones-hard scenario 98002 without the stance damping (kd_stance 0): the front-left foot
+    # lands 4 cm from its stone's edge with a nearly straight knee (0.3 rad), the force MPC
+    # then gives it next to no load, it slides
     # 13 cm in stance with its knee bending through straight and drops into the pit at 2.6 s
     # (benchmarks.fall_analysis, the "pit" record).
-    fell, t, cause = _expert_until(98002, 3.2, None)
+    fell, t, cause = _expert_until(98002, 3.2, {"controller_config": {"kd_stance": 0.0}})
     assert fell and cause == "pit" and 2.4 < t < 2.8
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("hold", [{"force_params": {"fz_min": 2.0}}, {"kd_stance": 8.0}],
-                         ids=["normal-force-floor", "stance-damping"])
+@pytest.mark.parametrize("hold", [{"kd_stance": 0.0, "force_params": {"fz_min": 2.0}}, {}],
+                         ids=["normal-force-floor", "stance-damping-default"])
 def test_a_stance_foot_held_does_not_slide_into_the_pit(hold):
-    # The scenario above: a 2 N floor on the stance feet's normal force, or a damping of the
-    # stance feet's velocity, keeps the foot on its stone.
+    # The scenario above: the default damping of the stance feet's velocity (kd_stance 8), or
+    # without it a 2 N floor on the stance feet's normal force, keeps the foot on its stone.
     fell, t, _ = _expert_until(98002, 3.2, {"controller_config": hold})
     assert not fell and t > 3.2
