@@ -101,6 +101,9 @@ STRIP_JITTER = (0.0, 0.02)
 _CELL = 0.25
 #: unit directions +x, −x, +y, −y (the order of the rays of Terrain.gap_width)
 _AXES = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+#: the two diagonals, each both ways (opposite rays in pairs): across a crossing of two pit
+#: channels the rays along x and y run down the channels, the diagonal ones cross it
+_DIAGONALS = np.array([[1.0, 1.0], [-1.0, -1.0], [1.0, -1.0], [-1.0, 1.0]]) / math.sqrt(2.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -430,7 +433,8 @@ class Terrain:
     def gap_width(self, xy) -> np.ndarray:
         """Width (m) of the pit a foot at each point meets: on a walkable rectangle, the pit
         beyond the rectangle's nearest edge, along that edge's normal through the point; in a
-        pit, the pit's extent through the point along x or along y, whichever is narrower.
+        pit, the shortest way across it through the point along x, y or a diagonal (at a
+        crossing of two channels between stones the diagonal one).
         ``inf`` where no walkable rectangle lies beyond; NaN everywhere on flat ground.
 
         :param xy: (..., 2) world points.
@@ -447,9 +451,22 @@ class Terrain:
         side = to_side.argmin(axis=1)
         start = flat + np.where((own >= 0)[:, None], to_side[rows, side][:, None] * _AXES[side], 0.0)
         ray = self._ray_to_walkable(start, own)                                        # (N, 4)
-        width = np.where(own >= 0, ray[rows, side],
-                         np.minimum(ray[:, 0] + ray[:, 1], ray[:, 2] + ray[:, 3]))
+        diag = self._diagonal_ray_to_walkable(flat)                                    # (N, 4)
+        across = np.minimum(np.minimum(ray[:, 0] + ray[:, 1], ray[:, 2] + ray[:, 3]),
+                            np.minimum(diag[:, 0] + diag[:, 1], diag[:, 2] + diag[:, 3]))
+        width = np.where(own >= 0, ray[rows, side], across)
         return width.reshape(region.shape)
+
+    def _diagonal_ray_to_walkable(self, start: np.ndarray) -> np.ndarray:
+        """(N, 4) distance from each start point along each of :data:`_DIAGONALS` to the
+        nearest walkable rectangle the ray meets (slab test); inf if none."""
+        lo, hi = self._rects[None, :, None, :2], self._rects[None, :, None, 2:]      # (1, R, 1, 2)
+        p, d = start[:, None, None, :], _DIAGONALS[None, None]                       # (N, 1, 1, 2), (1, 1, 4, 2)
+        t_lo, t_hi = (lo - p) / d, (hi - p) / d
+        t_enter = np.minimum(t_lo, t_hi).max(axis=-1)                                # (N, R, 4)
+        t_exit = np.maximum(t_lo, t_hi).min(axis=-1)
+        hit = (t_enter <= t_exit) & (t_exit >= 0.0)
+        return np.where(hit, np.maximum(t_enter, 0.0), np.inf).min(axis=1)
 
     def _ray_to_walkable(self, start: np.ndarray, own: np.ndarray) -> np.ndarray:
         """(N, 4) distance from each start point along +x, −x, +y, −y to the nearest walkable

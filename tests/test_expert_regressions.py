@@ -93,12 +93,14 @@ def test_expert_steps_out_of_a_strong_push():
     target locked 0.07 s before touchdown, as here: with the targets open until touchdown (the
     default since) this mostly lateral push makes the hind-left upper leg touch the ground at
     2.3 s, for the expert and the zero action alike (a case the open targets lose; on the
-    held-out pushes-hard seeds they gain 59 and lose 17)."""
+    held-out pushes-hard seeds they gain 59 and lose 17). Measured without the stance-foot
+    damping (``kd_stance`` 0, the default of the time): with it and the lock the expert falls
+    at 2.35 s, by height."""
     scenario, _ = suite_scenario("pushes-hard:96008")
     first = scenario["pushes"][0]
     assert first[0] == pytest.approx(2.08, abs=0.01) and math.hypot(first[1], first[2]) > 3.0
     fell, info = _episode("pushes-hard", 96008, MPCExpert,
-                          controller_config=ControllerConfig(force_params=None, t_lock=0.07))
+                          controller_config=ControllerConfig(force_params=None, t_lock=0.07, kd_stance=0.0))
     assert not fell, f"fell at {info['t']:.2f} s ({info['fall_cause']})"
 
 
@@ -108,12 +110,14 @@ def test_a_push_late_in_a_swing_retargets_the_landing(policy_cls):
     the target locked 0.07 s before touchdown (the former default) that foot landed where
     the pre-push state had put it, the next step came a whole step later, and both the
     heuristic (zero action) and the expert fell at 2.52 s; re-planned at every MPC cycle
-    until touchdown (``HEURISTIC_LOCK_TIME`` = 0) both walk the episode."""
+    until touchdown (``HEURISTIC_LOCK_TIME`` = 0) both walk the episode. The locked case runs
+    without the stance-foot damping, as then (``kd_stance`` 0): with it the zero action walks
+    this seed even with the lock."""
     assert ControllerConfig().lock_time == HEURISTIC_LOCK_TIME == 0.0
     scenario, _ = suite_scenario("pushes-hard:94021")
     first = scenario["pushes"][0]
     assert first[0] == pytest.approx(2.33, abs=0.01) and math.hypot(first[1], first[2]) == pytest.approx(2.75, abs=0.01)
-    locked_early = ControllerConfig(force_params=None, t_lock=0.07)
+    locked_early = ControllerConfig(force_params=None, t_lock=0.07, kd_stance=0.0)
     fell, info = _episode("pushes-hard", 94021, policy_cls, controller_config=locked_early)
     assert fell and info["t"] < 2.6, f"t = {info['t']:.2f} s, fell: {fell}"
     fell, info = _episode("pushes-hard", 94021, policy_cls)

@@ -1,5 +1,6 @@
 """The fall-analysis tool records why and when episodes fall."""
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -62,8 +63,9 @@ def test_terrain_landings_are_counted():
     assert not out["success"] and out["fall"]["cause"] == "pit"
     clearance = out["fall"]["min_clearance"]
     assert clearance is not None and (np.isnan(clearance) or clearance >= 0.0)
-    # the pits between d = 0.5 stones are 3.5-7.5 cm wide (envs.terrain's table, jitter included)
-    assert 0.035 - 1e-9 <= out["fall"]["gap_width"] <= 0.075 + 1e-9
+    # the pits between d = 0.5 stones are 3.5-7.5 cm wide (envs.terrain's table, jitter included),
+    # up to √2 that across the crossing of two channels (here the foot lands in one)
+    assert 0.035 - 1e-9 <= out["fall"]["gap_width"] <= 0.075 * math.sqrt(2.0) + 1e-9
     assert isinstance(out["fall"]["scan_saw_pit"], bool)
     pit = out["fall"]["pit"]
     assert pit["entry"] in ("stance", "swing") and pit["foot"] in ("FL", "FR", "HL", "HR")

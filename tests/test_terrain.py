@@ -163,6 +163,30 @@ def _march(t: Terrain, start, direction, want_walkable: bool, step: float = 1e-5
     return float(s[np.argmax(hit)]) if hit.any() else math.inf
 
 
+def _across(t: Terrain, point) -> float:
+    """The shortest way across the pit through ``point`` along y or a diagonal, marched."""
+    ways = [([0, 1], [0, -1]), ([1, 1], [-1, -1]), ([1, -1], [-1, 1])]
+    return min(sum(_march(t, point, np.asarray(d, float) / np.linalg.norm(d), True) for d in pair) for pair in ways)
+
+
+def test_gap_width_at_a_crossing_of_two_channels_is_the_diagonal_way_across():
+    # where two channels between stones cross, the x and y rays run down the channels (to
+    # the field's edge); the pit a foot there meets is the diagonal between the corners
+    t = make_terrain("stones", 0.5, 6)
+    pts = _field_points(4000, seed=3)
+    inside = ((FIELD_X[0] + 0.1 < pts[:, 0]) & (pts[:, 0] < FIELD_X[1] - 0.1)
+              & (FIELD_Y[0] + 0.1 < pts[:, 1]) & (pts[:, 1] < FIELD_Y[1] - 0.1))
+    pts = pts[inside & (t.region_at(pts) < 0)]
+    along_x, along_y = (np.array([_march(t, q, d, True, step=1e-3) + _march(t, q, -np.asarray(d), True, step=1e-3)
+                                  for q in pts[:300]]) for d in ([1, 0], [0, 1]))
+    crossing = pts[:300][(along_x > 0.2) & (along_y > 0.2)]
+    assert len(crossing) >= 3
+    got = t.gap_width(crossing[:5])
+    want = [_across(t, q) for q in crossing[:5]]
+    assert got == pytest.approx(want, abs=4e-5)
+    assert np.all(got < 0.15)                                 # d = 0.5 pits are 3.5-7.5 cm wide, √2 that across a corner
+
+
 @pytest.mark.parametrize("kind", ROUGH)
 def test_gap_width_equals_marching_across_the_pit(kind):
     t = make_terrain(kind, 0.5, 6)
@@ -179,9 +203,8 @@ def test_gap_width_equals_marching_across_the_pit(kind):
         assert got[0] == pytest.approx(want, abs=2e-5)
         if kind == "gaps" and math.isfinite(want):         # a strip gap: x is the narrow way through it
             assert got[1] == pytest.approx(want, abs=2e-5)
-        else:                                             # between stones: the narrower of x and y
-            across_y = _march(t, in_pit, [0, 1], True) + _march(t, in_pit, [0, -1], True)
-            assert got[1] == pytest.approx(min(want, across_y), abs=4e-5)
+        else:                                             # between stones: the narrowest of x, y and the diagonals
+            assert got[1] == pytest.approx(min(want, _across(t, in_pit)), abs=4e-5)
     assert t.gap_width(np.zeros((2, 3, 2))).shape == (2, 3)
     assert np.all(np.isnan(make_terrain("flat").gap_width(np.zeros((2, 2)))))
 

@@ -47,10 +47,15 @@ def package_version() -> str:
         return "unknown"
 
 
+#: committed evaluation results, which ``evaluate --out`` rewrites: changes there are not code changes
+_NOT_CODE = (":(exclude)results", ":(exclude)baselines/*/results.json")
+
+
 @functools.lru_cache(maxsize=None)
 def code_permalink() -> str:
     """The code that runs: ``<repo URL>/tree/<commit>`` or ``solostep==<version> git <commit>``
-    (``+ uncommitted changes`` when the checkout differs from it); ``solostep==<version>``
+    (``+ uncommitted changes`` when the checkout's tracked code differs from it, the committed
+    results under ``results/`` and ``baselines/*/results.json`` aside); ``solostep==<version>``
     outside a git checkout."""
     plain = f"solostep=={package_version()}"
     top = git("rev-parse", "--show-toplevel")
@@ -61,7 +66,8 @@ def code_permalink() -> str:
     if url.startswith("git@github.com:"):
         url = "https://github.com/" + url[len("git@github.com:"):]
     link = f"{url}/tree/{sha}" if url.startswith("https://") else f"{plain} git {sha}"
-    return link + (" + uncommitted changes" if git("status", "--porcelain", "--untracked-files=no") else "")
+    changed = git("status", "--porcelain", "--untracked-files=no", "--", ".", *_NOT_CODE)
+    return link + (" + uncommitted changes" if changed else "")
 
 
 def requirements(names: tuple[str, ...] = REQUIREMENT_NAMES) -> list[str]:
