@@ -128,6 +128,10 @@ class Solo12Sim:
         (tops at z = 0, pit floor included) replaces the ground: :attr:`plane` is then the
         terrain body, so friction, contacts and fall checks apply to it; ``ground`` must
         stay ``"plane"``. The robot's default reset pose stands on its start platform.
+    :param visuals: give a terrain its visual meshes (for the GUI and camera images).
+        PyBullet keeps a world's meshes after the world is closed (about 10 MB a terrain's
+        visuals, 3 MB its collision mesh), so a process that builds a terrain per episode
+        without rendering leaves them out.
     """
 
     def __init__(
@@ -140,6 +144,7 @@ class Solo12Sim:
         added_mass: float = 0.0,
         ground: str = "plane",
         terrain: "Terrain | None" = None,
+        visuals: bool = True,
     ) -> None:
         self._client = -1  # set first so close()/__del__ work if validation fails
         if ground not in ("plane", "stock"):
@@ -173,7 +178,7 @@ class Solo12Sim:
         if terrain is None or terrain.is_flat:
             self._plane = self._create_plane()
         else:
-            self._plane = terrain.build(cid)
+            self._plane = terrain.build(cid, visuals=visuals)
         self._robot = p.loadURDF(
             urdf_path(collision),
             basePosition=(0.0, 0.0, self._standing_height),

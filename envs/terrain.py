@@ -527,7 +527,7 @@ class Terrain:
         triangles = np.concatenate([platform_tris, tris, np.array([[0, 1, 2], [0, 2, 3]]) + base])
         return vertices, triangles
 
-    def build(self, client: int) -> int | None:
+    def build(self, client: int, visuals: bool = True) -> int | None:
         """Put the terrain's collision body (and its visual) into PyBullet client ``client``.
 
         One static body: a concave triangle mesh of the tops, walls and pit floor (the
@@ -536,6 +536,8 @@ class Terrain:
         same body while it still exists there.
 
         :param client: PyBullet physics client id.
+        :param visuals: add the visual meshes (tops, walls and pit floor); without them the
+            body is the same for the physics, and nothing is drawn.
         :returns: the body id; ``None`` for flat (nothing to add: keep the plane).
         """
         if self.is_flat:
@@ -549,7 +551,7 @@ class Terrain:
                                        indices=triangles.ravel().tolist(), physicsClientId=client)
         if shape < 0:
             raise RuntimeError("PyBullet refused the terrain mesh")
-        visual, floor_visual = self._visual_shapes(client)
+        visual, floor_visual = self._visual_shapes(client) if visuals else (-1, -1)
         body = p.createMultiBody(
             baseMass=0.0, baseCollisionShapeIndex=shape, baseVisualShapeIndex=visual,
             # The pit floor's darker visual rides on one fixed, collision-free link.

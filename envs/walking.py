@@ -144,7 +144,7 @@ def run_walk(planner: str = "heuristic", command=(0.0, 0.0, 0.0), duration: floa
             raise ValueError(f"joint_noise must be 12 finite numbers, got shape {noise.shape}")
     rng = np.random.default_rng(seed)
     sim = Solo12Sim(gui=gui, collision=collision, friction=friction, dt=cfg.dt, torque_limit=cfg.torque_limit,
-                    added_mass=added_mass, terrain=terrain)
+                    added_mass=added_mass, terrain=terrain, visuals=gui)
     try:
         kin = Kinematics()
         # The mpc planner lands on the terrain's walkable regions; the heuristic stays blind.

@@ -11,6 +11,7 @@ import pytest
 
 from envs.robot_model import FOOT_RADIUS, STANDING_Q
 from envs.sim import Solo12Sim
+from envs.footstep_env import Solo12FootstepEnv
 from envs.terrain import FIELD_X, FIELD_Y, KINDS, PIT_DEPTH, Terrain, make_terrain, terrain_params
 
 ROUGH = ("stones", "gaps")
@@ -207,6 +208,35 @@ def test_gap_width_equals_marching_across_the_pit(kind):
             assert got[1] == pytest.approx(min(want, _across(t, in_pit)), abs=4e-5)
     assert t.gap_width(np.zeros((2, 3, 2))).shape == (2, 3)
     assert np.all(np.isnan(make_terrain("flat").gap_width(np.zeros((2, 2)))))
+
+
+def _colours(client: int, body: int) -> set:
+    """The RGBA colours of a body's visual shapes (PyBullet stores them as float32)."""
+    return {tuple(round(c, 3) for c in row[7]) for row in p.getVisualShapeData(body, physicsClientId=client)}
+
+
+def test_a_body_without_visuals_collides_the_same_and_draws_nothing():
+    t = make_terrain("stones", 0.5, 3)
+    worlds = {}
+    try:
+        for visuals in (True, False):
+            cid = p.connect(p.DIRECT)
+            worlds[visuals] = (cid, t.build(cid, visuals=visuals))
+        (drawn, body_drawn), (bare, body_bare) = worlds[True], worlds[False]
+        tops = (0.75, 0.72, 0.65, 1.0)
+        assert tops in _colours(drawn, body_drawn)
+        assert tops not in _colours(bare, body_bare)     # PyBullet lists at most the collision mesh
+        assert p.getAABB(body_bare, -1, physicsClientId=bare) == p.getAABB(body_drawn, -1, physicsClientId=drawn)
+        assert p.getNumJoints(body_bare, physicsClientId=bare) == p.getNumJoints(body_drawn, physicsClientId=drawn) == 1
+    finally:
+        for cid, _ in worlds.values():
+            p.disconnect(physicsClientId=cid)
+    env = Solo12FootstepEnv(terrain="stones", terrain_difficulty=0.5)    # no render mode: no visuals
+    try:
+        env.reset(seed=0)
+        assert tops not in _colours(env.sim.client, env.sim.plane)
+    finally:
+        env.close()
 
 
 @pytest.mark.parametrize("kind", ROUGH)

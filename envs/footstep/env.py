@@ -538,7 +538,8 @@ class Solo12FootstepEnv(gym.Env):
             self._sim = None
         cfg = self.controller_config
         self._sim = Solo12Sim(gui=self.render_mode == "human", collision=self.collision, dt=cfg.dt,
-                              torque_limit=cfg.torque_limit, added_mass=added_mass, terrain=terrain)
+                              torque_limit=cfg.torque_limit, added_mass=added_mass, terrain=terrain,
+                              visuals=self.render_mode is not None)
         self._sim_key = key
         self._snapshot = p.saveState(physicsClientId=self._sim.client)
         self._human.forget_markers()
