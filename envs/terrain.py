@@ -451,10 +451,12 @@ class Terrain:
         side = to_side.argmin(axis=1)
         start = flat + np.where((own >= 0)[:, None], to_side[rows, side][:, None] * _AXES[side], 0.0)
         ray = self._ray_to_walkable(start, own)                                        # (N, 4)
-        diag = self._diagonal_ray_to_walkable(flat)                                    # (N, 4)
-        across = np.minimum(np.minimum(ray[:, 0] + ray[:, 1], ray[:, 2] + ray[:, 3]),
-                            np.minimum(diag[:, 0] + diag[:, 1], diag[:, 2] + diag[:, 3]))
-        width = np.where(own >= 0, ray[rows, side], across)
+        width = ray[rows, side]
+        pit = own < 0           # in a pit: the shortest way across, the diagonals included
+        if pit.any():
+            diag = self._diagonal_ray_to_walkable(flat[pit])
+            width[pit] = np.minimum(np.minimum(ray[pit, 0] + ray[pit, 1], ray[pit, 2] + ray[pit, 3]),
+                                    np.minimum(diag[:, 0] + diag[:, 1], diag[:, 2] + diag[:, 3]))
         return width.reshape(region.shape)
 
     def _diagonal_ray_to_walkable(self, start: np.ndarray) -> np.ndarray:

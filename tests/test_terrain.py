@@ -9,9 +9,9 @@ import numpy as np
 import pybullet as p
 import pytest
 
+from envs.footstep_env import Solo12FootstepEnv
 from envs.robot_model import FOOT_RADIUS, STANDING_Q
 from envs.sim import Solo12Sim
-from envs.footstep_env import Solo12FootstepEnv
 from envs.terrain import FIELD_X, FIELD_Y, KINDS, PIT_DEPTH, Terrain, make_terrain, terrain_params
 
 ROUGH = ("stones", "gaps")
