@@ -145,6 +145,32 @@ def test_resume_from_the_baseline_continues_steps_adam_and_curve(baseline, tmp_p
     assert third["core_hours"] == pytest.approx(again["core_hours"] + third["wall_s"] * third["cores"] / 3600)
 
 
+def test_resume_through_a_run_folder_keeps_the_lineage(baseline, tmp_path):
+    """baseline -> run A (--resume baselines/NAME) -> run B (--resume out/A) -> export: B's
+    budget counts the baseline's, A's and its own training, with every command and commit."""
+    first = json.loads((baseline / "config.json").read_text())["baseline"]
+    run_a, run_b = tmp_path / "a", tmp_path / "b"
+    assert main(["train", "residual-ppo", "--timesteps", "64", "--resume", str(baseline), "--out", str(run_a), *TINY]) == 0
+    assert main(["train", "residual-ppo", "--timesteps", "32", "--resume", str(run_a), "--out", str(run_b), *TINY]) == 0
+    cfg_a = json.loads((run_a / "config.json").read_text())
+    got = export(run_b, tmp_path / "grown")
+    lineage = got["resumed_from"]
+    assert got["env_steps"] == 160 and lineage["run"] == str(run_a) and lineage["env_steps"] == 128
+    assert lineage["training_commands"] == [first["training_command"], baselines.training_command(cfg_a)]
+    assert len(lineage["commits"]) == 2 and lineage["commits"][0] == first["commit"]
+    hours_a = cfg_a["wall_s"] * cfg_a["provenance"]["host"]["cpu_count"] / 3600
+    assert lineage["core_hours"] == pytest.approx(first["core_hours"] + hours_a)
+    assert got["core_hours"] == pytest.approx(lineage["core_hours"] + got["wall_s"] * got["cores"] / 3600)
+    # a run resumed from an intermediate checkpoint of A: A's hours up to it are not known
+    shutil.rmtree(run_b)
+    assert main(["train", "residual-ppo", "--timesteps", "32", "--resume", str(run_a / "checkpoints" / "rl_model_96_steps.zip"),
+                 "--out", str(run_b), *TINY]) == 0
+    partial = export(run_b, tmp_path / "partial")
+    assert partial["resumed_from"]["run"] == str(run_a) and partial["resumed_from"]["env_steps"] == 96
+    assert partial["resumed_from"]["core_hours"] is None
+    assert partial["core_hours"] is None
+
+
 def test_choice_passes_over_a_checkpoint_being_written(run_dir, tmp_path, capsys):
     run = tmp_path / "run"
     shutil.copytree(run_dir, run)

@@ -38,9 +38,10 @@ Both kinds have:
 - ``config.json``: the run's configuration, with a ``"baseline"`` record: suite, budget,
   wall-clock seconds, cores, core-hours, training seed, the training command, host (CPU
   model, cores) and commit, the source checkpoint, and the SHA-256 of every exported file.
-  A run resumed from a baseline (``--resume baselines/NAME``) adds ``resumed_from``: that
-  baseline's env steps, core-hours, training commands and commits; its ``core_hours`` then
-  counts all the training behind the model (``wall_s`` only the last run's).
+  A resumed run (``--resume baselines/NAME`` or ``--resume out/RUN``) adds ``resumed_from``:
+  the env steps, core-hours, training commands and commits of the baseline or run (and all
+  it grew from) it went on from; its ``core_hours`` then counts all the training behind the
+  model (``wall_s`` only the last run's).
   The budget of a PPO run is ``env_steps``; that of a student is ``expert_labels`` (the
   expert-labelled decisions it was fitted on) and ``expert_episodes`` (the episodes they come
   from: ``dataset_episodes`` of ``--dataset-id`` plus the DAgger rounds' ``rollout_episodes``),
@@ -383,26 +384,42 @@ def _upstream(cfg: dict) -> dict | None:
 
 
 def resumed_baseline(cfg: dict) -> dict | None:
-    """The baseline a ``--resume baselines/NAME`` run grew from (read before an export
-    ``--force`` replaces that folder): its env steps, core-hours (all of its training) and the
-    training commands and commits of every run behind it, so that a baseline grown over several
-    runs counts all of its training. None when the run did not resume a baseline folder."""
+    """The training a ``--resume`` run grew from: a baseline folder (``--resume baselines/NAME``,
+    read before an export ``--force`` replaces that folder) or a training run's folder (``--resume
+    out/RUN``, itself perhaps resumed): its env steps, core-hours (all of its training, its own
+    lineage included; None when a part is unknown) and the training commands and commits of
+    every run behind it, so that a baseline grown over several runs counts all of its training.
+    None when the run did not resume."""
     resume = cfg.get("resume")
     if not resume:
         return None
     folder = Path(str(resume))
     folder = folder if folder.is_dir() else folder.parent
+    if not (folder / "config.json").is_file() and (folder.parent / "config.json").is_file():
+        folder = folder.parent   # a checkpoint in a run's checkpoints/ or best/
     if not (folder / "config.json").is_file():
         return None
-    prev = read_json_object(folder / "config.json").get("baseline")
-    if not isinstance(prev, dict) or prev.get("format") != BASELINE_FORMAT:
+    earlier_cfg = read_json_object(folder / "config.json")
+    prev = earlier_cfg.get("baseline")
+    if isinstance(prev, dict) and prev.get("format") == BASELINE_FORMAT:
+        earlier = prev.get("resumed_from") or {}
+        hours = prev.get("core_hours")      # all of its training: its own lineage included
+        return {"baseline": str(folder), "env_steps": prev.get("env_steps"),
+                "core_hours": hours if isinstance(hours, (int, float)) else None,
+                "training_commands": [*(earlier.get("training_commands") or []), prev.get("training_command")],
+                "commits": [*(earlier.get("commits") or []), prev.get("commit")]}
+    if earlier_cfg.get("algorithm") not in ("ppo", "residual-ppo"):
         return None
-    earlier = prev.get("resumed_from") or {}
-    hours = prev.get("core_hours")      # all of its training: its own lineage included
-    return {"baseline": str(folder), "env_steps": prev.get("env_steps"),
-            "core_hours": hours if isinstance(hours, (int, float)) else None,
-            "training_commands": [*(earlier.get("training_commands") or []), prev.get("training_command")],
-            "commits": [*(earlier.get("commits") or []), prev.get("commit")]}
+    # a training run: its hours are known when this run went on from its final model
+    earlier = resumed_baseline(earlier_cfg) or {}
+    steps = cfg.get("start_timesteps")
+    wall_s = earlier_cfg.get("wall_s")
+    cores = ((earlier_cfg.get("provenance") or {}).get("host") or {}).get("cpu_count")
+    final = earlier_cfg.get("finished") and earlier_cfg.get("num_timesteps") == steps
+    hours = core_hours(wall_s, cores, earlier or None) if final else None
+    return {"run": str(folder), "env_steps": steps, "core_hours": hours,
+            "training_commands": [*(earlier.get("training_commands") or []), training_command(earlier_cfg)],
+            "commits": [*(earlier.get("commits") or []), _commit((earlier_cfg.get("provenance") or {}).get("code"))]}
 
 
 def _sb3_parts(run: Path, cfg: dict, source: str, command: str | None):

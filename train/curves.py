@@ -77,7 +77,7 @@ def core_hours_anchors(run: Path) -> list[tuple[float, float]] | None:
         cores = (cfg.get("provenance") or {}).get("host", {}).get("cpu_count")
         lineage = resumed_baseline(cfg)
         end = (cfg.get("num_timesteps"), core_hours(cfg.get("wall_s"), cores, lineage))
-        if lineage is None and cfg.get("start_timesteps"):   # resumed from a run folder: its hours are not known
+        if lineage is None and cfg.get("start_timesteps"):   # resumed from a folder without a config.json
             return None
     points = [(0.0, 0.0)]
     if lineage is not None:
