@@ -131,3 +131,26 @@ def test_paired_metric_is_the_mean_per_seed_difference(tmp_path, capsys):
     assert "--paired-metric 'nope': not an episode key" in capsys.readouterr().err
     with pytest.raises(ValueError, match="fewer than two"):
         paired_metric({0: 1.0}, {0: 2.0})
+
+
+def test_fall_overlap_counts_seeds_by_groups_falling(tmp_path, capsys):
+    from train.pool import fall_overlap
+
+    # 4 shared seeds (a has a fifth): seed 0 no fall, 1 falls in a only, 2 in a and b, 3 in all three
+    a = _results(tmp_path / "a", [True, False, False, False, True])
+    b = _results(tmp_path / "b", [True, True, False, False])
+    c = _results(tmp_path / "c", [True, True, True, False])
+    ov = fall_overlap({"a": [a], "b": [b], "c": [c]}, "flat")
+    assert ov["seeds"] == 4 and ov["falls"] == {"a": 3, "b": 2, "c": 1}
+    assert ov["observed"] == [1, 1, 1, 1] and ov["only"] == {"a": 1, "b": 0, "c": 0}
+    # independent falls at rates 3/4, 1/2, 1/4: the Poisson-binomial counts, summing to the seeds
+    p0 = 0.25 * 0.5 * 0.75
+    p3 = 0.75 * 0.5 * 0.25
+    assert ov["independent"][0] == pytest.approx(4 * p0) and ov["independent"][3] == pytest.approx(4 * p3)
+    assert sum(ov["independent"]) == pytest.approx(4.0)
+    assert main(["--group", "a", a, "--group", "b", b, "--group", "c", c, "--overlap"]) == 0
+    assert "| 3 | 1 | 0.4 |" in capsys.readouterr().out
+    with pytest.raises(ValueError, match="at least two groups"):
+        fall_overlap({"a": [a]}, "flat")
+    assert main(["--group", "a", a, "--overlap"]) == 2
+    assert "at least two groups" in capsys.readouterr().err

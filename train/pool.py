@@ -16,6 +16,12 @@ far tighter than two independent intervals): the discordant counts, the differen
 success rates with its 95 % Agresti–Min interval, and the exact McNemar p-value; then, for
 each ``--paired-metric`` (default ``return``), the mean per-seed difference of that episode
 number with its 95 % t interval (what separates policies whose success is the same).
+
+``--overlap`` (every group one run of one policy) counts, on the seeds all groups share, how
+many seeds fall in exactly k of the groups, beside the counts expected if each group fell on
+its own at its own rate (independent falls): many seeds that fall in every group mean scenarios
+that no policy walks; counts near the independent ones mean falls that depend on the policy's
+exact trajectory rather than on the scenario.
 """
 
 from __future__ import annotations
@@ -25,9 +31,11 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from .stats import paired, paired_metric, wilson
 
-__all__ = ["pool", "outcomes"]
+__all__ = ["pool", "outcomes", "fall_overlap"]
 
 
 def _episodes(d: str, suite: str) -> dict[str, list]:
@@ -86,6 +94,32 @@ def outcomes(dirs: list[str], suite: str, key: str = "success") -> dict[int, flo
     return seen
 
 
+def fall_overlap(groups: dict[str, list[str]], suite: str) -> dict:
+    """Falls of several groups on their shared seeds: ``{"seeds", "falls": {group: n},
+    "observed": [seeds falling in exactly k groups, k = 0..G], "independent": [expected counts
+    if every group fell independently at its own rate], "only": {group: falls no other group
+    shares}}``.
+
+    :raises ValueError: fewer than two groups, a group with a seed twice, or no shared seeds.
+    """
+    if len(groups) < 2:
+        raise ValueError("--overlap needs at least two groups")
+    wins = {name: outcomes(dirs, suite) for name, dirs in groups.items()}
+    seeds = sorted(set.intersection(*(set(w) for w in wins.values())))
+    if not seeds:
+        raise ValueError(f"the groups share no seeds of suite {suite!r}")
+    fell = np.array([[not wins[name][s] for s in seeds] for name in groups])   # groups × seeds
+    rates = fell.mean(axis=1)
+    chance = np.array([1.0])   # Poisson-binomial distribution of the number of groups that fall
+    for r in rates:
+        chance = np.convolve(chance, [1.0 - r, r])
+    observed = np.bincount(fell.sum(axis=0), minlength=len(groups) + 1)
+    alone = fell & (fell.sum(axis=0) == 1)
+    return {"seeds": len(seeds), "falls": dict(zip(groups, fell.sum(axis=1).tolist())),
+            "observed": observed.tolist(), "independent": (chance * len(seeds)).tolist(),
+            "only": dict(zip(groups, alone.sum(axis=1).tolist()))}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--group", nargs="+", action="append", required=True, metavar=("NAME", "DIR"),
@@ -97,6 +131,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="with --paired: also the paired mean difference of these per-episode numbers "
                              "(results.json episode keys: return, vel_mse, yaw_mse, foot_slip, energy, ...; "
                              "default return)")
+    parser.add_argument("--overlap", action="store_true",
+                        help="also count the shared seeds by how many groups fall on them, against "
+                             "independent falls (every group one run of one policy)")
     parser.add_argument("--json", default=None, metavar="PATH", help="also write the pooled figures")
     args = parser.parse_args(argv)
     out = {}
@@ -141,6 +178,18 @@ def main(argv: list[str] | None = None) -> int:
                   f"{m['diff']:+.4g} [{lo:+.4g}, {hi:+.4g}] (95 % t), {name_a} higher on {m['a_higher']} "
                   f"of {m['episodes']} seeds")
         out["paired"] = {"a": name_a, "b": name_b, **cmp, "metrics": metrics}
+    if args.overlap:
+        try:
+            ov = fall_overlap({name: dirs for name, *dirs in args.group}, args.suite)
+        except ValueError as exc:
+            print(f"train.pool: error: {exc}", file=sys.stderr)
+            return 2
+        print(f"\nfalls on {ov['seeds']} shared seeds, by the number of groups that fall "
+              f"(observed / expected if independent):\n| groups falling | seeds | independent |\n|---|---|---|")
+        for k, (n, e) in enumerate(zip(ov["observed"], ov["independent"])):
+            print(f"| {k} | {n} | {e:.1f} |")
+        print("falls no other group shares: " + ", ".join(f"{g} {n} of {ov['falls'][g]}" for g, n in ov["only"].items()))
+        out["overlap"] = ov
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))
     return 0
