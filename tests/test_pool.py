@@ -1,4 +1,5 @@
 import json
+import shutil
 
 import pytest
 
@@ -154,3 +155,9 @@ def test_fall_overlap_counts_seeds_by_groups_falling(tmp_path, capsys):
         fall_overlap({"a": [a]}, "flat")
     assert main(["--group", "a", a, "--overlap"]) == 2
     assert "at least two groups" in capsys.readouterr().err
+    # a results file of another name (results/cells/NAME.json) reads like its folder
+    cell = tmp_path / "cell.json"
+    shutil.copy(tmp_path / "c" / "results.json", cell)
+    assert fall_overlap({"a": [a], "c": [f"{cell}:bc"]}, "flat")["falls"] == {"a": 3, "c": 1}
+    assert main(["--group", "m", str(tmp_path / "none.json")]) == 2
+    assert "no file" in capsys.readouterr().err

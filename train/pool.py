@@ -8,7 +8,8 @@ success rate, and a learner's success also varies with its training data and see
 compare methods, train each several times (other data and training seeds) and pool: every
 group's episodes of one suite are counted together, the Wilson interval is computed on
 the pooled count, and the per-run rates are listed beside it. Each ``DIR`` is an
-``evaluate --out`` folder (its ``results.json``); every policy and run in it is counted (``DIR:POLICY``: only that policy).
+``evaluate --out`` folder (its ``results.json``) or a results file of another name (``results/cells/NAME.json``);
+every policy and run in it is counted (``DIR:POLICY``: only that policy).
 
 ``--paired A B`` also compares groups ``A`` and ``B`` episode by episode on the seeds they
 share (every policy meets the same scenario for the same seed, so a paired comparison is
@@ -41,9 +42,9 @@ __all__ = ["pool", "outcomes", "fall_overlap"]
 def _episodes(d: str, suite: str) -> dict[str, list]:
     """``{policy: episodes of suite}`` of an evaluate folder ``DIR`` or one policy ``DIR:POLICY``."""
     folder, _, only = d.partition(":")
-    path = Path(folder) / "results.json"
+    path = Path(folder) if folder.endswith(".json") else Path(folder) / "results.json"
     if not path.is_file():
-        raise FileNotFoundError(f"no results.json in {folder}")
+        raise FileNotFoundError(f"no {path.name} in {path.parent}" if path.name == "results.json" else f"no file {path}")
     episodes = json.loads(path.read_text())["episodes"]
     if only and only not in episodes:
         raise ValueError(f"{folder} has no policy {only!r}; it has {', '.join(episodes)}")
