@@ -421,3 +421,18 @@ def test_student_export_options_checked(student_run, tmp_path, capsys):
     assert baselines.main(["export", str(run), str(tmp_path / "bl")]) == 2
     assert "pass --suite SUITE" in capsys.readouterr().err
     assert export(run, tmp_path / "bl", suite="low-friction")["suite"] == "low-friction"
+
+
+def test_resume_into_the_same_folder_keeps_the_earlier_part(tmp_path):
+    """--resume RUN --out RUN replaces RUN/config.json: the lineage is read when the run starts."""
+    run = tmp_path / "run"
+    assert main(["train", "residual-ppo", "--base", "heuristic", "--timesteps", "64", "--out", str(run), *TINY]) == 0
+    first = json.loads((run / "config.json").read_text())
+    assert main(["train", "residual-ppo", "--timesteps", "32", "--resume", str(run), "--out", str(run), *TINY]) == 0
+    got = export(run, tmp_path / "grown")
+    lineage = got["resumed_from"]
+    assert got["env_steps"] == 96 and lineage["run"] == str(run) and lineage["env_steps"] == 64
+    hours = first["wall_s"] * first["provenance"]["host"]["cpu_count"] / 3600
+    assert lineage["core_hours"] == pytest.approx(hours)
+    assert lineage["training_commands"] == [baselines.training_command(first)]
+    assert got["core_hours"] == pytest.approx(hours + got["wall_s"] * got["cores"] / 3600)

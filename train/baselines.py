@@ -256,7 +256,8 @@ def _commit(code: str | None) -> str | None:
 
 def _wall_seconds(run: Path, cfg: dict, path: Path, steps: int) -> tuple[float | None, str]:
     """Wall-clock seconds the run took to reach the exported model, and how it is known."""
-    if isinstance(cfg.get("wall_s"), (int, float)) and cfg.get("num_timesteps") == steps and cfg.get("finished"):
+    # a finished or an interrupted run records its wall-clock time at the step it reached
+    if isinstance(cfg.get("wall_s"), (int, float)) and cfg.get("num_timesteps") == steps:
         return float(cfg["wall_s"]), "config.json wall_s"
     starts = [float(m.group(1)) for p in (run / "tb").rglob("events.out.tfevents.*")
               if (m := _TFEVENTS_TIME.match(p.name))]
@@ -390,6 +391,8 @@ def resumed_baseline(cfg: dict) -> dict | None:
     lineage included; None when a part is unknown) and the training commands and commits of
     every run behind it, so that a baseline grown over several runs counts all of its training.
     None when the run did not resume."""
+    if isinstance(cfg.get("resumed_from"), dict):
+        return cfg["resumed_from"]   # taken when the run started, while what it resumed was there
     resume = cfg.get("resume")
     if not resume:
         return None
@@ -410,6 +413,10 @@ def resumed_baseline(cfg: dict) -> dict | None:
                 "commits": [*(earlier.get("commits") or []), prev.get("commit")]}
     if earlier_cfg.get("algorithm") not in ("ppo", "residual-ppo"):
         return None
+    if all(earlier_cfg.get(k) == cfg.get(k) for k in ("resume", "start_timesteps", "model")):
+        # resumed into its own folder before runs recorded their lineage: the earlier config is gone
+        return {"run": str(folder), "env_steps": cfg.get("start_timesteps"), "core_hours": None,
+                "training_commands": [], "commits": []}
     # a training run: its hours are known when this run went on from its final model
     earlier = resumed_baseline(earlier_cfg) or {}
     steps = cfg.get("start_timesteps")

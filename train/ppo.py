@@ -716,6 +716,9 @@ def run(args: argparse.Namespace) -> int:
                       "num_timesteps": None, "eval_seeds": eval_seeds, "residual": residual_meta,
                       "model": str(out / "model.zip"), "wall_s": None, "finished": False,
                       "backend": backend, "provenance": provenance()}
+            if resume is not None:   # read now: --out may be the resumed folder, its config.json replaced below
+                from .baselines import resumed_baseline
+                config["resumed_from"] = resumed_baseline(config)
             _write_config(out, config)
             history, history_here = None, False
             if resume is not None:
