@@ -417,13 +417,13 @@ def resumed_baseline(cfg: dict) -> dict | None:
         # resumed into its own folder before runs recorded their lineage: the earlier config is gone
         return {"run": str(folder), "env_steps": cfg.get("start_timesteps"), "core_hours": None,
                 "training_commands": [], "commits": []}
-    # a training run: its hours are known when this run went on from its final model
+    # a training run: its hours are known when this run went on from the step it stopped at
+    # (finished or interrupted: either records its wall time there)
     earlier = resumed_baseline(earlier_cfg) or {}
     steps = cfg.get("start_timesteps")
-    wall_s = earlier_cfg.get("wall_s")
     cores = ((earlier_cfg.get("provenance") or {}).get("host") or {}).get("cpu_count")
-    final = earlier_cfg.get("finished") and earlier_cfg.get("num_timesteps") == steps
-    hours = core_hours(wall_s, cores, earlier or None) if final else None
+    last = earlier_cfg.get("num_timesteps") == steps
+    hours = core_hours(earlier_cfg.get("wall_s"), cores, earlier or None) if last else None
     return {"run": str(folder), "env_steps": steps, "core_hours": hours,
             "training_commands": [*(earlier.get("training_commands") or []), training_command(earlier_cfg)],
             "commits": [*(earlier.get("commits") or []), _commit((earlier_cfg.get("provenance") or {}).get("code"))]}
