@@ -278,11 +278,13 @@ def test_collect_interrupted_on_ray_keeps_episodes_and_resumes(cluster, tmp_path
         return interrupt_after_first_episode(cmd, {"RAY_ADDRESS": cluster.address}, signal.SIGTERM, wait_s=180)
 
     returncode, out, err = interrupted_run(tmp_path)
-    if returncode != 130 and "discovered a bug in Ray" in err:
+    for attempt in range(2):
+        if returncode == 130 or "discovered a bug in Ray" not in err:
+            break
         # Ray 2.60's core worker can abort on its own check while the driver cancels its
-        # pending tasks (seen once in a full run, "Tried to complete task that was not
-        # pending"); that is Ray's, not this package's: the run is repeated once, in full
-        tmp_path = tmp_path / "again"
+        # pending tasks ("Tried to complete task that was not pending"; twice in a row on a
+        # loaded 2-core host); that is Ray's, not this package's: the run is repeated, in full
+        tmp_path = tmp_path / f"again{attempt}"
         returncode, out, err = interrupted_run(tmp_path)
     assert returncode == 130, err
     assert "interrupted by SIGTERM" in out and "Traceback" not in err
