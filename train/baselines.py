@@ -91,7 +91,7 @@ from .suites import SUITES, suite_kwargs
 logger = logging.getLogger(__name__)
 
 __all__ = ["BASELINE_FORMAT", "SOURCE_KINDS", "STUDENTS", "export", "find_baselines", "student_command",
-           "core_hours", "resumed_baseline", "training_command", "verify", "write_data_only_zip"]
+           "core_hours", "resumed_baseline", "training_cores", "training_command", "verify", "write_data_only_zip"]
 
 #: ``config.json["baseline"]["format"]`` of a folder written by :func:`export`
 BASELINE_FORMAT = "solostep-baseline-v1"
@@ -421,9 +421,8 @@ def resumed_baseline(cfg: dict) -> dict | None:
     # (finished or interrupted: either records its wall time there)
     earlier = resumed_baseline(earlier_cfg) or {}
     steps = cfg.get("start_timesteps")
-    cores = ((earlier_cfg.get("provenance") or {}).get("host") or {}).get("cpu_count")
     last = earlier_cfg.get("num_timesteps") == steps
-    hours = core_hours(earlier_cfg.get("wall_s"), cores, earlier or None) if last else None
+    hours = core_hours(earlier_cfg.get("wall_s"), training_cores(earlier_cfg), earlier or None) if last else None
     return {"run": str(folder), "env_steps": steps, "core_hours": hours,
             "training_commands": [*(earlier.get("training_commands") or []), training_command(earlier_cfg)],
             "commits": [*(earlier.get("commits") or []), _commit((earlier_cfg.get("provenance") or {}).get("code"))]}
@@ -511,6 +510,11 @@ def _student_parts(run: Path, cfg: dict, command: str | None, suite: str | None)
     return record, write, {"model": "model.pt", "suite": suite}
 
 
+def training_cores(cfg: dict) -> int | None:
+    """The cores of the host that trained the run of ``config.json`` ``cfg`` (its provenance)."""
+    return ((cfg.get("provenance") or {}).get("host") or {}).get("cpu_count")
+
+
 def core_hours(wall_s, cores, lineage: dict | None) -> float | None:
     """Core-hours of all the training behind the exported model: this run's (wall-clock ×
     the host's cores) plus those of the baseline it was resumed from; None when a part is unknown."""
@@ -563,7 +567,7 @@ def export(run, dest, source: str = "newest", results=None, command: str | None 
         parts, write, entries = _sb3_parts(run, cfg, source, command)
     prov = cfg.get("provenance") or {}
     host = prov.get("host") or {}
-    cores = host.get("cpu_count")
+    cores = training_cores(cfg)
     wall_s = parts["wall_s"]
     record = {
         "format": BASELINE_FORMAT, "name": dest.name, **parts, "cores": cores,

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from .baselines import core_hours, resumed_baseline
+from .baselines import core_hours, resumed_baseline, training_cores
 from .stats import wilson
 
 
@@ -74,9 +74,8 @@ def core_hours_anchors(run: Path) -> list[tuple[float, float]] | None:
         end = (record.get("env_steps"), record.get("core_hours"))
         lineage = record.get("resumed_from") or None
     else:
-        cores = (cfg.get("provenance") or {}).get("host", {}).get("cpu_count")
         lineage = resumed_baseline(cfg)
-        end = (cfg.get("num_timesteps"), core_hours(cfg.get("wall_s"), cores, lineage))
+        end = (cfg.get("num_timesteps"), core_hours(cfg.get("wall_s"), training_cores(cfg), lineage))
         if lineage is None and cfg.get("start_timesteps"):   # resumed from a folder without a config.json
             return None
     points = [(0.0, 0.0)]

@@ -114,8 +114,9 @@ def fall_overlap(groups: dict[str, list[str]], suite: str) -> dict:
     chance = np.array([1.0])   # Poisson-binomial distribution of the number of groups that fall
     for r in rates:
         chance = np.convolve(chance, [1.0 - r, r])
-    observed = np.bincount(fell.sum(axis=0), minlength=len(groups) + 1)
-    alone = fell & (fell.sum(axis=0) == 1)
+    falling = fell.sum(axis=0)   # per seed: how many groups fall
+    observed = np.bincount(falling, minlength=len(groups) + 1)
+    alone = fell & (falling == 1)
     return {"seeds": len(seeds), "falls": dict(zip(groups, fell.sum(axis=1).tolist())),
             "observed": observed.tolist(), "independent": (chance * len(seeds)).tolist(),
             "only": dict(zip(groups, alone.sum(axis=1).tolist()))}
@@ -137,6 +138,7 @@ def main(argv: list[str] | None = None) -> int:
                              "independent falls (every group one run of one policy)")
     parser.add_argument("--json", default=None, metavar="PATH", help="also write the pooled figures")
     args = parser.parse_args(argv)
+    groups = {name: dirs for name, *dirs in args.group}
     out = {}
     for name, *dirs in args.group:
         if not dirs:
@@ -152,7 +154,6 @@ def main(argv: list[str] | None = None) -> int:
         per = ", ".join(f"{x['successes']}/{x['episodes']}" for x in r["runs"])
         print(f"| {name} | {len(r['runs'])} | {r['episodes']} | {r['success_rate']:.3f} [{lo:.2f}, {hi:.2f}] | {per} |")
     if args.paired:
-        groups = {name: dirs for name, *dirs in args.group}
         missing = [g for g in args.paired if g not in groups]
         if missing:
             print(f"train.pool: error: --paired names unknown group(s) {', '.join(missing)}; "
@@ -181,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
         out["paired"] = {"a": name_a, "b": name_b, **cmp, "metrics": metrics}
     if args.overlap:
         try:
-            ov = fall_overlap({name: dirs for name, *dirs in args.group}, args.suite)
+            ov = fall_overlap(groups, args.suite)
         except ValueError as exc:
             print(f"train.pool: error: {exc}", file=sys.stderr)
             return 2
