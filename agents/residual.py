@@ -54,12 +54,20 @@ class ResidualWrapper(gym.Wrapper):
         obs, info = self.env.reset(**kwargs)
         return self._with_base(obs, info)
 
-    def step(self, action):
+    def combined_action(self, action) -> np.ndarray:
+        """``a_base + residual_scale · clip(r, -1, 1)`` of this decision, before the env's box
+        (float64, (8,)): what the env receives, clipped to ``[-1, 1]``, from :meth:`step`.
+
+        :param action: the residual ``r``, 8 finite numbers.
+        :raises ValueError: on another shape or a non-finite entry.
+        """
         r = np.asarray(action, dtype=np.float64).reshape(-1)
         if r.shape != (8,) or not np.all(np.isfinite(r)):
             raise ValueError(f"action (residual) must be 8 finite numbers, got {action!r}")
-        env_action = np.clip(self._base_action + self.residual_scale * np.clip(r, -1.0, 1.0), -1.0, 1.0)
-        env_action = env_action.astype(np.float32)
+        return self._base_action + self.residual_scale * np.clip(r, -1.0, 1.0)
+
+    def step(self, action):
+        env_action = np.clip(self.combined_action(action), -1.0, 1.0).astype(np.float32)
         obs, reward, term, trunc, info = self.env.step(env_action)
         info["env_action"] = env_action
         obs, info = self._with_base(obs, info)

@@ -65,6 +65,7 @@ from collections import defaultdict
 
 import numpy as np
 
+from agents.residual import ResidualWrapper
 from envs.controller import robot_mpc_params
 from envs.footstep.observation import scan_points
 from envs.footstep_env import OBS_LAYOUT
@@ -391,7 +392,9 @@ def fall_episode(env, policy, seed: int) -> dict:
         sin, cos = obs[OBS_LAYOUT["phase"]]
         phase = (math.atan2(sin, cos) / (2 * math.pi)) % 1.0
         action, _ = policy.predict(obs, deterministic=True)
-        chosen = u.action_to_footholds(action)
+        # a residual policy's action is the residual: the footholds are those of the env action
+        env_action = env.combined_action(action) if isinstance(env, ResidualWrapper) else action
+        chosen = u.action_to_footholds(env_action)
         vs_nom = float(np.max(np.linalg.norm((chosen - nominal)[settable], axis=1), initial=0.0))
         vs_cmd = float(np.max(np.linalg.norm((chosen - command_holds)[settable], axis=1), initial=0.0))
         clearance = terrain.edge_clearance(chosen[settable]) if terrain is not None else np.zeros(0)
@@ -399,7 +402,7 @@ def fall_episode(env, policy, seed: int) -> dict:
         landings["pit"] += int(np.isnan(clearance).sum())
         landings["near_edge"] += int((clearance < NEAR_EDGE).sum())   # NaN compares False
         worst = _worst_landing(obs, u, chosen, settable, clearance) if terrain is not None else None
-        decisions.append(_decision_state(u, kin, ticks, policy, action, nominal, chosen, info["time_to_touchdown"]))
+        decisions.append(_decision_state(u, kin, ticks, policy, env_action, nominal, chosen, info["time_to_touchdown"]))
         obs, _, term, trunc, info = env.step(action)
         total_clipped = int(info["action_clipped_total"])
         recent = (recent + [(phase, vs_nom, vs_cmd, info["torque_saturation"], worst)])[-2:]

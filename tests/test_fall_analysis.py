@@ -37,6 +37,34 @@ def test_a_hard_push_is_recorded_as_a_fall_with_its_cause():
     assert rows[0]["falls"] == 2 and rows[0]["mean_t"] == pytest.approx(fall["t"] + 0.5)
 
 
+class _ConstantResidual:
+    """A residual policy that always asks for the same residual."""
+
+    def __init__(self, r: float) -> None:
+        self.r = r
+
+    def predict(self, obs, deterministic=True):
+        return np.full(8, self.r, dtype=np.float32), None
+
+
+@pytest.mark.slow
+def test_a_residual_policy_is_analysed_on_the_action_the_env_receives():
+    # residual 0.5 on a zero base at scale 0.3: the env receives 0.15 in every entry, so each
+    # settable foot lands 0.15 · action_scale · √2 from the nominal (not the residual's 0.5)
+    from agents import ResidualWrapper
+
+    env = ResidualWrapper(Solo12FootstepEnv(episode_seconds=2.0, push_impulse_range=(8.0, 8.0),
+                                            push_interval_range=(0.5, 0.5)), ZeroPolicy(), residual_scale=0.3)
+    try:
+        out = fall_episode(env, _ConstantResidual(0.5), seed=1)
+        scale = env.unwrapped.action_scale
+    finally:
+        env.close()
+    assert not out["success"]
+    assert out["fall"]["vs_nominal"] == pytest.approx(0.15 * scale * math.sqrt(2), rel=1e-5)
+    assert out["fall"]["clipped"] == 0
+
+
 @pytest.mark.slow
 def test_a_walk_without_falls_and_bad_input(capsys):
     env = Solo12FootstepEnv(episode_seconds=1.0)
