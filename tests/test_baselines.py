@@ -19,6 +19,7 @@ import pytest
 from train import baselines
 from train.baselines import export, verify
 from train.checkpoints import read_sb3_zip
+from train.ppo import PPOConfig
 from train.cli import main
 
 ENV = '{"episode_seconds": 1.0}'
@@ -129,6 +130,10 @@ def test_resume_from_the_baseline_continues_steps_adam_and_curve(baseline, tmp_p
     assert float(before) >= 1 and float(after) == float(before) + 1
     again = export(out, tmp_path / "again")   # the resumed run exports in turn
     assert again["env_steps"] == 96 and again["wall_source"].endswith("resumed at 64 env steps)")
+    # its command resumes; the std it starts at is the checkpoint's, not a flag the command takes
+    argv = shlex.split(again["training_command"])
+    assert argv[argv.index("--resume") + 1].startswith(str(baseline)) and "--log-std-init" not in argv
+    assert cfg["ppo"]["residual_log_std_init"] != PPOConfig().residual_log_std_init
     # its budget counts the baseline's training too, and names where it came from
     first = json.loads((baseline / "config.json").read_text())["baseline"]
     lineage = again["resumed_from"]

@@ -174,7 +174,8 @@ def training_command(cfg: dict) -> str:
     """A ``solostep train`` command that trains the run of ``config.json`` ``cfg``: its
     algorithm, suite, env kwargs (when they differ from the suite's), envs, seed, budget,
     resume source and every :class:`train.ppo.PPOConfig` field that differs from its default
-    (the others are the defaults the command then takes)."""
+    (the others are the defaults the command then takes). A resumed run's exploration std is
+    its checkpoint's, so its command has no ``--log-std-init``."""
     algorithm = str(cfg.get("algorithm"))
     suite = str(cfg.get("suite", "flat"))
     argv = ["solostep", "train", algorithm, "--suite", suite, *_env_kwargs_options(suite, cfg.get("env_kwargs"))]
@@ -192,6 +193,8 @@ def training_command(cfg: dict) -> str:
         f = group[0] if len(group) == 1 else next((x for x in group if x.name == log_std), group[0])
         if f.name not in ppo or (algorithm != "residual-ppo" and f.name.startswith("residual_")):
             continue
+        if cfg.get("resume") is not None and f.name == log_std:
+            continue  # recorded as the std the resumed policy had; --resume continues it, takes no flag
         value = ppo[f.name]
         if value == getattr(defaults, f.name):
             continue
