@@ -243,6 +243,12 @@ def plot_groups(groups: list[dict], path: str, references: list | None = None) -
         for col in range(2):
             axes[0, col].axhline(success, label=name, **style)
             axes[1, col].axhline(ret, label=name, **style)
+    untimed = [f"{g['label']}: {', '.join(sorted(set(g['runs']) - set(g['timed_runs'])))}"
+               for g in groups if set(g["runs"]) - set(g["timed_runs"])]
+    if untimed:   # say why a line is missing rather than leave the panel silently short
+        for ax in axes[:, 1]:
+            ax.text(0.5, 0.5, "no core-hours recorded for\n" + "\n".join(untimed), transform=ax.transAxes,
+                    ha="center", va="center", fontsize=8, color="0.35", wrap=True)
     for col, x_label in enumerate(("env steps", "core-hours (interpolated between recorded points)")):
         axes[0, col].set_ylabel("evaluation success rate (band: lowest–highest seed)")
         axes[0, col].set_ylim(-0.05, 1.05)
