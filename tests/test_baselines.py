@@ -19,8 +19,8 @@ import pytest
 from train import baselines
 from train.baselines import export, verify
 from train.checkpoints import read_sb3_zip
-from train.ppo import PPOConfig
 from train.cli import main
+from train.ppo import PPOConfig
 
 ENV = '{"episode_seconds": 1.0}'
 TINY = ["--num-envs", "1", "--n-steps", "32", "--batch-size", "32", "--n-epochs", "1", "--eval-every", "32",

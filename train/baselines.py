@@ -85,7 +85,7 @@ from .checkpoints import (SB3Archive, VecNormStats, find_vecnormalize, read_json
 from .checks import check_episodes, check_seeds
 from .cli import module_parser, run_module
 from .jsonio import json_default
-from .ppo import PPOConfig, config_options, eval_history
+from .ppo import PPOConfig, config_options, eval_history, log_std_field
 from .suites import SUITES, suite_kwargs
 
 logger = logging.getLogger(__name__)
@@ -187,8 +187,7 @@ def training_command(cfg: dict) -> str:
         argv += ["--backend", str(cfg["backend"])]
     ppo = cfg.get("ppo") or {}
     defaults = PPOConfig()
-    # --log-std-init sets residual_log_std_init for residual-ppo, log_std_init for ppo
-    log_std = "residual_log_std_init" if algorithm == "residual-ppo" else "log_std_init"
+    log_std = log_std_field(algorithm)   # the field --log-std-init sets for this algorithm
     for flag, group in config_options().items():
         f = group[0] if len(group) == 1 else next((x for x in group if x.name == log_std), group[0])
         if f.name not in ppo or (algorithm != "residual-ppo" and f.name.startswith("residual_")):

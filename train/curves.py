@@ -211,6 +211,7 @@ def group_summary(label: str, runs: list[dict]) -> dict:
         summary[f"{key}_by_core_hours"] = (band([r["core_hours"] for r in timed], [r[key] for r in timed])
                                            if timed else None)
     summary["timed_runs"] = [r["name"] for r in runs if r["core_hours"] is not None]
+    summary["untimed_runs"] = sorted(r["name"] for r in runs if r["core_hours"] is None)
     summary["each"] = [{"steps": r["steps"], "core_hours": r["core_hours"], "success": r["success"],
                         "reward": r["reward"]} for r in runs]
     return summary
@@ -243,8 +244,7 @@ def plot_groups(groups: list[dict], path: str, references: list | None = None) -
         for col in range(2):
             axes[0, col].axhline(success, label=name, **style)
             axes[1, col].axhline(ret, label=name, **style)
-    untimed = [f"{g['label']}: {', '.join(sorted(set(g['runs']) - set(g['timed_runs'])))}"
-               for g in groups if set(g["runs"]) - set(g["timed_runs"])]
+    untimed = [f"{g['label']}: {', '.join(g['untimed_runs'])}" for g in groups if g["untimed_runs"]]
     if untimed:   # say why a line is missing rather than leave the panel silently short
         for ax in axes[:, 1]:
             ax.text(0.5, 0.5, "no core-hours recorded for\n" + "\n".join(untimed), transform=ax.transAxes,
@@ -291,9 +291,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if groups:
         for g in groups:
-            untimed = sorted(set(g["runs"]) - set(g["timed_runs"]))
-            if untimed:
-                print(f"warning: {', '.join(untimed)}: no core-hours recorded, left out of the core-hours panels",
+            if g["untimed_runs"]:
+                print(f"warning: {', '.join(g['untimed_runs'])}: no core-hours recorded, left out of the core-hours panels",
                       file=sys.stderr)
         plot_groups(groups, args.out, refs)
         for g in groups:

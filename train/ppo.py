@@ -488,7 +488,7 @@ class CliOption:
 
 
 #: PPOConfig fields without an option of their own (``tyro.conf.Suppress``): the field whose
-#: option sets them for residual-ppo (:func:`_log_std_field`)
+#: option sets them for residual-ppo (:func:`log_std_field`)
 _SHARED_OPTION = {"residual_log_std_init": "log_std_init"}
 
 
@@ -603,7 +603,7 @@ def _checked(flag: str, name: str, value):
     return int(value) if isinstance(_field_default(name), int) else float(value)
 
 
-def _log_std_field(algorithm: str | None) -> str:
+def log_std_field(algorithm: str | None) -> str:
     """The PPOConfig field that ``--log-std-init`` sets for ``algorithm``."""
     return "residual_log_std_init" if algorithm == "residual-ppo" else "log_std_init"
 
@@ -626,7 +626,7 @@ def resolve_config(args: argparse.Namespace, resume_meta: dict | None) -> PPOCon
             continue
         name = opt.field_name
         if name == "log_std_init":
-            name = _log_std_field(algorithm)
+            name = log_std_field(algorithm)
         setattr(cfg, name, _checked(opt.flags[0], name, value))
     return cfg
 
@@ -955,7 +955,7 @@ def _adopt_checkpoint_hyperparameters(cfg: PPOConfig, model, args: argparse.Name
     asked = getattr(args, "log_std_init", None)
     if asked is not None and asked != log_std:
         ignored.append(f"--log-std-init {asked} (checkpoint: {log_std})")
-    setattr(cfg, _log_std_field(args.algorithm), log_std)
+    setattr(cfg, log_std_field(args.algorithm), log_std)
     if ignored:
         logger.warning("--resume trains with the checkpoint's hyper-parameters; not used: %s", ", ".join(ignored))
 
